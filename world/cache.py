@@ -1,0 +1,77 @@
+"""On-disk cache of computed arrays (wind fields, plume tables), keyed by content and verified on load."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+CACHE_ENV = "GSL_SWARM_CACHE"
+
+
+def default_cache_dir(override: str | Path | None = None) -> Path:
+    """``override``, else $GSL_SWARM_CACHE, else ~/.cache/gsl-swarm."""
+    if override is not None:
+        return Path(override)
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    return Path.home() / ".cache" / "gsl-swarm"
+
+
+def content_key(*parts: object) -> str:
+    """A stable hex key for JSON-serialisable parts (dataclass dicts, version strings, numbers)."""
+    blob = json.dumps(parts, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_arrays(path: Path, key: str, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` with ``key`` and a digest of their bytes, atomically (temp file + rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = json.dumps({"key": key, "digest": _digest(arrays)})
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, __meta__=np.frombuffer(meta.encode(), dtype=np.uint8), **arrays)
+    os.replace(tmp, path)
+
+
+def load_arrays(path: Path, key: str) -> dict[str, np.ndarray] | None:
+    """The arrays stored at ``path`` if the file is intact and was made for ``key``, else None.
+
+    A missing file returns None quietly; a stale, truncated or altered file is logged and
+    returns None so the caller rebuilds it.
+    """
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(bytes(data["__meta__"]).decode())
+            arrays = {name: data[name] for name in data.files if name != "__meta__"}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+        log.warning("cache file %s is unreadable (%s); rebuilding", path, exc)
+        return None
+    if meta.get("key") != key:
+        log.warning("cache file %s was made for other inputs (stale); rebuilding", path)
+        return None
+    if meta.get("digest") != _digest(arrays):
+        log.warning("cache file %s fails its digest check (corrupted); rebuilding", path)
+        return None
+    return arrays

@@ -1,0 +1,329 @@
+"""Map files: the TOML format of DESIGN §6 loaded into frozen, validated dataclasses."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+WALLS = ("east", "west", "north", "south")
+_EPS = 1e-9
+
+
+class MapError(ValueError):
+    """A map file is unreadable or invalid; the message names the file and the dotted key."""
+
+    def __init__(self, path: str | Path, key: str, problem: str):
+        self.path = str(path)
+        self.key = key
+        self.problem = problem
+        super().__init__(f"{self.path}: {key}: {problem}")
+
+
+@dataclass(frozen=True)
+class Rect:
+    """Axis-aligned rectangle in the map frame (m, origin at the south-west corner)."""
+
+    x_min_m: float
+    y_min_m: float
+    x_max_m: float
+    y_max_m: float
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m
+
+    def overlaps(self, other: "Rect") -> bool:
+        """True when the interiors intersect (touching edges do not count)."""
+        return (
+            self.x_min_m < other.x_max_m - _EPS
+            and other.x_min_m < self.x_max_m - _EPS
+            and self.y_min_m < other.y_max_m - _EPS
+            and other.y_min_m < self.y_max_m - _EPS
+        )
+
+
+@dataclass(frozen=True)
+class Opening:
+    """A segment of one outer wall through which air enters (inlet) or leaves (outlet).
+
+    ``start_m``/``end_m`` run along the wall: y for east/west walls, x for north/south walls.
+    ``speed_mps`` is the inflow speed normal to the wall (inlets); outlets carry 0.
+    """
+
+    wall: str
+    start_m: float
+    end_m: float
+    speed_mps: float = 0.0
+
+    @property
+    def length_m(self) -> float:
+        return self.end_m - self.start_m
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """One map: area, obstacles, openings and the regions where sources and robots are drawn."""
+
+    name: str
+    description: str
+    width_m: float
+    height_m: float
+    cell_size_m: float
+    obstacles: tuple[Rect, ...]
+    inlets: tuple[Opening, ...]
+    outlets: tuple[Opening, ...]
+    source_region: Rect
+    start_region: Rect
+    schema_version: int = SCHEMA_VERSION
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(ny, nx) of the physics grid."""
+        return (round(self.height_m / self.cell_size_m), round(self.width_m / self.cell_size_m))
+
+    def content_hash(self) -> str:
+        """Hex digest of the map's physical content (the name and description do not count)."""
+        content = asdict(self)
+        content.pop("name")
+        content.pop("description")
+        blob = json.dumps(content, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+    def is_free(self, x_m: float, y_m: float, clearance_m: float = 0.0) -> bool:
+        """True when the point lies inside the area and at least ``clearance_m`` from any solid."""
+        if not (clearance_m <= x_m <= self.width_m - clearance_m):
+            return False
+        if not (clearance_m <= y_m <= self.height_m - clearance_m):
+            return False
+        for ob in self.obstacles:
+            dx = max(ob.x_min_m - x_m, 0.0, x_m - ob.x_max_m)
+            dy = max(ob.y_min_m - y_m, 0.0, y_m - ob.y_max_m)
+            if dx * dx + dy * dy < clearance_m * clearance_m or (dx == 0.0 and dy == 0.0):
+                return False
+        return True
+
+
+_TOP_KEYS = {"schema_version", "name", "area", "inlets", "outlets", "source_region", "start_region"}
+_TOP_OPTIONAL = frozenset({"description", "obstacles"})
+_AREA_KEYS = {"width_m", "height_m", "cell_size_m"}
+_RECT_KEYS = {"x_min_m", "y_min_m", "x_max_m", "y_max_m"}
+_INLET_KEYS = {"wall", "start_m", "end_m", "speed_mps"}
+_OUTLET_KEYS = {"wall", "start_m", "end_m"}
+
+
+class _Reader:
+    """Typed access to a parsed TOML table that reports errors by dotted key."""
+
+    def __init__(self, path: str | Path):
+        self.path = path
+
+    def fail(self, key: str, problem: str) -> MapError:
+        return MapError(self.path, key, problem)
+
+    def table(self, data: Any, key: str, required: set[str], optional: frozenset[str] = frozenset()) -> dict:
+        if not isinstance(data, dict):
+            raise self.fail(key, f"expected a table, got {type(data).__name__}")
+        allowed = required | optional
+        for k in data:
+            if k not in allowed:
+                dotted = f"{key}.{k}" if key else k
+                raise self.fail(dotted, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        for k in sorted(required):
+            if k not in data:
+                raise self.fail(f"{key}.{k}" if key else k, "missing")
+        return data
+
+    def number(self, data: dict, key: str, prefix: str) -> float:
+        value = data[key]
+        dotted = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(dotted, f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise self.fail(dotted, f"must be finite, got {value!r}")
+        return float(value)
+
+    def string(self, data: dict, key: str, prefix: str) -> str:
+        value = data[key]
+        dotted = f"{prefix}.{key}" if prefix else key
+        if not isinstance(value, str):
+            raise self.fail(dotted, f"expected a string, got {value!r}")
+        return value
+
+
+def _on_grid(value: float, cell: float) -> bool:
+    ratio = value / cell
+    return abs(ratio - round(ratio)) < 1e-6
+
+
+def parse_map(data: dict, path: str | Path = "<map>") -> MapSpec:
+    """Validate a parsed TOML document and build a :class:`MapSpec`.
+
+    Raises :class:`MapError` naming ``path`` and the dotted key of the first problem found.
+    """
+    r = _Reader(path)
+    r.table(data, "", _TOP_KEYS, _TOP_OPTIONAL)
+    version = data["schema_version"]
+    if version != SCHEMA_VERSION or isinstance(version, bool):
+        raise r.fail("schema_version", f"unsupported version {version!r} (this build reads {SCHEMA_VERSION})")
+    name = r.string(data, "name", "")
+    description = r.string(data, "description", "") if "description" in data else ""
+
+    area = r.table(data["area"], "area", _AREA_KEYS)
+    width = r.number(area, "width_m", "area")
+    height = r.number(area, "height_m", "area")
+    cell = r.number(area, "cell_size_m", "area")
+    for key, value in (("width_m", width), ("height_m", height), ("cell_size_m", cell)):
+        if value <= 0:
+            raise r.fail(f"area.{key}", f"must be positive, got {value}")
+    for key, value in (("width_m", width), ("height_m", height)):
+        if not _on_grid(value, cell):
+            raise r.fail(f"area.{key}", f"{value} is not a multiple of area.cell_size_m = {cell}")
+
+    def rect(raw: Any, key: str) -> Rect:
+        t = r.table(raw, key, _RECT_KEYS)
+        vals = {k: r.number(t, k, key) for k in _RECT_KEYS}
+        for k in ("x_min_m", "x_max_m"):
+            if not (-_EPS <= vals[k] <= width + _EPS):
+                raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {width}]")
+        for k in ("y_min_m", "y_max_m"):
+            if not (-_EPS <= vals[k] <= height + _EPS):
+                raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {height}]")
+        if vals["x_max_m"] <= vals["x_min_m"]:
+            raise r.fail(f"{key}.x_max_m", f"must exceed x_min_m ({vals['x_min_m']}), got {vals['x_max_m']}")
+        if vals["y_max_m"] <= vals["y_min_m"]:
+            raise r.fail(f"{key}.y_max_m", f"must exceed y_min_m ({vals['y_min_m']}), got {vals['y_max_m']}")
+        return Rect(**vals)
+
+    raw_obstacles = data.get("obstacles", [])
+    if not isinstance(raw_obstacles, list):
+        raise r.fail("obstacles", "expected an array of tables ([[obstacles]])")
+    obstacles = []
+    for i, raw in enumerate(raw_obstacles):
+        key = f"obstacles[{i}]"
+        ob = rect(raw, key)
+        for k in _RECT_KEYS:
+            if not _on_grid(getattr(ob, k), cell):
+                raise r.fail(f"{key}.{k}", f"{getattr(ob, k)} is not on the {cell} m cell grid")
+        obstacles.append(ob)
+
+    def wall_length(wall: str) -> float:
+        return height if wall in ("east", "west") else width
+
+    def opening(raw: Any, key: str, inlet: bool) -> Opening:
+        t = r.table(raw, key, _INLET_KEYS if inlet else _OUTLET_KEYS)
+        wall = r.string(t, "wall", key)
+        if wall not in WALLS:
+            raise r.fail(f"{key}.wall", f"must be one of {', '.join(WALLS)}, got {wall!r}")
+        start = r.number(t, "start_m", key)
+        end = r.number(t, "end_m", key)
+        length = wall_length(wall)
+        if start < -_EPS:
+            raise r.fail(f"{key}.start_m", f"must be >= 0, got {start}")
+        if end > length + _EPS:
+            raise r.fail(f"{key}.end_m", f"{end} is beyond the {wall} wall's length {length}")
+        if end <= start:
+            raise r.fail(f"{key}.end_m", f"must exceed start_m ({start}), got {end}")
+        for k, v in (("start_m", start), ("end_m", end)):
+            if not _on_grid(v, cell):
+                raise r.fail(f"{key}.{k}", f"{v} is not on the {cell} m cell grid")
+        speed = 0.0
+        if inlet:
+            speed = r.number(t, "speed_mps", key)
+            if speed <= 0:
+                raise r.fail(f"{key}.speed_mps", f"must be positive, got {speed}")
+        return Opening(wall=wall, start_m=start, end_m=end, speed_mps=speed)
+
+    openings: list[tuple[str, Opening]] = []
+    result: dict[str, tuple[Opening, ...]] = {}
+    for group, inlet in (("inlets", True), ("outlets", False)):
+        raw_list = data[group]
+        if not isinstance(raw_list, list) or not raw_list:
+            raise r.fail(group, f"expected a non-empty array of tables ([[{group}]])")
+        items = []
+        for i, raw in enumerate(raw_list):
+            key = f"{group}[{i}]"
+            op = opening(raw, key, inlet)
+            for other_key, other in openings:
+                if other.wall == op.wall and op.start_m < other.end_m - _EPS and other.start_m < op.end_m - _EPS:
+                    raise r.fail(key, f"overlaps {other_key} on the {op.wall} wall")
+            for j, ob in enumerate(obstacles):
+                if _opening_blocked(op, ob, width, height):
+                    raise r.fail(key, f"overlaps obstacles[{j}], which touches the {op.wall} wall there")
+            openings.append((key, op))
+            items.append(op)
+        result[group] = tuple(items)
+
+    regions = {}
+    for key in ("source_region", "start_region"):
+        reg = rect(data[key], key)
+        for j, ob in enumerate(obstacles):
+            if reg.overlaps(ob):
+                raise r.fail(key, f"overlaps obstacles[{j}]; a region must lie in free space")
+        regions[key] = reg
+
+    return MapSpec(
+        name=name,
+        description=description,
+        width_m=width,
+        height_m=height,
+        cell_size_m=cell,
+        obstacles=tuple(obstacles),
+        inlets=result["inlets"],
+        outlets=result["outlets"],
+        source_region=regions["source_region"],
+        start_region=regions["start_region"],
+    )
+
+
+def _opening_blocked(op: Opening, ob: Rect, width: float, height: float) -> bool:
+    """True when an obstacle touching the opening's wall covers part of the opening."""
+    if op.wall == "east":
+        touches, lo, hi = abs(ob.x_max_m - width) < _EPS, ob.y_min_m, ob.y_max_m
+    elif op.wall == "west":
+        touches, lo, hi = abs(ob.x_min_m) < _EPS, ob.y_min_m, ob.y_max_m
+    elif op.wall == "north":
+        touches, lo, hi = abs(ob.y_max_m - height) < _EPS, ob.x_min_m, ob.x_max_m
+    else:
+        touches, lo, hi = abs(ob.y_min_m) < _EPS, ob.x_min_m, ob.x_max_m
+    return touches and op.start_m < hi - _EPS and lo < op.end_m - _EPS
+
+
+def load_map(path: str | Path) -> MapSpec:
+    """Read and validate one map file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise MapError(path, "<file>", f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MapError(path, "<toml>", f"not valid TOML: {exc}") from exc
+    return parse_map(data, path)
+
+
+def builtin_map_dir() -> Path:
+    """The folder of the maps shipped with the package (``configs/maps`` in a checkout)."""
+    return Path(str(resources.files("world").joinpath("..", "configs", "maps"))).resolve()
+
+
+def builtin_map_names() -> list[str]:
+    return sorted(p.stem for p in builtin_map_dir().glob("*.toml"))
+
+
+def resolve_map(name_or_path: str | Path) -> MapSpec:
+    """Load a built-in map by name (``wind_tunnel``) or any map file by path."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return load_map(candidate)
+    path = builtin_map_dir() / f"{name_or_path}.toml"
+    if not path.exists():
+        raise MapError(path, "<file>", f"no built-in map {str(name_or_path)!r} "
+                       f"(built-in: {', '.join(builtin_map_names())}); pass a path to a .toml file")
+    return load_map(path)
