@@ -19,7 +19,7 @@ def imported_modules(path: Path) -> set[str]:
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
+            # `from a.b import c` imports a.b.c or a name of a.b: recording a.b.c covers both
             names.update(f"{node.module}.{alias.name}" for alias in node.names)
     return names
 
