@@ -1,0 +1,87 @@
+"""World composition: step/sense contract, determinism under a seed, sub-stepping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from world.filaments import FilamentParams
+from world.flow import WindField
+from world.maps import parse_map
+from world.simulation import World, WorldParams
+
+SPEED = 0.7
+
+
+def empty_channel():
+    doc = {
+        "schema_version": 1, "name": "channel",
+        "area": {"width_m": 6.0, "height_m": 2.0, "cell_size_m": 0.05},
+        "inlets": [{"wall": "east", "start_m": 0.0, "end_m": 2.0, "speed_mps": SPEED}],
+        "outlets": [{"wall": "west", "start_m": 0.0, "end_m": 2.0}],
+        "source_region": {"x_min_m": 4.5, "y_min_m": 0.5, "x_max_m": 5.5, "y_max_m": 1.5},
+        "start_region": {"x_min_m": 0.5, "y_min_m": 0.5, "x_max_m": 1.5, "y_max_m": 1.5},
+    }
+    spec = parse_map(doc, "channel.toml")
+    ny, nx = spec.shape
+    wind = WindField(cell_size_m=0.05, solid=np.zeros((ny, nx), bool),
+                     u_face_mps=np.full((ny, nx + 1), -SPEED), v_face_mps=np.zeros((ny + 1, nx)))
+    return spec, wind
+
+
+SPEC, WIND = empty_channel()
+PARAMS = WorldParams(gas=FilamentParams(release_ppm_m2ps=10.0), warm_up_s=10.0)
+STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 0.6, 0.0], [1.5, 1.4, np.pi]])
+SOURCE = (5.0, 1.0)
+
+
+def run(seed: int, n_steps: int = 30):
+    world = World(SPEC, WIND, SOURCE, STARTS, np.random.default_rng(seed), PARAMS)
+    cmd = np.array([[0.27, 0.0], [0.2, 0.3], [0.1, -0.2]])
+    sensed = []
+    for _ in range(n_steps):
+        world.step(cmd, 0.1)
+        sensed.append([world.sense(m) for m in range(3)])
+    return world, sensed
+
+
+def test_same_seed_same_run_other_seed_other_gas():
+    a, sa = run(1)
+    b, sb = run(1)
+    c, sc = run(2)
+    assert np.array_equal(a.poses, b.poses)
+    assert np.array_equal(a.gas.positions_m, b.gas.positions_m)
+    series = lambda s: np.array([[x.concentration_ppm for x in row] for row in s])  # noqa: E731
+    assert np.array_equal(series(sa), series(sb))
+    assert not np.array_equal(a.gas.positions_m, c.gas.positions_m)
+    assert np.array_equal(a.poses, c.poses)  # kinematics do not depend on the gas
+
+
+def test_sense_drains_and_reports_each_sub_step():
+    world = World(SPEC, WIND, SOURCE, STARTS, np.random.default_rng(0), PARAMS)
+    world.step(np.zeros((3, 2)), 1.0)
+    s = world.sense(1)
+    assert len(s.sample_t_s) == 10 and s.sample_t_s[-1] == pytest.approx(1.0)
+    assert np.allclose(s.positions_m, STARTS[1, :2])
+    assert (s.concentration_ppm >= 0).all()
+    assert len(world.sense(1).sample_t_s) == 0
+    assert len(world.sense(0).sample_t_s) == 10
+    with pytest.raises(ValueError, match="no robot 3"):
+        world.sense(3)
+
+
+def test_robot_samples_follow_its_path_and_gas_reaches_downwind():
+    world = World(SPEC, WIND, SOURCE, STARTS, np.random.default_rng(0),
+                  WorldParams(gas=FilamentParams(meander=False), warm_up_s=15.0))
+    world.step(np.array([[0.27, 0.0], [0.0, 0.0], [0.0, 0.0]]), 2.0)
+    s = world.sense(0)
+    assert np.allclose(np.diff(s.positions_m[:, 0]), 0.027)
+    assert world.path_length_m[0] == pytest.approx(0.54)
+    # the plume axis is y = 1: a robot on it at x = 1.5 m sees gas after the warm-up
+    probe = world.concentration_at(np.array([[2.0, 1.0], [2.0, 1.9]]))
+    assert probe[0] > 0 and probe[0] > probe[1]
+
+
+def test_bad_start_is_rejected():
+    with pytest.raises(ValueError, match="robot 0 starts"):
+        World(SPEC, WIND, SOURCE, np.array([[0.02, 1.0, 0.0]]), np.random.default_rng(0), PARAMS)

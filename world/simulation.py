@@ -1,0 +1,135 @@
+"""The world: map, wind, filament gas and robot kinematics composed behind one step/sense interface.
+
+Pure: no I/O, no clock, no environment. All randomness comes from the generator handed to the
+constructor, so the same seed, inputs and commands give the same run bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from world import filaments
+from world.filaments import FilamentParams, FilamentState
+from world.flow import WindField
+from world.geometry import Grid, rasterize
+from world.kinematics import RobotParams, clearance_m, move_robots
+from world.maps import MapSpec
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    """Everything the world needs besides the map, the wind and the trial's draws."""
+
+    gas: FilamentParams = field(default_factory=FilamentParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+    warm_up_s: float = 80.0
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What one robot's sensing call returns: its pose now and the true concentration at its
+    position at every world step since its last call.
+
+    pose: (3,) x_m, y_m, heading_rad; t_s (K,); positions_m (K, 2); concentration_ppm (K,).
+    """
+
+    robot_id: int
+    t_s: float
+    pose: np.ndarray
+    sample_t_s: np.ndarray
+    positions_m: np.ndarray
+    concentration_ppm: np.ndarray
+
+
+class World:
+    """Ground truth of one trial. Time ``t_s = 0`` is when the robots start, after the warm-up.
+
+    ``step(commands, dt_s)`` moves the robots and the gas; ``sense(robot_id)`` drains that robot's
+    samples. The gas is advanced in sub-steps of ``params.gas.dt_s``; the concentration is
+    sampled at each robot's position after every sub-step, which is what a sensor integrating at
+    the world's time step sees.
+    """
+
+    def __init__(self, spec: MapSpec, wind: WindField, source_xy, start_poses: np.ndarray,
+                 rng: np.random.Generator, params: WorldParams = WorldParams(),
+                 grid: Grid | None = None):
+        self.spec = spec
+        self.wind = wind
+        self.grid = rasterize(spec) if grid is None else grid
+        if self.grid.shape != wind.shape:
+            raise ValueError(f"wind grid {wind.shape} does not match the map grid {self.grid.shape}")
+        self.params = params
+        self.source_xy = np.asarray(source_xy, dtype=float).reshape(2)
+        poses = np.array(start_poses, dtype=float).reshape(-1, 3)
+        for m, p in enumerate(poses):
+            if clearance_m(spec, p[0], p[1]) < params.robot.radius_m:
+                raise ValueError(f"robot {m} starts at ({p[0]:.3f}, {p[1]:.3f}), "
+                                 f"touching a wall or an obstacle of map {spec.name!r}")
+        self._rng = rng
+        self._poses = poses
+        self._path_m = np.zeros(len(poses))
+        self._collisions = np.zeros(len(poses), dtype=np.int64)
+        self.t_s = 0.0
+        self.gas: FilamentState = filaments.warm_up(wind, self.grid, self.source_xy, params.gas, rng,
+                                                    duration_s=params.warm_up_s)
+        self._buffers: list[list[tuple[float, float, float, float]]] = [[] for _ in poses]
+
+    @property
+    def n_robots(self) -> int:
+        return len(self._poses)
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(M, 3) current poses (a copy)."""
+        return self._poses.copy()
+
+    @property
+    def path_length_m(self) -> np.ndarray:
+        """(M,) distance each robot has travelled since the start."""
+        return self._path_m.copy()
+
+    @property
+    def collisions(self) -> np.ndarray:
+        """(M,) number of world steps in which each robot was stopped by a collision."""
+        return self._collisions.copy()
+
+    def concentration_at(self, points_m: np.ndarray) -> np.ndarray:
+        """True instantaneous concentration (ppm) at points (N, 2)."""
+        return filaments.concentration(self.gas, points_m, self.params.gas)
+
+    def step(self, commands: np.ndarray, dt_s: float) -> np.ndarray:
+        """Apply (linear_mps, angular_radps) commands (M, 2) for ``dt_s`` seconds.
+
+        Returns (M,) bool: which robots were stopped by a collision during the step.
+        """
+        commands = np.asarray(commands, dtype=float).reshape(self.n_robots, 2)
+        n_sub = max(1, math.ceil(dt_s / self.params.gas.dt_s - 1e-9))
+        h = dt_s / n_sub
+        gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(
+            self.params.gas, dt_s=h)
+        stopped = np.zeros(self.n_robots, dtype=bool)
+        for _ in range(n_sub):
+            motion = move_robots(self.spec, self._poses, commands, h, self.params.robot)
+            self._poses = motion.poses
+            self._path_m += motion.distance_m
+            self._collisions += motion.collided
+            stopped |= motion.collided
+            self.gas = filaments.step(self.gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+            self.t_s += h
+            conc = self.concentration_at(self._poses[:, :2])
+            for m in range(self.n_robots):
+                self._buffers[m].append((self.t_s, self._poses[m, 0], self._poses[m, 1], conc[m]))
+        return stopped
+
+    def sense(self, robot_id: int) -> Sensing:
+        """Pose of ``robot_id`` and its concentration samples since its previous call."""
+        if not 0 <= robot_id < self.n_robots:
+            raise ValueError(f"no robot {robot_id} (this world has {self.n_robots})")
+        samples = np.array(self._buffers[robot_id], dtype=float).reshape(-1, 4)
+        self._buffers[robot_id] = []
+        return Sensing(robot_id=robot_id, t_s=self.t_s, pose=self._poses[robot_id].copy(),
+                       sample_t_s=samples[:, 0], positions_m=samples[:, 1:3],
+                       concentration_ppm=samples[:, 3])
