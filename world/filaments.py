@@ -51,7 +51,7 @@ class FilamentParams:
     release_ppm_m2ps: float = 10.0         # source strength of the 2-D source, ppm·m²/s
     initial_width_m: float = 0.1           # σ0
     width_growth_m2ps: float = 1e-4        # γ in σ² = σ0² + γ·age
-    diffusivity_m2ps: float = 0.002        # D of the random walk, step N(0, 2·D·dt) per axis
+    diffusivity_m2ps: float = 0.04         # D of the random walk, step N(0, 2·D·dt) per axis (docs/gas.md)
     meander: bool = True                   # wind-angle meander on/off
     meander_std_rad: float = 0.35          # stationary std of the OU angle
     meander_time_s: float = 3.0            # OU correlation time

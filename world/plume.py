@@ -57,8 +57,11 @@ log = logging.getLogger(__name__)
 
 PLUME_VERSION = "plume-fv-sg-1"
 
-# DESIGN §10 filament defaults: random-walk D = 0.002 m²/s, width growth γ = 1e-4 m²/s.
-FILAMENT_RANDOM_WALK_M2PS = 0.002
+# The project's filament defaults (world/filaments.py, docs/gas.md): random-walk D = 0.04 m²/s
+# (DESIGN §10 starts from 0.002; a plume of that width is narrower than one 0.1 m plume cell and
+# drowns in the scheme's cross-wind false diffusion; GADEN's default is 0.05), width growth
+# γ = 1e-4 m²/s.
+FILAMENT_RANDOM_WALK_M2PS = 0.04
 FILAMENT_GROWTH_GAMMA_M2PS = 1e-4
 FILAMENT_MEANDER_STD_RAD = 0.35
 FILAMENT_MEANDER_TIME_S = 3.0
@@ -72,6 +75,7 @@ def eddy_diffusivity_m2ps(
     meander_std_rad: float = FILAMENT_MEANDER_STD_RAD,
     meander_time_s: float = FILAMENT_MEANDER_TIME_S,
     speed_mps: float | np.ndarray | None = None,
+    mixing_length_m: float | None = None,
 ) -> float | np.ndarray:
     """The eddy diffusivity K (m²/s) whose steady ADE matches a filament model's mean plume.
 
@@ -79,7 +83,7 @@ def eddy_diffusivity_m2ps(
     position variance per axis grows as 2D·t; its Gaussian puff has variance σ0² + γ·t per axis.
     The time-mean concentration is the puff convolved with the spread of centres, variance
     σ0² + (2D + γ)·t = σ0² + 2K·t, hence **K = D + γ/2** (σ0 only blurs the source, it adds no
-    diffusivity). DESIGN §10 defaults give K = 0.002 + 5e-5 = 0.00205 m²/s.
+    diffusivity). The project's defaults give K = 0.04 + 5e-5 = 0.04005 m²/s.
 
     ``include_meander=True`` adds the long-time (Taylor) dispersion of an Ornstein–Uhlenbeck
     wind-angle meander of std θ_s and time scale T: rotating the wind by θ gives a cross-wind
@@ -88,6 +92,11 @@ def eddy_diffusivity_m2ps(
     result then has its shape). This is the t ≫ T limit: it over-spreads the plume within about
     |u|·T of the source, and it is isotropic here although the real meander is cross-wind only.
     Off by default.
+
+    ``mixing_length_m`` = L caps the meander's decorrelation length |u|·T at L (a room-scale
+    mixing length): K_T = θ_s²·|u|·min(|u|·T, L). In a 4 m/s jet the uncapped Taylor term is
+    ~6 m²/s although a filament crosses the jet in well under T; the cap keeps K realistic there
+    (benchmarks/bench_plume_match.py measures the match for both).
     """
     if random_walk_m2ps < 0 or growth_gamma_m2ps < 0:
         raise ValueError("random_walk_m2ps and growth_gamma_m2ps must be >= 0")
@@ -97,7 +106,12 @@ def eddy_diffusivity_m2ps(
     if speed_mps is None:
         raise ValueError("include_meander=True needs speed_mps (scalar or per-cell array)")
     speed = np.asarray(speed_mps, dtype=float)
-    k_t = meander_std_rad ** 2 * meander_time_s * speed ** 2
+    if mixing_length_m is None:
+        k_t = meander_std_rad ** 2 * meander_time_s * speed ** 2
+    else:
+        if not mixing_length_m > 0:
+            raise ValueError(f"mixing_length_m must be positive, got {mixing_length_m}")
+        k_t = meander_std_rad ** 2 * speed * np.minimum(speed * meander_time_s, mixing_length_m)
     out = k + k_t
     return float(out) if out.ndim == 0 else out
 

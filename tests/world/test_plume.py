@@ -307,6 +307,13 @@ def test_eddy_diffusivity_matching():
                               meander_time_s=3.0, speed_mps=speed)
     assert k.shape == speed.shape
     np.testing.assert_allclose(k, 0.00205 + 0.35 ** 2 * 3.0 * speed ** 2)
+    # capped at a mixing length L: θ²·|u|·min(|u|T, L); 0.5 m/s·3 s = 1.5 m is capped at L = 1 m
+    capped = eddy_diffusivity_m2ps(0.002, 1e-4, include_meander=True, meander_std_rad=0.35,
+                                   meander_time_s=3.0, speed_mps=speed, mixing_length_m=1.0)
+    np.testing.assert_allclose(capped, 0.00205 + 0.35 ** 2 * speed * np.minimum(3.0 * speed, 1.0))
+    assert capped[0, 1] < k[0, 1] and capped[1, 1] == pytest.approx(k[1, 1])
+    with pytest.raises(ValueError, match="mixing_length_m"):
+        eddy_diffusivity_m2ps(include_meander=True, speed_mps=speed, mixing_length_m=0.0)
     with pytest.raises(ValueError):
         eddy_diffusivity_m2ps(include_meander=True)
     with pytest.raises(ValueError):

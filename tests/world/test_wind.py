@@ -18,14 +18,14 @@ U_IN = 0.7
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("wind-cache")
+def cache_dir(wind_cache_dir):
+    return wind_cache_dir
 
 
 @pytest.fixture(scope="module")
-def fields(cache_dir):
-    """Every built-in map solved once with the default parameters into a private cache."""
-    return {name: load_wind(resolve_map(name), cache_dir=cache_dir) for name in MAPS}
+def fields(builtin_winds):
+    """Every built-in map solved once with the default parameters into the session's cache."""
+    return builtin_winds
 
 
 def test_builtin_maps_are_the_expected_ones():

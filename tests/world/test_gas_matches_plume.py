@@ -1,0 +1,57 @@
+"""The two simulators agree: with meander off, the filament model's long-time mean along the plume
+axis matches the exact plume model (same LBM wind, K = D + γ/2) within 15 %."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from world import filaments
+from world.flow import bilinear
+from world.geometry import rasterize
+from world.maps import resolve_map
+from world.physics import matched_diffusivity_m2ps, matched_plume_model, world_params
+
+
+def plume_axis(wind, source, arc_lengths_m, step_m=0.01):
+    """Points on the streamline through ``source`` at the given distances downstream."""
+    p = np.asarray(source, dtype=float)
+    out, s, wanted = [], 0.0, list(arc_lengths_m)
+    while wanted:
+        v = wind.velocity_at(p[None])[0]
+        p = p + step_m * v / np.linalg.norm(v)
+        s += step_m
+        if s >= wanted[0]:
+            out.append(p.copy())
+            wanted.pop(0)
+    return np.array(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, source", [("wind_tunnel", (8.4, 1.0)), ("wind_tunnel", (8.8, 2.0)),
+                                          ("warehouse", (8.7, 2.0))])
+def test_filament_mean_matches_plume_model_on_the_axis(builtin_winds, name, source):
+    spec = resolve_map(name)
+    wind = builtin_winds[name]
+    gas = replace(world_params().gas, meander=False)
+    axis = plume_axis(wind, source, [0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+    far = np.hypot(*(axis - np.asarray(source)).T) > 0.3  # beyond the source's own cells
+    rng = np.random.default_rng(3)
+    state = filaments.warm_up(wind, rasterize(spec), source, gas, rng, duration_s=60.0)
+    _, series = filaments.simulate(state, wind, rasterize(spec), source, gas, rng, 4000, axis[far])
+    model = matched_plume_model(spec, wind, gas)
+    field = model.forward(source, gas.release_ppm_m2ps)
+    predicted = bilinear(field[..., None], model.h, axis[far])[:, 0]
+    np.testing.assert_allclose(predicted, series.mean(axis=0), rtol=0.15)
+
+
+def test_matched_diffusivity_adds_the_meander_only_when_the_gas_meanders(builtin_winds):
+    wind = builtin_winds["office"]
+    gas = world_params().gas
+    plain = matched_diffusivity_m2ps(wind, replace(gas, meander=False))
+    assert np.allclose(plain, gas.diffusivity_m2ps + gas.width_growth_m2ps / 2)
+    meandering = matched_diffusivity_m2ps(wind, gas)
+    fluid = ~wind.coarsen(2).solid
+    assert (meandering[fluid] >= plain[fluid]).all() and (meandering[fluid] > plain[fluid]).mean() > 0.9
