@@ -17,66 +17,21 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy import special
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from world.filaments import (FilamentParams, FilamentState, concentration, empty_state, simulate,  # noqa: E402
-                             step, warm_up)
+from world.filaments import FilamentParams, FilamentState, concentration, simulate, step, warm_up  # noqa: E402
 from world.flow import WindField  # noqa: E402
-from world.geometry import INLET, OUTLET, rasterize  # noqa: E402
+from world.geometry import rasterize  # noqa: E402
 from world.maps import resolve_map  # noqa: E402
-
-
-def synthetic_potential_flow(grid) -> WindField:
-    """Stand-in wind when world.wind is unavailable: potential flow (no wakes; timings only)."""
-    ny, nx = grid.shape
-    h = grid.cell_size_m
-    fluid = ~grid.solid
-    idx = -np.ones((ny, nx), dtype=np.int64)
-    idx[fluid] = np.arange(fluid.sum())
-    n = int(fluid.sum())
-    rows, cols, diag, b = [], [], np.zeros(n), np.zeros(n)
-    for dj, di in ((0, 1), (1, 0)):
-        a, c = idx[: ny - dj, : nx - di], idx[dj:, di:]
-        m = (a >= 0) & (c >= 0)
-        rows += [a[m], c[m]]
-        cols += [c[m], a[m]]
-        np.add.at(diag, a[m], -1.0)
-        np.add.at(diag, c[m], -1.0)
-    for kind, inflow, cells in ((grid.west_kind, grid.west_inflow_mps, idx[:, 0]),
-                                (grid.east_kind, grid.east_inflow_mps, idx[:, -1]),
-                                (grid.south_kind, grid.south_inflow_mps, idx[0, :]),
-                                (grid.north_kind, grid.north_inflow_mps, idx[-1, :])):
-        np.add.at(diag, cells[(kind == OUTLET) & (cells >= 0)], -2.0)
-        inl = (kind == INLET) & (cells >= 0)
-        np.add.at(b, cells[inl], inflow[inl] * h)
-    r = np.concatenate(rows + [np.arange(n)])
-    c = np.concatenate(cols + [np.arange(n)])
-    v = np.concatenate([np.ones(sum(x.size for x in rows)), diag])
-    phi = np.zeros((ny, nx))
-    phi[fluid] = spla.spsolve(sp.csc_matrix((v, (r, c)), shape=(n, n)), b)
-    u = np.zeros((ny, nx + 1))
-    w = np.zeros((ny + 1, nx))
-    u[:, 1:-1] = np.where(fluid[:, 1:] & fluid[:, :-1], np.diff(phi, axis=1) / h, 0.0)
-    w[1:-1, :] = np.where(fluid[1:, :] & fluid[:-1, :], np.diff(phi, axis=0) / h, 0.0)
-    u[:, 0] = np.where(grid.west_kind == OUTLET, 2 * phi[:, 0] / h, grid.west_inflow_mps)
-    u[:, -1] = np.where(grid.east_kind == OUTLET, -2 * phi[:, -1] / h, -grid.east_inflow_mps)
-    w[0, :] = np.where(grid.south_kind == OUTLET, 2 * phi[0, :] / h, grid.south_inflow_mps)
-    w[-1, :] = np.where(grid.north_kind == OUTLET, -2 * phi[-1, :] / h, -grid.north_inflow_mps)
-    return WindField(h, grid.solid, u, w)
+from world.wind import load_wind  # noqa: E402
 
 
 def get_wind(spec, grid):
-    try:
-        from world.wind import load_wind
-        t = time.perf_counter()
-        wind = load_wind(spec)
-        return wind, f"`world.wind.load_wind` (LBM; loaded/solved in {time.perf_counter() - t:.1f} s)"
-    except Exception as exc:   # the solver is optional for this benchmark
-        return synthetic_potential_flow(grid), f"synthetic potential flow (world.wind unavailable: {exc!r})"
+    t = time.perf_counter()
+    wind = load_wind(spec)
+    return wind, f"`world.wind.load_wind` (LBM; loaded/solved in {time.perf_counter() - t:.1f} s)"
 
 
 def random_state(grid, n, rng):

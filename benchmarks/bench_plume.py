@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
-from world.plume import PlumeModel, PlumeParams, potential_flow_wind  # noqa: E402
+from world.plume import PlumeModel, PlumeParams, potential_flow  # noqa: E402
 
 BELIEF_CELL_M = 0.2
 N_POSITIONS = 1800
@@ -55,7 +55,7 @@ def get_wind(spec, mode: str):
                 raise
             print(f"# {spec.name}: load_wind unavailable ({type(exc).__name__}: {exc}); potential flow",
                   file=sys.stderr)
-    return potential_flow_wind(rasterize(spec)), "potential flow"
+    return potential_flow(rasterize(spec)), "potential flow"
 
 
 def belief_candidates(spec) -> np.ndarray:

@@ -58,7 +58,6 @@ def main(argv=None) -> int:
     ap.add_argument("--average-s", type=float, default=400.0)
     ap.add_argument("--maps", default=",".join(builtin_map_names()))
     args = ap.parse_args(argv)
-    base = world_params().gas
     variants = {"D+γ/2": None, "Taylor θ²T|u|²": "taylor"}
     for lm in (0.25, 0.5, 1.0):
         variants[f"capped, L={lm} m"] = lm
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
         for si, src in enumerate(sources):
             for meander in (False, True):
                 t0 = time.perf_counter()
-                gas = replace(base, meander=meander)
+                gas = replace(world_params(spec).gas, meander=meander)
                 mean = filament_mean(spec, wind, src, gas, 10 + si, args.average_s, pts)
                 cells = []
                 for label, v in variants.items():

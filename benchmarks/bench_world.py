@@ -30,7 +30,7 @@ def trial(spec, wind, seed: int, duration_s: float) -> dict:
     source = draw_source(spec, rng)
     starts = draw_starts(spec, 3, rng)
     t0 = time.perf_counter()
-    world = World(spec, wind, source, starts, rng, world_params())
+    world = World(spec, wind, source, starts, rng, world_params(spec))
     t_warm = time.perf_counter() - t0
     # drive a slow circle each so the robots move and sense like a mission would
     cmd = np.array([[0.2, 0.15], [0.2, -0.15], [0.15, 0.1]])

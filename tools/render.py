@@ -87,7 +87,7 @@ def _field_image(ax, spec, field, label, fig, vmin_frac=1e-3):
 
 
 def render_gas(spec, wind, source_xy, seed: int, average_s: float, out: Path) -> list[Path]:
-    params = world_params()
+    params = world_params(spec)
     gas = params.gas
     grid = rasterize(spec)
     rng = np.random.default_rng(seed)
@@ -131,7 +131,7 @@ def render_gas(spec, wind, source_xy, seed: int, average_s: float, out: Path) ->
 
 def render_plume(spec, wind, source_xy, path: Path) -> None:
     model = matched_plume_model(spec, wind)
-    params = world_params()
+    params = world_params(spec)
     field = model.forward(source_xy, params.gas.release_ppm_m2ps)
     field = np.where(model.wind.solid, np.nan, field)
     fig, ax, draw = _axes(spec, f"{spec.name}: plume model (steady ADE, {model.h:.2f} m cells) for the source")

@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 from world.flow import WindField, bilinear
@@ -137,68 +138,72 @@ def _domain(wind: WindField, grid: Grid) -> _Domain:
                          f"{grid.shape} @ {grid.cell_size_m} m")
     ny, nx = grid.shape
     h = grid.cell_size_m
-    solid = np.asarray(grid.solid, dtype=bool) | np.asarray(wind.solid, dtype=bool)
+    solid = np.ascontiguousarray(np.asarray(grid.solid, dtype=bool) | np.asarray(wind.solid, dtype=bool))
     vel = wind.cell_velocity_mps()
     vel[solid] = 0.0
-    outlet = tuple(np.asarray(k) == OUTLET for k in (grid.west_kind, grid.east_kind, grid.south_kind, grid.north_kind))
+    outlet = tuple(np.ascontiguousarray(np.asarray(k) == OUTLET)
+                   for k in (grid.west_kind, grid.east_kind, grid.south_kind, grid.north_kind))
     return _Domain(h=h, width_m=nx * h, height_m=ny * h, vel=vel, solid=solid, outlet=outlet)
-
-
-def _classify(dom: _Domain, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Status of the move p -> q for each row: _OK (q in a fluid cell), _BLOCKED (q in a solid
-    cell, or out through a wall/inlet face) or _GONE (out through an outlet face). p is valid."""
-    x, y = q[:, 0], q[:, 1]
-    inside = (x >= 0.0) & (x < dom.width_m) & (y >= 0.0) & (y < dom.height_m)
-    status = np.full(q.shape[0], _BLOCKED, dtype=np.int8)
-    ny, nx = dom.solid.shape
-    if inside.any():
-        qi = q[inside]
-        i = np.minimum((qi[:, 0] / dom.h).astype(np.int64), nx - 1)
-        j = np.minimum((qi[:, 1] / dom.h).astype(np.int64), ny - 1)
-        status[inside] = np.where(dom.solid[j, i], _BLOCKED, _OK)
-    out = ~inside
-    if out.any():
-        po, qo = p[out], q[out]
-        d = qo - po
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.stack([
-                np.where(qo[:, 0] < 0.0, -po[:, 0] / d[:, 0], np.inf),
-                np.where(qo[:, 0] >= dom.width_m, (dom.width_m - po[:, 0]) / d[:, 0], np.inf),
-                np.where(qo[:, 1] < 0.0, -po[:, 1] / d[:, 1], np.inf),
-                np.where(qo[:, 1] >= dom.height_m, (dom.height_m - po[:, 1]) / d[:, 1], np.inf),
-            ])
-        side = np.argmin(t, axis=0)
-        tmin = np.clip(t[side, np.arange(side.size)], 0.0, 1.0)
-        cross = po + tmin[:, None] * d
-        along = np.where(side < 2, cross[:, 1], cross[:, 0])
-        k = (along / dom.h).astype(np.int64)
-        gone = np.zeros(side.size, dtype=bool)
-        for s, mask in enumerate(dom.outlet):
-            sel = side == s
-            if sel.any():
-                gone[sel] = mask[np.clip(k[sel], 0, mask.size - 1)]
-        status[out] = np.where(gone, _GONE, _BLOCKED)
-    return status
 
 
 def _move(dom: _Domain, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply the wall rule to the proposed moves p -> q: (new positions, keep mask)."""
+    return _move_kernel(np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64),
+                        dom.solid, dom.h, dom.width_m, dom.height_m, *dom.outlet)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _status(px, py, qx, qy, solid, h, width, height, out_w, out_e, out_s, out_n):
+    ny, nx = solid.shape
+    if 0.0 <= qx < width and 0.0 <= qy < height:
+        i = min(int(qx / h), nx - 1)
+        j = min(int(qy / h), ny - 1)
+        return _BLOCKED if solid[j, i] else _OK
+    dx = qx - px
+    dy = qy - py
+    t_best = np.inf
+    side = 0
+    for s in range(4):
+        if s == 0:
+            t = -px / dx if qx < 0.0 else np.inf
+        elif s == 1:
+            t = (width - px) / dx if qx >= width else np.inf
+        elif s == 2:
+            t = -py / dy if qy < 0.0 else np.inf
+        else:
+            t = (height - py) / dy if qy >= height else np.inf
+        if t < t_best:
+            t_best = t
+            side = s
+    t_best = min(max(t_best, 0.0), 1.0)
+    along = (py + t_best * dy) if side < 2 else (px + t_best * dx)
+    k = int(along / h)
+    mask = out_w if side == 0 else out_e if side == 1 else out_s if side == 2 else out_n
+    k = min(max(k, 0), mask.size - 1)
+    return _GONE if mask[k] else _BLOCKED
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _move_kernel(p, q, solid, h, width, height, out_w, out_e, out_s, out_n):
+    n = p.shape[0]
     new = q.copy()
-    keep = np.ones(p.shape[0], dtype=bool)
-    status = _classify(dom, p, q)
-    keep[status == _GONE] = False
-    todo = np.flatnonzero(status == _BLOCKED)
-    for variant in (0, 1):   # 0: drop the y move, 1: drop the x move
-        if todo.size == 0:
-            break
-        pt, cand = p[todo], q[todo].copy()
-        cand[:, 1 - variant] = pt[:, 1 - variant]
-        st = _classify(dom, pt, cand)
-        ok = st == _OK
-        new[todo[ok]] = cand[ok]
-        keep[todo[st == _GONE]] = False
-        todo = todo[st == _BLOCKED]
-    new[todo] = p[todo]     # stay
+    keep = np.ones(n, dtype=np.bool_)
+    for k in range(n):
+        px, py, qx, qy = p[k, 0], p[k, 1], q[k, 0], q[k, 1]
+        st = _status(px, py, qx, qy, solid, h, width, height, out_w, out_e, out_s, out_n)
+        if st == _BLOCKED:   # drop the y move, then the x move, then stay
+            st = _status(px, py, qx, py, solid, h, width, height, out_w, out_e, out_s, out_n)
+            if st == _OK:
+                new[k, 1] = py
+            elif st == _BLOCKED:
+                st = _status(px, py, px, qy, solid, h, width, height, out_w, out_e, out_s, out_n)
+                if st == _OK:
+                    new[k, 0] = px
+                elif st == _BLOCKED:
+                    new[k, 0] = px
+                    new[k, 1] = py
+        if st == _GONE:
+            keep[k] = False
     return new, keep
 
 

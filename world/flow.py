@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -79,18 +80,31 @@ class WindField:
 def bilinear(field: np.ndarray, cell_size_m: float, points_m: np.ndarray) -> np.ndarray:
     """Bilinear interpolation of a cell-centred field (ny, nx, ...) at points (N, 2) in m.
 
-    Points outside the ring of cell centres take the nearest edge value (clamped).
+    Points outside the ring of cell centres take the nearest edge value (clamped). Returns
+    (N, ...) float64.
     """
+    field = np.asarray(field)
     ny, nx = field.shape[:2]
-    pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
-    fx = np.clip(pts[:, 0] / cell_size_m - 0.5, 0.0, nx - 1.000001)
-    fy = np.clip(pts[:, 1] / cell_size_m - 0.5, 0.0, ny - 1.000001)
-    i0 = fx.astype(np.int64)
-    j0 = fy.astype(np.int64)
-    tx = fx - i0
-    ty = fy - j0
-    extra = (slice(None),) + (None,) * (field.ndim - 2)
-    tx = tx[extra]
-    ty = ty[extra]
-    return ((1 - ty) * ((1 - tx) * field[j0, i0] + tx * field[j0, i0 + 1])
-            + ty * ((1 - tx) * field[j0 + 1, i0] + tx * field[j0 + 1, i0 + 1]))
+    trailing = field.shape[2:]
+    flat = np.ascontiguousarray(field.reshape(ny, nx, -1), dtype=np.float64)
+    pts = np.ascontiguousarray(np.asarray(points_m, dtype=np.float64).reshape(-1, 2))
+    out = _bilinear_kernel(flat, float(cell_size_m), pts)
+    return out.reshape((pts.shape[0],) + trailing)
+
+
+@numba.njit(cache=True)
+def _bilinear_kernel(field, h, pts):
+    ny, nx, nc = field.shape
+    n = pts.shape[0]
+    out = np.empty((n, nc))
+    for k in range(n):
+        fx = min(max(pts[k, 0] / h - 0.5, 0.0), nx - 1.000001)
+        fy = min(max(pts[k, 1] / h - 0.5, 0.0), ny - 1.000001)
+        i0 = int(fx)
+        j0 = int(fy)
+        tx = fx - i0
+        ty = fy - j0
+        for c in range(nc):
+            out[k, c] = ((1 - ty) * ((1 - tx) * field[j0, i0, c] + tx * field[j0, i0 + 1, c])
+                         + ty * ((1 - tx) * field[j0 + 1, i0, c] + tx * field[j0 + 1, i0 + 1, c]))
+    return out

@@ -7,6 +7,8 @@ dispersion of the wind-angle meander when it is on), on the same wind coarsened 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from world.filaments import FilamentParams
@@ -15,10 +17,26 @@ from world.maps import MapSpec
 from world.plume import PlumeModel, PlumeParams, eddy_diffusivity_m2ps
 from world.simulation import WorldParams
 
+MIXED_CONCENTRATION_PPM = 10.0
 
-def world_params() -> WorldParams:
-    """The defaults of DESIGN §10 as this project tuned them (see docs/gas.md)."""
-    return WorldParams()
+
+def world_params(spec: MapSpec | None = None,
+                 mixed_concentration_ppm: float = MIXED_CONCENTRATION_PPM) -> WorldParams:
+    """The defaults of DESIGN §10 as this project tuned them (docs/gas.md), for ``spec``.
+
+    The source strength is set per map so that, once the gas is fully mixed downstream, its
+    concentration is ``mixed_concentration_ppm``: Q = C_mix · Φ with Φ the map's total inlet
+    volume flux (m²/s). With C_mix = 10 ppm ≈ 2·C_s of the TGS2620-like MOX curve (C_s = 4.57 ppm)
+    the robots' side of every map sits in the sensor's responsive range and the plume near the
+    source reaches a few hundred ppm, well below saturation (docs/gas.md).
+    """
+    params = WorldParams()
+    if spec is None:
+        return params
+    if not mixed_concentration_ppm > 0:
+        raise ValueError(f"mixed_concentration_ppm must be positive, got {mixed_concentration_ppm}")
+    inflow_m2ps = sum(op.speed_mps * op.length_m for op in spec.inlets)
+    return replace(params, gas=replace(params.gas, release_ppm_m2ps=mixed_concentration_ppm * inflow_m2ps))
 
 
 MEANDER_MIXING_LENGTH_M = 1.0
@@ -47,7 +65,7 @@ def matched_plume_model(spec: MapSpec, wind: WindField, gas: FilamentParams | No
                         plume: PlumeParams = PlumeParams(), include_meander: bool | None = None,
                         candidates_xy: np.ndarray | None = None) -> PlumeModel:
     """The exact plume model of ``spec`` on ``wind`` with K matched to ``gas`` (default: the
-    world's filament defaults)."""
-    gas = world_params().gas if gas is None else gas
+    world's filament defaults for ``spec``)."""
+    gas = world_params(spec).gas if gas is None else gas
     k = matched_diffusivity_m2ps(wind, gas, plume, include_meander)
     return PlumeModel(wind, plume, diffusivity_m2ps=k, candidates_xy=candidates_xy)

@@ -47,11 +47,10 @@ from typing import Sequence
 import numpy as np
 import scipy.sparse as sp
 from scipy import ndimage
-from scipy.sparse.linalg import splu, spsolve
+from scipy.sparse.linalg import splu
 
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
-from world.geometry import INLET, OUTLET, Grid
 
 log = logging.getLogger(__name__)
 
@@ -531,60 +530,3 @@ def load_plume_table(
     save_arrays(path, key, {"table": table})
     log.info("plume table %s built (%d x %d) and cached at %s", label, *table.shape, path)
     return table
-
-
-def potential_flow_wind(grid: Grid) -> WindField:
-    """A divergence-free potential flow on a rasterized map (tests and benchmarks only).
-
-    u = −∇φ on MAC faces; inlet faces carry their inflow speed, outlet faces are φ = 0 at the
-    face (half-cell distance), walls and solids carry no flux. It has no wakes and no
-    recirculation (DESIGN §6: not a physics wind), but it respects the obstacles exactly.
-    """
-    h = grid.cell_size_m
-    ny, nx = grid.shape
-    solid = grid.solid
-    fluid = ~solid
-    out_cond = np.zeros(grid.shape)     # conductance of outlet faces (per cell)
-    src = np.zeros(grid.shape)          # inflow volume flux per cell (m²/s)
-    for kind, inflow, sl in ((grid.west_kind, grid.west_inflow_mps, (slice(None), 0)),
-                             (grid.east_kind, grid.east_inflow_mps, (slice(None), -1)),
-                             (grid.south_kind, grid.south_inflow_mps, (0, slice(None))),
-                             (grid.north_kind, grid.north_inflow_mps, (-1, slice(None)))):
-        out_cond[sl] += 2.0 * (kind == OUTLET)
-        src[sl] += h * inflow * (kind == INLET)
-    unknown = _reachable_fluid(fluid, out_cond > 0)
-    index = np.full(grid.shape, -1, dtype=np.int64)
-    n = int(unknown.sum())
-    index[unknown] = np.arange(n)
-    rows, cols, vals = [], [], []
-    diag = out_cond[unknown].copy()
-    for ip, in_ in ((index[:, :-1].ravel(), index[:, 1:].ravel()), (index[:-1, :].ravel(), index[1:, :].ravel())):
-        ok = (ip >= 0) & (in_ >= 0)
-        ip, in_ = ip[ok], in_[ok]
-        np.add.at(diag, ip, 1.0)
-        np.add.at(diag, in_, 1.0)
-        rows.extend([ip, in_])
-        cols.extend([in_, ip])
-        vals.extend([-np.ones(len(ip)), -np.ones(len(ip))])
-    rows.append(np.arange(n))
-    cols.append(np.arange(n))
-    vals.append(diag)
-    lap = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    phi = np.zeros(grid.shape)
-    phi[unknown] = spsolve(lap, src[unknown])      # φ in units of m²/s (flux = Δφ)
-    u = np.zeros((ny, nx + 1))
-    v = np.zeros((ny + 1, nx))
-    both_u = unknown[:, :-1] & unknown[:, 1:]
-    u[:, 1:nx] = np.where(both_u, (phi[:, :-1] - phi[:, 1:]) / h, 0.0)
-    both_v = unknown[:-1, :] & unknown[1:, :]
-    v[1:ny, :] = np.where(both_v, (phi[:-1, :] - phi[1:, :]) / h, 0.0)
-    # boundary faces: inlets carry their speed inward, outlets the flux 2φ/h outward
-    u[:, 0] = np.where(grid.west_kind == INLET, grid.west_inflow_mps, 0.0) - np.where(
-        (grid.west_kind == OUTLET) & unknown[:, 0], 2.0 * phi[:, 0] / h, 0.0)
-    u[:, nx] = -np.where(grid.east_kind == INLET, grid.east_inflow_mps, 0.0) + np.where(
-        (grid.east_kind == OUTLET) & unknown[:, -1], 2.0 * phi[:, -1] / h, 0.0)
-    v[0, :] = np.where(grid.south_kind == INLET, grid.south_inflow_mps, 0.0) - np.where(
-        (grid.south_kind == OUTLET) & unknown[0, :], 2.0 * phi[0, :] / h, 0.0)
-    v[ny, :] = -np.where(grid.north_kind == INLET, grid.north_inflow_mps, 0.0) + np.where(
-        (grid.north_kind == OUTLET) & unknown[-1, :], 2.0 * phi[-1, :] / h, 0.0)
-    return WindField(cell_size_m=h, solid=solid, u_face_mps=u, v_face_mps=v)

@@ -8,15 +8,13 @@ import math
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy import integrate, special
 
-from world.filaments import (FilamentParams, FilamentState, concentration, empty_state, simulate, step,
-                             warm_up)
+from world.filaments import FilamentParams, FilamentState, concentration, empty_state, simulate, step, warm_up
 from world.flow import WindField
-from world.geometry import INLET, OUTLET, rasterize
+from world.geometry import OUTLET, rasterize
 from world.maps import resolve_map
+from world.wind import potential_flow
 
 U = 0.7
 SOURCE = (8.0, 2.0)
@@ -37,52 +35,6 @@ def channel(u_mps=-U, v_mps=0.0, map_name="wind_tunnel", clear=True):
     v[1:, :][s] = 0.0
     v[:-1, :][s] = 0.0
     return WindField(grid.cell_size_m, grid.solid, u, v), grid
-
-
-def potential_flow(grid):
-    """A divergence-free, obstacle-respecting test wind (potential flow; not the real wind)."""
-    ny, nx = grid.shape
-    h = grid.cell_size_m
-    fluid = ~grid.solid
-    idx = -np.ones((ny, nx), dtype=np.int64)
-    idx[fluid] = np.arange(fluid.sum())
-    rows, cols, vals = [], [], []
-    diag = np.zeros(fluid.sum())
-    b = np.zeros(fluid.sum())
-    for dj, di in ((0, 1), (1, 0)):
-        a = idx[: ny - dj, : nx - di]
-        c = idx[dj:, di:]
-        m = (a >= 0) & (c >= 0)
-        a, c = a[m], c[m]
-        rows += [a, c]
-        cols += [c, a]
-        vals += [np.ones(a.size), np.ones(a.size)]
-        np.add.at(diag, a, -1.0)
-        np.add.at(diag, c, -1.0)
-    sides = ((grid.west_kind, grid.west_inflow_mps, idx[:, 0]), (grid.east_kind, grid.east_inflow_mps, idx[:, -1]),
-             (grid.south_kind, grid.south_inflow_mps, idx[0, :]), (grid.north_kind, grid.north_inflow_mps, idx[-1, :]))
-    for kind, inflow, cells in sides:
-        out = (kind == OUTLET) & (cells >= 0)
-        np.add.at(diag, cells[out], -2.0)
-        inl = (kind == INLET) & (cells >= 0)
-        np.add.at(b, cells[inl], inflow[inl] * h)
-    n = fluid.sum()
-    A = sp.csr_matrix((np.concatenate(vals + [diag]),
-                       (np.concatenate(rows + [np.arange(n)]), np.concatenate(cols + [np.arange(n)]))), shape=(n, n))
-    phi_flat = spla.spsolve(A.tocsc(), b)
-    phi = np.zeros((ny, nx))
-    phi[fluid] = phi_flat
-    u = np.zeros((ny, nx + 1))
-    v = np.zeros((ny + 1, nx))
-    both = fluid[:, 1:] & fluid[:, :-1]
-    u[:, 1:-1] = np.where(both, (phi[:, 1:] - phi[:, :-1]) / h, 0.0)
-    bothv = fluid[1:, :] & fluid[:-1, :]
-    v[1:-1, :] = np.where(bothv, (phi[1:, :] - phi[:-1, :]) / h, 0.0)
-    u[:, 0] = np.where(grid.west_kind == OUTLET, 2 * phi[:, 0] / h, grid.west_inflow_mps)
-    u[:, -1] = np.where(grid.east_kind == OUTLET, -2 * phi[:, -1] / h, -grid.east_inflow_mps)
-    v[0, :] = np.where(grid.south_kind == OUTLET, 2 * phi[0, :] / h, grid.south_inflow_mps)
-    v[-1, :] = np.where(grid.north_kind == OUTLET, -2 * phi[-1, :] / h, -grid.north_inflow_mps)
-    return WindField(h, grid.solid, u, v)
 
 
 def plume_closed_form(points, params, source=SOURCE, u_mps=U):

@@ -35,7 +35,7 @@ def plume_axis(wind, source, arc_lengths_m, step_m=0.01):
 def test_filament_mean_matches_plume_model_on_the_axis(builtin_winds, name, source):
     spec = resolve_map(name)
     wind = builtin_winds[name]
-    gas = replace(world_params().gas, meander=False)
+    gas = replace(world_params(spec).gas, meander=False)
     axis = plume_axis(wind, source, [0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
     far = np.hypot(*(axis - np.asarray(source)).T) > 0.3  # beyond the source's own cells
     rng = np.random.default_rng(3)
@@ -49,9 +49,22 @@ def test_filament_mean_matches_plume_model_on_the_axis(builtin_winds, name, sour
 
 def test_matched_diffusivity_adds_the_meander_only_when_the_gas_meanders(builtin_winds):
     wind = builtin_winds["office"]
-    gas = world_params().gas
+    gas = world_params(resolve_map("office")).gas
     plain = matched_diffusivity_m2ps(wind, replace(gas, meander=False))
     assert np.allclose(plain, gas.diffusivity_m2ps + gas.width_growth_m2ps / 2)
     meandering = matched_diffusivity_m2ps(wind, gas)
     fluid = ~wind.coarsen(2).solid
     assert (meandering[fluid] >= plain[fluid]).all() and (meandering[fluid] > plain[fluid]).mean() > 0.9
+
+
+def test_source_strength_gives_the_mixed_concentration_downstream(builtin_winds):
+    """Q = C_mix·Φ: far downstream, where the wind_tunnel's gas is fully mixed, the mean is C_mix."""
+    spec = resolve_map("wind_tunnel")
+    params = world_params(spec, mixed_concentration_ppm=10.0)
+    assert params.gas.release_ppm_m2ps == pytest.approx(10.0 * 0.7 * 4.0)
+    model = matched_plume_model(spec, builtin_winds["wind_tunnel"], params.gas)
+    field = model.forward((8.8, 2.0), params.gas.release_ppm_m2ps)
+    downstream = field[:, : round(1.0 / model.h)]  # the first metre from the outlet
+    assert np.median(downstream[~model.wind.solid[:, : downstream.shape[1]]]) == pytest.approx(10.0, rel=0.05)
+    with pytest.raises(ValueError, match="mixed_concentration_ppm"):
+        world_params(spec, mixed_concentration_ppm=0.0)

@@ -17,8 +17,8 @@ from world.plume import (
     eddy_diffusivity_m2ps,
     load_plume_table,
     plume_table_key,
-    potential_flow_wind,
 )
+from world.wind import potential_flow
 
 
 # ------------------------------------------------------------------ synthetic winds
@@ -60,7 +60,7 @@ BOX_MAP = {
 @pytest.fixture(scope="module")
 def box_wind() -> WindField:
     """Potential flow around two obstacles on the 0.05 m physics grid (divergence-free)."""
-    return potential_flow_wind(rasterize(parse_map(BOX_MAP)))
+    return potential_flow(rasterize(parse_map(BOX_MAP)))
 
 
 @pytest.fixture(scope="module")
