@@ -21,7 +21,11 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_wind.py
+	$(BIN)/python benchmarks/bench_plume.py --wind lbm
+	$(BIN)/python benchmarks/bench_gas.py
 	$(BIN)/python benchmarks/bench_world.py
+	$(BIN)/python benchmarks/bench_plume_match.py --average-s 300
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
-from world.plume import PlumeModel, PlumeParams, potential_flow  # noqa: E402
+from world.plume import PlumeModel, PlumeParams  # noqa: E402
+from world.wind import potential_flow  # noqa: E402
 
 BELIEF_CELL_M = 0.2
 N_POSITIONS = 1800
