@@ -1,0 +1,298 @@
+"""Rank-based source term estimation (paper §3.1, eqs. 4–7): a local log-belief over candidate source
+cells from one robot's (or a pooled) measurement history, updated exactly and incrementally."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Constants of the rank likelihood.
+
+    sigma_m2, sigma_e2: measurement and model variance of a rank difference (eq. 6); only their sum
+    matters. Defaults give σ = 0.2 on ranks in [0, 1] (docs/sensor-estimator.md says why).
+    lag_aware: pass each candidate's predictions along the path through the sensor's first-order
+    lag (tau_rise_s while the prediction rises, tau_decay_s while it falls, exact exponential over
+    sample_period_s) before ranking. Off = the paper.
+    """
+
+    sigma_m2: float = 0.01
+    sigma_e2: float = 0.03
+    lag_aware: bool = False
+    tau_rise_s: float = 2.96
+    tau_decay_s: float = 15.71
+    sample_period_s: float = 1.0
+
+    def __post_init__(self):
+        for name in ("sigma_m2", "sigma_e2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"EstimatorParams.{name} must be finite and >= 0, got {value!r}")
+        if not self.variance > 0:
+            raise ValueError("EstimatorParams: sigma_m2 + sigma_e2 must be > 0")
+        for name in ("tau_rise_s", "tau_decay_s", "sample_period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"EstimatorParams.{name} must be finite and > 0, got {value!r}")
+
+    @property
+    def variance(self) -> float:
+        """σ_M² + σ_E²."""
+        return self.sigma_m2 + self.sigma_e2
+
+    @property
+    def lag_gains(self) -> tuple[float, float]:
+        """(rise, decay) gains 1 − exp(−Δt/τ) of the prediction lag."""
+        return (1.0 - math.exp(-self.sample_period_s / self.tau_rise_s),
+                1.0 - math.exp(-self.sample_period_s / self.tau_decay_s))
+
+
+def lag_step(previous: np.ndarray | None, predictions: np.ndarray, params: EstimatorParams) -> np.ndarray:
+    """One step of the prediction lag: (N_e,) float64 state after the sample ``predictions`` (N_e,).
+
+    The first sample of a path (``previous`` None) starts the filter settled at that value, like a
+    sensor that has sat at the start position. Rising uses tau_rise_s, as gas arriving does.
+    """
+    x = np.asarray(predictions, dtype=np.float64)
+    if previous is None:
+        return x.copy()
+    gain_rise, gain_decay = params.lag_gains
+    gain = np.where(x > previous, gain_rise, gain_decay)
+    return previous + (x - previous) * gain
+
+
+def lag_predictions(predictions: np.ndarray, params: EstimatorParams,
+                    streams: np.ndarray | None = None) -> np.ndarray:
+    """Lagged predictions (N, N_e) float32 for predictions (N, N_e) along the paths; ``streams`` (N,)
+    says which path (robot) each row belongs to, rows of one stream in time order."""
+    predictions = np.asarray(predictions)
+    streams = np.zeros(predictions.shape[0], dtype=np.int64) if streams is None else np.asarray(streams)
+    state: dict[int, np.ndarray] = {}
+    out = np.empty(predictions.shape, dtype=np.float32)
+    for t in range(predictions.shape[0]):
+        key = int(streams[t])
+        state[key] = lag_step(state.get(key), predictions[t], params)
+        out[t] = state[key]
+    return out
+
+
+def full_log_likelihood(z: np.ndarray, predictions: np.ndarray, params: EstimatorParams,
+                        streams: np.ndarray | None = None) -> np.ndarray:
+    """Reference log-likelihood (N_e,) recomputed from scratch (eqs. 4–6).
+
+    z: (N,) measurements; predictions: (N, N_e) ĉ_t(i) at the same positions (lagged first when
+    params.lag_aware; ``streams`` as in lag_predictions). Ranks use the ≤ count, so ties are exact:
+    z̃_t = #{j: z_j ≤ z_t}/N via sort + searchsorted(side='right'), and likewise per candidate.
+    """
+    z = np.asarray(z, dtype=np.float64).reshape(-1)
+    predictions = np.asarray(predictions)
+    if predictions.ndim != 2 or predictions.shape[0] != z.shape[0]:
+        raise ValueError(f"predictions must be (N, N_e) with N = {z.shape[0]}, got {predictions.shape}")
+    n = z.shape[0]
+    if n == 0:
+        return np.zeros(predictions.shape[1])
+    c_hat = lag_predictions(predictions, params, streams) if params.lag_aware \
+        else predictions.astype(np.float32)
+    z_rank = np.searchsorted(np.sort(z), z, side="right") / n
+    c_sorted = np.sort(c_hat, axis=0)
+    total = np.empty(c_hat.shape[1])
+    for i in range(c_hat.shape[1]):
+        c_rank = np.searchsorted(c_sorted[:, i], c_hat[:, i], side="right") / n
+        total[i] = np.sum((c_rank - z_rank) ** 2)
+    return -0.5 * total / params.variance
+
+
+def normalize_log(log_weights: np.ndarray) -> np.ndarray:
+    """log b − logsumexp(log b): a normalized log-belief (N_e,)."""
+    top = np.max(log_weights)
+    if not np.isfinite(top):
+        raise ValueError("log-belief has no finite entry")
+    return log_weights - (top + np.log(np.sum(np.exp(log_weights - top))))
+
+
+# add_many re-ranks from scratch instead of updating when K > this × log2(N): at N_e = 6000,
+# N = 2000 (2 cores) K = 64 new samples took 0.11 s incrementally and 1.0 s re-sorted, K = 128 0.69 s
+# against 1.0 s
+_REBUILD_FACTOR = 8.0
+
+
+@numba.njit(cache=True)
+def _add_measurements(z: np.ndarray, m: np.ndarray, n0: int, k_new: int) -> None:
+    # m[t] = #{j: z_j ≤ z_t}; each new z_n bumps older counts by (z_n ≤ z_t) and counts itself
+    for n in range(n0, n0 + k_new):
+        zn = z[n]
+        own = 1
+        for t in range(n):
+            m[t] += zn <= z[t]
+            own += z[t] <= zn
+        m[n] = own
+
+
+@numba.njit(parallel=True, cache=True)
+def _add_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray,
+                     new: np.ndarray, n0: int) -> None:
+    # candidate-major rows: one pass over row i reads ĉ (4 B) and updates cnt (2 × 4 B) per sample;
+    # a batch of K new samples re-walks the row while it is still in L1, so DRAM sees one pass
+    k_new = new.shape[0]
+    n_total = n0 + k_new
+    for i in numba.prange(c_hat.shape[0]):
+        row_c = c_hat[i]
+        row_n = cnt[i]
+        for k in range(k_new):
+            n = n0 + k
+            p = new[k, i]
+            row_c[n] = p
+            own = 1
+            for t in range(n):
+                q = row_c[t]
+                row_n[t] += p <= q
+                own += q <= p
+            row_n[n] = own
+        s = 0
+        for t in range(n_total):
+            d = m[t] - row_n[t]
+            s += d * d
+        ssq[i] = s
+
+
+@numba.njit(parallel=True, cache=True)
+def _rank_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, n: int) -> None:
+    # from scratch: cnt[i, t] = #{j: ĉ_j(i) ≤ ĉ_t(i)} is one past the end of ĉ_t(i)'s tie group in
+    # sorted order
+    for i in numba.prange(c_hat.shape[0]):
+        row_c = c_hat[i, :n]
+        row_n = cnt[i]
+        order = np.argsort(row_c)
+        end = n
+        for k in range(n - 1, -1, -1):
+            if k < n - 1 and row_c[order[k]] != row_c[order[k + 1]]:
+                end = k + 1
+            row_n[order[k]] = end
+        s = 0
+        for t in range(n):
+            d = m[t] - row_n[t]
+            s += d * d
+        ssq[i] = s
+
+
+class RankEstimator:
+    """Exact incremental rank likelihood over N_e candidates (eqs. 4–7).
+
+    State: ĉ (N_e, N_max) float32 and cnt (N_e, N_max) int32, candidate-major, where
+    cnt[i, t] = #{j: ĉ_j(i) ≤ ĉ_t(i)}; m (N_max,) int32 with m[t] = #{j: z_j ≤ z_t}; and
+    S_i = Σ_t (m_t − cnt[i, t])² as int64 (exact). Then ℓ_i = −S_i / (2 (σ_M² + σ_E²) N²).
+    Capacity doubles as the history grows. Samples are order-free (ranks are), except that with
+    lag_aware each stream's samples must arrive in its own time order.
+    """
+
+    def __init__(self, n_candidates: int, params: EstimatorParams = EstimatorParams(),
+                 log_prior: np.ndarray | None = None, capacity: int = 64):
+        if n_candidates < 1:
+            raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+        self.n_candidates = int(n_candidates)
+        self.params = params
+        if log_prior is None:
+            self._log_prior = np.full(self.n_candidates, -math.log(self.n_candidates))
+        else:
+            prior = np.asarray(log_prior, dtype=np.float64).reshape(-1)
+            if prior.shape != (self.n_candidates,):
+                raise ValueError(f"log_prior must be ({self.n_candidates},), got {prior.shape}")
+            if np.any(np.isnan(prior)) or np.any(prior == np.inf) or not np.any(np.isfinite(prior)):
+                raise ValueError("log_prior must be finite or -inf, with at least one finite entry")
+            self._log_prior = prior.copy()
+        capacity = max(1, int(capacity))
+        self._c_hat = np.zeros((self.n_candidates, capacity), dtype=np.float32)
+        self._cnt = np.zeros((self.n_candidates, capacity), dtype=np.int32)
+        self._z = np.zeros(capacity, dtype=np.float64)
+        self._m = np.zeros(capacity, dtype=np.int32)
+        self._ssq = np.zeros(self.n_candidates, dtype=np.int64)
+        self._n = 0
+        self._lag_state: dict[int, np.ndarray] = {}
+
+    @property
+    def n_samples(self) -> int:
+        return self._n
+
+    @property
+    def measurements(self) -> np.ndarray:
+        """(N,) the measurements added so far, in order of arrival."""
+        return self._z[:self._n].copy()
+
+    def ranked_predictions(self) -> np.ndarray:
+        """(N, N_e) float32: the predictions as ranked (lagged when lag_aware)."""
+        return self._c_hat[:, :self._n].T.copy()
+
+    def add(self, z: float, predictions: np.ndarray, stream: int = 0) -> None:
+        """Add one measurement z and the (N_e,) predictions ĉ(x | S = i) at its position."""
+        self.add_many(np.array([z], dtype=np.float64),
+                      np.asarray(predictions).reshape(1, -1), stream=stream)
+
+    def add_many(self, z: np.ndarray, predictions: np.ndarray, stream: int = 0) -> None:
+        """Add K measurements (K,) with their predictions (K, N_e), in time order for ``stream``."""
+        z = np.asarray(z, dtype=np.float64).reshape(-1)
+        predictions = np.asarray(predictions)
+        if predictions.ndim != 2 or predictions.shape != (z.shape[0], self.n_candidates):
+            raise ValueError(f"predictions must be ({z.shape[0]}, {self.n_candidates}), got {predictions.shape}")
+        if not np.all(np.isfinite(z)):
+            raise ValueError("measurements must be finite")
+        if not np.all(np.isfinite(predictions)):
+            raise ValueError("predictions must be finite")
+        k_new = z.shape[0]
+        if k_new == 0:
+            return
+        if self.params.lag_aware:
+            new = np.empty((k_new, self.n_candidates), dtype=np.float32)
+            state = self._lag_state.get(stream)
+            for k in range(k_new):
+                state = lag_step(state, predictions[k], self.params)
+                new[k] = state
+            self._lag_state[stream] = state
+        else:
+            new = np.ascontiguousarray(predictions, dtype=np.float32)
+        self._reserve(self._n + k_new)
+        n0 = self._n
+        n_total = n0 + k_new
+        self._z[n0:n_total] = z
+        if k_new > _REBUILD_FACTOR * math.log2(n_total):
+            # K new samples cost O(K·N) per candidate incrementally, a re-sort O(N log N): same counts
+            self._c_hat[:, n0:n_total] = new.T
+            zs = self._z[:n_total]
+            self._m[:n_total] = np.searchsorted(np.sort(zs), zs, side="right")
+            _rank_predictions(self._c_hat, self._cnt, self._m, self._ssq, n_total)
+        else:
+            _add_measurements(self._z, self._m, n0, k_new)
+            _add_predictions(self._c_hat, self._cnt, self._m, self._ssq, new, n0)
+        self._n = n_total
+
+    def _reserve(self, needed: int) -> None:
+        capacity = self._z.shape[0]
+        if needed <= capacity:
+            return
+        while capacity < needed:
+            capacity *= 2
+        n = self._n
+        for name in ("_c_hat", "_cnt"):
+            old = getattr(self, name)
+            grown = np.zeros((self.n_candidates, capacity), dtype=old.dtype)
+            grown[:, :n] = old[:, :n]
+            setattr(self, name, grown)
+        for name in ("_z", "_m"):
+            old = getattr(self, name)
+            grown = np.zeros(capacity, dtype=old.dtype)
+            grown[:n] = old[:n]
+            setattr(self, name, grown)
+
+    def log_likelihood(self) -> np.ndarray:
+        """(N_e,) ℓ_i (eq. 6, up to a constant); zeros before the first sample."""
+        if self._n == 0:
+            return np.zeros(self.n_candidates)
+        return -self._ssq.astype(np.float64) / (2.0 * self.params.variance * float(self._n) ** 2)
+
+    def log_belief(self) -> np.ndarray:
+        """(N_e,) normalized log b_i = ℓ_i + log P(S = i) − logsumexp (eq. 7)."""
+        return normalize_log(self.log_likelihood() + self._log_prior)
