@@ -15,14 +15,16 @@ class EstimatorParams:
     """Constants of the rank likelihood.
 
     sigma_m2, sigma_e2: measurement and model variance of a rank difference (eq. 6); only their sum
-    matters. Defaults give σ = 0.2 on ranks in [0, 1] (docs/sensor-estimator.md says why).
+    matters. Defaults give σ² = 0.5 in all (docs/robot-core.md: a sweep of 0.04 … 1.0 on full
+    missions; smaller values declare after a few iterations on a wrong cell, because 1 Hz readings
+    of a sensor with a 16 s decay are far from independent).
     lag_aware: pass each candidate's predictions along the path through the sensor's first-order
     lag (tau_rise_s while the prediction rises, tau_decay_s while it falls, exact exponential over
     sample_period_s) before ranking. Off = the paper.
     """
 
-    sigma_m2: float = 0.01
-    sigma_e2: float = 0.03
+    sigma_m2: float = 0.25
+    sigma_e2: float = 0.25
     lag_aware: bool = False
     tau_rise_s: float = 2.96
     tau_decay_s: float = 15.71

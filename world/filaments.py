@@ -54,7 +54,7 @@ class FilamentParams:
     width_growth_m2ps: float = 1e-4        # γ in σ² = σ0² + γ·age
     diffusivity_m2ps: float = 0.04         # D of the random walk, step N(0, 2·D·dt) per axis (docs/gas.md)
     meander: bool = True                   # wind-angle meander on/off
-    meander_std_rad: float = 0.35          # stationary std of the OU angle
+    meander_std_rad: float = 0.2           # stationary std of the OU angle (docs/gas.md: why not 0.35)
     meander_time_s: float = 3.0            # OU correlation time
     source_jitter_m: float = 0.01          # new filaments uniform in ±jitter around the source
     max_filaments: int = 20000             # cap on live filaments (the oldest are dropped)

@@ -133,14 +133,15 @@ def test_toy_source_is_localized():
     points = path(1, 200)
     predictions = predict(points)
     measured = np.sqrt(predictions[:, true]) * 0.3 + 2.0
-    estimator = RankEstimator(len(centres), EstimatorParams())
-    estimator.add_many(measured[:100], predictions[:100])
-    for t in range(100, 200):
-        estimator.add(measured[t], predictions[t])
-    belief = np.exp(estimator.log_belief())
-    assert int(np.argmax(belief)) == true
-    assert belief[true] > 0.99
-    np.testing.assert_allclose(belief.sum(), 1.0)
+    for params, least in ((EstimatorParams(), 0.0), (EstimatorParams(sigma_m2=0.01, sigma_e2=0.03), 0.99)):
+        estimator = RankEstimator(len(centres), params)
+        estimator.add_many(measured[:100], predictions[:100])
+        for t in range(100, 200):
+            estimator.add(measured[t], predictions[t])
+        belief = np.exp(estimator.log_belief())
+        assert int(np.argmax(belief)) == true
+        assert belief[true] > least
+        np.testing.assert_allclose(belief.sum(), 1.0)
 
 
 def test_log_prior_excludes_candidates():

@@ -199,18 +199,19 @@ def test_cloud_spread_is_dt_consistent(meander):
 
 
 def test_meander_statistics_are_dt_consistent():
-    """The OU angle seen through step(): stationary std 0.35 rad and autocorrelation e^-1 at 3 s."""
+    """The OU angle seen through step(): its stationary std and autocorrelation e^-1 at 3 s."""
     wind, grid = channel()
+    std = FilamentParams().meander_std_rad
     for dt in (0.05, 0.1):
         p = FilamentParams(dt_s=dt)
         rng = np.random.default_rng(4)
-        st = FilamentState(meander_rad=0.35 * rng.standard_normal())
+        st = FilamentState(meander_rad=std * rng.standard_normal())
         n = int(round(2400.0 / dt))
         theta = np.empty(n)
         for k in range(n):
             st = step(st, wind, grid, SOURCE, p, rng, release=False)
             theta[k] = st.meander_rad
-        assert theta.std() == pytest.approx(0.35, rel=0.1)
+        assert theta.std() == pytest.approx(std, rel=0.1)
         lag = int(round(3.0 / dt))
         rho = np.corrcoef(theta[:-lag], theta[lag:])[0, 1]
         assert rho == pytest.approx(math.exp(-1.0), abs=0.1)

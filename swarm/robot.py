@@ -1,0 +1,325 @@
+"""One robot: sensor, estimator, fusion, allocation and planner composed with the paper's
+iteration logic (DESIGN §7). Pure: ``Robot.step`` takes an observation and the messages that
+arrived, and returns a motion command and the messages to send; time is the simulated time the
+observation carries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm import fusion
+from swarm.allocation import Allocation, AllocationParams, allocate
+from swarm.estimator import EstimatorParams, RankEstimator
+from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
+from swarm.protocol import BeliefMessage, MeasurementsMessage, Message, StateMessage
+from swarm.sensor import SensorParams, sensor_init, sensor_update
+
+BELIEF_SHARING = "belief-sharing"
+MEASUREMENT_AGGREGATION = "measurement-aggregation"
+METHODS = (BELIEF_SHARING, MEASUREMENT_AGGREGATION)
+
+MOVING, WAITING, DECLARED = "moving", "waiting", "declared"
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """How a robot searches (DESIGN §7, §10)."""
+
+    method: str = BELIEF_SHARING
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    allocation: AllocationParams = field(default_factory=AllocationParams)
+    entropy_threshold_nats: float = 1.0
+    min_iterations: int = 5
+    max_iterations: int = 30
+    sense_while_waiting: bool = False
+    # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
+    # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate
+    # trip, so without losses the team always decides on the same beliefs
+    goal_timeout_s: float = 60.0
+    share_timeout_s: float = 90.0
+    radius_m: float = 0.07
+    inflation_margin_m: float = 0.05
+    state_period_s: float = 0.5
+    traffic_period_s: float = 0.5
+    traffic_distance_m: float = 1.0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.share_timeout_s <= self.goal_timeout_s:
+            raise ValueError("share_timeout_s must exceed goal_timeout_s, or a waiting robot gives up on a peer "
+                             "that is still legitimately on its way")
+        if not 0 <= self.min_iterations <= self.max_iterations:
+            raise ValueError(f"min_iterations must be in [0, max_iterations], got {self.min_iterations}")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot's drivers report since the previous step: the simulated time, the pose
+    now, and the true concentration the sensor was exposed to at each world step
+    (sample_t_s (K,), positions_m (K, 2), concentration_ppm (K,))."""
+
+    t_s: float
+    pose: np.ndarray
+    sample_t_s: np.ndarray
+    positions_m: np.ndarray
+    concentration_ppm: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    command: np.ndarray          # (2,) linear m/s, angular rad/s
+    outbox: list[Message]
+
+
+@dataclass
+class IterationRecord:
+    """What one iteration decided, kept for figures and analysis."""
+
+    iteration: int
+    t_s: float
+    fused_log_belief: np.ndarray
+    entropy_nats: float
+    allocation: Allocation | None
+    goal_xy: np.ndarray | None
+    peers_used: tuple[int, ...]
+
+
+class Robot:
+    """One member of the team. ``team`` lists every robot id, this one included."""
+
+    def __init__(self, robot_id: int, team: tuple[int, ...], params: RobotParams, grid: BeliefGrid,
+                 occupancy: OccupancyGrid, table: PredictionTable, sensor: SensorParams,
+                 rng: np.random.Generator):
+        if robot_id not in team:
+            raise ValueError(f"robot {robot_id} is not in its team {team}")
+        if table.values.shape[1] != grid.n_candidates:
+            raise ValueError(f"prediction table has {table.values.shape[1]} candidates, belief grid {grid.n_candidates}")
+        self.id = robot_id
+        self.team = tuple(sorted(team))
+        self.params = params
+        self.grid = grid
+        self.occupancy = occupancy
+        self.table = table
+        self.sensor_params = sensor
+        self._rng = rng
+        self._sensor = sensor_init(sensor, rng)
+        self.estimator = RankEstimator(grid.n_candidates, params.estimator)
+        self._inflated = inflate(occupancy, params.radius_m + params.inflation_margin_m)
+        self._controller = WaypointController()
+        self.phase = WAITING
+        self.iteration = 0
+        self._phase_start_s = 0.0
+        self._seq = 0
+        self._latest: dict[int, BeliefMessage] = {}
+        self._own_share: BeliefMessage | None = None
+        self._path: np.ndarray | None = None
+        self._path_index = 0
+        self._held_readings: list[tuple[np.ndarray, float]] = []   # MA: readings taken while waiting
+        self._unshared: list[tuple[np.ndarray, float]] = []        # MA: own readings not yet sent
+        self._started = False
+        self._peer_states: dict[int, StateMessage] = {}
+        self._next_state_s = 0.0
+        self._next_traffic_s = 0.0
+        self._goal: np.ndarray | None = None       # where the robot is heading (or parked)
+        self._holding = False                      # the traffic rule says wait
+        self._diverted = False                     # following a retreat or detour path
+        self.readings: list[tuple[float, float, float, float]] = []  # (t_s, x_m, y_m, value)
+        self.history: list[IterationRecord] = []
+        self.declared_xy: np.ndarray | None = None
+        self.final_entropy_nats: float = math.log(grid.n_candidates)
+        self.messages_malformed = 0
+
+    # ----------------------------------------------------------------- sensing
+    def _sense(self, obs: Observation) -> None:
+        if len(obs.sample_t_s) == 0:
+            return
+        self._sensor, readings = sensor_update(self._sensor, obs.sample_t_s, obs.concentration_ppm,
+                                               self.sensor_params, self._rng)
+        for t_s, value, index in zip(readings.times_s, readings.values, readings.sample_index):
+            pos = obs.positions_m[index]
+            self.readings.append((float(t_s), float(pos[0]), float(pos[1]), float(value)))
+            if self.phase != MOVING and not self.params.sense_while_waiting:
+                continue  # a robot waiting at its goal re-samples one point of the plume model
+            if self.params.method == MEASUREMENT_AGGREGATION and self.phase == WAITING:
+                self._held_readings.append((pos, value))
+            else:
+                self._add_reading(pos, value)
+
+    def _add_reading(self, pos: np.ndarray, value: float) -> None:
+        self.estimator.add(float(value), self.table.predict(pos[None])[0])
+        if self.params.method == MEASUREMENT_AGGREGATION:
+            self._unshared.append((np.asarray(pos, dtype=float), float(value)))
+
+    # --------------------------------------------------------------- messages
+    def _receive(self, inbox: list[Message]) -> None:
+        for msg in inbox:
+            if msg.sender == self.id or msg.sender not in self.team:
+                continue
+            if isinstance(msg, BeliefMessage):
+                if msg.log_belief.shape != (self.grid.n_candidates,):
+                    self.messages_malformed += 1
+                    continue
+                prev = self._latest.get(msg.sender)
+                if prev is None or msg.iteration >= prev.iteration:
+                    self._latest[msg.sender] = msg
+            elif isinstance(msg, StateMessage):
+                prev = self._peer_states.get(msg.sender)
+                if prev is None or msg.seq > prev.seq:
+                    self._peer_states[msg.sender] = msg
+            elif isinstance(msg, MeasurementsMessage) and self.params.method == MEASUREMENT_AGGREGATION:
+                preds = self.table.predict(msg.positions_m)
+                for z, p in zip(msg.values, preds):
+                    self.estimator.add(float(z), p)
+
+    def _share(self, t_s: float, pose: np.ndarray) -> list[Message]:
+        out: list[Message] = []
+        if self.params.method == MEASUREMENT_AGGREGATION and self._unshared:
+            pos = np.array([p for p, _ in self._unshared])
+            vals = np.array([v for _, v in self._unshared])
+            out.append(MeasurementsMessage(self.id, self._next_seq(), t_s, self.iteration, pos, vals))
+            self._unshared = []
+        belief = BeliefMessage(self.id, self._next_seq(), t_s, self.iteration, np.asarray(pose, dtype=float).copy(),
+                               self.estimator.log_belief())
+        self._own_share = belief
+        out.append(belief)
+        return out
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    # ---------------------------------------------------------------- planning
+    def _ready_to_decide(self, t_s: float) -> bool:
+        peers = [r for r in self.team if r != self.id]
+        have = all(r in self._latest and self._latest[r].iteration >= self.iteration for r in peers)
+        return have or t_s - self._phase_start_s >= self.params.share_timeout_s
+
+    def _decide(self, t_s: float) -> None:
+        own = self._own_share
+        shares = {self.id: own}
+        for r, msg in self._latest.items():
+            shares[r] = msg
+        used = tuple(sorted(shares))
+        if self.params.method == BELIEF_SHARING:
+            fused = fusion.fuse([shares[r].log_belief for r in used])
+        else:
+            # the pooled set now holds every robot's readings up to its share of this iteration
+            # (readings taken while waiting are held back), so every robot gets the same belief
+            fused = fusion.normalize_log(self.estimator.log_belief())
+        entropy = fusion.entropy_nats(fused)
+        self.final_entropy_nats = entropy
+        last = self.iteration + 1 >= self.params.max_iterations
+        converged = entropy < self.params.entropy_threshold_nats and self.iteration >= self.params.min_iterations
+        if converged or last:
+            self.declared_xy = self.grid.centers_m()[fusion.map_index(fused)]
+            self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, None, None, used))
+            self.phase = DECLARED
+            return
+        # every robot allocates over the same team list and the poses the robots shared, so the
+        # allocation is the same whichever robot computes it
+        poses = np.array([shares[r].pose[:2] if r in shares else own.pose[:2] for r in self.team])
+        alloc = allocate(fusion.probabilities(fused), self.grid, poses, self.params.allocation)
+        me = self.team.index(self.id)
+        goal = np.asarray(region_goal(fusion.probabilities(fused), alloc.labels, me, self.grid), dtype=float)
+        self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, alloc, goal, used))
+        self._goal = goal
+        path = plan_path(self._inflated, own.pose[:2], goal)
+        self._path = None if path is None else np.asarray(path, dtype=float)
+        self._path_index = 0
+        self._holding = self._diverted = False
+        self.iteration += 1
+        self.phase = MOVING
+        self._phase_start_s = t_s
+        for pos, value in self._held_readings:
+            self._add_reading(pos, value)
+        self._held_readings = []
+
+    # ----------------------------------------------------------------- traffic
+    def _state(self, obs: Observation) -> StateMessage:
+        goal = np.full(2, np.nan) if self._goal is None else self._goal.copy()
+        status = "declared" if self.phase == DECLARED else "searching"
+        return StateMessage(self.id, self._next_seq(), obs.t_s, self.iteration, np.asarray(obs.pose, float).copy(),
+                            goal, status)
+
+    def _traffic(self, obs: Observation) -> None:
+        """Every traffic period: plan around robots within reach, with the planner's yield rule
+        (the higher id gives way; a parked robot gives way to a travelling one), so two robots
+        never wait on each other."""
+        if self._goal is None or obs.t_s < self._next_traffic_s:
+            return
+        self._next_traffic_s = obs.t_s + self.params.traffic_period_s
+        near = [st for r, st in sorted(self._peer_states.items())
+                if st.status != "declared" and math.hypot(*(st.pose[:2] - obs.pose[:2])) < self.params.traffic_distance_m]
+        if not near:
+            if self._holding or self._diverted:
+                path = plan_path(self._inflated, obs.pose[:2], self._goal)
+                self._path = None if path is None else np.asarray(path, dtype=float)
+                self._path_index = 0
+                self._holding = self._diverted = False
+            return
+        goals = np.array([st.goal_xy if np.all(np.isfinite(st.goal_xy)) else st.pose[:2] for st in near])
+        plan = plan_among_robots(self._inflated, self.id, obs.pose[:2], self._goal, [st.sender for st in near],
+                                 np.array([st.pose[:2] for st in near]), goals)
+        self._holding = plan.manoeuvre == Manoeuvre.WAIT
+        self._diverted = plan.manoeuvre == Manoeuvre.RETREAT or self._holding
+        if plan.path is not None:
+            self._path = np.asarray(plan.path, dtype=float)
+            self._path_index = 0
+
+    def _drive(self, obs: Observation) -> tuple[np.ndarray, bool]:
+        """(command, arrived at the goal) following the current path."""
+        if self._holding or self._path is None:
+            return np.zeros(2), self._path is None and not self._holding
+        v, w, self._path_index, done = self._controller.command(obs.pose, self._path, self._path_index)
+        if done:
+            self._path = None
+            return np.zeros(2), not self._diverted
+        return np.array([v, w]), False
+
+    # -------------------------------------------------------------------- step
+    def step(self, obs: Observation, inbox: list[Message]) -> StepOutput:
+        """Advance the robot by one control period."""
+        self._receive(inbox)
+        self._sense(obs)
+        outbox: list[Message] = []
+        if not self._started:
+            # iteration 0: share the prior and the start pose so the team can allocate
+            self._started = True
+            self._phase_start_s = obs.t_s
+            outbox += self._share(obs.t_s, obs.pose)
+        if obs.t_s >= self._next_state_s:
+            self._next_state_s = obs.t_s + self.params.state_period_s
+            outbox.append(self._state(obs))
+        stop = np.zeros(2)
+        if self.phase == DECLARED:
+            return StepOutput(stop, outbox)
+        if self.phase == WAITING:
+            if self._ready_to_decide(obs.t_s):
+                self._decide(obs.t_s)
+                if self.phase == DECLARED:
+                    outbox.append(self._state(obs))
+            if self.phase != MOVING:
+                # parked at the goal, but still giving way to a robot that needs to pass
+                self._traffic(obs)
+                command, _ = self._drive(obs) if self._diverted or self._path is not None else (stop, True)
+                return StepOutput(command, outbox)
+        # MOVING
+        self._traffic(obs)
+        command, arrived = self._drive(obs)
+        if arrived or obs.t_s - self._phase_start_s >= self.params.goal_timeout_s:
+            outbox += self._share(obs.t_s, obs.pose)
+            self.phase = WAITING
+            self._phase_start_s = obs.t_s
+            self._goal = np.asarray(obs.pose[:2], dtype=float).copy()   # parked here until the team decides
+            self._path = None
+            self._holding = self._diverted = False
+            command = stop
+        return StepOutput(command, outbox)

@@ -1,0 +1,90 @@
+"""Batch missions: determinism under a seed, one allocation for the whole team, the result record,
+link loss, and gsl-run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from swarm.errors import ConfigError
+from tools.batch import LinkModel, MissionConfig, run_mission
+from tools.gsl_run import main as gsl_run
+
+pytestmark = pytest.mark.slow
+
+RECORD_KEYS = {"map", "seed", "method", "sensors", "robots", "true_source_xy_m", "declared_xy_m", "error_m",
+               "success", "team_path_m", "iterations", "t_sim_s", "wall_s", "final_entropy", "bytes_sent",
+               "messages_dropped"}
+
+
+def without_wall(record):
+    return {k: v for k, v in record.items() if k != "wall_s"}
+
+
+@pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
+def test_same_seed_same_record_and_one_allocation_for_the_team(wind_cache_dir, builtin_winds, method):
+    config = MissionConfig(map="warehouse", seed=3, method=method, max_time_s=240.0)
+    a, mission = run_mission(config, cache_dir=wind_cache_dir)
+    b, _ = run_mission(config, cache_dir=wind_cache_dir)
+    assert RECORD_KEYS <= set(a)
+    assert without_wall(a) == without_wall(b)
+    assert a["iterations"] >= 1 and a["team_path_m"] > 0
+    # every robot fused the same belief and computed the same allocation at every iteration
+    histories = [r.history for r in mission.robots]
+    assert len({len(h) for h in histories}) == 1
+    for records in zip(*histories):
+        assert len({rec.iteration for rec in records}) == 1
+        for rec in records[1:]:
+            assert np.array_equal(rec.fused_log_belief, records[0].fused_log_belief)
+            if rec.allocation is not None:
+                assert np.array_equal(rec.allocation.labels, records[0].allocation.labels)
+
+
+def test_four_configurations_of_a_trial_share_source_and_starts(wind_cache_dir, builtin_winds):
+    records = []
+    for method in ("belief-sharing", "measurement-aggregation"):
+        for sensors in ("uncalibrated", "calibrated"):
+            rec, mission = run_mission(MissionConfig(map="office", seed=5, method=method, sensors=sensors,
+                                                     max_time_s=30.0), cache_dir=wind_cache_dir)
+            records.append((rec["true_source_xy_m"], mission.trajectories[0][0].tolist()))
+    assert all(r == records[0] for r in records)
+
+
+def test_lossy_links_drop_messages_reproducibly(wind_cache_dir, builtin_winds):
+    config = MissionConfig(map="warehouse", seed=2, link_loss=0.5, max_time_s=120.0)
+    a, _ = run_mission(config, cache_dir=wind_cache_dir)
+    b, _ = run_mission(config, cache_dir=wind_cache_dir)
+    assert a["messages_dropped"] > 0
+    assert without_wall(a) == without_wall(b)
+
+
+def test_link_model_rates():
+    link = LinkModel(3, 0.3, np.random.default_rng(0))
+    delivered = np.mean([link.delivers(0, 1) for _ in range(20000)])
+    assert delivered == pytest.approx(0.7, abs=0.02)
+    assert all(LinkModel(2, 0.0, np.random.default_rng(0)).delivers(0, 1) for _ in range(100))
+
+
+def test_bad_mission_config_names_the_key():
+    with pytest.raises(ConfigError, match="sensors"):
+        MissionConfig(sensors="half")
+    with pytest.raises(ConfigError, match="link_loss"):
+        MissionConfig(link_loss=2.0)
+
+
+def test_gsl_run_prints_the_record_and_writes_a_figure(tmp_path, wind_cache_dir, builtin_winds, capsys):
+    fig = tmp_path / "mission.png"
+    rc = gsl_run(["--map", "warehouse", "--seed", "1", "--max-time-s", "120", "--json", "--figure", str(fig),
+                  "--cache-dir", str(wind_cache_dir)])
+    assert rc == 0
+    out = capsys.readouterr().out.splitlines()
+    record = json.loads(out[0])
+    assert RECORD_KEYS <= set(record) and record["map"] == "warehouse"
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_gsl_run_bad_map_exits_2(capsys):
+    assert gsl_run(["--map", "nowhere"]) == 2
+    assert "no built-in map 'nowhere'" in capsys.readouterr().err

@@ -1,0 +1,233 @@
+"""Batch runtime: the world and M robots in one process, lockstep, with the robots' messages routed
+in memory through a link model — the same core the Zenoh swarm runs, without processes."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarm.errors import ConfigError
+from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.protocol import Message
+from swarm.robot import DECLARED, METHODS, Observation, Robot, RobotParams
+from swarm.sensor import SensorParams, load_sensor_params
+from world.geometry import rasterize
+from world.maps import MapSpec, resolve_map
+from world.physics import matched_diffusivity_m2ps, world_params
+from world.plume import PlumeParams, load_plume_table
+from world.scenario import draw_source, draw_starts
+from world.simulation import World
+from world.wind import load_wind
+
+SENSOR_SETTINGS = ("uncalibrated", "calibrated")
+PAPER_BASELINES_OHM = (100.0, 500.0, 1500.0)
+DEFAULT_SENSOR_FILE = Path(__file__).resolve().parents[1] / "configs" / "sensors" / "tgs2620.toml"
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """One mission: map, team, method, sensors, seed and the runtime's settings."""
+
+    map: str = "wind_tunnel"
+    robots: int = 3
+    method: str = "belief-sharing"
+    sensors: str = "uncalibrated"
+    seed: int = 0
+    control_period_s: float = 0.2
+    max_time_s: float = 900.0
+    belief_cell_m: float = 0.2
+    link_loss: float = 0.0
+    sensor_file: str = str(DEFAULT_SENSOR_FILE)
+    robot: RobotParams = field(default_factory=RobotParams)
+
+    def __post_init__(self):
+        def bad(key, problem):
+            return ConfigError("<mission>", key, problem)
+
+        if self.method not in METHODS:
+            raise bad("method", f"must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.sensors not in SENSOR_SETTINGS:
+            raise bad("sensors", f"must be one of {', '.join(SENSOR_SETTINGS)}, got {self.sensors!r}")
+        if self.robots < 1:
+            raise bad("robots", f"must be >= 1, got {self.robots}")
+        if not 0.0 <= self.link_loss <= 1.0:
+            raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
+        if not self.control_period_s > 0 or not self.max_time_s > 0:
+            raise bad("control_period_s", "control_period_s and max_time_s must be positive")
+
+
+class LinkModel:
+    """Directed links between robots that drop each message independently with probability
+    ``loss[i, j]`` (a scalar applies to every link); seeded, so loss experiments repeat."""
+
+    def __init__(self, n: int, loss: float | np.ndarray, rng: np.random.Generator):
+        self.loss = np.broadcast_to(np.asarray(loss, dtype=float), (n, n)).copy()
+        np.fill_diagonal(self.loss, 0.0)
+        self._rng = rng
+
+    def delivers(self, sender: int, receiver: int) -> bool:
+        p = self.loss[sender, receiver]
+        return p <= 0.0 or self._rng.random() >= p
+
+
+def belief_grid(spec: MapSpec, cell_size_m: float) -> BeliefGrid:
+    """Candidate cells of ``cell_size_m`` whose centre is in free space."""
+    nx = round(spec.width_m / cell_size_m)
+    ny = round(spec.height_m / cell_size_m)
+    xs = (np.arange(nx) + 0.5) * cell_size_m
+    ys = (np.arange(ny) + 0.5) * cell_size_m
+    free = np.array([[spec.is_free(x, y) for x in xs] for y in ys])
+    return BeliefGrid(cell_size_m=cell_size_m, free=free)
+
+
+@dataclass
+class Mission:
+    """Everything a batch mission is made of, and what it recorded."""
+
+    config: MissionConfig
+    spec: MapSpec
+    world: World
+    robots: list[Robot]
+    grid: BeliefGrid
+    table: PredictionTable
+    source_xy: np.ndarray
+    sensors: list[SensorParams]
+    trajectories: list[list[np.ndarray]] = field(default_factory=list)
+    link: LinkModel | None = None
+    bytes_sent: np.ndarray | None = None
+    messages_dropped: int = 0
+
+
+def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) -> Mission:
+    """Draw the trial from the seed and set up the world and the robots.
+
+    Streams from ``SeedSequence(seed)``: the trial draws (source, starts), the gas, the link
+    model, then one per robot — so the four configurations of a trial (method × sensors) share
+    the source, the starts and the gas field.
+    """
+    spec = resolve_map(config.map)
+    wind = load_wind(spec, cache_dir=cache_dir)
+    params = world_params(spec)
+    streams = np.random.SeedSequence(config.seed).spawn(3 + config.robots)
+    trial_rng, gas_rng, link_rng = (np.random.default_rng(s) for s in streams[:3])
+    source = draw_source(spec, trial_rng)
+    starts = draw_starts(spec, config.robots, trial_rng, params.robot)
+    world = World(spec, wind, source, starts, gas_rng, params)
+
+    grid = belief_grid(spec, config.belief_cell_m)
+    plume = PlumeParams()
+    k = matched_diffusivity_m2ps(wind, params.gas, plume)
+    values = load_plume_table(wind, grid.centers_m(), plume, 1.0, diffusivity_m2ps=k,
+                              key_parts=(spec.content_hash(), "matched"), label=spec.name, cache_dir=cache_dir)
+    coarse_shape = (round(spec.height_m / plume.cell_size_m), round(spec.width_m / plume.cell_size_m))
+    table = PredictionTable(cell_size_m=plume.cell_size_m, shape=coarse_shape, values=values)
+    occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
+
+    team = tuple(range(config.robots))
+    robot_params = replace(config.robot, method=config.method, radius_m=params.robot.radius_m)
+    robots, sensors = [], []
+    for m in team:
+        baseline = PAPER_BASELINES_OHM[m % len(PAPER_BASELINES_OHM)]
+        sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
+        if config.sensors == "calibrated":
+            sensor = replace(sensor, calibrated=True)
+        sensors.append(sensor)
+        robots.append(Robot(m, team, robot_params, grid, occupancy, table, sensor,
+                            np.random.default_rng(streams[3 + m])))
+    return Mission(config, spec, world, robots, grid, table, source, sensors,
+                   link=LinkModel(config.robots, config.link_loss, link_rng))
+
+
+def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
+                mission: Mission | None = None) -> tuple[dict, Mission]:
+    """Fly one mission to its declaration (or ``max_time_s``); returns the result record
+    (DESIGN §8) and the mission with its recordings."""
+    t0 = time.perf_counter()
+    mission = build_mission(config, cache_dir) if mission is None else mission
+    world, robots = mission.world, mission.robots
+    n = len(robots)
+    inboxes: list[list[Message]] = [[] for _ in robots]
+    bytes_sent = np.zeros(n, dtype=np.int64)
+    dropped = 0
+    mission.trajectories = [[world.poses[m].copy()] for m in range(n)]
+    steps = math.ceil(config.max_time_s / config.control_period_s)
+    for _ in range(steps):
+        commands = np.zeros((n, 2))
+        outboxes = []
+        for m, robot in enumerate(robots):
+            s = world.sense(m)
+            obs = Observation(t_s=world.t_s, pose=s.pose, sample_t_s=s.sample_t_s,
+                              positions_m=s.positions_m, concentration_ppm=s.concentration_ppm)
+            out = robot.step(obs, inboxes[m])
+            inboxes[m] = []
+            commands[m] = out.command
+            outboxes.append(out.outbox)
+        for m, outbox in enumerate(outboxes):
+            for msg in outbox:
+                bytes_sent[m] += msg.payload_nbytes() * (n - 1)
+                for r in range(n):
+                    if r == m:
+                        continue
+                    if mission.link.delivers(m, r):
+                        inboxes[r].append(msg)
+                    else:
+                        dropped += 1
+        if all(r.phase == DECLARED for r in robots):
+            break
+        world.step(commands, config.control_period_s)
+        for m in range(n):
+            mission.trajectories[m].append(world.poses[m].copy())
+    mission.bytes_sent = bytes_sent
+    mission.messages_dropped = dropped
+    return result_record(mission, time.perf_counter() - t0), mission
+
+
+def result_record(mission: Mission, wall_s: float) -> dict:
+    """The result record of DESIGN §8 (names are a contract: add fields, never rename)."""
+    cfg = mission.config
+    lead = next((r for r in mission.robots if r.declared_xy is not None), mission.robots[0])
+    if lead.declared_xy is not None:
+        declared = lead.declared_xy
+        declared_flag = True
+    else:
+        fused = lead.history[-1].fused_log_belief if lead.history else lead.estimator.log_belief()
+        declared = mission.grid.centers_m()[int(np.argmax(fused))]
+        declared_flag = False
+    error = float(np.hypot(*(np.asarray(declared) - mission.source_xy)))
+    return {
+        "map": cfg.map,
+        "seed": cfg.seed,
+        "method": cfg.method,
+        "sensors": cfg.sensors,
+        "robots": cfg.robots,
+        "true_source_xy_m": [round(float(v), 4) for v in mission.source_xy],
+        "declared_xy_m": [round(float(v), 4) for v in declared],
+        "error_m": round(error, 4),
+        "success": bool(error <= 0.5),
+        "declared": declared_flag,
+        "team_path_m": round(float(mission.world.path_length_m.sum()), 3),
+        "iterations": int(max(r.iteration for r in mission.robots)),
+        "t_sim_s": round(float(mission.world.t_s), 3),
+        "wall_s": round(wall_s, 3),
+        "final_entropy": round(float(lead.final_entropy_nats), 4),
+        "bytes_sent": {"per_robot": [int(b) for b in mission.bytes_sent], "total": int(mission.bytes_sent.sum())},
+        "messages_dropped": int(mission.messages_dropped),
+        "measurements": [len(r.readings) for r in mission.robots],
+        "link_loss": cfg.link_loss,
+        "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,
+                   "belief_cell_m": cfg.belief_cell_m, "robot": _plain(asdict(cfg.robot))},
+    }
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
