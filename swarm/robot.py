@@ -36,7 +36,7 @@ class RobotParams:
     entropy_threshold_nats: float = 1.0
     min_iterations: int = 5
     max_iterations: int = 30
-    sense_while_waiting: bool = False
+    sense_while_waiting: bool = True
     # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
     # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate
     # trip, so without losses the team always decides on the same beliefs

@@ -88,3 +88,10 @@ def test_gsl_run_prints_the_record_and_writes_a_figure(tmp_path, wind_cache_dir,
 def test_gsl_run_bad_map_exits_2(capsys):
     assert gsl_run(["--map", "nowhere"]) == 2
     assert "no built-in map 'nowhere'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, seed", [("wind_tunnel", 0), ("office", 0), ("warehouse", 1)])
+def test_belief_sharing_with_uncalibrated_sensors_localizes(wind_cache_dir, builtin_winds, name, seed):
+    """Fixed seeds, one per map (the success rate over many seeds is in docs/robot-core.md)."""
+    record, _ = run_mission(MissionConfig(map=name, seed=seed), cache_dir=wind_cache_dir)
+    assert record["declared"] and record["error_m"] <= 0.5, record
