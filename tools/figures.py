@@ -71,7 +71,7 @@ def mission_figure(mission, record: dict, path: str | Path) -> Path:
         ax.plot(t[:, 0], t[:, 1], lw=1.0, label=f"robot {m}")
     _marks(ax, mission, record)
     ax.set_title(f"fused belief (H = {record['final_entropy']:.2f} nats), error {record['error_m']:.2f} m", fontsize=8)
-    ax.legend(fontsize=6, loc="lower right")
+    ax.legend(fontsize=6, loc="upper left", framealpha=0.6)
 
     ax = axes[1, 1]
     _draw_map(ax, spec)
