@@ -1,0 +1,470 @@
+"""gsl-bench: run the paper's design (maps × seeds × methods × sensors) in parallel into a resumable CSV."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, fields, is_dataclass, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import TextIO
+
+from swarm.errors import ConfigError
+from swarm.robot import METHODS
+from tools.batch import SENSOR_SETTINGS, MissionConfig, build_mission, run_mission
+from world.maps import MapError, builtin_map_names, resolve_map
+
+DEFAULT_OUT = Path("out/bench/results.csv")
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+# the design's axes have their own flags; setting them through --set would make rows lie about their identity
+AXIS_KEYS = {"map": "--maps", "seed": "--seeds", "method": "--methods", "sensors": "--sensors",
+             "robots": "--robots", "robot.method": "--methods"}
+IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag")
+COLUMNS = ("status", "tag", "map", "seed", "method", "sensors", "robots", "link_loss",
+           "true_x_m", "true_y_m", "declared_x_m", "declared_y_m", "error_m", "success", "declared",
+           "team_path_m", "iterations", "t_sim_s", "wall_s", "final_entropy", "bytes_sent_total",
+           "bytes_sent_per_robot", "messages_dropped", "measurements_total", "overrides", "failure")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One row of the design: its identity and the overrides every run of the sweep shares."""
+
+    map: str
+    seed: int
+    method: str
+    sensors: str
+    robots: int
+    tag: str
+    overrides: tuple[tuple[str, object], ...] = ()
+
+    def key(self) -> tuple[str, ...]:
+        return tuple(str(getattr(self, name)) for name in IDENTITY)
+
+    def label(self) -> str:
+        tag = f" tag={self.tag}" if self.tag else ""
+        return f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} robots={self.robots}{tag}"
+
+
+# ---------------------------------------------------------------------------------------------- parsing
+
+
+def parse_int_list(text: str, key: str = "--seeds") -> list[int]:
+    """``"0-4,7"`` → ``[0, 1, 2, 3, 4, 7]``; order kept, duplicates dropped."""
+    out: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                lo_text, hi_text = part.split("-", 1)
+                lo, hi = int(lo_text), int(hi_text)
+                if hi < lo:
+                    raise ConfigError("<command line>", key, f"range {part!r} runs backwards")
+                values = range(lo, hi + 1)
+            else:
+                values = [int(part)]
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError("<command line>", key, f"{part!r} is not an integer or a range a-b") from None
+        out.extend(v for v in values if v not in out)
+    if not out:
+        raise ConfigError("<command line>", key, "empty list")
+    return out
+
+
+def parse_name_list(text: str, allowed: list[str] | tuple[str, ...], key: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ConfigError("<command line>", key, "empty list")
+    for name in names:
+        if name not in allowed:
+            raise ConfigError("<command line>", key, f"unknown {name!r}; choose from {', '.join(allowed)}")
+    return list(dict.fromkeys(names))
+
+
+def parse_value(text: str) -> object:
+    """JSON where it parses (``true``, ``2.0``, ``null``, ``[1, 2]``), else the text itself."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_set(items: list[str]) -> dict[str, object]:
+    """``["robot.allocation.alpha=2.0", ...]`` → ``{"robot.allocation.alpha": 2.0, ...}``."""
+    overrides: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError("--set", item, "expected key=value")
+        overrides[key] = parse_value(text.strip())
+    return overrides
+
+
+def _coerce(value: object, current: object, key: str) -> object:
+    """Check a value against the type of the default it replaces (frozen dataclasses do not)."""
+    if current is None or value is None:
+        return value
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError("--set", key, f"expects true or false, got {value!r}")
+        return value
+    if isinstance(current, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError("--set", key, f"expects an integer, got {value!r}")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError("--set", key, f"expects a number, got {value!r}")
+        return float(value)
+    if isinstance(current, str):
+        if isinstance(value, (dict, list)):
+            raise ConfigError("--set", key, f"expects a string, got {value!r}")
+        return value if isinstance(value, str) else json.dumps(value)
+    if isinstance(current, tuple):
+        if not isinstance(value, list):
+            raise ConfigError("--set", key, f"expects a list, got {value!r}")
+        return tuple(value)
+    return value
+
+
+def _apply(obj, tree: dict, prefix: str):
+    known = {f.name for f in fields(obj)}
+    changes = {}
+    for name, sub in tree.items():
+        key = f"{prefix}{name}"
+        if name not in known:
+            raise ConfigError("--set", key, f"unknown key; known here: {', '.join(sorted(known))}")
+        current = getattr(obj, name)
+        if isinstance(sub, dict):
+            if not is_dataclass(current):
+                raise ConfigError("--set", key, "is a value, not a group of parameters")
+            changes[name] = _apply(current, sub, f"{key}.")
+        elif is_dataclass(current):
+            raise ConfigError("--set", key, f"is a group of parameters; set one of {key}.<field>")
+        else:
+            changes[name] = _coerce(sub.value, current, key)
+    try:
+        return replace(obj, **changes)
+    except ConfigError as exc:
+        raise ConfigError("--set", f"{prefix}{exc.key}", exc.problem) from None
+    except (ValueError, TypeError) as exc:
+        keys = ", ".join(f"{prefix}{name}" for name in tree if not isinstance(tree[name], dict))
+        raise ConfigError("--set", keys or prefix.rstrip("."), str(exc)) from None
+
+
+@dataclass(frozen=True)
+class _Leaf:
+    value: object
+
+
+def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple) -> MissionConfig:
+    """Apply dotted-key overrides (``robot.estimator.lag_aware``) to a config; every change at one
+    level is made in one ``replace`` so validators that relate two fields see both new values."""
+    tree: dict = {}
+    for key, value in dict(overrides).items():
+        if key in AXIS_KEYS:
+            raise ConfigError("--set", key, f"is a design axis; use {AXIS_KEYS[key]}")
+        parts = key.split(".")
+        if any(not p for p in parts):
+            raise ConfigError("--set", key, "empty path component")
+        node = tree
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError("--set", ".".join(parts[:i + 1]), "set both as a value and as a group")
+            node = child
+        if isinstance(node.get(parts[-1]), dict):
+            raise ConfigError("--set", key, "set both as a value and as a group")
+        node[parts[-1]] = _Leaf(value)
+    return _apply(config, tree, "")
+
+
+def mission_config(spec: RunSpec) -> MissionConfig:
+    base = MissionConfig(map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed)
+    return apply_overrides(base, spec.overrides)
+
+
+def design(maps: list[str], seeds: list[int], methods: list[str], sensors: list[str], robots: list[int],
+           tag: str, overrides: dict[str, object]) -> list[RunSpec]:
+    """Every run, ordered so the configurations of one trial (same map, seed, team size) are adjacent:
+    a paired comparison is usable as soon as its trial is done, even if the sweep is cut short."""
+    frozen = tuple(sorted(overrides.items()))
+    return [RunSpec(m, seed, method, sensor, n, tag, frozen)
+            for m in maps for seed in seeds for n in robots for method in methods for sensor in sensors]
+
+
+# ---------------------------------------------------------------------------------------------- running
+
+
+def limit_threads() -> None:
+    """One thread per worker: the pool is the parallelism, nested BLAS/numba threads only contend."""
+    for name in THREAD_ENV:
+        os.environ[name] = "1"
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        pass
+
+
+def warm_cache(spec: RunSpec, cache_dir: str | None) -> str:
+    """Solve (or load) the map's wind and plume tables once, before the runs that share them start."""
+    build_mission(mission_config(spec), cache_dir)
+    return spec.map
+
+
+def row_from_record(spec: RunSpec, record: dict) -> dict:
+    true_xy = record["true_source_xy_m"]
+    declared_xy = record["declared_xy_m"]
+    return {
+        "status": "ok", "tag": spec.tag, "map": record["map"], "seed": record["seed"], "method": record["method"],
+        "sensors": record["sensors"], "robots": record["robots"], "link_loss": record.get("link_loss", ""),
+        "true_x_m": true_xy[0], "true_y_m": true_xy[1], "declared_x_m": declared_xy[0],
+        "declared_y_m": declared_xy[1], "error_m": record["error_m"], "success": record["success"],
+        "declared": record.get("declared", ""), "team_path_m": record["team_path_m"],
+        "iterations": record["iterations"], "t_sim_s": record["t_sim_s"], "wall_s": record["wall_s"],
+        "final_entropy": record["final_entropy"], "bytes_sent_total": record["bytes_sent"]["total"],
+        "bytes_sent_per_robot": json.dumps(record["bytes_sent"]["per_robot"]),
+        "messages_dropped": record["messages_dropped"],
+        "measurements_total": sum(record.get("measurements", [])),
+        "overrides": json.dumps(dict(spec.overrides), sort_keys=True), "failure": "",
+    }
+
+
+def failed_row(spec: RunSpec, message: str) -> dict:
+    row = {name: "" for name in COLUMNS}
+    row.update({"status": "failed", "tag": spec.tag, "map": spec.map, "seed": spec.seed, "method": spec.method,
+                "sensors": spec.sensors, "robots": spec.robots,
+                "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
+                "failure": " ".join(message.split())[:500]})
+    return row
+
+
+def run_one(spec: RunSpec, cache_dir: str | None) -> dict:
+    """Fly one run of the design and return its CSV row; an exception becomes a failed row."""
+    try:
+        record, _ = run_mission(mission_config(spec), cache_dir=cache_dir)
+    except Exception as exc:  # noqa: BLE001 - a run's failure is data for the sweep, not a crash of it
+        frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        where = f" at {Path(frame.filename).name}:{frame.lineno}" if frame else ""
+        return failed_row(spec, f"{type(exc).__name__}: {exc}{where}")
+    return row_from_record(spec, record)
+
+
+def completed_keys(path: Path, retry_failed: bool) -> set[tuple[str, ...]]:
+    if not path.exists() or path.stat().st_size == 0:
+        return set()
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    done = set()
+    for row in rows:
+        if retry_failed and row.get("status", "ok") != "ok":
+            continue
+        done.add(tuple(row.get(name, "") or "" for name in IDENTITY))
+    return done
+
+
+class Progress:
+    """done/total, ETA and the running success rate on one stderr line."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 28):
+        self.total, self.stream, self.width = total, stream, width
+        self.done = self.ok = self.success = self.failed = 0
+        self.t0 = time.monotonic()
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, row: dict) -> None:
+        self.done += 1
+        if row["status"] == "ok":
+            self.ok += 1
+            self.success += row["success"] is True or str(row["success"]) == "True"
+        else:
+            self.failed += 1
+        self.draw()
+
+    def draw(self) -> None:
+        frac = self.done / self.total if self.total else 1.0
+        filled = int(round(frac * self.width))
+        elapsed = time.monotonic() - self.t0
+        eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
+        rate = f"{100 * self.success / self.ok:.0f}% ({self.success}/{self.ok})" if self.ok else "-"
+        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} "
+                f"elapsed {_duration(elapsed)} ETA {_duration(eta)} success {rate}"
+                + (f" failed {self.failed}" if self.failed else ""))
+        self.stream.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--"
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+class RowWriter:
+    """Appends rows to the CSV, one flush per row, keeping the header the file already has."""
+
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fresh = not path.exists() or path.stat().st_size == 0
+        header = list(COLUMNS)
+        if not fresh:
+            with path.open(newline="") as fh:
+                header = next(csv.reader(fh), header)
+        self._fh = path.open("a", newline="")
+        self._writer = csv.DictWriter(self._fh, fieldnames=header, extrasaction="ignore", restval="")
+        if fresh:
+            self._writer.writeheader()
+            self._fh.flush()
+
+    def write(self, row: dict) -> None:
+        self._writer.writerow(row)
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _report_failure(row: dict, spec: RunSpec, progress: Progress) -> None:
+    if row["status"] != "ok":
+        sep = "\n" if progress.tty else ""
+        print(f"{sep}gsl-bench: run failed ({spec.label()}): {row['failure']}", file=sys.stderr)
+
+
+def run_serial(specs: list[RunSpec], cache_dir: str | None, writer: RowWriter, progress: Progress) -> None:
+    for spec in specs:
+        row = run_one(spec, cache_dir)
+        writer.write(row)
+        _report_failure(row, spec, progress)
+        progress.update(row)
+
+
+def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer: RowWriter,
+                 progress: Progress) -> None:
+    saved = {name: os.environ.get(name) for name in THREAD_ENV}
+    # spawned children import numpy/numba afresh, so the parent's environment is where the limit must be
+    for name in THREAD_ENV:
+        os.environ[name] = "1"
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=limit_threads) as pool:
+            warm: dict[str, RunSpec] = {}
+            for spec in specs:
+                warm.setdefault(spec.map, spec)
+            warm_futures = {pool.submit(warm_cache, spec, cache_dir): spec for spec in warm.values()}
+            for future, spec in warm_futures.items():
+                exc = future.exception()
+                if exc is not None:
+                    # the runs of this map will fail on their own and be recorded; say why once here
+                    print(f"gsl-bench: preparing map {spec.map} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            pending: dict[Future, RunSpec] = {}
+            queue = iter(specs)
+            # a bounded queue keeps submission order ≈ execution order and a trial's runs together
+            for spec in queue:
+                pending[pool.submit(run_one, spec, cache_dir)] = spec
+                if len(pending) >= 2 * jobs:
+                    break
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    spec = pending.pop(future)
+                    exc = future.exception()
+                    row = failed_row(spec, f"worker died: {type(exc).__name__}: {exc}") if exc else future.result()
+                    writer.write(row)
+                    _report_failure(row, spec, progress)
+                    progress.update(row)
+                    nxt = next(queue, None)
+                    if nxt is not None:
+                        pending[pool.submit(run_one, nxt, cache_dir)] = nxt
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="gsl-bench", description=__doc__)
+    parser.add_argument("--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)")
+    parser.add_argument("--seeds", default="0-29", help="seeds: ranges and lists, e.g. 0-4,7 (default 0-29)")
+    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list from {', '.join(METHODS)}")
+    parser.add_argument("--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}")
+    parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5 (default 3)")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+    parser.add_argument("--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})")
+    parser.add_argument("--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config key by dotted path, e.g. robot.estimator.lag_aware=true (repeatable)")
+    parser.add_argument("--tag", default="", help="label written into every row; part of a row's identity (ablations)")
+    parser.add_argument("--retry-failed", action="store_true", help="re-run rows whose status is not ok")
+    args = parser.parse_args(argv)
+    try:
+        maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+        if not maps:
+            raise ConfigError("<command line>", "--maps", "empty list")
+        for name in maps:
+            resolve_map(name)
+        seeds = parse_int_list(args.seeds, "--seeds")
+        robots = parse_int_list(args.robots, "--robots")
+        methods = parse_name_list(args.methods, METHODS, "--methods")
+        sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
+        if args.jobs < 1:
+            raise ConfigError("<command line>", "--jobs", f"must be >= 1, got {args.jobs}")
+        overrides = parse_set(args.overrides)
+        specs = design(maps, seeds, methods, sensors, robots, args.tag, overrides)
+        # validate every distinct configuration now, not in a worker an hour into the sweep
+        for n in robots:
+            for method in methods:
+                for sensor in sensors:
+                    mission_config(RunSpec(maps[0], seeds[0], method, sensor, n, args.tag, tuple(overrides.items())))
+    except (ConfigError, MapError) as exc:
+        print(f"gsl-bench: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    done = completed_keys(out, args.retry_failed)
+    todo = [s for s in specs if s.key() not in done]
+    skipped = len(specs) - len(todo)
+    if skipped:
+        print(f"gsl-bench: {skipped} of {len(specs)} runs already in {out}; running {len(todo)}", file=sys.stderr)
+    writer = RowWriter(out)
+    progress = Progress(len(todo))
+    try:
+        if todo:
+            if args.jobs == 1:
+                # in-process: the same run_one, no pool start-up, and a debugger sees the runs
+                run_serial(todo, args.cache_dir, writer, progress)
+            else:
+                run_parallel(todo, min(args.jobs, len(todo)), args.cache_dir, writer, progress)
+    except KeyboardInterrupt:
+        progress.close()
+        print(f"gsl-bench: interrupted; finished rows are in {out} and a rerun resumes", file=sys.stderr)
+        return 130
+    finally:
+        writer.close()
+    progress.close()
+    print(out)
+    return 1 if progress.failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
