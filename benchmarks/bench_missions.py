@@ -15,9 +15,12 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from tools.batch import SENSOR_SETTINGS, MissionConfig, run_mission  # noqa: E402
+from tables import emit  # noqa: E402
+
 from swarm.robot import METHODS  # noqa: E402
+from tools.batch import SENSOR_SETTINGS, MissionConfig, run_mission  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402
 
 
@@ -43,11 +46,7 @@ def main(argv=None) -> int:
                      f"{statistics.median(r['t_sim_s'] for r in recs):.0f} | "
                      f"{statistics.median(r['wall_s'] for r in recs):.1f} | {max(r['wall_s'] for r in recs):.1f} |")
         print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return emit(lines, args.out)
 
 
 if __name__ == "__main__":

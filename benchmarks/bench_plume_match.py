@@ -20,6 +20,9 @@ import numpy as np
 from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tables import emit  # noqa: E402
 
 from world import filaments  # noqa: E402
 from world.geometry import rasterize  # noqa: E402
@@ -105,11 +108,7 @@ def main(argv=None) -> int:
                 lines.append(f"| {name} | ({src[0]:.1f}, {src[1]:.1f}) | {'on' if meander else 'off'} | "
                              + " | ".join(cells) + " |")
                 print(lines[-1], f"({time.perf_counter() - t0:.0f} s)", flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return emit(lines, args.out)
 
 
 if __name__ == "__main__":

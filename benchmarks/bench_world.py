@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tables import emit  # noqa: E402
 
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
 from world.physics import matched_plume_model, world_params  # noqa: E402
@@ -77,11 +80,7 @@ def main(argv=None) -> int:
                      f"{r['trial_s']:.2f} s | {r['trial_s'] / (args.duration_s / 0.1) * 1e3:.2f} ms | "
                      f"{r['live'][0]}–{r['live'][1]}–{r['live'][2]} | {r['samples']} |")
         print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return emit(lines, args.out)
 
 
 if __name__ == "__main__":
