@@ -1,20 +1,150 @@
-"""The messages robots exchange, as plain frozen dataclasses.
+"""The wire contract (DESIGN §4): every Zenoh key, every message, and the belief codecs.
 
-This module is the wire contract (DESIGN §4). This version holds the message types and their raw
-payload sizes, which the batch runtime routes in memory; the msgpack framing, the belief codecs
-and the Zenoh key builders arrive with the Zenoh swarm and extend these same types.
+Messages are plain frozen dataclasses that the core produces and consumes; ``Wire`` turns them
+into versioned msgpack bytes and back. Both runtimes go through ``Wire``: the Zenoh swarm on the
+network, the batch runtime in memory, so a peer's belief is quantized the same way in both.
+
+Decoding trusts nothing: version, message type against the key, sender against the key, every
+field's type and range, array shapes and sizes, finiteness and the decompressed size are checked,
+and any failure is a ``ProtocolError`` naming the key and the sender. ``docs/protocol.md`` gives
+the byte-level format.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import time
+from dataclasses import dataclass, field
 
+import msgpack
 import numpy as np
+import zstandard
 
 SCHEMA_VERSION = 1
-_HEADER_BYTES = 4 + 4 + 8 + 8 + 8  # v, sender, seq, stamp_ns, t_sim
+WORLD_SENDER = -1          # the world (simulator or the robots' drivers)
+TOOL_SENDER = -2           # tools: link-loss injector, recorder, launcher
+
+BELIEF_CODECS = ("logu16-zstd", "logu8-clip", "raw-f32")
+DEFAULT_BELIEF_CODEC = "logu16-zstd"
+LOGU8_CLIP_NATS = 14.0     # logu8-clip keeps log b within this many nats of its maximum
+ZSTD_LEVEL = 3
+MAX_PAYLOAD_BYTES = 16 << 20
+MAX_CELLS = 1 << 20        # belief grid cells (DESIGN: up to ~24k in practice)
+MAX_SAMPLES = 1 << 20      # readings or world samples in one message
+MAX_ROBOTS = 4096
+STATUSES = ("searching", "declared")
+CLOCK_MODES = ("lockstep", "realtime")
 
 
+class ProtocolError(ValueError):
+    """A message that cannot be decoded; names the key and the sender it came from."""
+
+    def __init__(self, key: str, sender: object, problem: str):
+        self.key = key
+        self.sender = sender
+        self.problem = problem
+        super().__init__(f"{key} (sender {sender}): {problem}")
+
+
+# ---------------------------------------------------------------------------------------- keys
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of DESIGN §4, under an optional run prefix (``<prefix>/gsl/...``) so
+    that several runs can share one network."""
+
+    prefix: str = ""
+
+    def __post_init__(self):
+        if any(c in self.prefix for c in "*$?#") or self.prefix.startswith("/") or self.prefix.endswith("/"):
+            raise ValueError(f"run prefix {self.prefix!r} must be a plain key path (no wildcards, no leading "
+                             "or trailing '/')")
+
+    def _k(self, *parts: object) -> str:
+        head = [self.prefix] if self.prefix else []
+        return "/".join([*head, "gsl", *map(str, parts)])
+
+    # one key per robot
+    def belief(self, rid: int | str) -> str:
+        return self._k("belief", rid)
+
+    def meas(self, rid: int | str) -> str:
+        return self._k("meas", rid)
+
+    def state(self, rid: int | str) -> str:
+        return self._k("state", rid)
+
+    def cmd(self, rid: int | str) -> str:
+        return self._k("robot", rid, "cmd")
+
+    def sense(self, rid: int | str) -> str:
+        return self._k("world", "sense", rid)
+
+    def alive(self, rid: int | str) -> str:
+        return self._k("alive", rid)
+
+    def report(self, rid: int | str) -> str:
+        return self._k("report", rid)
+
+    # shared keys
+    @property
+    def clock(self) -> str:
+        return self._k("world", "clock")
+
+    @property
+    def world_result(self) -> str:
+        return self._k("world", "result")
+
+    @property
+    def linkloss(self) -> str:
+        return self._k("ctl", "linkloss")
+
+    @property
+    def everything(self) -> str:
+        return self._k("**")
+
+    def robot_id(self, key: str) -> int | None:
+        """The robot id a per-robot key names (``gsl/belief/3`` → 3), or None."""
+        parts = str(key).split("/")
+        if self.prefix:
+            n = len(self.prefix.split("/"))
+            if parts[:n] != self.prefix.split("/"):
+                return None
+            parts = parts[n:]
+        if len(parts) < 3 or parts[0] != "gsl":
+            return None
+        if parts[1] in ("belief", "meas", "state", "alive", "report") and len(parts) == 3:
+            token = parts[2]
+        elif parts[1] == "robot" and len(parts) == 4 and parts[3] == "cmd":
+            token = parts[2]
+        elif parts[1:3] == ["world", "sense"] and len(parts) == 4:
+            token = parts[3]
+        else:
+            return None
+        return int(token) if token.isdigit() and len(token) <= 6 else None
+
+    def kind(self, key: str) -> str | None:
+        """Which message type a key carries: 'belief', 'meas', 'state', 'cmd', 'sense',
+        'report', 'clock', 'result', 'linkloss', or None for a key outside the protocol."""
+        parts = str(key).split("/")
+        if self.prefix:
+            parts = parts[len(self.prefix.split("/")):]
+        tail = "/".join(parts)
+        if tail == "gsl/world/clock":
+            return "clock"
+        if tail == "gsl/world/result":
+            return "result"
+        if tail == "gsl/ctl/linkloss":
+            return "linkloss"
+        if self.robot_id(key) is None:
+            return None
+        if parts[1] == "robot":
+            return "cmd"
+        if parts[1] == "world":
+            return "sense"
+        return parts[1]
+
+
+# ------------------------------------------------------------------------------------ messages
 @dataclass(frozen=True, eq=False)
 class BeliefMessage:
     """A robot's local belief after iteration ``iteration`` (log probabilities over the N_e
@@ -26,10 +156,6 @@ class BeliefMessage:
     iteration: int
     pose: np.ndarray
     log_belief: np.ndarray
-
-    def payload_nbytes(self) -> int:
-        """Bytes of the header, iteration, pose and the belief as raw float32 (before any codec)."""
-        return _HEADER_BYTES + 4 + 3 * 8 + 4 * int(self.log_belief.size)
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,9 +172,6 @@ class MeasurementsMessage:
     positions_m: np.ndarray
     values: np.ndarray
 
-    def payload_nbytes(self) -> int:
-        return _HEADER_BYTES + 4 + int(self.values.size) * (2 * 4 + 4)
-
 
 @dataclass(frozen=True, eq=False)
 class StateMessage:
@@ -63,8 +186,422 @@ class StateMessage:
     goal_xy: np.ndarray
     status: str
 
-    def payload_nbytes(self) -> int:
-        return _HEADER_BYTES + 4 + 3 * 8 + 2 * 8 + 1
+
+@dataclass(frozen=True, eq=False)
+class CommandMessage:
+    """A robot's motion command for world tick ``tick`` (linear m/s, angular rad/s), its status,
+    and the sequence numbers of the robot-to-robot messages it published during that tick (the
+    world forwards them in the next clock so receivers know what to wait for in lockstep).
+    ``tick = -1`` is the robot's hello: it is subscribed and has seen its peers."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    command: np.ndarray
+    status: str
+    sent: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class ClockMessage:
+    """World tick ``tick`` has begun at ``t_sim``. ``expect`` maps each robot to the sequence
+    numbers it published during the previous tick; ``done`` ends the mission."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    mode: str = "lockstep"
+    expect: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    done: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class SenseRequest:
+    """A robot asks the world for its pose and samples at tick ``tick``."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+
+
+@dataclass(frozen=True, eq=False)
+class SenseReply:
+    """The world's answer: the robot's pose at ``t_sim`` and the true concentration at every
+    world step since its previous query (sample_t_s (K,), positions_m (K, 2),
+    concentration_ppm (K,))."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    robot_id: int
+    pose: np.ndarray
+    sample_t_s: np.ndarray
+    positions_m: np.ndarray
+    concentration_ppm: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ReportMessage:
+    """A robot's account at the end of a mission: its estimate (the declared cell, or its fused
+    belief's MAP when it never declared), iterations, readings and traffic counters."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    iteration: int
+    declared: bool
+    estimate_xy: np.ndarray
+    final_entropy: float
+    measurements: int
+    bytes_sent: int
+    messages_dropped: int
+    messages_malformed: int
+
+
+@dataclass(frozen=True, eq=False)
+class WorldResult:
+    """The world's account of a finished mission: ticks run, true source, path length and
+    collision steps per robot, and every robot's pose after each tick (T + 1, M, 3)."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    ticks: int
+    source_xy: np.ndarray
+    path_m: np.ndarray
+    collisions: np.ndarray
+    trajectories: np.ndarray
 
 
 Message = BeliefMessage | MeasurementsMessage | StateMessage
+"""What robots send each other (routed by both runtimes)."""
+
+_TYPE_OF = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state", CommandMessage: "cmd",
+            ClockMessage: "clock", SenseRequest: "sense_req", SenseReply: "sense", ReportMessage: "report",
+            WorldResult: "result"}
+_KIND_OF_TYPE = {"belief": "belief", "meas": "meas", "state": "state", "cmd": "cmd", "clock": "clock",
+                 "sense_req": "sense", "sense": "sense", "report": "report", "result": "result"}
+
+
+# -------------------------------------------------------------------------------- belief codecs
+def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> dict:
+    """The ``enc``/``lmin``/``lmax``/``data`` fields for a flat log-belief (−inf allowed)."""
+    log_b = np.asarray(log_b, dtype=np.float64).reshape(-1)
+    if codec not in BELIEF_CODECS:
+        raise ValueError(f"unknown belief codec {codec!r}; known: {', '.join(BELIEF_CODECS)}")
+    finite = np.isfinite(log_b)
+    if np.any(np.isnan(log_b)) or np.any(log_b == np.inf) or not finite.any():
+        raise ValueError("a log-belief must be finite or -inf, with at least one finite entry")
+    lmax = float(log_b[finite].max())
+    lmin = float(log_b[finite].min())
+    if codec == "raw-f32":
+        return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": log_b.astype("<f4").tobytes()}
+    if codec == "logu8-clip":
+        lmin = max(lmin, lmax - LOGU8_CLIP_NATS)
+        levels, dtype = 254, "<u1"
+    else:
+        levels, dtype = 65534, "<u2"
+    span = lmax - lmin
+    q = np.zeros(log_b.size, dtype=np.float64)
+    if span > 0:
+        q[finite] = np.rint((np.clip(log_b[finite], lmin, lmax) - lmin) * (levels / span))
+    q[~finite] = levels + 1                     # the sentinel: probability exactly zero
+    data = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(q.astype(dtype).tobytes())
+    return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": data}
+
+
+def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object = "?") -> np.ndarray:
+    """Inverse of ``encode_log_belief`` for a grid of ``n_cells`` cells; validates everything."""
+    def bad(problem):
+        return ProtocolError(key, sender, problem)
+
+    codec = fields.get("enc")
+    if codec not in BELIEF_CODECS:
+        raise bad(f"unknown belief encoding {codec!r}")
+    lmin, lmax = _float(fields, "lmin", key, sender), _float(fields, "lmax", key, sender)
+    if not lmin <= lmax:
+        raise bad(f"lmin {lmin} > lmax {lmax}")
+    data = fields.get("data")
+    if not isinstance(data, bytes):
+        raise bad("belief data must be bytes")
+    if codec == "raw-f32":
+        if len(data) != 4 * n_cells:
+            raise bad(f"raw-f32 belief has {len(data)} bytes, expected {4 * n_cells}")
+        out = np.frombuffer(data, dtype="<f4").astype(np.float64)
+        if np.any(np.isnan(out)) or np.any(out == np.inf):
+            raise bad("raw-f32 belief holds NaN or +inf")
+    else:
+        levels, dtype, width = (254, "<u1", 1) if codec == "logu8-clip" else (65534, "<u2", 2)
+        try:
+            raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=width * n_cells)
+        except zstandard.ZstdError as exc:
+            raise bad(f"belief data is not valid zstd of {width * n_cells} bytes ({exc})") from None
+        if len(raw) != width * n_cells:
+            raise bad(f"belief decompresses to {len(raw)} bytes, expected {width * n_cells}")
+        q = np.frombuffer(raw, dtype=dtype)
+        if np.any(q > levels + 1):
+            raise bad(f"belief level above {levels + 1}")
+        out = lmin + q.astype(np.float64) * ((lmax - lmin) / levels)
+        out[q == levels + 1] = -np.inf
+    if not np.isfinite(out).any():
+        raise bad("belief has no finite entry (it gives probability zero to every cell)")
+    return out
+
+
+# ------------------------------------------------------------------------------- field checks
+def _float(d: dict, name: str, key: str, sender: object, lo: float = -math.inf) -> float:
+    v = d.get(name)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ProtocolError(key, sender, f"field {name!r} must be a number, got {type(v).__name__}")
+    v = float(v)
+    if not math.isfinite(v) or v < lo:
+        raise ProtocolError(key, sender, f"field {name!r} = {v} is not finite or below {lo}")
+    return v
+
+
+def _int(d: dict, name: str, key: str, sender: object, lo: int = 0, hi: int = 2 ** 63 - 1) -> int:
+    v = d.get(name)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ProtocolError(key, sender, f"field {name!r} must be an integer, got {type(v).__name__}")
+    if not lo <= v <= hi:
+        raise ProtocolError(key, sender, f"field {name!r} = {v} is outside [{lo}, {hi}]")
+    return v
+
+
+def _vec(d: dict, name: str, n: int, key: str, sender: object, allow_nan: bool = False) -> np.ndarray:
+    v = d.get(name)
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ProtocolError(key, sender, f"field {name!r} must be a list of {n} numbers")
+    if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+        raise ProtocolError(key, sender, f"field {name!r} must hold numbers only")
+    a = np.array(v, dtype=np.float64)
+    ok = np.isfinite(a) | (np.isnan(a) if allow_nan else False)
+    if not ok.all():
+        raise ProtocolError(key, sender, f"field {name!r} holds a non-finite value")
+    return a
+
+
+def _array(d: dict, name: str, shape: tuple[int, ...], key: str, sender: object) -> np.ndarray:
+    """A little-endian float64 array sent as bytes, of a known shape, finite."""
+    v = d.get(name)
+    size = int(np.prod(shape))
+    if not isinstance(v, bytes) or len(v) != 8 * size:
+        raise ProtocolError(key, sender, f"field {name!r} must be {8 * size} bytes of float64 {shape}")
+    a = np.frombuffer(v, dtype="<f8").astype(np.float64).reshape(shape)
+    if not np.isfinite(a).all():
+        raise ProtocolError(key, sender, f"field {name!r} holds a non-finite value")
+    return a
+
+
+def _f64(a) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def _seqs(v, name: str, key: str, sender: object) -> tuple[int, ...]:
+    if not isinstance(v, (list, tuple)) or len(v) > 4096:
+        raise ProtocolError(key, sender, f"field {name!r} must be a list of at most 4096 sequence numbers")
+    if any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in v):
+        raise ProtocolError(key, sender, f"field {name!r} must hold non-negative integers")
+    return tuple(v)
+
+
+# ----------------------------------------------------------------------------------------- wire
+class Wire:
+    """Encoder and validating decoder of every message, for one belief grid.
+
+    ``free`` (ny, nx) bool marks the candidate cells (the robot's BeliefGrid.free); a belief is
+    sent over the whole grid in row-major order with −inf (zero probability) on the other cells,
+    so a third party can draw it without the map. ``free=None`` makes a Wire that handles every
+    message but beliefs (the world's)."""
+
+    def __init__(self, free: np.ndarray | None = None, cell_size_m: float = 0.0,
+                 belief_codec: str = DEFAULT_BELIEF_CODEC, keys: Keys = Keys(), clock=time.time_ns):
+        if belief_codec not in BELIEF_CODECS:
+            raise ValueError(f"unknown belief codec {belief_codec!r}; known: {', '.join(BELIEF_CODECS)}")
+        self.free = None if free is None else np.asarray(free, dtype=bool)
+        self.cell_size_m = float(cell_size_m)
+        self.belief_codec = belief_codec
+        self.keys = keys
+        self._clock = clock
+        self.last_stamp_ns = 0      # the sender stamp of the last message decoded (for latency)
+
+    # ------------------------------------------------------------------------------- encoding
+    def key_for(self, msg) -> str:
+        """The key a message is published on (or queried with)."""
+        kind = _KIND_OF_TYPE[_TYPE_OF[type(msg)]]
+        if kind in ("belief", "meas", "state", "cmd", "report"):
+            return getattr(self.keys, kind)(msg.sender)
+        if kind == "sense":
+            rid = msg.robot_id if isinstance(msg, SenseReply) else msg.sender
+            return self.keys.sense(rid)
+        return self.keys.clock if kind == "clock" else self.keys.world_result
+
+    def encode(self, msg, stamp_ns: int | None = None) -> bytes:
+        """msgpack bytes of one message; ``stamp_ns`` defaults to the wall clock now."""
+        d = {"v": SCHEMA_VERSION, "type": _TYPE_OF[type(msg)], "sender": int(msg.sender), "seq": int(msg.seq),
+             "stamp_ns": int(self._clock() if stamp_ns is None else stamp_ns), "t_sim": float(msg.t_sim)}
+        if isinstance(msg, BeliefMessage):
+            if self.free is None:
+                raise ValueError("this Wire has no belief grid")
+            full = np.full(self.free.size, -np.inf)
+            full[self.free.reshape(-1)] = msg.log_belief
+            d.update(iteration=int(msg.iteration), pose=[float(v) for v in msg.pose[:3]],
+                     shape=list(self.free.shape), cell_m=self.cell_size_m,
+                     **encode_log_belief(full, self.belief_codec))
+        elif isinstance(msg, MeasurementsMessage):
+            d.update(iteration=int(msg.iteration), n=int(msg.values.size), positions=_f64(msg.positions_m),
+                     values=_f64(msg.values))
+        elif isinstance(msg, StateMessage):
+            d.update(iteration=int(msg.iteration), pose=[float(v) for v in msg.pose[:3]],
+                     goal=[float(v) for v in msg.goal_xy[:2]], status=msg.status)
+        elif isinstance(msg, CommandMessage):
+            d.update(tick=int(msg.tick), cmd=[float(v) for v in msg.command[:2]], status=msg.status,
+                     sent=[int(s) for s in msg.sent])
+        elif isinstance(msg, ClockMessage):
+            d.update(tick=int(msg.tick), mode=msg.mode, done=bool(msg.done),
+                     expect={str(int(r)): [int(s) for s in seqs] for r, seqs in msg.expect.items()})
+        elif isinstance(msg, SenseRequest):
+            d.update(tick=int(msg.tick))
+        elif isinstance(msg, SenseReply):
+            d.update(tick=int(msg.tick), robot=int(msg.robot_id), pose=[float(v) for v in msg.pose[:3]],
+                     n=int(msg.sample_t_s.size), t=_f64(msg.sample_t_s), positions=_f64(msg.positions_m),
+                     conc=_f64(msg.concentration_ppm))
+        elif isinstance(msg, ReportMessage):
+            d.update(iteration=int(msg.iteration), declared=bool(msg.declared),
+                     estimate=[float(v) for v in msg.estimate_xy[:2]], entropy=float(msg.final_entropy),
+                     measurements=int(msg.measurements), bytes_sent=int(msg.bytes_sent),
+                     dropped=int(msg.messages_dropped), malformed=int(msg.messages_malformed))
+        elif isinstance(msg, WorldResult):
+            traj = np.asarray(msg.trajectories, dtype=float)
+            d.update(ticks=int(msg.ticks), robots=int(traj.shape[1]), steps=int(traj.shape[0]),
+                     source=[float(v) for v in msg.source_xy[:2]], path=_f64(msg.path_m),
+                     collisions=[int(c) for c in msg.collisions], trajectories=_f64(traj))
+        return msgpack.packb(d, use_bin_type=True)
+
+    # ------------------------------------------------------------------------------- decoding
+    def decode(self, key: str, payload: bytes):
+        """The message in ``payload`` received on ``key``; raises ProtocolError for anything
+        malformed (never another exception)."""
+        key = str(key)
+        key_sender = self.keys.robot_id(key)
+        kind = self.keys.kind(key)
+        who = key_sender if key_sender is not None else "?"
+        if kind is None or kind == "linkloss":
+            raise ProtocolError(key, who, "not a key this decoder handles")
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise ProtocolError(key, who, f"payload must be bytes, got {type(payload).__name__}")
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            raise ProtocolError(key, who, f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+        try:
+            d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False, max_bin_len=MAX_PAYLOAD_BYTES,
+                                max_str_len=1 << 16, max_array_len=1 << 16, max_map_len=1 << 12)
+        except Exception as exc:  # msgpack raises many types on garbage; all mean "not msgpack"
+            raise ProtocolError(key, who, f"not valid msgpack ({type(exc).__name__}: {exc})") from None
+        if not isinstance(d, dict):
+            raise ProtocolError(key, who, f"message must be a map, got {type(d).__name__}")
+        sender = d.get("sender", who)
+        try:
+            return self._decode(key, kind, key_sender, d)
+        except ProtocolError:
+            raise
+        except Exception as exc:  # a check this decoder forgot must still not escape as a crash
+            raise ProtocolError(key, sender, f"malformed ({type(exc).__name__}: {exc})") from None
+
+    def _decode(self, key: str, kind: str, key_sender: int | None, d: dict):
+        sender = d.get("sender", "?")
+        v = d.get("v")
+        if v != SCHEMA_VERSION or isinstance(v, bool):
+            raise ProtocolError(key, sender, f"unsupported schema version {v!r} (this build speaks {SCHEMA_VERSION})")
+        mtype = d.get("type")
+        if not isinstance(mtype, str) or _KIND_OF_TYPE.get(mtype) != kind:
+            raise ProtocolError(key, sender, f"message type {mtype!r} does not belong on this key")
+        sender = _int(d, "sender", key, sender, lo=TOOL_SENDER, hi=MAX_ROBOTS)
+        expected = key_sender if mtype not in ("sense", "clock", "result") else WORLD_SENDER
+        if mtype == "sense_req":
+            expected = key_sender
+        if sender != expected:
+            raise ProtocolError(key, sender, f"sender {sender} may not publish on this key (expected {expected})")
+        seq = _int(d, "seq", key, sender)
+        self.last_stamp_ns = _int(d, "stamp_ns", key, sender)
+        t_sim = _float(d, "t_sim", key, sender, lo=0.0)
+
+        if mtype == "belief":
+            if self.free is None:
+                raise ProtocolError(key, sender, "this node has no belief grid")
+            shape = d.get("shape")
+            if not isinstance(shape, (list, tuple)) or list(shape) != list(self.free.shape):
+                raise ProtocolError(key, sender, f"belief grid shape {shape!r} differs from ours {list(self.free.shape)}")
+            cell = _float(d, "cell_m", key, sender)
+            if abs(cell - self.cell_size_m) > 1e-9:
+                raise ProtocolError(key, sender, f"belief cell size {cell} m differs from ours {self.cell_size_m} m")
+            full = decode_log_belief(d, self.free.size, key, sender)
+            flat_free = self.free.reshape(-1)
+            if np.any(np.isfinite(full[~flat_free])):
+                raise ProtocolError(key, sender, "belief gives probability to cells that are not candidates")
+            return BeliefMessage(sender, seq, t_sim, _int(d, "iteration", key, sender),
+                                 _vec(d, "pose", 3, key, sender), full[flat_free])
+        if mtype == "meas":
+            n = _int(d, "n", key, sender, hi=MAX_SAMPLES)
+            return MeasurementsMessage(sender, seq, t_sim, _int(d, "iteration", key, sender),
+                                       _array(d, "positions", (n, 2), key, sender),
+                                       _array(d, "values", (n,), key, sender))
+        if mtype == "state":
+            status = d.get("status")
+            if status not in STATUSES:
+                raise ProtocolError(key, sender, f"status {status!r} is not one of {', '.join(STATUSES)}")
+            return StateMessage(sender, seq, t_sim, _int(d, "iteration", key, sender), _vec(d, "pose", 3, key, sender),
+                                _vec(d, "goal", 2, key, sender, allow_nan=True), status)
+        if mtype == "cmd":
+            status = d.get("status")
+            if status not in STATUSES:
+                raise ProtocolError(key, sender, f"status {status!r} is not one of {', '.join(STATUSES)}")
+            return CommandMessage(sender, seq, t_sim, _int(d, "tick", key, sender, lo=-1), _vec(d, "cmd", 2, key, sender),
+                                  status, _seqs(d.get("sent"), "sent", key, sender))
+        if mtype == "clock":
+            mode = d.get("mode")
+            if mode not in CLOCK_MODES:
+                raise ProtocolError(key, sender, f"clock mode {mode!r} is not one of {', '.join(CLOCK_MODES)}")
+            expect_raw = d.get("expect")
+            if not isinstance(expect_raw, dict) or len(expect_raw) > MAX_ROBOTS:
+                raise ProtocolError(key, sender, "field 'expect' must be a map of robot id to sequence numbers")
+            expect = {}
+            for r, seqs in expect_raw.items():
+                if not isinstance(r, str) or not r.isdigit() or len(r) > 6:
+                    raise ProtocolError(key, sender, f"'expect' key {r!r} is not a robot id")
+                expect[int(r)] = _seqs(seqs, f"expect[{r}]", key, sender)
+            done = d.get("done")
+            if not isinstance(done, bool):
+                raise ProtocolError(key, sender, "field 'done' must be a boolean")
+            return ClockMessage(sender, seq, t_sim, _int(d, "tick", key, sender), mode, expect, done)
+        if mtype == "sense_req":
+            return SenseRequest(sender, seq, t_sim, _int(d, "tick", key, sender))
+        if mtype == "sense":
+            robot = _int(d, "robot", key, sender, hi=MAX_ROBOTS)
+            if robot != key_sender:
+                raise ProtocolError(key, sender, f"reply for robot {robot} on robot {key_sender}'s key")
+            n = _int(d, "n", key, sender, hi=MAX_SAMPLES)
+            return SenseReply(sender, seq, t_sim, _int(d, "tick", key, sender), robot, _vec(d, "pose", 3, key, sender),
+                              _array(d, "t", (n,), key, sender), _array(d, "positions", (n, 2), key, sender),
+                              _array(d, "conc", (n,), key, sender))
+        if mtype == "report":
+            declared = d.get("declared")
+            if not isinstance(declared, bool):
+                raise ProtocolError(key, sender, "field 'declared' must be a boolean")
+            return ReportMessage(sender, seq, t_sim, _int(d, "iteration", key, sender), declared,
+                                 _vec(d, "estimate", 2, key, sender), _float(d, "entropy", key, sender, lo=0.0),
+                                 _int(d, "measurements", key, sender), _int(d, "bytes_sent", key, sender),
+                                 _int(d, "dropped", key, sender), _int(d, "malformed", key, sender))
+        # result
+        m = _int(d, "robots", key, sender, lo=1, hi=MAX_ROBOTS)
+        steps = _int(d, "steps", key, sender, lo=1, hi=MAX_SAMPLES)
+        collisions = d.get("collisions")
+        if not isinstance(collisions, list) or len(collisions) != m or any(
+                isinstance(c, bool) or not isinstance(c, int) or c < 0 for c in collisions):
+            raise ProtocolError(key, sender, f"field 'collisions' must be {m} non-negative integers")
+        return WorldResult(sender, seq, t_sim, _int(d, "ticks", key, sender), _vec(d, "source", 2, key, sender),
+                           _array(d, "path", (m,), key, sender), np.array(collisions, dtype=np.int64),
+                           _array(d, "trajectories", (steps, m, 3), key, sender))

@@ -16,7 +16,7 @@ from swarm.allocation import Allocation, AllocationParams, allocate
 from swarm.estimator import EstimatorParams, RankEstimator
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
-from swarm.protocol import BeliefMessage, MeasurementsMessage, Message, StateMessage
+from swarm.protocol import BeliefMessage, MeasurementsMessage, Message, ReportMessage, StateMessage
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 
 BELIEF_SHARING = "belief-sharing"
@@ -283,6 +283,22 @@ class Robot:
             self._path = None
             return np.zeros(2), not self._diverted
         return np.array([v, w]), False
+
+    # ------------------------------------------------------------------ report
+    def estimate(self) -> tuple[np.ndarray, bool]:
+        """(x, y) of the source estimate and whether it was declared: the declared cell, or the
+        MAP of the last fused belief (the local belief before any fusion)."""
+        if self.declared_xy is not None:
+            return np.asarray(self.declared_xy, dtype=float), True
+        fused = self.history[-1].fused_log_belief if self.history else self.estimator.log_belief()
+        return self.grid.centers_m()[int(np.argmax(fused))], False
+
+    def report(self, t_s: float, bytes_sent: int, messages_dropped: int) -> ReportMessage:
+        """The robot's end-of-mission account; the runtime supplies its traffic counters."""
+        xy, declared = self.estimate()
+        return ReportMessage(self.id, self._next_seq(), t_s, self.iteration, declared, xy,
+                             float(self.final_entropy_nats), len(self.readings), int(bytes_sent),
+                             int(messages_dropped), int(self.messages_malformed))
 
     # -------------------------------------------------------------------- step
     def step(self, obs: Observation, inbox: list[Message]) -> StepOutput:

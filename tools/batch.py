@@ -12,7 +12,7 @@ import numpy as np
 
 from swarm.errors import ConfigError
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.protocol import Message
+from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Keys, Message, ReportMessage, Wire
 from swarm.robot import DECLARED, METHODS, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams, load_sensor_params
 from world.geometry import rasterize
@@ -41,6 +41,7 @@ class MissionConfig:
     max_time_s: float = 900.0
     belief_cell_m: float = 0.2
     link_loss: float = 0.0
+    belief_codec: str = DEFAULT_BELIEF_CODEC
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
     robot: RobotParams = field(default_factory=RobotParams)
 
@@ -54,6 +55,8 @@ class MissionConfig:
             raise bad("sensors", f"must be one of {', '.join(SENSOR_SETTINGS)}, got {self.sensors!r}")
         if self.robots < 1:
             raise bad("robots", f"must be >= 1, got {self.robots}")
+        if self.belief_codec not in BELIEF_CODECS:
+            raise bad("belief_codec", f"must be one of {', '.join(BELIEF_CODECS)}, got {self.belief_codec!r}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
         if not self.control_period_s > 0 or not self.max_time_s > 0:
@@ -102,22 +105,40 @@ class Mission:
     messages_dropped: int = 0
 
 
-def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) -> Mission:
-    """Draw the trial from the seed and set up the world and the robots.
+@dataclass(frozen=True, eq=False)
+class Knowledge:
+    """What every robot knows before it starts: the map it plans on, the candidate cells and the
+    plume model's prediction table (built from the map, never from the world's ground truth)."""
 
-    Streams from ``SeedSequence(seed)``: the trial draws (source, starts), the gas, the link
-    model, then one per robot — so the four configurations of a trial (method × sensors) share
-    the source, the starts and the gas field.
-    """
+    spec: MapSpec
+    grid: BeliefGrid
+    occupancy: OccupancyGrid
+    table: PredictionTable
+    robot_radius_m: float
+
+
+def trial_streams(config: MissionConfig) -> list[np.random.SeedSequence]:
+    """The seed streams of a trial: trial draws, gas, link model, then one per robot."""
+    return np.random.SeedSequence(config.seed).spawn(3 + config.robots)
+
+
+def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, World]:
+    """The trial's world: source and starts drawn from the trial stream, gas from its own."""
     spec = resolve_map(config.map)
     wind = load_wind(spec, cache_dir=cache_dir)
     params = world_params(spec)
-    streams = np.random.SeedSequence(config.seed).spawn(3 + config.robots)
-    trial_rng, gas_rng, link_rng = (np.random.default_rng(s) for s in streams[:3])
+    streams = trial_streams(config)
+    trial_rng, gas_rng = np.random.default_rng(streams[0]), np.random.default_rng(streams[1])
     source = draw_source(spec, trial_rng)
     starts = draw_starts(spec, config.robots, trial_rng, params.robot)
-    world = World(spec, wind, source, starts, gas_rng, params)
+    return spec, World(spec, wind, source, starts, gas_rng, params)
 
+
+def build_knowledge(config: MissionConfig, cache_dir: str | Path | None = None) -> Knowledge:
+    """The map, belief grid and plume table the robots of this mission use."""
+    spec = resolve_map(config.map)
+    wind = load_wind(spec, cache_dir=cache_dir)
+    params = world_params(spec)
     grid = belief_grid(spec, config.belief_cell_m)
     plume = PlumeParams()
     k = matched_diffusivity_m2ps(wind, params.gas, plume)
@@ -126,29 +147,56 @@ def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) ->
     coarse_shape = (round(spec.height_m / plume.cell_size_m), round(spec.width_m / plume.cell_size_m))
     table = PredictionTable(cell_size_m=plume.cell_size_m, shape=coarse_shape, values=values)
     occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
+    return Knowledge(spec, grid, occupancy, table, params.robot.radius_m)
 
+
+def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
+    """Robot ``m`` of the team: its sensor (paper baselines 100 / 500 / 1500 Ω in turn) and its
+    own seeded generator."""
+    if not 0 <= m < config.robots:
+        raise ConfigError("<mission>", "robot id", f"must be in [0, {config.robots - 1}], got {m}")
     team = tuple(range(config.robots))
-    robot_params = replace(config.robot, method=config.method, radius_m=params.robot.radius_m)
-    robots, sensors = [], []
-    for m in team:
-        baseline = PAPER_BASELINES_OHM[m % len(PAPER_BASELINES_OHM)]
-        sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
-        if config.sensors == "calibrated":
-            sensor = replace(sensor, calibrated=True)
-        sensors.append(sensor)
-        robots.append(Robot(m, team, robot_params, grid, occupancy, table, sensor,
-                            np.random.default_rng(streams[3 + m])))
-    return Mission(config, spec, world, robots, grid, table, source, sensors,
-                   link=LinkModel(config.robots, config.link_loss, link_rng))
+    robot_params = replace(config.robot, method=config.method, radius_m=knowledge.robot_radius_m)
+    baseline = PAPER_BASELINES_OHM[m % len(PAPER_BASELINES_OHM)]
+    sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
+    if config.sensors == "calibrated":
+        sensor = replace(sensor, calibrated=True)
+    rng = np.random.default_rng(trial_streams(config)[3 + m])
+    return Robot(m, team, robot_params, knowledge.grid, knowledge.occupancy, knowledge.table, sensor, rng)
+
+
+def mission_wire(config: MissionConfig, grid: BeliefGrid, keys: Keys = Keys()) -> Wire:
+    """The encoder/decoder every robot of the mission uses (both runtimes)."""
+    return Wire(grid.free, grid.cell_size_m, config.belief_codec, keys=keys)
+
+
+def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) -> Mission:
+    """Draw the trial from the seed and set up the world and the robots.
+
+    Streams from ``SeedSequence(seed)``: the trial draws (source, starts), the gas, the link
+    model, then one per robot — so the four configurations of a trial (method × sensors) share
+    the source, the starts and the gas field.
+    """
+    spec, world = build_world(config, cache_dir)
+    knowledge = build_knowledge(config, cache_dir)
+    robots = [build_robot(config, m, knowledge) for m in range(config.robots)]
+    link_rng = np.random.default_rng(trial_streams(config)[2])
+    return Mission(config, spec, world, robots, knowledge.grid, knowledge.table, world.source_xy.copy(),
+                   [r.sensor_params for r in robots], link=LinkModel(config.robots, config.link_loss, link_rng))
 
 
 def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
                 mission: Mission | None = None) -> tuple[dict, Mission]:
     """Fly one mission to its declaration (or ``max_time_s``); returns the result record
-    (DESIGN §8) and the mission with its recordings."""
+    (DESIGN §8) and the mission with its recordings.
+
+    Every message goes through the wire codec (encoded once, decoded for the receivers), so
+    peers' beliefs are quantized exactly as on the network and ``bytes_sent`` counts the
+    encoded bytes times the receivers, as a full mesh carries them."""
     t0 = time.perf_counter()
     mission = build_mission(config, cache_dir) if mission is None else mission
     world, robots = mission.world, mission.robots
+    wire = mission_wire(config, mission.grid)
     n = len(robots)
     inboxes: list[list[Message]] = [[] for _ in robots]
     bytes_sent = np.zeros(n, dtype=np.int64)
@@ -168,12 +216,15 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
             outboxes.append(out.outbox)
         for m, outbox in enumerate(outboxes):
             for msg in outbox:
-                bytes_sent[m] += msg.payload_nbytes() * (n - 1)
+                key = wire.key_for(msg)
+                payload = wire.encode(msg)
+                bytes_sent[m] += len(payload) * (n - 1)
+                received = wire.decode(key, payload)
                 for r in range(n):
                     if r == m:
                         continue
                     if mission.link.delivers(m, r):
-                        inboxes[r].append(msg)
+                        inboxes[r].append(received)
                     else:
                         dropped += 1
         if all(r.phase == DECLARED for r in robots):
@@ -188,36 +239,43 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
 
 def result_record(mission: Mission, wall_s: float) -> dict:
     """The result record of DESIGN §8 (names are a contract: add fields, never rename)."""
-    cfg = mission.config
-    lead = next((r for r in mission.robots if r.declared_xy is not None), mission.robots[0])
-    if lead.declared_xy is not None:
-        declared = lead.declared_xy
-        declared_flag = True
-    else:
-        fused = lead.history[-1].fused_log_belief if lead.history else lead.estimator.log_belief()
-        declared = mission.grid.centers_m()[int(np.argmax(fused))]
-        declared_flag = False
-    error = float(np.hypot(*(np.asarray(declared) - mission.source_xy)))
+    reports = [r.report(mission.world.t_s, int(b), 0) for r, b in zip(mission.robots, mission.bytes_sent)]
+    return compose_record(mission.config, mission.source_xy, reports, mission.world.path_length_m,
+                          mission.world.t_s, mission.messages_dropped, wall_s, runtime="batch")
+
+
+def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], path_m, t_sim_s: float,
+                   messages_dropped: int, wall_s: float, runtime: str) -> dict:
+    """The result record from the robots' reports and the world's account; shared by the batch
+    and the swarm runtime, so with the same inputs the two records are the same."""
+    reports = sorted(reports, key=lambda r: r.sender)
+    lead = next((r for r in reports if r.declared), reports[0])
+    declared = np.asarray(lead.estimate_xy, dtype=float)
+    error = float(np.hypot(*(declared - np.asarray(source_xy, dtype=float))))
+    per_robot = [int(r.bytes_sent) for r in reports]
     return {
         "map": cfg.map,
         "seed": cfg.seed,
         "method": cfg.method,
         "sensors": cfg.sensors,
         "robots": cfg.robots,
-        "true_source_xy_m": [round(float(v), 4) for v in mission.source_xy],
+        "true_source_xy_m": [round(float(v), 4) for v in source_xy],
         "declared_xy_m": [round(float(v), 4) for v in declared],
         "error_m": round(error, 4),
         "success": bool(error <= 0.5),
-        "declared": declared_flag,
-        "team_path_m": round(float(mission.world.path_length_m.sum()), 3),
-        "iterations": int(max(r.iteration for r in mission.robots)),
-        "t_sim_s": round(float(mission.world.t_s), 3),
+        "declared": bool(lead.declared),
+        "team_path_m": round(float(np.sum(path_m)), 3),
+        "iterations": int(max(r.iteration for r in reports)),
+        "t_sim_s": round(float(t_sim_s), 3),
         "wall_s": round(wall_s, 3),
-        "final_entropy": round(float(lead.final_entropy_nats), 4),
-        "bytes_sent": {"per_robot": [int(b) for b in mission.bytes_sent], "total": int(mission.bytes_sent.sum())},
-        "messages_dropped": int(mission.messages_dropped),
-        "measurements": [len(r.readings) for r in mission.robots],
+        "final_entropy": round(float(lead.final_entropy), 4),
+        "bytes_sent": {"per_robot": per_robot, "total": int(sum(per_robot))},
+        "messages_dropped": int(messages_dropped),
+        "messages_malformed": int(sum(r.messages_malformed for r in reports)),
+        "measurements": [int(r.measurements) for r in reports],
         "link_loss": cfg.link_loss,
+        "belief_codec": cfg.belief_codec,
+        "runtime": runtime,
         "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,
                    "belief_cell_m": cfg.belief_cell_m, "robot": _plain(asdict(cfg.robot))},
     }

@@ -1,0 +1,335 @@
+"""A robot as its own process on Zenoh: the core ``Robot.step`` driven by the world's clock.
+
+Each tick: wait for the clock, (lockstep) wait until the peers' messages of the previous tick
+are in, query the world for the pose and samples, step the core, publish what it sends, then
+command the world. Callbacks only append raw bytes to a bounded queue; decoding, link loss and
+fusion happen in the main loop, so a slow step never stalls the session's receive path.
+
+Lockstep delivery reproduces the batch runtime exactly: the world's clock for tick k lists the
+sequence numbers each robot published during tick k−1, a robot waits for those and delivers
+precisely the messages up to them, in (sender, seq) order — what the batch runtime's inboxes
+hold. Messages that arrive early (a fast peer already in tick k) wait for the next tick.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from swarm.protocol import (BeliefMessage, ClockMessage, CommandMessage, MeasurementsMessage, ProtocolError,
+                            SenseReply, SenseRequest, StateMessage, Wire, WorldResult)
+from swarm.robot import DECLARED, Observation, Robot
+
+_KIND = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state"}
+
+
+@dataclass(frozen=True)
+class NodeTimeouts:
+    """Bounded waits (wall seconds): nothing a robot does waits forever."""
+
+    start_s: float = 120.0       # peers and world to appear
+    world_s: float = 30.0        # silence from the world before the robot gives up
+    barrier_s: float = 10.0      # lockstep: a peer's expected message still missing
+    sense_s: float = 5.0         # one sensor query
+    report_s: float = 10.0       # the world to acknowledge the final report
+
+
+class WorldLost(RuntimeError):
+    """The world stopped answering."""
+
+
+class RobotNode:
+    """Runs one ``Robot`` over an open Zenoh session until the world ends the mission."""
+
+    QUEUE_LIMIT = 4096
+
+    def __init__(self, robot: Robot, wire: Wire, session: zenoh.Session,
+                 timeouts: NodeTimeouts = NodeTimeouts(), link_filter=None, log: logging.Logger | None = None):
+        self.robot = robot
+        self.id = robot.id
+        self.team = robot.team
+        self.wire = wire
+        self.keys = wire.keys
+        self.session = session
+        self.lockstep = True            # follows the clock's mode
+        self.timeouts = timeouts
+        self.link_filter = link_filter       # (sender, receiver, message) -> deliver?; None = lossless
+        self.log = log or logging.getLogger(f"gsl.robot.{self.id}")
+        self._cv = threading.Condition()
+        self._raw: collections.deque[tuple[str, bytes]] = collections.deque()
+        self._clock_raw: bytes | None = None
+        self._result_seen = False
+        self._alive: set[int] = set()
+        self._pending: dict[int, list] = collections.defaultdict(list)
+        self._seen: dict[int, set[int]] = collections.defaultdict(set)
+        self._deliver_upto: dict[int, int] = {}
+        self._seq = 0
+        self.tick = -1
+        self.t_sim = 0.0
+        self.bytes_sent = 0
+        self.messages_dropped = 0       # dropped by the link model on this robot's receive path
+        self.messages_late = 0          # expected in lockstep but not there when the barrier timed out
+        self.messages_malformed = 0     # failed to decode (garbage, wrong version, wrong shape, ...)
+        self.queue_overflows = 0
+        self.received = 0
+        self.latencies_ns: list[int] = []
+
+    # ------------------------------------------------------------------ callbacks (O(1))
+    def _on_peer(self, sample) -> None:
+        key = str(sample.key_expr)
+        if self.keys.robot_id(key) == self.id:
+            return
+        with self._cv:
+            if len(self._raw) >= self.QUEUE_LIMIT:
+                self.queue_overflows += 1
+                return
+            self._raw.append((key, sample.payload.to_bytes(), time.time_ns()))
+            self._cv.notify_all()
+
+    def _on_clock(self, sample) -> None:
+        with self._cv:
+            self._clock_raw = sample.payload.to_bytes()
+            self._cv.notify_all()
+
+    def _on_result(self, sample) -> None:
+        with self._cv:
+            self._result_seen = True
+            self._cv.notify_all()
+
+    def _on_alive(self, sample) -> None:
+        rid = self.keys.robot_id(str(sample.key_expr))
+        if rid is None or rid == self.id:
+            return
+        with self._cv:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(rid)
+            else:
+                self._alive.discard(rid)
+                if not self._result_seen:
+                    self.log.warning("robot %d left (liveliness token gone)", rid)
+            self._cv.notify_all()
+
+    # ----------------------------------------------------------------------- main loop
+    def run(self) -> int:
+        """Fly the mission; returns the process exit code (0: the world ended the mission)."""
+        s, k = self.session, self.keys
+        subs = [s.declare_subscriber(k.belief("*"), self._on_peer), s.declare_subscriber(k.state("*"), self._on_peer),
+                s.declare_subscriber(k.meas("*"), self._on_peer), s.declare_subscriber(k.clock, self._on_clock),
+                s.declare_subscriber(k.world_result, self._on_result),
+                s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
+        block = zenoh.CongestionControl.BLOCK
+        self._pubs = {kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
+                      for kind in ("belief", "meas", "state", "cmd", "report")}
+        token = s.liveliness().declare_token(k.alive(self.id))
+        try:
+            self._wait_for_peers()
+            self.log.info("ready: subscribed, %d peers alive; saying hello to the world", len(self.team) - 1)
+            self._hello()
+            while True:
+                clock = self._next_clock()
+                if clock.done:
+                    self.log.info("world ended the mission at t_sim %.1f s (tick %d)", clock.t_sim, clock.tick)
+                    break
+                self._tick(clock)
+            self._final_report()
+            return 0
+        except WorldLost as exc:
+            self.log.error("%s", exc)
+            return 3
+        finally:
+            token.undeclare()
+            for sub in subs:
+                sub.undeclare()
+
+    def _wait_for_peers(self) -> None:
+        peers = set(self.team) - {self.id}
+        deadline = time.monotonic() + self.timeouts.start_s
+        with self._cv:
+            while not peers <= self._alive:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = sorted(peers - self._alive)
+                    raise WorldLost(f"peers {missing} did not appear within {self.timeouts.start_s:.0f} s")
+                self._cv.wait(timeout=left)
+
+    def _hello(self) -> None:
+        """Send the hello command until the world's first clock arrives."""
+        deadline = time.monotonic() + self.timeouts.start_s
+        while True:
+            self._publish_cmd(CommandMessage(self.id, self._next_seq(), 0.0, -1, np.zeros(2), "searching", ()))
+            with self._cv:
+                if self._cv.wait_for(lambda: self._clock_raw is not None, timeout=0.5):
+                    return
+            if time.monotonic() > deadline:
+                raise WorldLost(f"no clock from the world within {self.timeouts.start_s:.0f} s")
+
+    def _next_clock(self) -> ClockMessage:
+        """The next clock message with a tick after the last one handled (or done)."""
+        deadline = time.monotonic() + self.timeouts.world_s
+        while True:
+            with self._cv:
+                raw = self._clock_raw
+                self._clock_raw = None
+                if raw is None:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise WorldLost(f"no clock from the world for {self.timeouts.world_s:.0f} s (tick {self.tick})")
+                    self._cv.wait(timeout=left)
+                    continue
+            try:
+                clock = self.wire.decode(self.keys.clock, raw)
+            except ProtocolError as exc:
+                self.messages_malformed += 1
+                self.log.warning("dropped a malformed clock: %s", exc)
+                continue
+            if clock.done or clock.tick > self.tick:
+                return clock
+
+    def _drain(self) -> None:
+        """Decode everything the callbacks stored; keep it pending until its tick."""
+        with self._cv:
+            raw = list(self._raw)
+            self._raw.clear()
+        for key, payload, recv_ns in raw:
+            try:
+                msg = self.wire.decode(key, payload)
+            except ProtocolError as exc:
+                self.messages_malformed += 1
+                self.log.warning("dropped malformed message: %s", exc)
+                continue
+            if msg.sender not in self.team or msg.sender == self.id:
+                self.messages_malformed += 1
+                self.log.warning("dropped a message from robot %s, not a peer of team %s", msg.sender, self.team)
+                continue
+            self.received += 1
+            self._seen[msg.sender].add(msg.seq)
+            self._pending[msg.sender].append(msg)
+            if isinstance(msg, BeliefMessage):
+                self.latencies_ns.append(recv_ns - self.wire.last_stamp_ns)
+
+    def _barrier(self, clock: ClockMessage) -> None:
+        for p, seqs in clock.expect.items():
+            if p != self.id and seqs:
+                self._deliver_upto[p] = max(self._deliver_upto.get(p, -1), max(seqs))
+        deadline = time.monotonic() + self.timeouts.barrier_s
+        while True:
+            self._drain()
+            with self._cv:
+                alive = set(self._alive)
+            missing = {p: set(seqs) - self._seen[p] for p, seqs in clock.expect.items()
+                       if p != self.id and p in alive}
+            missing = {p: m for p, m in missing.items() if m}
+            if not missing:
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                n = sum(len(m) for m in missing.values())
+                self.messages_late += n
+                self.log.warning("tick %d: %d expected messages still missing after %.1f s: %s", clock.tick, n,
+                                 self.timeouts.barrier_s, {p: sorted(m) for p, m in missing.items()})
+                return
+            with self._cv:
+                if not self._raw:
+                    self._cv.wait(timeout=min(left, 0.5))
+
+    def _inbox(self) -> list:
+        inbox = []
+        for sender in sorted(self._pending):
+            msgs = sorted(self._pending[sender], key=lambda m: m.seq)
+            upto = self._deliver_upto.get(sender, -1) if self.lockstep else None
+            now = [m for m in msgs if upto is None or m.seq <= upto]
+            self._pending[sender] = [m for m in msgs if upto is not None and m.seq > upto]
+            for m in now:
+                if self.link_filter is not None and not self.link_filter(m.sender, self.id, m):
+                    self.messages_dropped += 1
+                    continue
+                inbox.append(m)
+        return inbox
+
+    def _sense(self, clock: ClockMessage) -> SenseReply:
+        key = self.keys.sense(self.id)
+        deadline = time.monotonic() + self.timeouts.world_s
+        while True:
+            request = self.wire.encode(SenseRequest(self.id, self._next_seq(), clock.t_sim, clock.tick))
+            for reply in self.session.get(key, payload=request, timeout=self.timeouts.sense_s):
+                if reply.ok is None:
+                    self.log.warning("sensor query at tick %d failed: %s", clock.tick, reply.err.payload.to_string())
+                    continue
+                try:
+                    msg = self.wire.decode(key, reply.ok.payload.to_bytes())
+                except ProtocolError as exc:
+                    self.messages_malformed += 1
+                    self.log.warning("dropped a malformed sensor reply: %s", exc)
+                    continue
+                if isinstance(msg, SenseReply) and msg.tick == clock.tick:
+                    return msg
+            if time.monotonic() > deadline:
+                raise WorldLost(f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "
+                                f"(tick {clock.tick})")
+
+    def _tick(self, clock: ClockMessage) -> None:
+        self.lockstep = clock.mode == "lockstep"
+        if self.lockstep:
+            self._barrier(clock)
+        else:
+            self._drain()
+        inbox = self._inbox()
+        s = self._sense(clock)
+        self.tick, self.t_sim = clock.tick, s.t_sim
+        obs = Observation(t_s=s.t_sim, pose=s.pose, sample_t_s=s.sample_t_s, positions_m=s.positions_m,
+                          concentration_ppm=s.concentration_ppm)
+        iteration, phase = self.robot.iteration, self.robot.phase
+        out = self.robot.step(obs, inbox)
+        sent = []
+        for msg in out.outbox:
+            payload = self.wire.encode(msg)
+            self._pubs[_KIND[type(msg)]].put(payload)
+            self.bytes_sent += len(payload) * (len(self.team) - 1)
+            sent.append(msg.seq)
+        status = "declared" if self.robot.phase == DECLARED else "searching"
+        self._publish_cmd(CommandMessage(self.id, self._next_seq(), s.t_sim, clock.tick, out.command, status,
+                                         tuple(sent)))
+        if self.robot.iteration != iteration and self.robot.history:
+            h = self.robot.history[-1]
+            self.log.info("iteration %d at t_sim %.1f s: fused entropy %.2f nats over robots %s, goal %s",
+                          h.iteration, s.t_sim, h.entropy_nats, list(h.peers_used),
+                          None if h.goal_xy is None else [round(float(v), 2) for v in h.goal_xy])
+        if self.robot.phase == DECLARED and phase != DECLARED:
+            xy, _ = self.robot.estimate()
+            self.log.info("declared the source at (%.2f, %.2f) m after %d iterations, t_sim %.1f s, "
+                          "entropy %.2f nats", xy[0], xy[1], self.robot.iteration, s.t_sim,
+                          self.robot.final_entropy_nats)
+
+    def _publish_cmd(self, cmd: CommandMessage) -> None:
+        self._pubs["cmd"].put(self.wire.encode(cmd))
+
+    def _final_report(self) -> None:
+        """Publish the report until the world's result shows it was collected."""
+        report = self.robot.report(self.t_sim, self.bytes_sent, self.messages_dropped)
+        payload = self.wire.encode(report)
+        deadline = time.monotonic() + self.timeouts.report_s
+        while True:
+            self._pubs["report"].put(payload)
+            with self._cv:
+                if self._cv.wait_for(lambda: self._result_seen, timeout=0.5):
+                    break
+            if time.monotonic() > deadline:
+                self.log.warning("the world did not acknowledge the report within %.0f s", self.timeouts.report_s)
+                break
+        lat = np.array(self.latencies_ns, dtype=float) / 1e6
+        self.log.info("done: %d messages received, %d dropped by the link model, %d late, %d malformed, "
+                      "%d bytes sent; belief latency p50 %.2f ms p99 %.2f ms", self.received, self.messages_dropped,
+                      self.messages_late, self.messages_malformed, self.bytes_sent,
+                      *(np.percentile(lat, [50, 99]) if lat.size else (float("nan"),) * 2))
+
+    def _next_seq(self) -> int:
+        # the node's own counter for commands and queries; the robot core numbers its messages
+        self._seq += 1
+        return self._seq
+
