@@ -47,6 +47,14 @@ class ProtocolError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------- keys
+def _robot_number(token: str) -> int | None:
+    """A robot id written the one canonical way (ASCII decimal, no sign, no leading zero, at most
+    6 digits), else None: "²" or "٣" pass ``str.isdigit`` and "007" would alias robot 7."""
+    if token.isascii() and token.isdigit() and len(token) <= 6 and (token == "0" or token[0] != "0"):
+        return int(token)
+    return None
+
+
 @dataclass(frozen=True)
 class Keys:
     """The key expressions of DESIGN §4, under an optional run prefix (``<prefix>/gsl/...``) so
@@ -120,14 +128,17 @@ class Keys:
             token = parts[3]
         else:
             return None
-        return int(token) if token.isdigit() and len(token) <= 6 else None
+        return _robot_number(token)
 
     def kind(self, key: str) -> str | None:
         """Which message type a key carries: 'belief', 'meas', 'state', 'cmd', 'sense',
         'report', 'clock', 'result', 'linkloss', or None for a key outside the protocol."""
         parts = str(key).split("/")
         if self.prefix:
-            parts = parts[len(self.prefix.split("/")):]
+            head = self.prefix.split("/")
+            if parts[:len(head)] != head:
+                return None
+            parts = parts[len(head):]
         tail = "/".join(parts)
         if tail == "gsl/world/clock":
             return "clock"
@@ -306,9 +317,11 @@ def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> d
     else:
         levels, dtype = 65534, "<u2"
     span = lmax - lmin
+    if not math.isfinite(span):
+        raise ValueError(f"log-belief range [{lmin}, {lmax}] is too wide to quantize")
     q = np.zeros(log_b.size, dtype=np.float64)
     if span > 0:
-        q[finite] = np.rint((np.clip(log_b[finite], lmin, lmax) - lmin) * (levels / span))
+        q[finite] = np.rint((np.clip(log_b[finite], lmin, lmax) - lmin) / span * levels)
     q[~finite] = levels + 1                     # the sentinel: probability exactly zero
     data = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(q.astype(dtype).tobytes())
     return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": data}
@@ -323,20 +336,26 @@ def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object
     if codec not in BELIEF_CODECS:
         raise bad(f"unknown belief encoding {codec!r}")
     lmin, lmax = _float(fields, "lmin", key, sender), _float(fields, "lmax", key, sender)
-    if not lmin <= lmax:
-        raise bad(f"lmin {lmin} > lmax {lmax}")
+    if not lmin <= lmax or not math.isfinite(lmax - lmin):
+        raise bad(f"belief range [{lmin}, {lmax}] is empty or too wide")
     data = fields.get("data")
     if not isinstance(data, bytes):
         raise bad("belief data must be bytes")
     if codec == "raw-f32":
         if len(data) != 4 * n_cells:
             raise bad(f"raw-f32 belief has {len(data)} bytes, expected {4 * n_cells}")
-        out = np.frombuffer(data, dtype="<f4").astype(np.float64)
+        with np.errstate(invalid="ignore"):     # a signalling NaN warns on the cast; rejected below
+            out = np.frombuffer(data, dtype="<f4").astype(np.float64)
         if np.any(np.isnan(out)) or np.any(out == np.inf):
             raise bad("raw-f32 belief holds NaN or +inf")
     else:
         levels, dtype, width = (254, "<u1", 1) if codec == "logu8-clip" else (65534, "<u2", 2)
         try:
+            # decompress() allocates and fills whatever size the frame header declares, whatever
+            # max_output_size says: check the declared size first (-1: not declared, bounded below)
+            declared = zstandard.frame_content_size(data)
+            if declared not in (-1, width * n_cells):
+                raise bad(f"belief data declares {declared} decompressed bytes, expected {width * n_cells}")
             raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=width * n_cells)
         except zstandard.ZstdError as exc:
             raise bad(f"belief data is not valid zstd of {width * n_cells} bytes ({exc})") from None
@@ -350,6 +369,13 @@ def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object
     if not np.isfinite(out).any():
         raise bad("belief has no finite entry (it gives probability zero to every cell)")
     return out
+
+
+def roundtrip_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> np.ndarray:
+    """The log-belief exactly as peers decode it. A robot fuses this version of its own belief,
+    so every robot fuses the same numbers and computes the same allocation."""
+    log_b = np.asarray(log_b, dtype=np.float64).reshape(-1)
+    return decode_log_belief(encode_log_belief(log_b, codec), log_b.size)
 
 
 # ------------------------------------------------------------------------------- field checks
@@ -514,7 +540,7 @@ class Wire:
     def _decode(self, key: str, kind: str, key_sender: int | None, d: dict):
         sender = d.get("sender", "?")
         v = d.get("v")
-        if v != SCHEMA_VERSION or isinstance(v, bool):
+        if type(v) is not int or v != SCHEMA_VERSION:
             raise ProtocolError(key, sender, f"unsupported schema version {v!r} (this build speaks {SCHEMA_VERSION})")
         mtype = d.get("type")
         if not isinstance(mtype, str) or _KIND_OF_TYPE.get(mtype) != kind:
@@ -570,9 +596,10 @@ class Wire:
                 raise ProtocolError(key, sender, "field 'expect' must be a map of robot id to sequence numbers")
             expect = {}
             for r, seqs in expect_raw.items():
-                if not isinstance(r, str) or not r.isdigit() or len(r) > 6:
+                rid = _robot_number(r) if isinstance(r, str) else None
+                if rid is None:
                     raise ProtocolError(key, sender, f"'expect' key {r!r} is not a robot id")
-                expect[int(r)] = _seqs(seqs, f"expect[{r}]", key, sender)
+                expect[rid] = _seqs(seqs, f"expect[{r}]", key, sender)
             done = d.get("done")
             if not isinstance(done, bool):
                 raise ProtocolError(key, sender, "field 'done' must be a boolean")

@@ -16,7 +16,8 @@ from swarm.allocation import Allocation, AllocationParams, allocate
 from swarm.estimator import EstimatorParams, RankEstimator
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
-from swarm.protocol import BeliefMessage, MeasurementsMessage, Message, ReportMessage, StateMessage
+from swarm.protocol import (BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, MeasurementsMessage, Message,
+                            ReportMessage, StateMessage, roundtrip_log_belief)
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 
 BELIEF_SHARING = "belief-sharing"
@@ -47,8 +48,12 @@ class RobotParams:
     state_period_s: float = 0.5
     traffic_period_s: float = 0.5
     traffic_distance_m: float = 1.0
+    # the wire encoding of shared beliefs; the robot fuses its own belief as peers decode it
+    belief_codec: str = DEFAULT_BELIEF_CODEC
 
     def __post_init__(self):
+        if self.belief_codec not in BELIEF_CODECS:
+            raise ValueError(f"belief_codec must be one of {', '.join(BELIEF_CODECS)}, got {self.belief_codec!r}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.max_iterations < 1:
@@ -187,7 +192,7 @@ class Robot:
             out.append(MeasurementsMessage(self.id, self._next_seq(), t_s, self.iteration, pos, vals))
             self._unshared = []
         belief = BeliefMessage(self.id, self._next_seq(), t_s, self.iteration, np.asarray(pose, dtype=float).copy(),
-                               self.estimator.log_belief())
+                               roundtrip_log_belief(self.estimator.log_belief(), self.params.belief_codec))
         self._own_share = belief
         out.append(belief)
         return out

@@ -267,7 +267,9 @@ class RobotNode:
                     self.messages_malformed += 1
                     self.log.warning("dropped a malformed sensor reply: %s", exc)
                     continue
-                if isinstance(msg, SenseReply) and msg.tick == clock.tick:
+                # lockstep: the reply is for this tick; real time: the world may have moved on
+                if isinstance(msg, SenseReply) and (msg.tick == clock.tick or
+                                                    (not self.lockstep and msg.tick >= clock.tick)):
                     return msg
             if time.monotonic() > deadline:
                 raise WorldLost(f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "

@@ -260,6 +260,11 @@ def up_main(argv: list[str] | None = None) -> int:
         config = mission_from_args(args)
         if args.realtime is not None and not args.realtime > 0:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
+        # solve (or load) the wind and the plume table once here, so the N + 1 children only read the cache
+        t_prep = time.perf_counter()
+        build_knowledge(config, args.cache_dir)
+        print(f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
+              "(cached on disk)", file=sys.stderr, flush=True)
     except (ConfigError, MapError) as exc:
         return _bad_input("swarm-up", exc)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="swarm-up-"))

@@ -1,0 +1,230 @@
+"""The Zenoh swarm as separate OS processes on loopback (multicast scouting off, explicit
+endpoints): batch ≡ swarm, topologies, real time, and how swarm-up handles deaths and signals.
+
+Every process is started by ``swarm-up`` and ended by its PID; waits have deadlines."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tools.batch import MissionConfig, build_knowledge, run_mission
+
+pytestmark = pytest.mark.zenoh
+
+VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported")
+
+
+class SwarmUp:
+    """swarm-up in the background, its stderr collected line by line."""
+
+    def __init__(self, *args: str, cache_dir: Path, out: Path):
+        self.out = out
+        env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "up", "--json", "--out", str(out), *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.lines: list[str] = []
+        self.stdout: list[str] = []
+        self._cv = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self._out_reader = threading.Thread(target=lambda: self.stdout.extend(self.proc.stdout), daemon=True)
+        self._out_reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            with self._cv:
+                self.lines.append(line.rstrip("\n"))
+                self._cv.notify_all()
+
+    def wait_for_line(self, pattern: str, timeout_s: float) -> re.Match:
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                for line in self.lines:
+                    if m := rx.search(line):
+                        return m
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
+                    raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n" + "\n".join(self.lines[-40:]))
+                self._cv.wait(timeout=min(left, 1.0))
+
+    def child_pids(self) -> dict[str, int]:
+        m = self.wait_for_line(r"swarm-up: started (.*)", 180)
+        return {name: int(pid) for name, pid in re.findall(r"(\w+(?: \d+)?) \(pid (\d+)\)", m.group(1))}
+
+    def finish(self, timeout_s: float) -> tuple[int, dict | None]:
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise
+        self._reader.join(timeout=5)
+        self._out_reader.join(timeout=5)
+        stdout = "".join(self.stdout).strip()
+        record = json.loads(stdout.splitlines()[-1]) if stdout else None
+        return self.proc.returncode, record
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    # a zombie still answers kill(0) until its parent reaps it
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def wait_gone(pids, timeout_s: float = 20.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    left = list(pids)
+    while left and time.monotonic() < deadline:
+        left = [p for p in left if not _gone(p)]
+        if left:
+            time.sleep(0.05)   # polling process state, with a deadline
+    for p in left:             # never leave anything behind, even when the test fails
+        try:
+            os.kill(p, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
+@pytest.fixture(scope="module")
+def warm_cache(wind_cache_dir):
+    """Wind fields and plume tables of the maps used here, solved once in this process."""
+    for name in ("wind_tunnel", "office"):
+        build_knowledge(MissionConfig(map=name), wind_cache_dir)
+    return wind_cache_dir
+
+
+@pytest.fixture
+def swarm(tmp_path, warm_cache):
+    started: list[SwarmUp] = []
+
+    def start(*args):
+        s = SwarmUp(*args, cache_dir=warm_cache, out=tmp_path / f"run{len(started)}")
+        started.append(s)
+        return s
+
+    yield start
+    for s in started:
+        s.kill()
+
+
+def _batch(cache_dir, **kw):
+    return run_mission(MissionConfig(**kw), cache_dir=cache_dir)
+
+
+def _same_record(a: dict, b: dict) -> None:
+    a = {k: v for k, v in a.items() if k not in VOLATILE}
+    b = {k: v for k, v in b.items() if k not in VOLATILE}
+    assert a == b
+
+
+@pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
+def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
+    """DESIGN §3: lossless links and the lockstep clock give the same record and trajectories."""
+    kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0)
+    run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0")
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    batch_record, mission = _batch(wind_cache_dir, **kw)
+    assert record["runtime"] == "swarm" and batch_record["runtime"] == "batch"
+    _same_record(record, batch_record)
+    poses = np.load(run.out / "trajectory.npz")["poses"]
+    expected = np.stack([np.array(t) for t in mission.trajectories], axis=1)
+    assert poses.shape == expected.shape
+    assert np.array_equal(poses, expected)
+    assert record["messages_malformed"] == 0 and record["messages_dropped"] == 0
+
+
+def test_router_topology_gives_the_same_mission(swarm, wind_cache_dir):
+    run = swarm("--topology", "router", "--map", "office", "--seed", "3", "--max-time-s", "30")
+    pids = run.child_pids()
+    assert "router" in pids
+    rc, record = run.finish(timeout_s=180)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    batch_record, _ = _batch(wind_cache_dir, map="office", seed=3, max_time_s=30.0)
+    _same_record(record, batch_record)
+
+
+def test_realtime_mode_runs_on_the_wall_clock(swarm):
+    run = swarm("--realtime", "5", "--map", "office", "--seed", "1", "--max-time-s", "20")
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=180)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    # 20 s of simulated time at 5× real time takes at least 4 s of wall time
+    assert record["loop_wall_s"] >= 20.0 / 5.0
+    assert record["t_sim_s"] == pytest.approx(20.0, abs=0.25)
+    assert record["team_path_m"] > 0.5
+
+
+def test_world_death_stops_the_team_and_names_the_world(swarm):
+    run = swarm("--map", "office", "--seed", "2")
+    pids = run.child_pids()
+    run.wait_for_line(r"mission running", 120)
+    os.kill(pids["world"], signal.SIGKILL)
+    rc, record = run.finish(timeout_s=60)
+    assert rc != 0 and record is None
+    assert any(re.search(r"world \(pid \d+\) died with signal SIGKILL", line) for line in run.lines)
+    assert wait_gone(pids.values()) == []
+
+
+def test_a_robot_death_is_named_and_the_mission_goes_on(swarm):
+    run = swarm("--map", "office", "--seed", "2", "--max-time-s", "60")
+    pids = run.child_pids()
+    run.wait_for_line(r"mission running", 120)
+    os.kill(pids["robot 1"], signal.SIGKILL)
+    rc, record = run.finish(timeout_s=180)
+    assert any(re.search(r"robot 1 \(pid \d+\) died with signal SIGKILL", line) for line in run.lines)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert record["robots_reported"] == [0, 2]
+    assert wait_gone(pids.values()) == []
+
+
+def test_sigterm_stops_everything_cleanly(swarm):
+    run = swarm("--map", "office", "--seed", "2")
+    pids = run.child_pids()
+    run.wait_for_line(r"mission running", 120)
+    run.proc.send_signal(signal.SIGTERM)
+    rc, _ = run.finish(timeout_s=60)
+    assert rc == 128 + signal.SIGTERM
+    assert wait_gone(pids.values()) == []
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--robots", "0"], "robots"),
+    (["--map", "no_such_map"], "no_such_map"),
+    (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
+    (["--realtime", "-1"], "FACTOR"),
+])
+def test_bad_config_exits_2_and_names_the_key(tmp_path, args, needle):
+    proc = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "up", "--out", str(tmp_path), *args],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert needle in proc.stderr
