@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# a 3-robot uncalibrated belief-sharing mission: the world and each robot a separate process over Zenoh
 demo: $(STAMP)
-	$(BIN)/world-render --map wind_tunnel --out out/demo
+	$(BIN)/swarm-up --robots 3 --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

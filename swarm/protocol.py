@@ -271,6 +271,8 @@ class ReportMessage:
     bytes_sent: int
     messages_dropped: int
     messages_malformed: int
+    messages_late: int = 0
+    latency_ms: tuple[float, ...] = ()     # belief receive − sender stamp: (p50, p99, max), swarm only
 
 
 @dataclass(frozen=True, eq=False)
@@ -423,6 +425,13 @@ def _array(d: dict, name: str, shape: tuple[int, ...], key: str, sender: object)
     return a
 
 
+def _latency(d: dict, key: str, sender: object) -> tuple[float, ...]:
+    v = d.get("latency_ms")
+    if not isinstance(v, list) or len(v) not in (0, 3):
+        raise ProtocolError(key, sender, "field 'latency_ms' must be [] or [p50, p99, max]")
+    return tuple(float(x) for x in _vec(d, "latency_ms", len(v), key, sender))
+
+
 def _f64(a) -> bytes:
     return np.ascontiguousarray(a, dtype="<f8").tobytes()
 
@@ -500,7 +509,8 @@ class Wire:
             d.update(iteration=int(msg.iteration), declared=bool(msg.declared),
                      estimate=[float(v) for v in msg.estimate_xy[:2]], entropy=float(msg.final_entropy),
                      measurements=int(msg.measurements), bytes_sent=int(msg.bytes_sent),
-                     dropped=int(msg.messages_dropped), malformed=int(msg.messages_malformed))
+                     dropped=int(msg.messages_dropped), malformed=int(msg.messages_malformed),
+                     late=int(msg.messages_late), latency_ms=[float(v) for v in msg.latency_ms])
         elif isinstance(msg, WorldResult):
             traj = np.asarray(msg.trajectories, dtype=float)
             d.update(ticks=int(msg.ticks), robots=int(traj.shape[1]), steps=int(traj.shape[0]),
@@ -621,7 +631,8 @@ class Wire:
             return ReportMessage(sender, seq, t_sim, _int(d, "iteration", key, sender), declared,
                                  _vec(d, "estimate", 2, key, sender), _float(d, "entropy", key, sender, lo=0.0),
                                  _int(d, "measurements", key, sender), _int(d, "bytes_sent", key, sender),
-                                 _int(d, "dropped", key, sender), _int(d, "malformed", key, sender))
+                                 _int(d, "dropped", key, sender), _int(d, "malformed", key, sender),
+                                 _int(d, "late", key, sender), _latency(d, key, sender))
         # result
         m = _int(d, "robots", key, sender, lo=1, hi=MAX_ROBOTS)
         steps = _int(d, "steps", key, sender, lo=1, hi=MAX_SAMPLES)

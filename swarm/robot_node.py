@@ -17,7 +17,7 @@ import collections
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import zenoh
@@ -313,7 +313,11 @@ class RobotNode:
 
     def _final_report(self) -> None:
         """Publish the report until the world's result shows it was collected."""
+        lat = np.array(self.latencies_ns, dtype=float) / 1e6
         report = self.robot.report(self.t_sim, self.bytes_sent, self.messages_dropped)
+        report = replace(report, messages_late=self.messages_late,
+                         messages_malformed=report.messages_malformed + self.messages_malformed,
+                         latency_ms=tuple(float(v) for v in np.percentile(lat, [50, 99, 100])) if lat.size else ())
         payload = self.wire.encode(report)
         deadline = time.monotonic() + self.timeouts.report_s
         while True:
@@ -324,7 +328,6 @@ class RobotNode:
             if time.monotonic() > deadline:
                 self.log.warning("the world did not acknowledge the report within %.0f s", self.timeouts.report_s)
                 break
-        lat = np.array(self.latencies_ns, dtype=float) / 1e6
         self.log.info("done: %d messages received, %d dropped by the link model, %d late, %d malformed, "
                       "%d bytes sent; belief latency p50 %.2f ms p99 %.2f ms", self.received, self.messages_dropped,
                       self.messages_late, self.messages_malformed, self.bytes_sent,

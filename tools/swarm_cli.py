@@ -126,6 +126,8 @@ def world_main(argv: list[str] | None = None) -> int:
                             dropped, time.perf_counter() - t_start, runtime="swarm")
     record["loop_wall_s"] = round(outcome.wall_s, 3)
     record["robots_reported"] = sorted(outcome.reports)
+    record["belief_latency_ms"] = {str(r.sender): list(r.latency_ms) for r in reports}   # p50, p99, max
+    record["messages_late"] = sum(r.messages_late for r in reports)
     record["messages_malformed"] += outcome.malformed
     log.info("declared (%.2f, %.2f) m, true source (%.2f, %.2f) m: error %.2f m (%s) after %d iterations, "
              "t_sim %.1f s, %.1f s wall", *record["declared_xy_m"], *record["true_source_xy_m"], record["error_m"],

@@ -22,7 +22,8 @@ from tools.batch import MissionConfig, build_knowledge, run_mission
 
 pytestmark = pytest.mark.zenoh
 
-VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported")
+VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported", "belief_latency_ms",
+            "messages_late")
 
 
 class SwarmUp:
