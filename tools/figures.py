@@ -97,3 +97,29 @@ def mission_figure(mission, record: dict, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def swarm_figure(spec, poses: np.ndarray, record: dict, path: str | Path) -> Path:
+    """What ``swarm-up`` saw: each robot's trajectory (from the world's per-tick poses, (T, M, 3)),
+    its start, the true source and the declared cell."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 8 * spec.height_m / spec.width_m + 0.8))
+    _draw_map(ax, spec)
+    colors = plt.get_cmap("tab10")
+    for m in range(poses.shape[1]):
+        ax.plot(poses[:, m, 0], poses[:, m, 1], color=colors(m % 10), lw=1.2, label=f"robot {m}")
+        ax.plot(poses[0, m, 0], poses[0, m, 1], "o", color=colors(m % 10), mec="k", ms=6)
+    ax.plot(*record["true_source_xy_m"], marker="*", ms=14, color="gold", mec="k", zorder=8, label="true source")
+    ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label="declared")
+    ax.set_title(f"{record['map']} seed {record['seed']}: {record['method']}, {record['sensors']} — error "
+                 f"{record['error_m']:.2f} m, {record['iterations']} iterations, {record['t_sim_s']:.0f} s", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -406,6 +406,15 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
                     "final_entropy", "bytes_sent", "messages_dropped", "messages_malformed"):
             print(f"{key:18s} {record.get(key)}", flush=True)
         print(f"{'trajectory':18s} {traj_path}", flush=True)
+    try:
+        from tools.figures import swarm_figure
+        from world.maps import resolve_map
+
+        figure = swarm_figure(resolve_map(record["map"]), np.load(traj_path)["poses"], record,
+                              result_path.parent / "mission.png")
+        print(f"swarm-up: figure of the trajectories in {figure}", file=sys.stderr, flush=True)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"swarm-up: no figure ({exc})", file=sys.stderr)
     return 0
 
 
