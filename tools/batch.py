@@ -204,6 +204,7 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
     dropped = 0
     mission.trajectories = [[world.poses[m].copy()] for m in range(n)]
     steps = math.ceil(config.max_time_s / config.control_period_s)
+    t_loop = time.perf_counter()
     for _ in range(steps):
         commands = np.zeros((n, 2))
         outboxes = []
@@ -235,7 +236,9 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
             mission.trajectories[m].append(world.poses[m].copy())
     mission.bytes_sent = bytes_sent
     mission.messages_dropped = dropped
-    return result_record(mission, time.perf_counter() - t0), mission
+    record = result_record(mission, time.perf_counter() - t0)
+    record["loop_wall_s"] = round(time.perf_counter() - t_loop, 3)
+    return record, mission
 
 
 def result_record(mission: Mission, wall_s: float) -> dict:
