@@ -196,6 +196,7 @@ class Child:
         self.name = name
         self.argv = argv
         self.tail: deque[str] = deque(maxlen=25)
+        self.ready = threading.Event()
         self._on_line = on_line
         self._wake = wake
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
@@ -210,6 +211,8 @@ class Child:
             line = line.rstrip("\n")
             if is_err:
                 self.tail.append(line)
+            if line.endswith(" ready") or " ready:" in line:
+                self.ready.set()
             self._on_line(self, line)
         self._wake.set()
 
@@ -257,6 +260,10 @@ def up_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="folder for result.json and trajectory.npz (default: a temp dir)")
     parser.add_argument("--start-timeout-s", type=float, default=180.0)
     parser.add_argument("--quiet", action="store_true", help="do not stream the children's logs")
+    parser.add_argument("--record", default=None, metavar="FILE.mcap",
+                        help="also run swarm-record: every message on gsl/** and Foxglove views into this MCAP file")
+    parser.add_argument("--live", action="store_true", help="with --record: serve a live Foxglove view on "
+                                                            "ws://127.0.0.1:8765")
     args = parser.parse_args(argv)
     try:
         config = mission_from_args(args)
@@ -284,9 +291,19 @@ def up_main(argv: list[str] | None = None) -> int:
         plan.append(("router", py + ["router", "--listen", ep[-1], "--log-name", ""]))
         world_net = ["--mode", "client", "--connect", ep[-1]]
         robot_net = [world_net] * n
+        record_net = world_net
     else:
-        world_net = ["--mode", "peer", "--listen", ep[0]]
-        robot_net = [["--mode", "peer", "--listen", ep[1 + i], "--connect", ",".join(ep[:1 + i])] for i in range(n)]
+        # the recorder (if any) listens on the spare port and everybody connects to it as well
+        extra = [ep[-1]] if args.record else []
+        world_net = ["--mode", "peer", "--listen", ep[0]] + (["--connect", ",".join(extra)] if extra else [])
+        robot_net = [["--mode", "peer", "--listen", ep[1 + i], "--connect", ",".join(ep[:1 + i] + extra)]
+                     for i in range(n)]
+        record_net = ["--mode", "peer", "--listen", ep[-1]]
+    if args.record:
+        record_argv = py + ["record", "--out", str(Path(args.record).resolve())] + common + record_net + ["--log-name", ""]
+        if args.live:
+            record_argv += ["--live"]
+        plan.append(("recorder", record_argv))
     world_argv = py + ["world"] + common + world_net + ["--result", str(result_path), "--trajectory", str(traj_path),
                                                        "--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]
     if args.realtime:
@@ -326,7 +343,11 @@ def up_main(argv: list[str] | None = None) -> int:
               f"{args.topology} topology on loopback, {'real time ×%g' % args.realtime if args.realtime else 'lockstep'}",
               file=sys.stderr, flush=True)
         for name, child_argv in plan:
-            children.append(Child(name, child_argv, env, on_line, wake))
+            child = Child(name, child_argv, env, on_line, wake)
+            children.append(child)
+            if name in ("router", "recorder") and not child.ready.wait(timeout=args.start_timeout_s):
+                raise RuntimeError(f"{name} (pid {child.pid}) did not get ready within {args.start_timeout_s:.0f} s; "
+                                   f"last lines: {list(child.tail)[-5:]}")
         print("swarm-up: started " + ", ".join(f"{c.name} (pid {c.pid})" for c in children), file=sys.stderr, flush=True)
         world = next(c for c in children if c.name == "world")
         robots = [c for c in children if c.name.startswith("robot ")]
@@ -369,6 +390,9 @@ def up_main(argv: list[str] | None = None) -> int:
             if any(c.name == "router" and c.poll() is not None for c in children):
                 rc = 1
                 break
+    except RuntimeError as exc:
+        print(f"swarm-up: {exc}", file=sys.stderr)
+        rc = 1
     finally:
         for c in reversed(children):
             c.stop()
@@ -421,7 +445,12 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
 def main(argv: list[str] | None = None) -> int:
     """``python -m tools.swarm_cli ROLE ...`` for the launcher's children."""
     argv = sys.argv[1:] if argv is None else argv
-    roles = {"world": world_main, "robot": robot_main, "router": router_main, "up": up_main}
+    def record_main(rest):
+        from tools.record_node import record_main as run
+
+        return run(rest)
+
+    roles = {"world": world_main, "robot": robot_main, "router": router_main, "up": up_main, "record": record_main}
     if not argv or argv[0] not in roles:
         print(f"usage: python -m tools.swarm_cli {{{','.join(roles)}}} ...", file=sys.stderr)
         return 2
