@@ -290,14 +290,80 @@ class WorldResult:
     trajectories: np.ndarray
 
 
+@dataclass(frozen=True)
+class Partition:
+    """Robots cut off from the rest of the team during [start_s, end_s) of simulated time."""
+
+    robots: tuple[int, ...]
+    start_s: float
+    end_s: float
+
+    def __post_init__(self):
+        if not self.robots or any(r < 0 for r in self.robots):
+            raise ValueError(f"partition needs robot ids >= 0, got {self.robots}")
+        if not (math.isfinite(self.start_s) and math.isfinite(self.end_s) and 0 <= self.start_s < self.end_s):
+            raise ValueError(f"partition window must satisfy 0 <= start < end, got [{self.start_s}, {self.end_s})")
+
+
+@dataclass(frozen=True)
+class LinkBurst:
+    """Gilbert–Elliott bursts: good→bad with p_enter, bad→good with p_leave per message; the bad
+    state loses with loss_bad."""
+
+    p_enter: float
+    p_leave: float
+    loss_bad: float = 1.0
+
+    def __post_init__(self):
+        for name in ("p_enter", "p_leave", "loss_bad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"burst {name} must be in [0, 1], got {v!r}")
+
+
+@dataclass(frozen=True)
+class LinkLossSpec:
+    """What every receiver drops (swarm.linkloss explains the model)."""
+
+    default: float = 0.0
+    links: dict[str, float] = field(default_factory=dict)
+    partitions: tuple[Partition, ...] = ()
+    burst: LinkBurst | None = None
+
+    def __post_init__(self):
+        if not (isinstance(self.default, (int, float)) and 0.0 <= self.default <= 1.0):
+            raise ValueError(f"default loss must be in [0, 1], got {self.default!r}")
+        for k, v in self.links.items():
+            src, _, dst = k.partition("->")
+            if not ((src == "*" or src.isdigit()) and (dst == "*" or dst.isdigit())):
+                raise ValueError(f"link {k!r} must be i->j, *->j or i->*")
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"link {k} loss must be in [0, 1], got {v!r}")
+
+    @property
+    def lossless(self) -> bool:
+        return self.default == 0 and not any(self.links.values()) and not self.partitions and self.burst is None
+
+
+@dataclass(frozen=True, eq=False)
+class LinkLossMessage:
+    """The link-loss tool's specification, published on (and served from) gsl/ctl/linkloss."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    spec: LinkLossSpec
+
+
 Message = BeliefMessage | MeasurementsMessage | StateMessage
 """What robots send each other (routed by both runtimes)."""
 
 _TYPE_OF = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state", CommandMessage: "cmd",
             ClockMessage: "clock", SenseRequest: "sense_req", SenseReply: "sense", ReportMessage: "report",
-            WorldResult: "result"}
+            WorldResult: "result", LinkLossMessage: "linkloss"}
 _KIND_OF_TYPE = {"belief": "belief", "meas": "meas", "state": "state", "cmd": "cmd", "clock": "clock",
-                 "sense_req": "sense", "sense": "sense", "report": "report", "result": "result"}
+                 "sense_req": "sense", "sense": "sense", "report": "report", "result": "result",
+                 "linkloss": "linkloss"}
 
 
 # -------------------------------------------------------------------------------- belief codecs
@@ -432,6 +498,30 @@ def _latency(d: dict, key: str, sender: object) -> tuple[float, ...]:
     return tuple(float(x) for x in _vec(d, "latency_ms", len(v), key, sender))
 
 
+def _linkloss_spec(d: dict, key: str, sender: object) -> LinkLossSpec:
+    links, parts, burst = d.get("links"), d.get("partitions"), d.get("burst")
+    if not isinstance(links, dict) or len(links) > MAX_ROBOTS or not all(isinstance(k, str) for k in links):
+        raise ProtocolError(key, sender, "field 'links' must be a map of 'i->j' to probabilities")
+    if not isinstance(parts, list) or len(parts) > 1024:
+        raise ProtocolError(key, sender, "field 'partitions' must be a list of [robots, start_s, end_s]")
+    try:
+        partitions = []
+        for p in parts:
+            if not (isinstance(p, list) and len(p) == 3 and isinstance(p[0], list)):
+                raise ValueError(f"partition {p!r} must be [robots, start_s, end_s]")
+            robots = _seqs(p[0], "partitions.robots", key, sender)
+            partitions.append(Partition(robots, _float({"s": p[1]}, "s", key, sender),
+                                        _float({"e": p[2]}, "e", key, sender)))
+        if burst is not None:
+            burst = LinkBurst(*_vec({"burst": burst}, "burst", 3, key, sender))
+        link_p = {k: _float(links, k, key, sender) for k in links}
+        return LinkLossSpec(_float(d, "default", key, sender), link_p, tuple(partitions), burst)
+    except ValueError as exc:
+        if isinstance(exc, ProtocolError):
+            raise
+        raise ProtocolError(key, sender, f"invalid link-loss specification: {exc}") from None
+
+
 def _f64(a) -> bytes:
     return np.ascontiguousarray(a, dtype="<f8").tobytes()
 
@@ -473,6 +563,8 @@ class Wire:
         if kind == "sense":
             rid = msg.robot_id if isinstance(msg, SenseReply) else msg.sender
             return self.keys.sense(rid)
+        if kind == "linkloss":
+            return self.keys.linkloss
         return self.keys.clock if kind == "clock" else self.keys.world_result
 
     def encode(self, msg, stamp_ns: int | None = None) -> bytes:
@@ -511,6 +603,12 @@ class Wire:
                      measurements=int(msg.measurements), bytes_sent=int(msg.bytes_sent),
                      dropped=int(msg.messages_dropped), malformed=int(msg.messages_malformed),
                      late=int(msg.messages_late), latency_ms=[float(v) for v in msg.latency_ms])
+        elif isinstance(msg, LinkLossMessage):
+            sp = msg.spec
+            d.update(default=float(sp.default), links={k: float(v) for k, v in sp.links.items()},
+                     partitions=[[list(map(int, p.robots)), float(p.start_s), float(p.end_s)] for p in sp.partitions],
+                     burst=None if sp.burst is None else [float(sp.burst.p_enter), float(sp.burst.p_leave),
+                                                           float(sp.burst.loss_bad)])
         elif isinstance(msg, WorldResult):
             traj = np.asarray(msg.trajectories, dtype=float)
             d.update(ticks=int(msg.ticks), robots=int(traj.shape[1]), steps=int(traj.shape[0]),
@@ -526,7 +624,7 @@ class Wire:
         key_sender = self.keys.robot_id(key)
         kind = self.keys.kind(key)
         who = key_sender if key_sender is not None else "?"
-        if kind is None or kind == "linkloss":
+        if kind is None:
             raise ProtocolError(key, who, "not a key this decoder handles")
         if not isinstance(payload, (bytes, bytearray, memoryview)):
             raise ProtocolError(key, who, f"payload must be bytes, got {type(payload).__name__}")
@@ -556,7 +654,9 @@ class Wire:
         if not isinstance(mtype, str) or _KIND_OF_TYPE.get(mtype) != kind:
             raise ProtocolError(key, sender, f"message type {mtype!r} does not belong on this key")
         sender = _int(d, "sender", key, sender, lo=TOOL_SENDER, hi=MAX_ROBOTS)
-        expected = key_sender if mtype not in ("sense", "clock", "result") else WORLD_SENDER
+        expected = key_sender if mtype not in ("sense", "clock", "result", "linkloss") else WORLD_SENDER
+        if mtype == "linkloss":
+            expected = TOOL_SENDER
         if mtype == "sense_req":
             expected = key_sender
         if sender != expected:
@@ -633,6 +733,8 @@ class Wire:
                                  _int(d, "measurements", key, sender), _int(d, "bytes_sent", key, sender),
                                  _int(d, "dropped", key, sender), _int(d, "malformed", key, sender),
                                  _int(d, "late", key, sender), _latency(d, key, sender))
+        if mtype == "linkloss":
+            return LinkLossMessage(sender, seq, t_sim, _linkloss_spec(d, key, sender))
         # result
         m = _int(d, "robots", key, sender, lo=1, hi=MAX_ROBOTS)
         steps = _int(d, "steps", key, sender, lo=1, hi=MAX_SAMPLES)

@@ -24,6 +24,7 @@ import zenoh
 
 from swarm.protocol import (BeliefMessage, ClockMessage, CommandMessage, MeasurementsMessage, ProtocolError,
                             SenseReply, SenseRequest, StateMessage, Wire, WorldResult)
+from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.robot import DECLARED, Observation, Robot
 
 _KIND = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state"}
@@ -50,7 +51,8 @@ class RobotNode:
     QUEUE_LIMIT = 4096
 
     def __init__(self, robot: Robot, wire: Wire, session: zenoh.Session,
-                 timeouts: NodeTimeouts = NodeTimeouts(), link_filter=None, log: logging.Logger | None = None):
+                 timeouts: NodeTimeouts = NodeTimeouts(), links: ReceiverLinks | None = None,
+                 log: logging.Logger | None = None):
         self.robot = robot
         self.id = robot.id
         self.team = robot.team
@@ -59,8 +61,10 @@ class RobotNode:
         self.session = session
         self.lockstep = True            # follows the clock's mode
         self.timeouts = timeouts
-        self.link_filter = link_filter       # (sender, receiver, message) -> deliver?; None = lossless
+        self.links = links                  # this robot's receive-side link model; None = lossless
+        self._linkloss_raw: bytes | None = None
         self.log = log or logging.getLogger(f"gsl.robot.{self.id}")
+        self.seed = 0                       # trial seed, for a link model that arrives from the tool
         self._cv = threading.Condition()
         self._raw: collections.deque[tuple[str, bytes]] = collections.deque()
         self._clock_raw: bytes | None = None
@@ -97,6 +101,10 @@ class RobotNode:
             self._clock_raw = sample.payload.to_bytes()
             self._cv.notify_all()
 
+    def _on_linkloss(self, sample) -> None:
+        with self._cv:
+            self._linkloss_raw = sample.payload.to_bytes()
+
     def _on_result(self, sample) -> None:
         with self._cv:
             self._result_seen = True
@@ -122,11 +130,16 @@ class RobotNode:
         subs = [s.declare_subscriber(k.belief("*"), self._on_peer), s.declare_subscriber(k.state("*"), self._on_peer),
                 s.declare_subscriber(k.meas("*"), self._on_peer), s.declare_subscriber(k.clock, self._on_clock),
                 s.declare_subscriber(k.world_result, self._on_result),
+                s.declare_subscriber(k.linkloss, self._on_linkloss),
                 s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
         block = zenoh.CongestionControl.BLOCK
         self._pubs = {kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
                       for kind in ("belief", "meas", "state", "cmd", "report")}
         token = s.liveliness().declare_token(k.alive(self.id))
+        for reply in s.get(k.linkloss, timeout=1.0):      # a link-loss tool that started first
+            if reply.ok is not None:
+                with self._cv:
+                    self._linkloss_raw = reply.ok.payload.to_bytes()
         try:
             self._wait_for_peers()
             self.log.info("ready: subscribed, %d peers alive; saying hello to the world", len(self.team) - 1)
@@ -238,7 +251,25 @@ class RobotNode:
                 if not self._raw:
                     self._cv.wait(timeout=min(left, 0.5))
 
+    def _update_links(self) -> None:
+        with self._cv:
+            raw, self._linkloss_raw = self._linkloss_raw, None
+        if raw is None:
+            return
+        try:
+            msg = self.wire.decode(self.keys.linkloss, raw)
+        except ProtocolError as exc:
+            self.messages_malformed += 1
+            self.log.warning("dropped a malformed link-loss specification: %s", exc)
+            return
+        if self.links is None:
+            self.links = ReceiverLinks(msg.spec, self.id, receiver_rng(self.seed, self.id))
+        else:
+            self.links.set_spec(msg.spec)
+        self.log.info("link loss now %s", msg.spec)
+
     def _inbox(self) -> list:
+        self._update_links()
         inbox = []
         for sender in sorted(self._pending):
             msgs = sorted(self._pending[sender], key=lambda m: m.seq)
@@ -246,7 +277,7 @@ class RobotNode:
             now = [m for m in msgs if upto is None or m.seq <= upto]
             self._pending[sender] = [m for m in msgs if upto is not None and m.seq > upto]
             for m in now:
-                if self.link_filter is not None and not self.link_filter(m.sender, self.id, m):
+                if self.links is not None and not self.links.delivers(m.sender, m.t_sim):
                     self.messages_dropped += 1
                     continue
                 inbox.append(m)

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from swarm.errors import ConfigError
+from swarm.linkloss import ReceiverLinks, parse_burst, parse_links, parse_partitions, receiver_rng
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Keys, Message, ReportMessage, Wire
+from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Keys, LinkLossSpec, Message, ReportMessage, Wire
 from swarm.robot import DECLARED, METHODS, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams, load_sensor_params
 from world.geometry import rasterize
@@ -41,6 +42,9 @@ class MissionConfig:
     max_time_s: float = 900.0
     belief_cell_m: float = 0.2
     link_loss: float = 0.0
+    link_links: str = ""          # per-link losses, "0->2=0.5,*->1=0.2"
+    link_partition: str = ""      # robots cut off for a while, "1@60-120" (simulated seconds)
+    link_burst: str = ""          # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
     belief_codec: str = DEFAULT_BELIEF_CODEC
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
     robot: RobotParams = field(default_factory=RobotParams)
@@ -59,22 +63,30 @@ class MissionConfig:
             raise bad("belief_codec", f"must be one of {', '.join(BELIEF_CODECS)}, got {self.belief_codec!r}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
+        for key in ("link_links", "link_partition", "link_burst"):
+            try:
+                self.link_spec()
+            except ValueError as exc:
+                raise bad(key, str(exc)) from None
+
+    def link_spec(self) -> LinkLossSpec:
+        """The loss every receiver applies (swarm.linkloss)."""
+        links = parse_links([t for t in self.link_links.replace(";", ",").split(",") if t.strip()])
+        return LinkLossSpec(self.link_loss, links, parse_partitions(self.link_partition), parse_burst(self.link_burst))
         if not self.control_period_s > 0 or not self.max_time_s > 0:
             raise bad("control_period_s", "control_period_s and max_time_s must be positive")
 
 
 class LinkModel:
-    """Directed links between robots that drop each message independently with probability
-    ``loss[i, j]`` (a scalar applies to every link); seeded, so loss experiments repeat."""
+    """The directed links between the robots: one ``ReceiverLinks`` per receiver, each with its own
+    generator from the trial seed — the very objects the swarm's robots use on their receive path."""
 
-    def __init__(self, n: int, loss: float | np.ndarray, rng: np.random.Generator):
-        self.loss = np.broadcast_to(np.asarray(loss, dtype=float), (n, n)).copy()
-        np.fill_diagonal(self.loss, 0.0)
-        self._rng = rng
+    def __init__(self, n: int, spec: LinkLossSpec | float, seed: int):
+        spec = spec if isinstance(spec, LinkLossSpec) else LinkLossSpec(default=float(spec))
+        self.receivers = [ReceiverLinks(spec, r, receiver_rng(seed, r)) for r in range(n)]
 
-    def delivers(self, sender: int, receiver: int) -> bool:
-        p = self.loss[sender, receiver]
-        return p <= 0.0 or self._rng.random() >= p
+    def delivers(self, sender: int, receiver: int, t_sim: float = 0.0) -> bool:
+        return self.receivers[receiver].delivers(sender, t_sim)
 
 
 def belief_grid(spec: MapSpec, cell_size_m: float) -> BeliefGrid:
@@ -181,9 +193,8 @@ def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) ->
     spec, world = build_world(config, cache_dir)
     knowledge = build_knowledge(config, cache_dir)
     robots = [build_robot(config, m, knowledge) for m in range(config.robots)]
-    link_rng = np.random.default_rng(trial_streams(config)[2])
     return Mission(config, spec, world, robots, knowledge.grid, knowledge.table, world.source_xy.copy(),
-                   [r.sensor_params for r in robots], link=LinkModel(config.robots, config.link_loss, link_rng))
+                   [r.sensor_params for r in robots], link=LinkModel(config.robots, config.link_spec(), config.seed))
 
 
 def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
@@ -212,7 +223,11 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
             s = world.sense(m)
             obs = Observation(t_s=world.t_s, pose=s.pose, sample_t_s=s.sample_t_s,
                               positions_m=s.positions_m, concentration_ppm=s.concentration_ppm)
-            out = robot.step(obs, inboxes[m])
+            # the receiver's link model decides as the robot takes its messages, in (sender, seq)
+            # order — where and when the swarm's robots decide
+            inbox = [msg for msg in inboxes[m] if mission.link.delivers(msg.sender, m, msg.t_sim)]
+            dropped += len(inboxes[m]) - len(inbox)
+            out = robot.step(obs, inbox)
             inboxes[m] = []
             commands[m] = out.command
             outboxes.append(out.outbox)
@@ -223,12 +238,8 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
                 bytes_sent[m] += len(payload) * (n - 1)
                 received = wire.decode(key, payload)
                 for r in range(n):
-                    if r == m:
-                        continue
-                    if mission.link.delivers(m, r):
+                    if r != m:
                         inboxes[r].append(received)
-                    else:
-                        dropped += 1
         if all(r.phase == DECLARED for r in robots):
             break
         world.step(commands, config.control_period_s)
@@ -278,6 +289,9 @@ def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], 
         "messages_malformed": int(sum(r.messages_malformed for r in reports)),
         "measurements": [int(r.measurements) for r in reports],
         "link_loss": cfg.link_loss,
+        "link_links": cfg.link_links,
+        "link_partition": cfg.link_partition,
+        "link_burst": cfg.link_burst,
         "belief_codec": cfg.belief_codec,
         "runtime": runtime,
         "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,

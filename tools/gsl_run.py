@@ -24,6 +24,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-time-s", type=float, default=MissionConfig.max_time_s)
     parser.add_argument("--link-loss", type=float, default=0.0, help="loss probability on every directed link")
+    parser.add_argument("--links", default="", help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
+    parser.add_argument("--partition", default="", help="robots cut off for a while, e.g. '1@60-120' (simulated s)")
+    parser.add_argument("--burst", default="", help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
     parser.add_argument("--lag-aware", action="store_true",
                         help="pass the predictions through the sensor's first-order lag before ranking")
     parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
@@ -33,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
-                               seed=args.seed, max_time_s=args.max_time_s, link_loss=args.link_loss)
+                               seed=args.seed, max_time_s=args.max_time_s, link_loss=args.link_loss,
+                               link_links=args.links, link_partition=args.partition, link_burst=args.burst)
         if args.lag_aware:
             config = replace(config, robot=replace(config.robot, estimator=replace(
                 config.robot.estimator, lag_aware=True)))

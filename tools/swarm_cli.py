@@ -25,6 +25,7 @@ import numpy as np
 
 from swarm.errors import ConfigError
 from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Keys, Wire
+from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.robot import METHODS
 from swarm.transport import (add_zenoh_arguments, exit_on_sigterm, free_tcp_ports, open_session, run_router,
                              settings_from_args, setup_logging)
@@ -46,6 +47,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--max-time-s", type=float, default=MissionConfig.max_time_s)
     g.add_argument("--codec", choices=BELIEF_CODECS, default=DEFAULT_BELIEF_CODEC, help="belief encoding on the wire")
+    g.add_argument("--link-loss", type=float, default=0.0, help="loss probability of every directed link")
+    g.add_argument("--links", default="", help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
+    g.add_argument("--partition", default="", help="robots cut off for a while, e.g. '1@60-120' (simulated s)")
+    g.add_argument("--burst", default="", help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any mission key, e.g. robot.entropy_threshold_nats=0.5 (repeatable)")
     g.add_argument("--prefix", default="", help="run prefix of every key (<prefix>/gsl/...)")
@@ -57,7 +62,9 @@ def mission_from_args(args: argparse.Namespace) -> MissionConfig:
     from tools.bench import apply_overrides, parse_set
 
     config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
-                           seed=args.seed, max_time_s=args.max_time_s, belief_codec=args.codec)
+                           seed=args.seed, max_time_s=args.max_time_s, belief_codec=args.codec,
+                           link_loss=args.link_loss, link_links=args.links, link_partition=args.partition,
+                           link_burst=args.burst)
     return apply_overrides(config, parse_set(args.set)) if args.set else config
 
 
@@ -65,7 +72,10 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
     """The mission flags to hand to a child process."""
     argv = ["--map", args.map, "--robots", str(args.robots), "--method", args.method, "--sensors", args.sensors,
             "--seed", str(args.seed), "--max-time-s", repr(args.max_time_s), "--codec", args.codec,
-            "--log-level", args.log_level]
+            "--log-level", args.log_level, "--link-loss", repr(args.link_loss)]
+    for flag, value in (("--links", args.links), ("--partition", args.partition), ("--burst", args.burst)):
+        if value:
+            argv += [flag, value]
     if args.prefix:
         argv += ["--prefix", args.prefix]
     if args.cache_dir:
@@ -167,7 +177,11 @@ def robot_main(argv: list[str] | None = None) -> int:
              knowledge.spec.name, config.method, robot.sensor_params.baseline_ohm,
              " (calibrated)" if robot.sensor_params.calibrated else "", knowledge.grid.n_candidates)
     with open_session(settings, what=f"swarm-robot {args.id}") as session:
-        node = RobotNode(robot, wire, session, replace(NodeTimeouts(), start_s=args.start_timeout_s), log=log)
+        spec = config.link_spec()
+        links = None if spec.lossless else ReceiverLinks(spec, args.id, receiver_rng(config.seed, args.id))
+        node = RobotNode(robot, wire, session, replace(NodeTimeouts(), start_s=args.start_timeout_s), links=links,
+                         log=log)
+        node.seed = config.seed
         return node.run()
 
 

@@ -229,3 +229,53 @@ def test_bad_config_exits_2_and_names_the_key(tmp_path, args, needle):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert needle in proc.stderr
+
+
+def test_lossy_swarm_equals_lossy_batch(swarm, warm_cache):
+    """The receive-side link model draws in the same order in both runtimes, so 30 % loss with a
+    partition gives the same mission in the swarm as in the batch runtime."""
+    run = swarm("--map", "office", "--seed", "5", "--max-time-s", "80", "--link-loss", "0.3", "--partition", "2@20-50")
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    batch_record, _ = _batch(warm_cache, map="office", seed=5, max_time_s=80.0, link_loss=0.3,
+                             link_partition="2@20-50")
+    assert record["messages_dropped"] > 0
+    _same_record(record, batch_record)
+
+
+def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
+    import zenoh
+
+    from swarm.protocol import Wire
+    from swarm.transport import ZenohSettings, free_tcp_ports, open_session
+
+    (port,) = free_tcp_ports(1)
+    ep = f"tcp/127.0.0.1:{port}"
+    tool = subprocess.Popen([sys.executable, "-m", "tools.linkloss_node", "--listen", ep, "--default", "0.25",
+                             "--links", "0->2=0.9", "--partition", "1@10-20", "--republish-s", "0.2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        got = threading.Event()
+        seen = []
+        with open_session(ZenohSettings(mode="peer", connect=(ep,))) as session:
+            def on_spec(sample):
+                seen.append(sample.payload.to_bytes())
+                got.set()
+
+            sub = session.declare_subscriber("gsl/ctl/linkloss", on_spec)
+            assert got.wait(timeout=30), "no link-loss specification published"
+            replies = []
+            deadline = time.monotonic() + 30
+            while not replies and time.monotonic() < deadline:
+                replies = [r.ok.payload.to_bytes() for r in session.get("gsl/ctl/linkloss", timeout=2.0) if r.ok]
+            sub.undeclare()
+        assert replies, "the queryable did not answer"
+        for payload in (seen[0], replies[0]):
+            spec = Wire().decode("gsl/ctl/linkloss", payload).spec
+            assert spec.default == 0.25 and spec.links == {"0->2": 0.9} and spec.partitions[0].robots == (1,)
+    finally:
+        tool.terminate()
+        tool.wait(timeout=20)
+    assert wait_gone([tool.pid]) == []

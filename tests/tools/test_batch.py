@@ -20,7 +20,7 @@ RECORD_KEYS = {"map", "seed", "method", "sensors", "robots", "true_source_xy_m",
 
 
 def without_wall(record):
-    return {k: v for k, v in record.items() if k != "wall_s"}
+    return {k: v for k, v in record.items() if k not in ("wall_s", "loop_wall_s")}
 
 
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
@@ -61,10 +61,10 @@ def test_lossy_links_drop_messages_reproducibly(wind_cache_dir, builtin_winds):
 
 
 def test_link_model_rates():
-    link = LinkModel(3, 0.3, np.random.default_rng(0))
+    link = LinkModel(3, 0.3, seed=0)
     delivered = np.mean([link.delivers(0, 1) for _ in range(20000)])
     assert delivered == pytest.approx(0.7, abs=0.02)
-    assert all(LinkModel(2, 0.0, np.random.default_rng(0)).delivers(0, 1) for _ in range(100))
+    assert all(LinkModel(2, 0.0, seed=0).delivers(0, 1) for _ in range(100))
 
 
 def test_bad_mission_config_names_the_key():
