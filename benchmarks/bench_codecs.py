@@ -19,8 +19,8 @@ import math
 import statistics
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import msgpack
 import numpy as np
@@ -44,8 +44,7 @@ TARGET_KL = 1e-6
 STEP_NATS = 2.0 ** -9            # the fixed-step variant: |error| ≤ 2^-10 nats ≈ 1e-3 on every cell
 
 
-@dataclass(frozen=True)
-class Shared:
+class Shared(NamedTuple):
     """One local belief a robot shared: over the candidates of ``free``."""
 
     map: str
@@ -348,9 +347,29 @@ def findings(rows: list[dict]) -> list[str]:
                 by_map[r["map"]].append(r)
         return by_map
 
+    def span_text(lo, hi, fmt="{:.1f}", unit="×"):
+        a, b = fmt.format(lo), fmt.format(hi)
+        return f"{a}{unit}" if a == b else f"{a}–{b}{unit}"
+
     def ratios(codec, cell, ph):
         meds = [statistics.median(r["cells"] * 4 / r["bytes"] for r in g) for g in group(codec, cell, ph).values()]
-        return f"{min(meds):.1f}–{max(meds):.1f}×" if meds else "–"
+        return span_text(min(meds), max(meds)) if meds else "–"
+
+    def meeting(codec, cell):
+        """(map, phase) groups whose median belief meets the target."""
+        out = []
+        for ph in ("early", "late"):
+            for m, g in sorted(group(codec, cell, ph).items()):
+                if (statistics.median(r["cells"] * 4 / r["bytes"] for r in g) >= TARGET_RATIO
+                        and statistics.median(r["kl"] for r in g) < TARGET_KL):
+                    out.append(f"{m} {ph}")
+        return out
+
+    def change(lo, hi):
+        """A ratio range of sizes as 'a–b % smaller' (or larger)."""
+        def one(x):
+            return f"{abs(1 - x):.0%} {'smaller' if x <= 1 else 'larger'}"
+        return one(hi) if f"{lo:.2f}" == f"{hi:.2f}" else f"from {one(hi)} to {one(lo)}"
 
     def kl_max(codec, cells=CELLS_M):
         return fmt_kl(max(r["kl"] for r in rows if r["codec"] == codec and r["cell_m"] in cells
@@ -362,7 +381,7 @@ def findings(rows: list[dict]) -> list[str]:
             h = statistics.median(r["entropy_bits"] for r in g)
             header = statistics.median(r["header_bytes"] for r in g)
             out.append(4 * g[0]["cells"] / (header + ideal_bits(h, KL_STEP_NATS) * g[0]["candidates"] / 8))
-        return f"{min(out):.1f}–{max(out):.1f}×"
+        return span_text(min(out), max(out))
 
     def med(key, codec, cell, ph):
         return statistics.median(r[key] for g in group(codec, cell, ph).values() for r in g)
@@ -385,10 +404,25 @@ def findings(rows: list[dict]) -> list[str]:
     prior = [r["cells"] * 4 / r["bytes"] for r in rows if r["codec"] == DEFAULT_BELIEF_CODEC and r["phase"] == "prior"]
     d, u8, step = DEFAULT_BELIEF_CODEC, "logu8-clip", "x-logstep-pred-zstd"
     cand = med("candidates", d, 0.2, "late")
+    header = med("header_bytes", d, 0.2, "late")
+    budget = (4 * med("cells", d, 0.2, "late") / TARGET_RATIO - header) * 8 / cand
+
+    def mass_text(cell, ph):
+        meds = [statistics.median(r["mass99"] for r in g) for g in group(d, cell, ph).values()]
+        return span_text(min(meds), max(meds), "{:.0f}", "")
+
+    def bits_text(cell):
+        meds = [ideal_bits(statistics.median(r["entropy_bits"] for r in g), KL_STEP_NATS)
+                for ph in ("early", "late") for g in group(d, cell, ph).values()]
+        return span_text(min(meds), max(meds), "{:.0f}", "")
     late_range = span_of("range", [d], (0.2,), ("late",))
     step_size, step_time = vs_default(step, "bytes"), vs_default(step, "encode_us")
     z19_size, z19_time = vs_default("x-logu16-zstd19", "bytes"), vs_default("x-logu16-zstd19", "encode_us")
     t_enc, t_dec = span_of("encode_us", [d, u8]), span_of("decode_us", [d, u8])
+    gap = statistics.median((r["bytes"] - r["header_bytes"]) * 8 / r["candidates"] - ideal_bits(r["entropy_bits"],
+                                                                                               STEP_NATS)
+                            for r in rows if r["codec"] == step and r["phase"] != "prior"
+                            and math.isfinite(r["entropy_bits"]))
     return [
         "## Findings", "",
         f"- **At the default 0.2 m grid the target does not hold.** {d} is {ratios(d, 0.2, 'early')} smaller than "
@@ -397,22 +431,26 @@ def findings(rows: list[dict]) -> list[str]:
         "error per cell late), but less than half the 5× asked for. The only beliefs that reach 5× are the "
         f"uniform prior (iteration 0, {min(prior):.0f}–{max(prior):.0f}× because all its levels are equal) and "
         "early beliefs with hardly any readings yet.",
-        f"- **At 0.1 m (4000 cells) it holds only early in the wind_tunnel**: {ratios(d, 0.1, 'early')} early, "
-        f"{ratios(d, 0.1, 'late')} late. A finer grid compresses better because neighbouring cells are more alike "
-        "and more of them tie.",
-        "- **Why: the beliefs are broad and rough, so there is a lot to send.** A late local belief spreads 99 % of "
-        f"its mass over a median {med('mass99', d, 0.2, 'late'):.0f} of {cand:.0f} candidates (entropy "
-        f"{med('belief_entropy', d, 0.2, 'late'):.1f} nats of at most {math.log(cand):.1f}), so KL weighs almost the whole grid, "
-        "and its log values are rough from cell to cell: the rank likelihood −ssq/(2σ²n²) of each candidate "
-        "depends on the plume model's predictions there, which change sharply across the wake and near "
-        f"obstacles; {med('distinct', d, 0.2, 'late'):.0%} of the candidates have a value no other cell has, "
-        "and 2-D prediction barely shrinks the residuals (h of the best residual ≈ 0 bits + log2 nats, i.e. a "
-        "spread of about a nat per cell). Uniform quantization with error ±δ/2 gives KL ≈ δ²/24, so KL < 1e-6 "
-        f"needs δ ≤ {KL_STEP_NATS:.1e} nats, i.e. about h − log2 δ ≈ 7–8 bits per candidate even with an ideal "
-        f"entropy coder: at most {ideal(0.2, 'late')} at 0.2 m late ({ideal(0.2, 'early')} early), against the "
-        "≈ 5 bits per candidate that 5× leaves once the ~180 B message header is paid. Reaching 5× at 0.2 m "
-        "needs KL of 1e-5 or more (last column of the table above), or an error that grows away from the "
-        "peak.",
+        f"- **At 0.1 m (4000 cells) it holds "
+        f"{'for ' + ', '.join(meeting(d, 0.1)) if meeting(d, 0.1) else 'for no map and phase'}** (median belief): "
+        f"{ratios(d, 0.1, 'early')} early, {ratios(d, 0.1, 'late')} late. A finer grid compresses better because "
+        "neighbouring cells are more alike and more of them tie, but late beliefs stay near 3×.",
+        "- **Why: the beliefs are broad, rough from cell to cell, and no cell may be coarsened.** Early "
+        f"beliefs spread 99 % of their mass over {mass_text(0.2, 'early')} of the ~{cand:.0f} candidates, late ones "
+        f"over {mass_text(0.2, 'late')} (0.2 m, medians per map), and the cells outside that set still matter: with "
+        "product-of-experts fusion a cell's log value adds to the other robots', so a cell far below one robot's "
+        "peak can be another's MAP. The codec therefore keeps one absolute error bound on every cell instead of "
+        "coarsening the tail as a KL-only codec would. And the log values are rough: the rank likelihood "
+        "−ssq/(2σ²n²) of each candidate depends on the plume model's predictions along the robot's path, "
+        "which change sharply across the wake and near obstacles; "
+        f"{med('distinct', d, 0.2, 'late'):.0%} of the late candidates have a value no other cell has, and 2-D "
+        "prediction barely shrinks the residuals (h of the best residual ≈ 0 bits + log2 nats, i.e. a spread of "
+        "about a nat per cell after prediction). Uniform quantization with error ±δ/2 gives KL ≈ δ²/24, so "
+        f"KL < 1e-6 needs δ ≤ {KL_STEP_NATS:.1e} nats, i.e. h − log2 δ ≈ {bits_text(0.2)} bits per candidate even "
+        f"with an ideal entropy coder: at most {ideal(0.2, 'late')} at 0.2 m late ({ideal(0.2, 'early')} early), "
+        f"against the ≈ {budget:.1f} bits per candidate that 5× leaves once the ~{header:.0f} B message header is "
+        "paid. Reaching 5× at 0.2 m needs KL of 1e-5 or more (last column of the table above), or an error that "
+        f"grows away from the peak. At 0.1 m an ideal coder could just reach it ({ideal(0.1, 'late')} late).",
         f"- **logu8-clip reaches the size** ({ratios(u8, 0.2, 'early')} early, {ratios(u8, 0.2, 'late')} late at "
         f"0.2 m) **but not the KL** (up to {kl_max(u8)}), and it does so by clipping: late beliefs span "
         f"{late_range[0]:.0f}–{late_range[1]:.0f} nats (medians per map), "
@@ -425,12 +463,15 @@ def findings(rows: list[dict]) -> list[str]:
         "integer levels with the non-finite cells filled from their nearest neighbour, zigzag, byte-shuffled "
         "uint16, a bit mask of the −inf cells, one zstd-3 frame), reaches "
         f"{ratios(step, 0.2, 'early')} early and {ratios(step, 0.2, 'late')} late at 0.2 m, "
-        f"{ratios(step, 0.1, 'early')} and {ratios(step, 0.1, 'late')} at 0.1 m, KL ≤ {kl_max(step)}: {1 - step_size[1]:.0%}–{1 - step_size[0]:.0%} "
-        f"smaller than {d}, at {step_time[0]:.1f}–{step_time[1]:.1f}× its encode time, still far from 5× at "
-        f"0.2 m. zstd level 19 on the default's levels gains only {1 - z19_size[1]:.0%}–{1 - z19_size[0]:.0%} "
+        f"{ratios(step, 0.1, 'early')} and {ratios(step, 0.1, 'late')} at 0.1 m, KL ≤ {kl_max(step)}: "
+        f"per map and phase, {change(*step_size)} "
+        f"than {d}, at {step_time[0]:.1f}–{step_time[1]:.1f}× its encode time, still far from 5× at "
+        f"0.2 m. zstd level 19 on the default's levels is {change(*z19_size)} "
         f"for {z19_time[0]:.0f}–{z19_time[1]:.0f}× the encode time. An entropy coder closer to the bound (arithmetic "
-        "coding of the residuals) could add perhaps 10–20 %; no variant that keeps a uniform error bound can "
-        "reach 5× at 0.2 m.",
+        "coding of the residuals) could gain the "
+        f"≈ {gap:.1f} bits per candidate between {step} and the ideal coder at the same step, which still "
+        "leaves 5× out of reach at 0.2 m for any codec with a uniform error "
+        "bound that meets KL < 1e-6.",
         f"- The zstd codecs cost {t_enc[0]:.0f}–{t_enc[1]:.0f} µs to encode and {t_dec[0]:.0f}–{t_dec[1]:.0f} µs "
         "to decode per belief (medians, with every check), small next to the 1 s sensing period and "
         "comparable to a Zenoh round trip; raw-f32 is the fastest and the largest.",
@@ -438,7 +479,7 @@ def findings(rows: list[dict]) -> list[str]:
         "The information estimate (\"h of best residual\") is the histogram entropy (0.05-nat bins) of the "
         "smallest of: log b, its left difference, its 2-D second difference; h − log2 δ is what an ideal entropy "
         "coder with that predictor needs per candidate at step δ. A smarter predictor could need less, so the "
-        "\"best\" columns are estimates, not proofs; the measured codecs sit 1–2 bits per candidate above them.",
+        "\"best\" columns are estimates, not proofs.",
     ]
 
 

@@ -226,6 +226,7 @@ class ClockMessage:
     mode: str = "lockstep"
     expect: dict[int, tuple[int, ...]] = field(default_factory=dict)
     done: bool = False
+    alive: tuple[int, ...] = ()      # the robots the world knows to be alive (liveliness)
 
 
 @dataclass(frozen=True, eq=False)
@@ -589,7 +590,7 @@ class Wire:
             d.update(tick=int(msg.tick), cmd=[float(v) for v in msg.command[:2]], status=msg.status,
                      sent=[int(s) for s in msg.sent])
         elif isinstance(msg, ClockMessage):
-            d.update(tick=int(msg.tick), mode=msg.mode, done=bool(msg.done),
+            d.update(tick=int(msg.tick), mode=msg.mode, done=bool(msg.done), alive=[int(r) for r in msg.alive],
                      expect={str(int(r)): [int(s) for s in seqs] for r, seqs in msg.expect.items()})
         elif isinstance(msg, SenseRequest):
             d.update(tick=int(msg.tick))
@@ -713,7 +714,8 @@ class Wire:
             done = d.get("done")
             if not isinstance(done, bool):
                 raise ProtocolError(key, sender, "field 'done' must be a boolean")
-            return ClockMessage(sender, seq, t_sim, _int(d, "tick", key, sender), mode, expect, done)
+            return ClockMessage(sender, seq, t_sim, _int(d, "tick", key, sender), mode, expect, done,
+                                _seqs(d.get("alive"), "alive", key, sender))
         if mtype == "sense_req":
             return SenseRequest(sender, seq, t_sim, _int(d, "tick", key, sender))
         if mtype == "sense":

@@ -124,6 +124,7 @@ class Robot:
         self._phase_start_s = 0.0
         self._seq = 0
         self._latest: dict[int, BeliefMessage] = {}
+        self._alive: frozenset[int] | None = None   # None: every robot of the team is alive
         self._own_share: BeliefMessage | None = None
         self._path: np.ndarray | None = None
         self._path_index = 0
@@ -202,8 +203,14 @@ class Robot:
         return self._seq
 
     # ---------------------------------------------------------------- planning
+    def live_team(self) -> tuple[int, ...]:
+        """The robots the team plans with: every robot, or the live ones when the runtime says."""
+        if self._alive is None:
+            return self.team
+        return tuple(r for r in self.team if r in self._alive or r == self.id)
+
     def _ready_to_decide(self, t_s: float) -> bool:
-        peers = [r for r in self.team if r != self.id]
+        peers = [r for r in self.live_team() if r != self.id]
         have = all(r in self._latest and self._latest[r].iteration >= self.iteration for r in peers)
         return have or t_s - self._phase_start_s >= self.params.share_timeout_s
 
@@ -213,6 +220,11 @@ class Robot:
         for r, msg in self._latest.items():
             shares[r] = msg
         used = tuple(sorted(shares))
+        team_iteration = max(msg.iteration for msg in shares.values())
+        if not self.history and team_iteration > self.iteration:
+            # a robot that restarted mid-mission joins the team's iteration; its own history is
+            # lost, so its belief restarts from the prior and the peers' beliefs carry the team
+            self.iteration = team_iteration
         if self.params.method == BELIEF_SHARING:
             fused = fusion.fuse([shares[r].log_belief for r in used])
         else:
@@ -228,11 +240,13 @@ class Robot:
             self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, None, None, used))
             self.phase = DECLARED
             return
-        # every robot allocates over the same team list and the poses the robots shared, so the
-        # allocation is the same whichever robot computes it
-        poses = np.array([shares[r].pose[:2] if r in shares else own.pose[:2] for r in self.team])
+        # every robot allocates over the same (live) team list and the poses the robots shared, so
+        # the allocation is the same whichever robot computes it; a dead robot's last belief is
+        # still fused (its readings stay valid) but it gets no region
+        team = self.live_team()
+        poses = np.array([shares[r].pose[:2] if r in shares else own.pose[:2] for r in team])
         alloc = allocate(fusion.probabilities(fused), self.grid, poses, self.params.allocation)
-        me = self.team.index(self.id)
+        me = team.index(self.id)
         goal = np.asarray(region_goal(fusion.probabilities(fused), alloc.labels, me, self.grid), dtype=float)
         self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, alloc, goal, used))
         self._goal = goal
@@ -306,11 +320,21 @@ class Robot:
                              int(messages_dropped), int(self.messages_malformed))
 
     # -------------------------------------------------------------------- step
-    def step(self, obs: Observation, inbox: list[Message]) -> StepOutput:
-        """Advance the robot by one control period."""
+    def step(self, obs: Observation, inbox: list[Message], alive: frozenset[int] | None = None) -> StepOutput:
+        """Advance the robot by one control period. ``alive``: the robots the runtime knows to be
+        alive (the swarm's liveliness; None = all, as in the batch runtime)."""
         self._receive(inbox)
         self._sense(obs)
         outbox: list[Message] = []
+        if alive is not None:
+            alive = frozenset(alive)
+            if self._alive is not None and self._own_share is not None:
+                if (alive - self._alive) - {self.id}:
+                    # a peer (re)joined: it lost what we shared, so share our latest belief again
+                    own = self._own_share
+                    outbox.append(BeliefMessage(self.id, self._next_seq(), obs.t_s, own.iteration, own.pose,
+                                                own.log_belief))
+            self._alive = alive
         if not self._started:
             # iteration 0: share the prior and the start pose so the team can allocate
             self._started = True

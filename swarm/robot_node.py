@@ -164,7 +164,9 @@ class RobotNode:
         peers = set(self.team) - {self.id}
         deadline = time.monotonic() + self.timeouts.start_s
         with self._cv:
-            while not peers <= self._alive:
+            # a robot that (re)starts during a mission finds the clock already running: it joins
+            # the live team without waiting for peers that may be gone
+            while not peers <= self._alive and self._clock_raw is None:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(peers - self._alive)
@@ -230,6 +232,10 @@ class RobotNode:
         for p, seqs in clock.expect.items():
             if p != self.id and seqs:
                 self._deliver_upto[p] = max(self._deliver_upto.get(p, -1), max(seqs))
+        if self.tick == -1 and clock.tick > 0:
+            self.log.info("joining a running mission at tick %d (t_sim %.1f s)", clock.tick, clock.t_sim)
+            self._drain()
+            return          # what the peers sent before this robot subscribed never reaches it
         deadline = time.monotonic() + self.timeouts.barrier_s
         while True:
             self._drain()
@@ -318,7 +324,7 @@ class RobotNode:
         obs = Observation(t_s=s.t_sim, pose=s.pose, sample_t_s=s.sample_t_s, positions_m=s.positions_m,
                           concentration_ppm=s.concentration_ppm)
         iteration, phase = self.robot.iteration, self.robot.phase
-        out = self.robot.step(obs, inbox)
+        out = self.robot.step(obs, inbox, alive=frozenset(clock.alive) | {self.id})
         sent = []
         for msg in out.outbox:
             payload = self.wire.encode(msg)

@@ -363,6 +363,9 @@ def up_main(argv: list[str] | None = None) -> int:
                 raise RuntimeError(f"{name} (pid {child.pid}) did not get ready within {args.start_timeout_s:.0f} s; "
                                    f"last lines: {list(child.tail)[-5:]}")
         print("swarm-up: started " + ", ".join(f"{c.name} (pid {c.pid})" for c in children), file=sys.stderr, flush=True)
+        listens = {name: argv[argv.index("--listen") + 1] for name, argv in plan if "--listen" in argv}
+        print("swarm-up: endpoints " + ", ".join(f"{name}={ep_}" for name, ep_ in listens.items()),
+              file=sys.stderr, flush=True)
         world = next(c for c in children if c.name == "world")
         robots = [c for c in children if c.name.startswith("robot ")]
         reported: set[str] = set()

@@ -202,7 +202,8 @@ class WorldNode:
     def _publish_clock(self, expect: dict, done: bool = False) -> None:
         mode = "realtime" if self.realtime else "lockstep"
         self._clock_pub.put(self.wire.encode(ClockMessage(WORLD_SENDER, self._next_seq(), self.world.t_s,
-                                                          max(self.tick, 0), mode, expect, done)))
+                                                          max(self.tick, 0), mode, expect, done,
+                                                          tuple(sorted(self.live & set(self.team))))))
 
     def _all_declared(self, cmds: dict[int, CommandMessage]) -> bool:
         live = [r for r in self.team if r in self.live]

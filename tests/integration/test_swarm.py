@@ -196,16 +196,65 @@ def test_world_death_stops_the_team_and_names_the_world(swarm):
     assert wait_gone(pids.values()) == []
 
 
-def test_a_robot_death_is_named_and_the_mission_goes_on(swarm):
-    run = swarm("--map", "office", "--seed", "2", "--max-time-s", "60")
+def _log_time(line: str) -> float:
+    """Seconds since midnight (local time) of a node's log line ``[name] HH:MM:SS.mmm ...``."""
+    hh, mm, ss = re.search(r"(\d\d):(\d\d):(\d\d\.\d+)", line).groups()
+    return int(hh) * 3600 + int(mm) * 60 + float(ss)
+
+
+def _now_of_day() -> float:
+    t = time.time()
+    lt = time.localtime(t)
+    return lt.tm_hour * 3600 + lt.tm_min * 60 + lt.tm_sec + (t % 1)
+
+
+def test_a_robot_death_is_noticed_within_a_second_and_the_living_finish(swarm):
+    run = swarm("--map", "office", "--seed", "2")
     pids = run.child_pids()
-    run.wait_for_line(r"mission running", 120)
+    run.wait_for_line(r"iteration 2 at", 180)
+    t_kill = _now_of_day()
     os.kill(pids["robot 1"], signal.SIGKILL)
-    rc, record = run.finish(timeout_s=180)
+    gone = run.wait_for_line(r"\[   world\].*robot 1 is gone", 30).string
+    assert _log_time(gone) - t_kill < 1.0
+    rc, record = run.finish(timeout_s=300)
     assert any(re.search(r"robot 1 \(pid \d+\) died with signal SIGKILL", line) for line in run.lines)
     assert rc == 0, "\n".join(run.lines[-40:])
     assert record["robots_reported"] == [0, 2]
+    assert record["declared"], "the two living robots must still declare"
+    # after the death the two survivors allocate between themselves
+    assert any(re.search(r"\[ robot 0\].*iteration \d+ at .*goal", line) for line in run.lines)
     assert wait_gone(pids.values()) == []
+
+
+def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
+    args = ["--map", "office", "--seed", "2"]
+    run = swarm(*args)
+    pids = run.child_pids()
+    endpoints = dict(re.findall(r"(\w+(?: \d+)?)=(tcp/[\d.:]+)", run.wait_for_line(r"swarm-up: endpoints (.*)", 30).group(1)))
+    run.wait_for_line(r"iteration 2 at", 180)
+    os.kill(pids["robot 1"], signal.SIGKILL)
+    run.wait_for_line(r"\[   world\].*robot 1 is gone", 30)
+    from swarm.transport import free_tcp_ports
+
+    (port,) = free_tcp_ports(1)
+    connect = ",".join(endpoints[name] for name in ("world", "robot 0", "robot 2"))
+    env = dict(os.environ, GSL_SWARM_CACHE=str(warm_cache), PYTHONUNBUFFERED="1")
+    again = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "robot", "--id", "1", *args, "--robots", "3",
+                              "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}", "--connect", connect],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        rc, record = run.finish(timeout_s=300)
+        out, _ = again.communicate(timeout=60)
+    finally:
+        if again.poll() is None:
+            again.kill()
+            again.wait()
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert "joining a running mission" in out, out[-3000:]
+    assert any("robot 1 is alive" in line for line in run.lines[-400:])
+    assert record["robots_reported"] == [0, 1, 2]
+    assert record["declared"]
+    assert wait_gone([*pids.values(), again.pid]) == []
 
 
 def test_sigterm_stops_everything_cleanly(swarm):

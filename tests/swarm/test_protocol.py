@@ -18,9 +18,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from swarm.protocol import (BELIEF_CODECS, LOGU8_CLIP_NATS, MAX_PAYLOAD_BYTES, MAX_ROBOTS, SCHEMA_VERSION, TOOL_SENDER,
-                            WORLD_SENDER, BeliefMessage, ClockMessage, CommandMessage, Keys, MeasurementsMessage,
-                            ProtocolError, ReportMessage, SenseReply, SenseRequest, StateMessage, Wire, WorldResult,
-                            decode_log_belief, encode_log_belief)
+                            WORLD_SENDER, BeliefMessage, ClockMessage, CommandMessage, Keys, LinkBurst, LinkLossMessage,
+                            LinkLossSpec, MeasurementsMessage, Partition, ProtocolError, ReportMessage, SenseReply,
+                            SenseRequest, StateMessage, Wire, WorldResult, decode_log_belief, encode_log_belief)
 
 ROOT = Path(__file__).resolve().parents[2]
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -35,7 +35,7 @@ STAMP_NS = 1_700_000_000_123_456_789
 
 TYPES_ON = {"belief": (BeliefMessage,), "meas": (MeasurementsMessage,), "state": (StateMessage,),
             "cmd": (CommandMessage,), "clock": (ClockMessage,), "sense": (SenseRequest, SenseReply),
-            "report": (ReportMessage,), "result": (WorldResult,)}
+            "report": (ReportMessage,), "result": (WorldResult,), "linkloss": (LinkLossMessage,)}
 
 
 def make_wire(codec: str = "logu16-zstd", keys: Keys | None = None, free=FREE, cell_m=CELL_M) -> Wire:
@@ -68,13 +68,17 @@ def messages(rng: np.random.Generator | None = None) -> dict[str, object]:
         "meas": MeasurementsMessage(2, 12, 12.6, 3, rng.uniform(0, 5, (k, 2)), rng.uniform(0.1, 4.9, k)),
         "state": StateMessage(2, 13, 13.0, 3, np.array([1.0, 2.0, 0.1]), np.array([3.5, 0.25]), "searching"),
         "cmd": CommandMessage(2, 14, 13.2, 66, np.array([0.27, -1.5]), "declared", (11, 12, 13)),
-        "clock": ClockMessage(WORLD_SENDER, 15, 13.4, 67, "lockstep", {0: (4, 5), 1: (), 2: (11, 12, 13)}, False),
+        "clock": ClockMessage(WORLD_SENDER, 15, 13.4, 67, "lockstep", {0: (4, 5), 1: (), 2: (11, 12, 13)}, False,
+                              (0, 2)),
         "sense_req": SenseRequest(2, 16, 13.4, 67),
         "sense": SenseReply(WORLD_SENDER, 17, 13.4, 67, 2, np.array([1.0, 2.0, 0.1]), np.linspace(13.2, 13.4, 5),
                             rng.uniform(0, 5, (5, 2)), rng.uniform(0, 100, 5)),
-        "report": ReportMessage(2, 18, 90.0, 29, True, np.array([4.1, 1.3]), 1.75, 450, 123456, 3, 1),
+        "report": ReportMessage(2, 18, 90.0, 29, True, np.array([4.1, 1.3]), 1.75, 450, 123456, 3, 1, 2,
+                                (0.75, 2.5, 9.125)),
         "result": WorldResult(WORLD_SENDER, 19, 90.0, 450, np.array([4.0, 1.2]), np.array([10.5, 11.0, 9.25]),
                               np.array([0, 2, 1]), rng.uniform(0, 5, (4, 3, 3))),
+        "linkloss": LinkLossMessage(TOOL_SENDER, 20, 0.0, LinkLossSpec(
+            0.1, {"0->2": 0.5, "*->1": 0.25, "2->*": 1.0}, (Partition((1, 2), 60.0, 120.5),), LinkBurst(0.1, 0.5, 0.9))),
     }
 
 
@@ -115,6 +119,8 @@ def check_decode(wire: Wire, key: str, payload) -> object | None:
     rid = wire.keys.robot_id(key)
     if isinstance(msg, (ClockMessage, SenseReply, WorldResult)):
         assert msg.sender == WORLD_SENDER
+    elif isinstance(msg, LinkLossMessage):
+        assert msg.sender == TOOL_SENDER
     else:
         assert msg.sender == rid
     assert msg.seq >= 0 and math.isfinite(msg.t_sim) and msg.t_sim >= 0
@@ -125,6 +131,14 @@ def check_decode(wire: Wire, key: str, payload) -> object | None:
         assert np.isfinite(msg.pose).all()
     if isinstance(msg, StateMessage):
         assert np.isfinite(msg.pose).all() and not np.isinf(msg.goal_xy).any()
+    if isinstance(msg, ClockMessage):
+        assert all(isinstance(r, int) and r >= 0 for r in msg.alive)
+    if isinstance(msg, ReportMessage):
+        assert len(msg.latency_ms) in (0, 3) and all(math.isfinite(v) for v in msg.latency_ms)
+    if isinstance(msg, LinkLossMessage):
+        sp = msg.spec
+        assert 0 <= sp.default <= 1 and all(0 <= v <= 1 for v in sp.links.values())
+        assert all(0 <= q.start_s < q.end_s for q in sp.partitions)
     for name in ("positions_m", "values", "sample_t_s", "concentration_ppm", "trajectories", "path_m", "command",
                  "estimate_xy", "source_xy"):
         if hasattr(msg, name):
@@ -321,9 +335,27 @@ def test_prefix_must_be_a_plain_key_path(prefix):
         Keys(prefix)
 
 
-def test_linkloss_key_is_not_decoded_here():
-    with pytest.raises(ProtocolError, match="not a key"):
-        make_wire().decode(Keys().linkloss, pack(header("state", TOOL_SENDER)))
+def test_linkloss_key_carries_only_the_tools_link_loss_specification():
+    wire = make_wire()
+    with pytest.raises(ProtocolError, match="does not belong"):
+        wire.decode(Keys().linkloss, pack(header("state", TOOL_SENDER)))
+    back = wire.decode(Keys().linkloss, wire.encode(LinkLossMessage(TOOL_SENDER, 3, 0.0, LinkLossSpec())))
+    assert back.spec == LinkLossSpec() and back.spec.lossless
+
+
+@pytest.mark.parametrize("override", [
+    {"default": 1.5}, {"default": -0.1}, {"default": None}, {"links": {"0->2": 2.0}}, {"links": {"0-2": 0.5}},
+    {"links": {"a->b": 0.5}}, {"links": [["0->2", 0.5]]}, {"links": {3: 0.5}}, {"partitions": [[[1], 120.0, 60.0]]},
+    {"partitions": [[[], 0.0, 1.0]]}, {"partitions": [[[-1], 0.0, 1.0]]}, {"partitions": [[1, 0.0, 1.0]]},
+    {"partitions": [[[1], 0.0]]}, {"partitions": [[[1], 0.0, float("inf")]]}, {"partitions": {}},
+    {"burst": [0.1, 0.5]}, {"burst": [0.1, 0.5, 1.5]}, {"burst": [0.1, float("nan"), 1.0]}, {"burst": "on"},
+])
+def test_link_loss_specifications_are_checked(override):
+    wire = make_wire()
+    d = unpack(wire.encode(messages()["linkloss"]))
+    d.update(override)
+    with pytest.raises(ProtocolError):
+        wire.decode(Keys().linkloss, pack(d))
 
 
 # ------------------------------------------------------------------------- decoder checks
@@ -343,7 +375,7 @@ def test_a_robot_cannot_publish_on_another_robots_key(name):
     msg = messages()[name]
     payload = wire.encode(msg)
     kind = wire.keys.kind(wire.key_for(msg))
-    if kind in ("clock", "result"):
+    if kind in ("clock", "result", "linkloss"):
         return
     for other in (0, 3, 4096):
         key = getattr(wire.keys, kind)(other)
@@ -358,9 +390,13 @@ def test_only_the_world_sends_clock_sense_replies_and_results(sender):
     forged = [ClockMessage(sender, 1, 0.0, 0),
               SenseReply(sender, 1, 0.0, 0, 2, np.zeros(3), np.zeros(0), np.zeros((0, 2)), np.zeros(0)),
               WorldResult(sender, 1, 0.0, 1, np.zeros(2), np.zeros(1), np.zeros(1, int), np.zeros((2, 1, 3)))]
+    if sender != TOOL_SENDER:
+        forged.append(LinkLossMessage(sender, 1, 0.0, LinkLossSpec(0.5)))
     for msg in forged:
         with pytest.raises(ProtocolError, match="may not publish"):
             wire.decode(wire.key_for(msg), wire.encode(msg))
+    with pytest.raises(ProtocolError, match="may not publish"):
+        wire.decode(wire.keys.linkloss, wire.encode(LinkLossMessage(WORLD_SENDER, 1, 0.0, LinkLossSpec(0.5))))
     # and the world is not a robot: it cannot send a robot's messages or sensor requests
     for name in ("belief", "meas", "state", "cmd", "sense_req", "report"):
         d = unpack(wire.encode(m[name]))
@@ -403,7 +439,7 @@ def test_every_message_is_rejected_on_every_other_kind_of_key():
         rid = msg.sender if msg.sender >= 0 else 2
         for kind, key in (("belief", keys.belief(rid)), ("meas", keys.meas(rid)), ("state", keys.state(rid)),
                           ("cmd", keys.cmd(rid)), ("sense", keys.sense(rid)), ("report", keys.report(rid)),
-                          ("clock", keys.clock), ("result", keys.world_result)):
+                          ("clock", keys.clock), ("result", keys.world_result), ("linkloss", keys.linkloss)):
             if kind == own:
                 continue
             with pytest.raises(ProtocolError):
@@ -606,7 +642,10 @@ def test_world_result_shapes_are_checked(override):
     ("clock", {"mode": "fast"}), ("clock", {"done": 1}), ("clock", {"expect": [[0, [1]]]}),
     ("clock", {"expect": {"x": [1]}}), ("clock", {"expect": {0: [1]}}), ("clock", {"expect": {"٣": [1]}}),
     ("clock", {"expect": {"03": [1]}}), ("clock", {"expect": {"0": [-1]}}), ("clock", {"expect": {"0": 1}}),
-    ("clock", {"expect": {"0": list(range(4097))}}), ("clock", {"tick": -1}),
+    ("clock", {"expect": {"0": list(range(4097))}}), ("clock", {"tick": -1}), ("clock", {"alive": [-1]}),
+    ("clock", {"alive": None}), ("clock", {"alive": [0, True]}), ("report", {"late": -1}),
+    ("report", {"latency_ms": [1.0, 2.0]}), ("report", {"latency_ms": [1.0, 2.0, float("nan")]}),
+    ("report", {"latency_ms": None}),
     ("cmd", {"tick": -2}), ("cmd", {"status": "Searching"}), ("cmd", {"sent": [1, True]}), ("cmd", {"cmd": [0.0]}),
     ("cmd", {"sent": None}), ("state", {"status": None}), ("state", {"goal": [0, 0, 0]}),
     ("state", {"iteration": -1}), ("report", {"declared": "yes"}), ("report", {"entropy": -0.5}),
@@ -635,10 +674,10 @@ def test_hello_is_a_command_for_tick_minus_one_and_unknown_fields_are_ignored():
 
 # -------------------------------------------------------------------------------- fuzzing
 ALL_KEYS = [Keys().belief(2), Keys().meas(2), Keys().state(2), Keys().cmd(2), Keys().sense(2), Keys().report(2),
-            Keys().clock, Keys().world_result]
+            Keys().clock, Keys().world_result, Keys().linkloss]
 KEY_OF_TYPE = {"belief": ALL_KEYS[0], "meas": ALL_KEYS[1], "state": ALL_KEYS[2], "cmd": ALL_KEYS[3],
                "sense_req": ALL_KEYS[4], "sense": ALL_KEYS[4], "report": ALL_KEYS[5], "clock": ALL_KEYS[6],
-               "result": ALL_KEYS[7]}
+               "result": ALL_KEYS[7], "linkloss": ALL_KEYS[8]}
 WIRES = {codec: make_wire(codec) for codec in BELIEF_CODECS}
 VALID = {(codec, name): WIRES[codec].encode(msg) for codec in BELIEF_CODECS for name, msg in messages().items()}
 
@@ -781,10 +820,13 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
     if name == "sense":
         d["robot"] = rid
     kind = Keys().kind(KEY_OF_TYPE[name])
-    key = {"clock": keys.clock, "result": keys.world_result}.get(kind) or getattr(keys, kind)(rid)
+    key = {"clock": keys.clock, "result": keys.world_result, "linkloss": keys.linkloss}.get(kind) or getattr(
+        keys, kind)(rid)
     msg = check_decode(wire, key, pack(d))
     if name in ("clock", "result"):
         allowed = sender == WORLD_SENDER
+    elif name == "linkloss":
+        allowed = sender == TOOL_SENDER
     elif name == "sense":
         allowed = sender == WORLD_SENDER and rid <= MAX_ROBOTS
     else:
@@ -793,8 +835,10 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
 
 
 key_parts = st.sampled_from(["gsl", "belief", "meas", "state", "robot", "cmd", "world", "sense", "clock", "result",
-                             "report", "alive", "ctl", "linkloss", "lab", "run7", "2", "*", "**", ""]) | st.text(max_size=4)
-id_tokens = st.sampled_from(["2", "0", "02", "-2", "+2", "²", "٣", "2.0", " 2", "*", "", "9999999"]) | st.text(max_size=3)
+                             "report", "alive", "ctl", "linkloss", "lab", "run7", "2", "*", "**", ""]) | st.text(
+    max_size=4)
+id_tokens = st.sampled_from(["2", "0", "02", "-2", "+2", "²", "٣", "2.0", " 2", "*", "", "9999999"]) | st.text(
+    max_size=3)
 shaped_keys = st.tuples(st.sampled_from(["gsl/belief/{}", "gsl/meas/{}", "gsl/state/{}", "gsl/robot/{}/cmd",
                                          "gsl/world/sense/{}", "gsl/report/{}", "gsl/alive/{}", "gsl/world/{}"]),
                         id_tokens).map(lambda t: t[0].format(t[1]))
@@ -873,7 +917,8 @@ def documented_decoder() -> dict:
     found = re.search(r"<!-- decode-example -->\s*```python\n(.*?)```", text, re.DOTALL)
     assert found, "docs/protocol.md lost its decode example"
     source = found.group(1)
-    assert "swarm" not in source and re.findall(r"^import (\w+)", source, re.MULTILINE) == ["msgpack", "numpy", "zstandard"]
+    assert "swarm" not in source
+    assert re.findall(r"^import (\w+)", source, re.MULTILINE) == ["msgpack", "numpy", "zstandard"]
     namespace: dict = {}
     exec(compile(source, "docs/protocol.md", "exec"), namespace)
     return namespace
