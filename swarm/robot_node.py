@@ -23,7 +23,7 @@ import numpy as np
 import zenoh
 
 from swarm.protocol import (BeliefMessage, ClockMessage, CommandMessage, MeasurementsMessage, ProtocolError,
-                            SenseReply, SenseRequest, StateMessage, Wire, WorldResult)
+                            SenseReply, SenseRequest, StateMessage, Wire)
 from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.robot import DECLARED, Observation, Robot
 
@@ -36,6 +36,7 @@ class NodeTimeouts:
 
     start_s: float = 120.0       # peers and world to appear
     world_s: float = 30.0        # silence from the world before the robot gives up
+    silent_warn_s: float = 2.0   # silence from the world before the robot says so
     barrier_s: float = 10.0      # lockstep: a peer's expected message still missing
     sense_s: float = 5.0         # one sensor query
     report_s: float = 10.0       # the world to acknowledge the final report
@@ -185,24 +186,36 @@ class RobotNode:
                 raise WorldLost(f"no clock from the world within {self.timeouts.start_s:.0f} s")
 
     def _next_clock(self) -> ClockMessage:
-        """The next clock message with a tick after the last one handled (or done)."""
-        deadline = time.monotonic() + self.timeouts.world_s
+        """The next clock message with a tick after the last one handled (or done). The world
+        re-sends its clock while it waits, so silence means it is paused or gone: warn after
+        ``silent_warn_s``, give up after ``world_s`` without any clock."""
+        last_heard = time.monotonic()
+        warned = False
         while True:
             with self._cv:
                 raw = self._clock_raw
                 self._clock_raw = None
                 if raw is None:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
+                    silent = time.monotonic() - last_heard
+                    if silent >= self.timeouts.world_s:
                         raise WorldLost(f"no clock from the world for {self.timeouts.world_s:.0f} s (tick {self.tick})")
-                    self._cv.wait(timeout=left)
+                    if silent >= self.timeouts.silent_warn_s and not warned:
+                        warned = True
+                        self.log.warning("no clock from the world for %.0f s after tick %d; waiting up to %.0f s",
+                                         silent, self.tick, self.timeouts.world_s)
+                    next_event = self.timeouts.silent_warn_s if not warned else self.timeouts.world_s
+                    self._cv.wait(timeout=max(0.01, min(next_event - silent, 1.0)))
                     continue
+            last_heard = time.monotonic()
             try:
                 clock = self.wire.decode(self.keys.clock, raw)
             except ProtocolError as exc:
                 self.messages_malformed += 1
                 self.log.warning("dropped a malformed clock: %s", exc)
                 continue
+            if warned:
+                self.log.info("the world is back (tick %d)", clock.tick)
+                warned = False
             if clock.done or clock.tick > self.tick:
                 return clock
 

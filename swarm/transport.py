@@ -51,7 +51,8 @@ class ZenohSettings:
             try:
                 cfg = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # zenoh raises ZError for parse errors
-                raise ConfigError(self.config_file, "zenoh-config", f"not a valid Zenoh config: {exc}") from None
+                detail = " ".join(str(exc).split())      # zenoh's message spans lines
+                raise ConfigError(self.config_file, "zenoh-config", f"not a valid Zenoh config: {detail}") from None
             if json.loads(cfg.get_json("scouting/multicast/enabled")) is None:   # unset: zenoh would turn it on
                 cfg.insert_json5("scouting/multicast/enabled", "false")
         else:

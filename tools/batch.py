@@ -63,18 +63,19 @@ class MissionConfig:
             raise bad("belief_codec", f"must be one of {', '.join(BELIEF_CODECS)}, got {self.belief_codec!r}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
-        for key in ("link_links", "link_partition", "link_burst"):
+        for key, parse in (("link_links", lambda t: parse_links([x for x in t.replace(";", ",").split(",") if x.strip()])),
+                           ("link_partition", parse_partitions), ("link_burst", parse_burst)):
             try:
-                self.link_spec()
+                parse(getattr(self, key))
             except ValueError as exc:
                 raise bad(key, str(exc)) from None
+        if not self.control_period_s > 0 or not self.max_time_s > 0:
+            raise bad("control_period_s", "control_period_s and max_time_s must be positive")
 
     def link_spec(self) -> LinkLossSpec:
         """The loss every receiver applies (swarm.linkloss)."""
         links = parse_links([t for t in self.link_links.replace(";", ",").split(",") if t.strip()])
         return LinkLossSpec(self.link_loss, links, parse_partitions(self.link_partition), parse_burst(self.link_burst))
-        if not self.control_period_s > 0 or not self.max_time_s > 0:
-            raise bad("control_period_s", "control_period_s and max_time_s must be positive")
 
 
 class LinkModel:

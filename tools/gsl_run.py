@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--burst", default="", help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
     parser.add_argument("--lag-aware", action="store_true",
                         help="pass the predictions through the sensor's first-order lag before ranking")
+    parser.add_argument("--sensor-file", default=MissionConfig.sensor_file, help="sensor type (TOML, configs/sensors/)")
     parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
     parser.add_argument("--figure", default=None, help="write a mission figure (PNG) here")
     parser.add_argument("--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
@@ -37,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
                                seed=args.seed, max_time_s=args.max_time_s, link_loss=args.link_loss,
-                               link_links=args.links, link_partition=args.partition, link_burst=args.burst)
+                               link_links=args.links, link_partition=args.partition, link_burst=args.burst,
+                               sensor_file=args.sensor_file)
         if args.lag_aware:
             config = replace(config, robot=replace(config.robot, estimator=replace(
                 config.robot.estimator, lag_aware=True)))

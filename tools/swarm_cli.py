@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -27,6 +26,7 @@ from swarm.errors import ConfigError
 from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Keys, Wire
 from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.robot import METHODS
+from swarm.sensor import load_sensor_params
 from swarm.transport import (add_zenoh_arguments, exit_on_sigterm, free_tcp_ports, open_session, run_router,
                              settings_from_args, setup_logging)
 from tools.batch import (SENSOR_SETTINGS, MissionConfig, build_knowledge, build_robot, build_world, compose_record,
@@ -112,6 +112,7 @@ def world_main(argv: list[str] | None = None) -> int:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
         config = mission_from_args(args)
         settings = settings_from_args(args)
+        settings.config()          # a bad Zenoh file fails here with exit code 2
         spec, world = build_world(config, args.cache_dir)
     except (ConfigError, MapError) as exc:
         return _bad_input("swarm-world", exc)
@@ -167,6 +168,7 @@ def robot_main(argv: list[str] | None = None) -> int:
         if not 0 <= args.id < config.robots:
             raise ConfigError("--id", "id", f"must be in [0, {config.robots - 1}] for a team of {config.robots}")
         settings = settings_from_args(args)
+        settings.config()          # a bad Zenoh file fails here with exit code 2
         knowledge = build_knowledge(config, args.cache_dir)
         robot = build_robot(config, args.id, knowledge)
     except (ConfigError, MapError) as exc:
@@ -196,6 +198,7 @@ def router_main(argv: list[str] | None = None) -> int:
     log = setup_logging(args.log_name, args.log_level)
     try:
         settings = settings_from_args(args)
+        settings.config()          # a bad Zenoh file fails here with exit code 2
     except ConfigError as exc:
         return _bad_input("swarm-router", exc)
     exit_on_sigterm()
@@ -285,6 +288,7 @@ def up_main(argv: list[str] | None = None) -> int:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
         # solve (or load) the wind and the plume table once here, so the N + 1 children only read the cache
         t_prep = time.perf_counter()
+        load_sensor_params(config.sensor_file)        # a bad sensor file fails here, not in N robots
         build_knowledge(config, args.cache_dir)
         print(f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
               "(cached on disk)", file=sys.stderr, flush=True)

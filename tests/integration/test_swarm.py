@@ -5,7 +5,6 @@ Every process is started by ``swarm-up`` and ended by its PID; waits have deadli
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -13,124 +12,14 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tools.batch import MissionConfig, build_knowledge, run_mission
+from swarm_helpers import VOLATILE, wait_gone
+from tools.batch import MissionConfig, run_mission
 
 pytestmark = pytest.mark.zenoh
-
-VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported", "belief_latency_ms",
-            "messages_late")
-
-
-class SwarmUp:
-    """swarm-up in the background, its stderr collected line by line."""
-
-    def __init__(self, *args: str, cache_dir: Path, out: Path):
-        self.out = out
-        env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "up", "--json", "--out", str(out), *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        self.lines: list[str] = []
-        self.stdout: list[str] = []
-        self._cv = threading.Condition()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self._out_reader = threading.Thread(target=lambda: self.stdout.extend(self.proc.stdout), daemon=True)
-        self._out_reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stderr:
-            with self._cv:
-                self.lines.append(line.rstrip("\n"))
-                self._cv.notify_all()
-
-    def wait_for_line(self, pattern: str, timeout_s: float) -> re.Match:
-        rx = re.compile(pattern)
-        deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while True:
-                for line in self.lines:
-                    if m := rx.search(line):
-                        return m
-                left = deadline - time.monotonic()
-                if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
-                    raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n" + "\n".join(self.lines[-40:]))
-                self._cv.wait(timeout=min(left, 1.0))
-
-    def child_pids(self) -> dict[str, int]:
-        m = self.wait_for_line(r"swarm-up: started (.*)", 180)
-        return {name: int(pid) for name, pid in re.findall(r"(\w+(?: \d+)?) \(pid (\d+)\)", m.group(1))}
-
-    def finish(self, timeout_s: float) -> tuple[int, dict | None]:
-        try:
-            self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.kill()
-            raise
-        self._reader.join(timeout=5)
-        self._out_reader.join(timeout=5)
-        stdout = "".join(self.stdout).strip()
-        record = json.loads(stdout.splitlines()[-1]) if stdout else None
-        return self.proc.returncode, record
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    # a zombie still answers kill(0) until its parent reaps it
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] == "Z"
-    except FileNotFoundError:
-        return True
-
-
-def wait_gone(pids, timeout_s: float = 20.0) -> list[int]:
-    deadline = time.monotonic() + timeout_s
-    left = list(pids)
-    while left and time.monotonic() < deadline:
-        left = [p for p in left if not _gone(p)]
-        if left:
-            time.sleep(0.05)   # polling process state, with a deadline
-    for p in left:             # never leave anything behind, even when the test fails
-        try:
-            os.kill(p, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    return left
-
-
-@pytest.fixture(scope="module")
-def warm_cache(wind_cache_dir):
-    """Wind fields and plume tables of the maps used here, solved once in this process."""
-    for name in ("wind_tunnel", "office"):
-        build_knowledge(MissionConfig(map=name), wind_cache_dir)
-    return wind_cache_dir
-
-
-@pytest.fixture
-def swarm(tmp_path, warm_cache):
-    started: list[SwarmUp] = []
-
-    def start(*args):
-        s = SwarmUp(*args, cache_dir=warm_cache, out=tmp_path / f"run{len(started)}")
-        started.append(s)
-        return s
-
-    yield start
-    for s in started:
-        s.kill()
 
 
 def _batch(cache_dir, **kw):
@@ -295,7 +184,7 @@ def test_lossy_swarm_equals_lossy_batch(swarm, warm_cache):
 
 
 def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
-    import zenoh
+
 
     from swarm.protocol import Wire
     from swarm.transport import ZenohSettings, free_tcp_ports, open_session

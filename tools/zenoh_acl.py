@@ -1,0 +1,235 @@
+"""Zenoh configs for a deployment: the router config with access control for a team of N robots,
+and the matching client configs (plain TCP, TLS, mutual TLS, user/password).
+
+    python -m tools.zenoh_acl router --robots 3 --listen tcp/0.0.0.0:7447 \\
+        --connect tcp/10.77.0.2:7447 --usrpwd-dictionary /etc/gsl-swarm/passwords -o router.json5
+    python -m tools.zenoh_acl client --user robot0 --password ... -o robot0.json5
+
+Access control (zenoh 1.x ``access_control``, enforced by every router on its clients' links):
+``default_permission`` is **deny**, and because an explicit deny beats an explicit allow, each
+subject gets only allow rules, plus explicit denies that document what nobody but the world may do.
+
+- every client (world, robots, tools) may subscribe, declare liveliness subscribers and query
+  liveliness anywhere under ``gsl/**``, and receives (egress) everything under ``gsl/**``;
+- robot N (username ``robotN``, or certificate common name ``robotN`` with ``--by cn``) may put
+  ``gsl/belief/N``, ``gsl/state/N``, ``gsl/meas/N``, ``gsl/report/N``, ``gsl/robot/N/cmd``, declare
+  the liveliness token ``gsl/alive/N``, query ``gsl/world/sense/N`` and ``gsl/ctl/linkloss``;
+- the world (``world``) may put ``gsl/world/clock`` and ``gsl/world/result``, declare the
+  queryable ``gsl/world/sense/**`` and reply on it;
+- tools (``tool``: recorder, link-loss injector, swarm check) may put, declare a queryable on and
+  reply on ``gsl/ctl/**``;
+- other routers (``router``, or the subjects given by ``--router-*``) may do everything.
+
+This module writes JSON (which is JSON5) and never imports zenoh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
+READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
+
+
+def _key(prefix: str, rest: str) -> str:
+    return f"{prefix}/gsl/{rest}" if prefix else f"gsl/{rest}"
+
+
+def _subject(sid: str, name: str, by: str, interfaces: list[str] | None = None) -> dict:
+    s = {"id": sid, ("usernames" if by == "username" else "cert_common_names"): [name]}
+    if interfaces:
+        s["interfaces"] = list(interfaces)
+    return s
+
+
+def access_control(robots: int, prefix: str = "", by: str = "username", router_users: list[str] | None = None,
+                   router_cns: list[str] | None = None, router_interfaces: list[str] | None = None,
+                   client_interfaces: list[str] | None = None) -> dict:
+    """The ``access_control`` section for robots 0 … robots−1 (see the module docstring)."""
+    if robots < 1:
+        raise ValueError(f"robots must be >= 1, got {robots}")
+    if by not in ("username", "cn"):
+        raise ValueError(f"by must be 'username' or 'cn', got {by!r}")
+    k = lambda rest: _key(prefix, rest)
+    everything = k("**")
+    rules = [
+        {"id": "clients-read", "permission": "allow", "flows": ["ingress"], "messages": list(READ_MESSAGES),
+         "key_exprs": [everything]},
+        {"id": "clients-receive", "permission": "allow", "flows": ["egress"], "messages": list(ALL_MESSAGES),
+         "key_exprs": [everything]},
+        {"id": "world-publish", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+         "key_exprs": [k("world/clock"), k("world/result")]},
+        {"id": "world-serve-sense", "permission": "allow", "flows": ["ingress"],
+         "messages": ["declare_queryable", "reply"], "key_exprs": [k("world/sense/**")]},
+        {"id": "tool-control", "permission": "allow", "flows": ["ingress"],
+         "messages": ["put", "declare_queryable", "reply"], "key_exprs": [k("ctl/**")]},
+        # explicit denies beat any allow: only the world serves sensor data, publishes the clock and result
+        {"id": "not-the-world", "permission": "deny", "flows": ["ingress"],
+         "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+         "key_exprs": [k("world/**")]},
+    ]
+    subjects = [_subject("world", "world", by, client_interfaces), _subject("tool", "tool", by, client_interfaces)]
+    policies = [{"id": "world", "rules": ["clients-read", "clients-receive", "world-publish", "world-serve-sense"],
+                 "subjects": ["world"]},
+                {"id": "tool", "rules": ["clients-read", "clients-receive", "tool-control"], "subjects": ["tool"]}]
+    robot_subjects = []
+    for rid in range(robots):
+        rules.append({"id": f"robot{rid}-own", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+                      "key_exprs": [k(f"belief/{rid}"), k(f"state/{rid}"), k(f"meas/{rid}"), k(f"report/{rid}"),
+                                    k(f"robot/{rid}/cmd")]})
+        rules.append({"id": f"robot{rid}-alive", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["liveliness_token"], "key_exprs": [k(f"alive/{rid}")]})
+        rules.append({"id": f"robot{rid}-sense", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+                      "key_exprs": [k(f"world/sense/{rid}"), k("ctl/linkloss")]})
+        subjects.append(_subject(f"robot{rid}", f"robot{rid}", by, client_interfaces))
+        robot_subjects.append(f"robot{rid}")
+        policies.append({"id": f"robot{rid}", "rules": ["clients-read", "clients-receive", f"robot{rid}-own",
+                                                        f"robot{rid}-alive", f"robot{rid}-sense"],
+                         "subjects": [f"robot{rid}"]})
+    policies.append({"id": "robots-are-not-the-world", "rules": ["not-the-world"], "subjects": robot_subjects})
+    router_subjects = []
+    if router_users is None and router_cns is None and router_interfaces is None:
+        router_users = ["router"]
+    for i, name in enumerate(router_users or []):
+        router_subjects.append({"id": f"router-user-{i}", "usernames": [name]})
+    for i, name in enumerate(router_cns or []):
+        router_subjects.append({"id": f"router-cn-{i}", "cert_common_names": [name]})
+    if router_interfaces:
+        router_subjects.append({"id": "router-links", "interfaces": list(router_interfaces)})
+    if router_subjects:
+        rules.append({"id": "routers-everything", "permission": "allow", "flows": ["ingress", "egress"],
+                      "messages": list(ALL_MESSAGES), "key_exprs": ["**"]})
+        subjects += router_subjects
+        policies.append({"id": "routers", "rules": ["routers-everything"], "subjects": [s["id"] for s in router_subjects]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def _tls(cfg: dict, ca: str | None, cert: str | None, key: str | None, mtls: bool, listen_side: bool) -> None:
+    tls = {}
+    if ca:
+        tls["root_ca_certificate"] = ca
+    if cert and key:
+        if listen_side:
+            tls["listen_certificate"], tls["listen_private_key"] = cert, key
+        if not listen_side or mtls:
+            # a router also presents its certificate when it connects to another router (mTLS)
+            tls["connect_certificate"], tls["connect_private_key"] = cert, key
+    if mtls:
+        tls["enable_mtls"] = True
+    if tls:
+        cfg.setdefault("transport", {}).setdefault("link", {})["tls"] = tls
+        cfg["transport"]["link"]["protocols"] = ["tls"]
+
+
+def router_config(listen: list[str], connect: list[str] = (), robots: int | None = None, prefix: str = "",
+                  by: str = "username", usrpwd_dictionary: str | None = None, user: str | None = None,
+                  password: str | None = None, ca: str | None = None, cert: str | None = None, key: str | None = None,
+                  mtls: bool = False, lease_ms: int | None = None, **acl) -> dict:
+    """A full router config: listen on ``listen``, link to the other routers in ``connect``;
+    with ``robots`` the access control for that team; ``user``/``password`` is what this router
+    presents to the routers it connects to."""
+    cfg: dict = {"mode": "router", "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+                 "listen": {"endpoints": list(listen)}, "connect": {"endpoints": list(connect)}}
+    _tls(cfg, ca, cert, key, mtls, listen_side=True)
+    usrpwd = {}
+    if usrpwd_dictionary:
+        usrpwd["dictionary_file"] = usrpwd_dictionary
+    if user is not None:
+        usrpwd["user"], usrpwd["password"] = user, password or ""
+    if usrpwd:
+        cfg.setdefault("transport", {})["auth"] = {"usrpwd": usrpwd}
+    if lease_ms is not None:
+        cfg.setdefault("transport", {}).setdefault("link", {})["tx"] = {"lease": int(lease_ms)}
+    if robots is not None:
+        cfg["access_control"] = access_control(robots, prefix, by, **acl)
+    return cfg
+
+
+def client_config(connect: list[str], user: str | None = None, password: str | None = None, ca: str | None = None,
+                  cert: str | None = None, key: str | None = None, mtls: bool = False,
+                  lease_ms: int | None = None) -> dict:
+    """A client of its local router (a robot, the world, a tool)."""
+    cfg: dict = {"mode": "client", "scouting": {"multicast": {"enabled": False}},
+                 "connect": {"endpoints": list(connect)}, "listen": {"endpoints": []}}
+    _tls(cfg, ca, cert, key, mtls, listen_side=False)
+    if user is not None:
+        cfg.setdefault("transport", {})["auth"] = {"usrpwd": {"user": user, "password": password or ""}}
+    if lease_ms is not None:
+        cfg.setdefault("transport", {}).setdefault("link", {})["tx"] = {"lease": int(lease_ms)}
+    return cfg
+
+
+def dumps(cfg: dict, header: str = "") -> str:
+    lines = [f"// {line}" for line in header.splitlines()] if header else []
+    return "\n".join(lines + [json.dumps(cfg, indent=2)]) + "\n"
+
+
+def write(path: str | Path, cfg: dict, header: str = "") -> Path:
+    path = Path(path)
+    path.write_text(dumps(cfg, header))
+    return path
+
+
+def _csv(values: list[str]) -> list[str]:
+    return [e.strip() for v in values for e in v.split(",") if e.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tools.zenoh_acl", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="role", required=True)
+    for role in ("router", "client"):
+        p = sub.add_parser(role, help=f"write a {role} config")
+        p.add_argument("-o", "--output", default="-", help="file to write (default: stdout)")
+        p.add_argument("--connect", action="append", default=[], metavar="EP",
+                       help="router: the other routers; client: its local router (repeatable or comma separated)")
+        p.add_argument("--user", default=None, help="username this process presents (robot<N>, world, tool, router)")
+        p.add_argument("--password", default=None)
+        p.add_argument("--ca", default=None, help="CA certificate (PEM): enables TLS (only tls/ endpoints)")
+        p.add_argument("--cert", default=None, help="this host's / client's certificate (PEM)")
+        p.add_argument("--key", default=None, help="its private key (PEM)")
+        p.add_argument("--mtls", action="store_true", help="mutual TLS: both sides present certificates")
+        p.add_argument("--lease-ms", type=int, default=None)
+        if role == "router":
+            p.add_argument("--listen", action="append", default=[], metavar="EP")
+            p.add_argument("--robots", type=int, default=None, help="write the access control for this team size")
+            p.add_argument("--prefix", default="", help="run prefix of the keys (as swarm --prefix)")
+            p.add_argument("--by", choices=("username", "cn"), default="username",
+                           help="identify robots by username (usrpwd) or by certificate common name (mTLS)")
+            p.add_argument("--usrpwd-dictionary", default=None, help="file of user:password lines")
+            p.add_argument("--router-user", action="append", default=None,
+                           help="username of the other routers (default: router)")
+            p.add_argument("--router-cn", action="append", default=None, help="certificate CN of the other routers")
+            p.add_argument("--router-interface", action="append", default=None,
+                           help="network interfaces the other routers are reached on")
+    args = parser.parse_args(argv)
+    common = {"connect": _csv(args.connect), "user": args.user, "password": args.password, "ca": args.ca, "cert": args.cert,
+                  "key": args.key, "mtls": args.mtls, "lease_ms": args.lease_ms}
+    if args.role == "router":
+        cfg = router_config(listen=_csv(args.listen), robots=args.robots, prefix=args.prefix, by=args.by,
+                            usrpwd_dictionary=args.usrpwd_dictionary,
+                            router_users=_csv(args.router_user) if args.router_user else None,
+                            router_cns=_csv(args.router_cn) if args.router_cn else None,
+                            router_interfaces=_csv(args.router_interface) if args.router_interface else None,
+                            **common)
+    else:
+        cfg = client_config(**common)
+    shown = list(sys.argv[1:] if argv is None else argv)
+    for i, a in enumerate(shown[:-1]):
+        if a == "--password" and args.password:
+            shown[i + 1] = "<password>"          # never echo a password into the header
+    shown = [a for i, a in enumerate(shown) if a not in ("-o", "--output") and (i == 0 or shown[i - 1] not in ("-o", "--output"))]
+    header = ("generated by (see docs/deployment.md):\n  python -m tools.zenoh_acl " + " ".join(shown))
+    text = dumps(cfg, header)
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.output).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
