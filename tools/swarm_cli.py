@@ -363,9 +363,15 @@ def up_main(argv: list[str] | None = None) -> int:
         for name, child_argv in plan:
             child = Child(name, child_argv, env, on_line, wake)
             children.append(child)
-            if name in ("router", "recorder") and not child.ready.wait(timeout=args.start_timeout_s):
-                raise RuntimeError(f"{name} (pid {child.pid}) did not get ready within {args.start_timeout_s:.0f} s; "
-                                   f"last lines: {list(child.tail)[-5:]}")
+            if name in ("router", "recorder"):
+                ready_by = time.monotonic() + args.start_timeout_s
+                while not child.ready.wait(timeout=0.5):
+                    if child.poll() is not None:
+                        raise RuntimeError(f"{name} (pid {child.pid}) exited with code {child.poll()} before it was "
+                                           f"ready; last lines: {list(child.tail)[-5:]}")
+                    if time.monotonic() > ready_by:
+                        raise RuntimeError(f"{name} (pid {child.pid}) did not get ready within "
+                                           f"{args.start_timeout_s:.0f} s; last lines: {list(child.tail)[-5:]}")
         print("swarm-up: started " + ", ".join(f"{c.name} (pid {c.pid})" for c in children), file=sys.stderr, flush=True)
         listens = {name: argv[argv.index("--listen") + 1] for name, argv in plan if "--listen" in argv}
         print("swarm-up: endpoints " + ", ".join(f"{name}={ep_}" for name, ep_ in listens.items()),
