@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
@@ -81,3 +82,62 @@ FusionRule = Callable[[Sequence[np.ndarray]], np.ndarray]
 """A fusion rule: M log beliefs (N_e,) in a fixed order -> one normalized (N_e,) log belief."""
 
 FUSION_RULES: Mapping[str, FusionRule] = MappingProxyType({"product-of-experts": fuse})
+
+
+# ------------------------------------------------------------------------- robust fusion
+FUSION_MODES = ("poe", "floored", "robust")
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    """How a robot fuses the team's beliefs.
+
+    ``poe`` is the paper's product of experts. ``floored`` first raises every expert's log-belief
+    to at least (its maximum − ``floor_nats``), so that no single expert can veto a cell (a zero
+    from a poisoned or broken robot becomes a penalty of ``floor_nats``). ``robust`` floors and
+    then leaves out an expert whose Bhattacharyya overlap with the product of the others is below
+    ``reject_overlap`` — a robot that disagrees with the consensus of the rest (needs ≥ 3 experts;
+    at most a minority is left out, the least overlapping first).
+    """
+
+    mode: str = "poe"
+    floor_nats: float = 20.0
+    reject_overlap: float = 0.05
+
+    def __post_init__(self):
+        if self.mode not in FUSION_MODES:
+            raise ValueError(f"fusion mode must be one of {', '.join(FUSION_MODES)}, got {self.mode!r}")
+        if not self.floor_nats > 0:
+            raise ValueError(f"floor_nats must be > 0, got {self.floor_nats}")
+        if not 0 <= self.reject_overlap < 1:
+            raise ValueError(f"reject_overlap must be in [0, 1), got {self.reject_overlap}")
+
+
+def floored(log_b: np.ndarray, floor_nats: float) -> np.ndarray:
+    """A log belief raised to at least (max − floor_nats) everywhere (−inf included)."""
+    a = _check_log_belief(log_b)
+    return np.maximum(a, a[np.isfinite(a)].max() - floor_nats)
+
+
+def overlap(log_p: np.ndarray, log_q: np.ndarray) -> float:
+    """Bhattacharyya coefficient Σ √(p q) of two log beliefs (normalized here), in [0, 1]."""
+    lp, lq = normalize_log(log_p), normalize_log(log_q)
+    return float(np.sum(np.exp(0.5 * (lp + lq))))
+
+
+def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams()
+              ) -> tuple[np.ndarray, tuple[int, ...]]:
+    """(fused normalized log belief, indices of the experts used) under ``params``."""
+    if params.mode == "poe":
+        return fuse(log_beliefs), tuple(range(len(log_beliefs)))
+    experts = [floored(b, params.floor_nats) for b in log_beliefs]
+    kept = list(range(len(experts)))
+    if params.mode == "robust" and len(experts) >= 3:
+        max_out = (len(experts) - 1) // 2
+        scores = []
+        for i in kept:
+            others = fuse([experts[j] for j in kept if j != i])
+            scores.append((overlap(experts[i], others), i))
+        out = [i for score, i in sorted(scores) if score < params.reject_overlap][:max_out]
+        kept = [i for i in kept if i not in out]
+    return fuse([experts[i] for i in kept]), tuple(kept)

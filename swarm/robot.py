@@ -34,6 +34,7 @@ class RobotParams:
     method: str = BELIEF_SHARING
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     allocation: AllocationParams = field(default_factory=AllocationParams)
+    fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
     entropy_threshold_nats: float = 1.0
     min_iterations: int = 5
     max_iterations: int = 30
@@ -50,6 +51,10 @@ class RobotParams:
     traffic_distance_m: float = 1.0
     # the wire encoding of shared beliefs; the robot fuses its own belief as peers decode it
     belief_codec: str = DEFAULT_BELIEF_CODEC
+    # fault injection (reliability experiments): share a belief that is zero within
+    # poison_radius_m of poison_xy — an adversary that knows the true source
+    poison_xy: tuple[float, float] | None = None
+    poison_radius_m: float = 0.5
 
     def __post_init__(self):
         if self.belief_codec not in BELIEF_CODECS:
@@ -142,6 +147,7 @@ class Robot:
         self.declared_xy: np.ndarray | None = None
         self.final_entropy_nats: float = math.log(grid.n_candidates)
         self.messages_malformed = 0
+        self.rejected: tuple[int, ...] = ()          # experts the last robust fusion left out
 
     # ----------------------------------------------------------------- sensing
     def _sense(self, obs: Observation) -> None:
@@ -192,8 +198,13 @@ class Robot:
             vals = np.array([v for _, v in self._unshared])
             out.append(MeasurementsMessage(self.id, self._next_seq(), t_s, self.iteration, pos, vals))
             self._unshared = []
+        log_b = self.estimator.log_belief()
+        if self.params.poison_xy is not None:
+            near = np.hypot(*(self.grid.centers_m() - np.asarray(self.params.poison_xy)).T) <= self.params.poison_radius_m
+            if not near.all():
+                log_b = np.where(near, -np.inf, log_b)
         belief = BeliefMessage(self.id, self._next_seq(), t_s, self.iteration, np.asarray(pose, dtype=float).copy(),
-                               roundtrip_log_belief(self.estimator.log_belief(), self.params.belief_codec))
+                               roundtrip_log_belief(log_b, self.params.belief_codec))
         self._own_share = belief
         out.append(belief)
         return out
@@ -226,7 +237,8 @@ class Robot:
             # lost, so its belief restarts from the prior and the peers' beliefs carry the team
             self.iteration = team_iteration
         if self.params.method == BELIEF_SHARING:
-            fused = fusion.fuse([shares[r].log_belief for r in used])
+            fused, kept = fusion.fuse_with([shares[r].log_belief for r in used], self.params.fusion)
+            self.rejected = tuple(r for k, r in enumerate(used) if k not in kept)
         else:
             # the pooled set now holds every robot's readings up to its share of this iteration
             # (readings taken while waiting are held back), so every robot gets the same belief

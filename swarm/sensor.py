@@ -19,6 +19,9 @@ SCHEMA_VERSION = 1
 _READOUT_TOLERANCE = 1e-9
 
 
+SENSOR_FAULTS = ("none", "stuck", "reversed")
+
+
 @dataclass(frozen=True)
 class SensorParams:
     """One sensor's constants (docs/sensor-estimator.md gives the sources).
@@ -44,8 +47,13 @@ class SensorParams:
     noise_output_v: float = 0.002
     readout_period_s: float = 1.0
     calibrated: bool = False
+    # fault injection (reliability): "stuck" reads the clean-air output forever, "reversed"
+    # reports the supply minus the output (or −C when calibrated)
+    fault: str = "none"
 
     def __post_init__(self):
+        if self.fault not in SENSOR_FAULTS:
+            raise ConfigError("<SensorParams>", "fault", f"must be one of {', '.join(SENSOR_FAULTS)}, got {self.fault!r}")
         for spec in _SPECS:
             value = getattr(self, spec.field)
             problem = spec.check(value)
@@ -248,6 +256,10 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
                 rs_ohm = params.baseline_ohm * (1.0 + drift) * ratio
                 value = (params.supply_v * params.load_ohm / (params.load_ohm + rs_ohm)
                          + params.noise_output_v * eps[k, 3])
+            if params.fault == "stuck":
+                value = params.supply_v * params.load_ohm / (params.load_ohm + params.baseline_ohm)
+            elif params.fault == "reversed":
+                value = -value if params.calibrated else params.supply_v - value
             out_t.append(t)
             out_v.append(value)
             out_k.append(k)

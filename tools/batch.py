@@ -25,6 +25,7 @@ from world.simulation import World
 from world.wind import load_wind
 
 SENSOR_SETTINGS = ("uncalibrated", "calibrated")
+FAULT_KINDS = ("stuck", "reversed", "poison")
 PAPER_BASELINES_OHM = (100.0, 500.0, 1500.0)
 DEFAULT_SENSOR_FILE = Path(__file__).resolve().parents[1] / "configs" / "sensors" / "tgs2620.toml"
 
@@ -46,6 +47,7 @@ class MissionConfig:
     link_partition: str = ""      # robots cut off for a while, "1@60-120" (simulated seconds)
     link_burst: str = ""          # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
     belief_codec: str = DEFAULT_BELIEF_CODEC
+    faults: str = ""              # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
     robot: RobotParams = field(default_factory=RobotParams)
 
@@ -71,6 +73,22 @@ class MissionConfig:
                 raise bad(key, str(exc)) from None
         if not self.control_period_s > 0 or not self.max_time_s > 0:
             raise bad("control_period_s", "control_period_s and max_time_s must be positive")
+        try:
+            faults = self.fault_map()
+        except ValueError as exc:
+            raise bad("faults", str(exc)) from None
+        if any(not 0 <= r < self.robots for r in faults):
+            raise bad("faults", f"robot ids must be in [0, {self.robots - 1}], got {sorted(faults)}")
+
+    def fault_map(self) -> dict[int, str]:
+        """{robot id: fault} from ``faults``; faults are stuck, reversed (sensor) and poison (belief)."""
+        out = {}
+        for item in filter(None, (t.strip() for t in self.faults.split(","))):
+            rid, _, kind = item.partition(":")
+            if not rid.isdigit() or kind not in FAULT_KINDS:
+                raise ValueError(f"fault {item!r} must look like 1:stuck (kinds: {', '.join(FAULT_KINDS)})")
+            out[int(rid)] = kind
+        return out
 
     def link_spec(self) -> LinkLossSpec:
         """The loss every receiver applies (swarm.linkloss)."""
@@ -175,8 +193,19 @@ def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
     sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
     if config.sensors == "calibrated":
         sensor = replace(sensor, calibrated=True)
+    fault = config.fault_map().get(m)
+    if fault in ("stuck", "reversed"):
+        sensor = replace(sensor, fault=fault)
+    elif fault == "poison":
+        robot_params = replace(robot_params, poison_xy=tuple(float(v) for v in trial_source(config, knowledge.spec)))
     rng = np.random.default_rng(trial_streams(config)[3 + m])
     return Robot(m, team, robot_params, knowledge.grid, knowledge.occupancy, knowledge.table, sensor, rng)
+
+
+def trial_source(config: MissionConfig, spec: MapSpec) -> np.ndarray:
+    """The trial's true source (the first draw of the trial stream, as build_world makes it); only
+    fault injection, which plays an adversary that knows the truth, uses it on the robot side."""
+    return draw_source(spec, np.random.default_rng(trial_streams(config)[0]))
 
 
 def mission_wire(config: MissionConfig, grid: BeliefGrid, keys: Keys = Keys()) -> Wire:
@@ -294,6 +323,7 @@ def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], 
         "link_partition": cfg.link_partition,
         "link_burst": cfg.link_burst,
         "belief_codec": cfg.belief_codec,
+        "faults": cfg.faults,
         "runtime": runtime,
         "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,
                    "belief_cell_m": cfg.belief_cell_m, "robot": _plain(asdict(cfg.robot))},

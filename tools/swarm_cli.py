@@ -51,6 +51,7 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--links", default="", help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
     g.add_argument("--partition", default="", help="robots cut off for a while, e.g. '1@60-120' (simulated s)")
     g.add_argument("--burst", default="", help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
+    g.add_argument("--faults", default="", help="faulty robots for reliability runs, e.g. '1:stuck' or '0:poison'")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any mission key, e.g. robot.entropy_threshold_nats=0.5 (repeatable)")
     g.add_argument("--prefix", default="", help="run prefix of every key (<prefix>/gsl/...)")
@@ -64,7 +65,7 @@ def mission_from_args(args: argparse.Namespace) -> MissionConfig:
     config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
                            seed=args.seed, max_time_s=args.max_time_s, belief_codec=args.codec,
                            link_loss=args.link_loss, link_links=args.links, link_partition=args.partition,
-                           link_burst=args.burst)
+                           link_burst=args.burst, faults=args.faults)
     return apply_overrides(config, parse_set(args.set)) if args.set else config
 
 
@@ -73,7 +74,8 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
     argv = ["--map", args.map, "--robots", str(args.robots), "--method", args.method, "--sensors", args.sensors,
             "--seed", str(args.seed), "--max-time-s", repr(args.max_time_s), "--codec", args.codec,
             "--log-level", args.log_level, "--link-loss", repr(args.link_loss)]
-    for flag, value in (("--links", args.links), ("--partition", args.partition), ("--burst", args.burst)):
+    for flag, value in (("--links", args.links), ("--partition", args.partition), ("--burst", args.burst),
+                        ("--faults", args.faults)):
         if value:
             argv += [flag, value]
     if args.prefix:

@@ -14,10 +14,26 @@ MAP = (ROOT / "configs" / "maps" / "office.toml").read_text()
 SENSOR = (ROOT / "configs" / "sensors" / "tgs2620.toml").read_text()
 
 
-def run_cli(tool: str, *args: str) -> subprocess.CompletedProcess:
-    module = {"gsl-run": "tools.gsl_run", "swarm-up": "tools.swarm_cli"}[tool]
-    pre = ["up"] if tool == "swarm-up" else []
-    return subprocess.run([sys.executable, "-m", module, *pre, *args], capture_output=True, text=True, timeout=120)
+class Result:
+    def __init__(self, returncode: int, stderr: str):
+        self.returncode, self.stderr = returncode, stderr
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run gsl-run or swarm-up in this process (they reject bad input before starting anything)."""
+    from tools.gsl_run import main as gsl_run
+    from tools.swarm_cli import up_main
+
+    def run(tool: str, *args: str) -> Result:
+        capsys.readouterr()
+        try:
+            rc = {"gsl-run": gsl_run, "swarm-up": up_main}[tool](list(args))
+        except SystemExit as exc:        # argparse rejects a choice this way
+            rc = exc.code
+        return Result(rc, capsys.readouterr().err)
+
+    return run
 
 
 def edited(text: str, old: str, new: str) -> str:
@@ -39,7 +55,7 @@ SENSOR_CASES = [
 
 @pytest.mark.parametrize("tool", ["gsl-run", "swarm-up"])
 @pytest.mark.parametrize("what, edit, key", MAP_CASES, ids=[c[0] for c in MAP_CASES])
-def test_bad_map_file(tmp_path, tool, what, edit, key):
+def test_bad_map_file(tmp_path, run_cli, tool, what, edit, key):
     path = tmp_path / "bad_map.toml"
     path.write_text(edit(MAP))
     proc = run_cli(tool, "--map", str(path))
@@ -50,7 +66,7 @@ def test_bad_map_file(tmp_path, tool, what, edit, key):
 
 @pytest.mark.parametrize("tool", ["gsl-run", "swarm-up"])
 @pytest.mark.parametrize("what, edit, key", SENSOR_CASES, ids=[c[0] for c in SENSOR_CASES])
-def test_bad_sensor_file(tmp_path, tool, what, edit, key):
+def test_bad_sensor_file(tmp_path, run_cli, tool, what, edit, key):
     path = tmp_path / "bad_sensor.toml"
     path.write_text(edit(SENSOR))
     args = ["--set", f"sensor_file={path}"] if tool == "swarm-up" else ["--sensor-file", str(path)]
@@ -71,7 +87,7 @@ def test_bad_sensor_file(tmp_path, tool, what, edit, key):
     (["--robots", "0"], "robots"),
     (["--codec", "float16"], "--codec"),
 ])
-def test_bad_mission_values(args, key):
+def test_bad_mission_values(run_cli, args, key):
     proc = run_cli("swarm-up", "--map", "office", *args)
     assert proc.returncode == 2, proc.stderr
     assert key in proc.stderr.strip().splitlines()[-1]

@@ -1,0 +1,72 @@
+"""Robust fusion options and sensor faults (the reliability issue)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm import fusion
+from swarm.fusion import FusionParams, floored, fuse_with, overlap
+from swarm.sensor import SensorParams, sensor_init, sensor_update
+
+
+def gaussian(n: int, centre: float, width: float) -> np.ndarray:
+    x = np.arange(n)
+    return fusion.normalize_log(-0.5 * ((x - centre) / width) ** 2)
+
+
+def test_poe_mode_is_the_plain_product():
+    bs = [gaussian(100, 40, 8), gaussian(100, 45, 8), gaussian(100, 50, 8)]
+    fused, kept = fuse_with(bs, FusionParams("poe"))
+    assert np.array_equal(fused, fusion.fuse(bs)) and kept == (0, 1, 2)
+
+
+def test_floor_stops_a_veto():
+    honest = [gaussian(100, 40, 8), gaussian(100, 42, 8)]
+    poisoned = honest[0].copy()
+    poisoned[35:46] = -np.inf                          # zero at the source
+    plain = fusion.fuse([*honest, poisoned])
+    assert not np.isfinite(plain[40])                  # plain PoE: the source can never be declared
+    fused, _ = fuse_with([*honest, poisoned], FusionParams("floored", floor_nats=5.0))
+    assert np.isfinite(fused).all()
+    f = floored(poisoned, 5.0)
+    assert f.min() == pytest.approx(np.nanmax(poisoned[np.isfinite(poisoned)]) - 5.0)
+
+
+def test_robust_leaves_out_the_expert_that_disagrees_and_only_a_minority():
+    good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10), gaussian(200, 102, 10)]
+    liar = gaussian(200, 20, 5)
+    fused, kept = fuse_with([good[0], liar, *good[1:]], FusionParams("robust", reject_overlap=0.1))
+    assert kept == (0, 2, 3, 4)
+    assert abs(fusion.map_index(fused) - 101) <= 3
+    # when everybody disagrees, at most (M − 1) // 2 experts are left out
+    far = [gaussian(200, c, 3) for c in (20, 80, 140)]
+    _, kept = fuse_with(far, FusionParams("robust", reject_overlap=0.5))
+    assert len(kept) >= 2
+    assert overlap(good[0], good[0]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("bad", [dict(mode="vote"), dict(floor_nats=0.0), dict(reject_overlap=1.0)])
+def test_fusion_params_are_checked(bad):
+    with pytest.raises(ValueError):
+        FusionParams(**bad)
+
+
+def _readings(params: SensorParams, conc: np.ndarray) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    state = sensor_init(params, rng)
+    t = 0.1 * np.arange(1, conc.size + 1)
+    _, readings = sensor_update(state, t, conc, params, rng)
+    return readings.values
+
+
+def test_stuck_and_reversed_sensors():
+    conc = np.concatenate([np.zeros(200), np.full(300, 20.0), np.zeros(200)])
+    ok = _readings(SensorParams(), conc)
+    stuck = _readings(SensorParams(fault="stuck"), conc)
+    reversed_ = _readings(SensorParams(fault="reversed"), conc)
+    assert np.ptp(ok) > 0.1 and np.ptp(stuck) == 0.0
+    assert np.allclose(reversed_, 5.0 - ok)
+    assert np.corrcoef(ok, reversed_)[0, 1] < -0.99
+    with pytest.raises(ValueError, match="fault"):
+        SensorParams(fault="melted")
