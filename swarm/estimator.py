@@ -298,3 +298,7 @@ class RankEstimator:
     def log_belief(self) -> np.ndarray:
         """(N_e,) normalized log b_i = ℓ_i + log P(S = i) − logsumexp (eq. 7)."""
         return normalize_log(self.log_likelihood() + self._log_prior)
+
+    def log_prior(self) -> np.ndarray:
+        """(N_e,) the normalized log prior (what a robot knows before any reading)."""
+        return normalize_log(self._log_prior)

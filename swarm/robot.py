@@ -55,6 +55,10 @@ class RobotParams:
     # poison_radius_m of poison_xy — an adversary that knows the true source
     poison_xy: tuple[float, float] | None = None
     poison_radius_m: float = 0.5
+    # sensor health: this many bit-identical readings in a row mean a stuck sensor (a live MOX
+    # sensor's output noise never repeats exactly); the robot then shares the prior instead of a
+    # belief built on it. 0 turns the check off; calibrated (noise-free) sensors are not checked
+    stuck_readings: int = 20
 
     def __post_init__(self):
         if self.belief_codec not in BELIEF_CODECS:
@@ -148,6 +152,7 @@ class Robot:
         self.final_entropy_nats: float = math.log(grid.n_candidates)
         self.messages_malformed = 0
         self.rejected: tuple[int, ...] = ()          # experts the last robust fusion left out
+        self.sensor_failed = False                   # the health check found the sensor stuck
 
     # ----------------------------------------------------------------- sensing
     def _sense(self, obs: Observation) -> None:
@@ -158,6 +163,10 @@ class Robot:
         for t_s, value, index in zip(readings.times_s, readings.values, readings.sample_index):
             pos = obs.positions_m[index]
             self.readings.append((float(t_s), float(pos[0]), float(pos[1]), float(value)))
+            k = self.params.stuck_readings
+            if k and not self.sensor_failed and not self.sensor_params.calibrated and len(self.readings) >= k and \
+                    len({r[3] for r in self.readings[-k:]}) == 1:
+                self.sensor_failed = True
             if self.phase != MOVING and not self.params.sense_while_waiting:
                 continue  # a robot waiting at its goal re-samples one point of the plume model
             if self.params.method == MEASUREMENT_AGGREGATION and self.phase == WAITING:
@@ -198,7 +207,7 @@ class Robot:
             vals = np.array([v for _, v in self._unshared])
             out.append(MeasurementsMessage(self.id, self._next_seq(), t_s, self.iteration, pos, vals))
             self._unshared = []
-        log_b = self.estimator.log_belief()
+        log_b = self.estimator.log_belief() if not self.sensor_failed else self.estimator.log_prior()
         if self.params.poison_xy is not None:
             near = np.hypot(*(self.grid.centers_m() - np.asarray(self.params.poison_xy)).T) <= self.params.poison_radius_m
             if not near.all():

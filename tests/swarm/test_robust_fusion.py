@@ -70,3 +70,13 @@ def test_stuck_and_reversed_sensors():
     assert np.corrcoef(ok, reversed_)[0, 1] < -0.99
     with pytest.raises(ValueError, match="fault"):
         SensorParams(fault="melted")
+
+
+def test_a_stuck_sensor_is_detected_and_its_robot_shares_the_prior(wind_cache_dir, builtin_winds):
+    from tools.batch import MissionConfig, run_mission
+
+    record, mission = run_mission(MissionConfig(map="office", seed=0, faults="1:stuck", max_time_s=60.0),
+                                  cache_dir=wind_cache_dir)
+    stuck, healthy = mission.robots[1], mission.robots[0]
+    assert stuck.sensor_failed and not healthy.sensor_failed and not mission.robots[2].sensor_failed
+    assert np.allclose(stuck._own_share.log_belief, stuck._own_share.log_belief[0])   # uniform
