@@ -21,6 +21,13 @@ class EstimatorParams:
     lag_aware: pass each candidate's predictions along the path through the sensor's first-order
     lag (tau_rise_s while the prediction rises, tau_decay_s while it falls, exact exponential over
     sample_period_s) before ranking. Off = the paper.
+    rank_ties: "max" = the paper's EDF rank #{j: x_j ≤ x_t}/N (a tie group gets its largest rank);
+    "mid" = the mid-rank (#{j: x_j ≤ x_t} + #{j: x_j < x_t})/(2N), for measurements and predictions.
+    rank_tolerance: δ ≥ 0, the relative model error below which two predictions of one candidate
+    count as equal when ranked: ĉ_j ranks at or below ĉ_t when ĉ_j ≤ (1 + δ)·ĉ_t, and strictly below
+    when (1 + δ)·ĉ_j < ĉ_t. A candidate whose predictions along the path vary by less than δ then
+    gets the same rank everywhere (0.5 with "mid": no information either way) instead of ranks set
+    by differences the steady model cannot resolve. 0 = the paper (docs/sensor-estimator.md §3b).
     """
 
     sigma_m2: float = 0.25
@@ -29,6 +36,8 @@ class EstimatorParams:
     tau_rise_s: float = 2.96
     tau_decay_s: float = 15.71
     sample_period_s: float = 1.0
+    rank_ties: str = "max"
+    rank_tolerance: float = 0.0
 
     def __post_init__(self):
         for name in ("sigma_m2", "sigma_e2"):
@@ -41,6 +50,20 @@ class EstimatorParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EstimatorParams.{name} must be finite and > 0, got {value!r}")
+        if self.rank_ties not in ("max", "mid"):
+            raise ValueError(f"EstimatorParams.rank_ties must be 'max' or 'mid', got {self.rank_ties!r}")
+        if not (math.isfinite(self.rank_tolerance) and self.rank_tolerance >= 0):
+            raise ValueError(f"EstimatorParams.rank_tolerance must be finite and >= 0, got {self.rank_tolerance!r}")
+
+    @property
+    def paper_ranks(self) -> bool:
+        """True when ranks are the paper's plain EDF (max ties, no tolerance)."""
+        return self.rank_ties == "max" and self.rank_tolerance == 0.0
+
+    @property
+    def rank_scale(self) -> int:
+        """Integer counts are this many times N times the rank (2 for mid-ranks)."""
+        return 2 if self.rank_ties == "mid" else 1
 
     @property
     def variance(self) -> float:
@@ -100,13 +123,26 @@ def full_log_likelihood(z: np.ndarray, predictions: np.ndarray, params: Estimato
         return np.zeros(predictions.shape[1])
     c_hat = lag_predictions(predictions, params, streams) if params.lag_aware \
         else predictions.astype(np.float32)
-    z_rank = np.searchsorted(np.sort(z), z, side="right") / n
-    c_sorted = np.sort(c_hat, axis=0)
+    z_rank = rank_counts(z, 1.0, params.rank_ties == "mid") / (params.rank_scale * n)
+    g = 1.0 + params.rank_tolerance
     total = np.empty(c_hat.shape[1])
     for i in range(c_hat.shape[1]):
-        c_rank = np.searchsorted(c_sorted[:, i], c_hat[:, i], side="right") / n
+        c_rank = rank_counts(c_hat[:, i], g, params.rank_ties == "mid") / (params.rank_scale * n)
         total[i] = np.sum((c_rank - z_rank) ** 2)
     return -0.5 * total / params.variance
+
+
+def rank_counts(x: np.ndarray, g: float = 1.0, mid: bool = False) -> np.ndarray:
+    """(N,) int64 rank counts of x (N,): #{j: x_j ≤ g·x_t}, plus #{j: g·x_j < x_t} when ``mid``.
+
+    Values are compared in float64 (float32 predictions are exact there); g = 1 + rank_tolerance.
+    """
+    x = np.asarray(x).astype(np.float64)
+    s = np.sort(x)
+    up = np.searchsorted(s, x * g, side="right")
+    if not mid:
+        return up.astype(np.int64)
+    return (up + np.searchsorted(s * g, x, side="left")).astype(np.int64)
 
 
 def normalize_log(log_weights: np.ndarray) -> np.ndarray:
@@ -178,6 +214,70 @@ def _rank_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np
         s = 0
         for t in range(n):
             d = m[t] - row_n[t]
+            s += d * d
+        ssq[i] = s
+
+
+@numba.njit(cache=True)
+def _add_measurements_general(z: np.ndarray, m: np.ndarray, n0: int, k_new: int, mid: bool) -> None:
+    # as _add_measurements; with mid, each count also adds #{j: z_j < z_t}
+    for n in range(n0, n0 + k_new):
+        zn = z[n]
+        own = 1
+        for t in range(n):
+            zt = z[t]
+            m[t] += zn <= zt
+            own += zt <= zn
+            if mid:
+                m[t] += zn < zt
+                own += zt < zn
+        m[n] = own
+
+
+@numba.njit(parallel=True, cache=True)
+def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray,
+                             new: np.ndarray, n0: int, g: float, mid: bool) -> None:
+    # as _add_predictions with the tolerant comparisons of rank_counts: x_j ≤ g·x_t (and g·x_j < x_t)
+    k_new = new.shape[0]
+    n_total = n0 + k_new
+    for i in numba.prange(c_hat.shape[0]):
+        row_c = c_hat[i]
+        row_n = cnt[i]
+        for k in range(k_new):
+            n = n0 + k
+            p = np.float64(new[k, i])
+            row_c[n] = new[k, i]
+            pg = p * g
+            own = 1
+            for t in range(n):
+                q = np.float64(row_c[t])
+                qg = q * g
+                row_n[t] += p <= qg
+                own += q <= pg
+                if mid:
+                    row_n[t] += pg < q
+                    own += qg < p
+            row_n[n] = own
+        s = 0
+        for t in range(n_total):
+            d = m[t] - row_n[t]
+            s += d * d
+        ssq[i] = s
+
+
+@numba.njit(parallel=True, cache=True)
+def _rank_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, n: int,
+                              g: float, mid: bool) -> None:
+    for i in numba.prange(c_hat.shape[0]):
+        row = c_hat[i, :n].astype(np.float64)
+        srt = np.sort(row)
+        up = np.searchsorted(srt, row * g, side="right")
+        if mid:
+            up += np.searchsorted(srt * g, row, side="left")
+        s = 0
+        for t in range(n):
+            cnt[i, t] = up[t]
+            d = m[t] - up[t]
             s += d * d
         ssq[i] = s
 
@@ -260,15 +360,24 @@ class RankEstimator:
         n0 = self._n
         n_total = n0 + k_new
         self._z[n0:n_total] = z
+        paper = self.params.paper_ranks
+        mid = self.params.rank_ties == "mid"
+        g = 1.0 + self.params.rank_tolerance
         if k_new > _REBUILD_FACTOR * math.log2(n_total):
             # K new samples cost O(K·N) per candidate incrementally, a re-sort O(N log N): same counts
             self._c_hat[:, n0:n_total] = new.T
             zs = self._z[:n_total]
-            self._m[:n_total] = np.searchsorted(np.sort(zs), zs, side="right")
-            _rank_predictions(self._c_hat, self._cnt, self._m, self._ssq, n_total)
-        else:
+            self._m[:n_total] = rank_counts(zs, 1.0, mid)
+            if paper:
+                _rank_predictions(self._c_hat, self._cnt, self._m, self._ssq, n_total)
+            else:
+                _rank_predictions_general(self._c_hat, self._cnt, self._m, self._ssq, n_total, g, mid)
+        elif paper:
             _add_measurements(self._z, self._m, n0, k_new)
             _add_predictions(self._c_hat, self._cnt, self._m, self._ssq, new, n0)
+        else:
+            _add_measurements_general(self._z, self._m, n0, k_new, mid)
+            _add_predictions_general(self._c_hat, self._cnt, self._m, self._ssq, new, n0, g, mid)
         self._n = n_total
 
     def _reserve(self, needed: int) -> None:
@@ -293,7 +402,8 @@ class RankEstimator:
         """(N_e,) ℓ_i (eq. 6, up to a constant); zeros before the first sample."""
         if self._n == 0:
             return np.zeros(self.n_candidates)
-        return -self._ssq.astype(np.float64) / (2.0 * self.params.variance * float(self._n) ** 2)
+        scaled_n = float(self.params.rank_scale * self._n)
+        return -self._ssq.astype(np.float64) / (2.0 * self.params.variance * scaled_n ** 2)
 
     def log_belief(self) -> np.ndarray:
         """(N_e,) normalized log b_i = ℓ_i + log P(S = i) − logsumexp (eq. 7)."""

@@ -237,3 +237,67 @@ def test_empty_estimator_is_the_prior_and_bad_inputs_are_rejected():
         estimator.add(float("nan"), np.zeros(4))
     with pytest.raises(ValueError):
         EstimatorParams(sigma_m2=0.0, sigma_e2=0.0)
+
+
+# ------------------------------------------------------------------ mid-ranks and rank tolerance
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120), n_e=st.integers(1, 30),
+       levels=st.sampled_from([0, 3, 10]), zero_fraction=st.sampled_from([0.0, 0.5, 1.0]),
+       chunks=st.lists(st.integers(1, 150), min_size=1, max_size=4),
+       ties=st.sampled_from(["max", "mid"]), tolerance=st.sampled_from([0.0, 0.1, 0.5]), lag=st.booleans())
+def test_tolerant_ranks_incremental_equals_full(seed, n, n_e, levels, zero_fraction, chunks, ties, tolerance, lag):
+    z, predictions, streams = history(seed, n, n_e, levels, zero_fraction)
+    params = EstimatorParams(rank_ties=ties, rank_tolerance=tolerance, lag_aware=lag)
+    estimator = RankEstimator(n_e, params, capacity=1)
+    feed(estimator, z, predictions, streams, chunks)
+    reference = full_log_likelihood(z, predictions, params, streams=streams)
+    np.testing.assert_allclose(estimator.log_likelihood(), reference, rtol=0, atol=TOL)
+
+
+def test_mid_ranks_match_scipy_average_rank():
+    from scipy.stats import rankdata
+    z, predictions, _ = history(4, 200, 30, levels=4, zero_fraction=0.6)
+    params = EstimatorParams(rank_ties="mid")
+    # the mid-rank (#≤ + #<)/(2N), with scipy's max rank = #≤ and min rank = #< + 1
+    z_rank = (rankdata(z, method="max") + rankdata(z, method="min") - 1) / (2 * len(z))
+    c_rank = (rankdata(predictions, method="max", axis=0) + rankdata(predictions, method="min", axis=0) - 1) \
+        / (2 * len(z))
+    expected = -0.5 * ((c_rank - z_rank[:, None]) ** 2).sum(axis=0) / params.variance
+    estimator = RankEstimator(30, params)
+    for t in range(len(z)):
+        estimator.add(z[t], predictions[t])
+    np.testing.assert_allclose(estimator.log_likelihood(), expected, rtol=0, atol=TOL)
+
+
+def test_tolerance_makes_nearly_constant_predictions_uninformative():
+    """Predictions that vary by less than δ along the path all get the mid-rank 0.5, like a
+    candidate that predicts exactly 0 everywhere: neither gains from chance alignment."""
+    rng = np.random.default_rng(1)
+    n = 400
+    z = rng.random(n)
+    flat = 1.0 + 0.05 * rng.random(n)                   # varies by 5 %
+    lucky = z + 0.8 * rng.random(n)                     # noisy but aligned with z
+    predictions = np.stack([flat, np.zeros(n), lucky], axis=1).astype(np.float32)
+    tolerant = EstimatorParams(rank_ties="mid", rank_tolerance=0.1)
+    est = RankEstimator(3, tolerant)
+    est.add_many(z, predictions)
+    ll = est.log_likelihood()
+    z_mid = (np.argsort(np.argsort(z)) + 0.5) / n      # no ties in z
+    neutral = -0.5 * np.sum((0.5 - z_mid) ** 2) / tolerant.variance
+    assert ll[0] == pytest.approx(neutral, abs=1e-9)
+    assert ll[1] == pytest.approx(neutral, abs=1e-9)
+    # the paper's ranks score the 5 % wiggles as if they meant something (about N/6 for noise)
+    paper = full_log_likelihood(z, predictions, EstimatorParams())
+    assert paper[0] < ll[0] - 10
+    # an aligned candidate still beats "no information" under both
+    assert ll[2] > ll[0] and paper[2] > paper[0]
+
+
+def test_rank_options_are_validated():
+    with pytest.raises(ValueError, match="rank_ties"):
+        EstimatorParams(rank_ties="min")
+    with pytest.raises(ValueError, match="rank_tolerance"):
+        EstimatorParams(rank_tolerance=-0.1)
+    assert EstimatorParams().paper_ranks
+    assert not EstimatorParams(rank_ties="mid").paper_ranks
