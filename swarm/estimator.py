@@ -15,9 +15,10 @@ class EstimatorParams:
     """Constants of the rank likelihood.
 
     sigma_m2, sigma_e2: measurement and model variance of a rank difference (eq. 6); only their sum
-    matters. Defaults give σ² = 0.5 in all (docs/robot-core.md: a sweep of 0.04 … 1.0 on full
-    missions; smaller values declare after a few iterations on a wrong cell, because 1 Hz readings
-    of a sensor with a 16 s decay are far from independent).
+    matters. Defaults give σ² = 0.3 in all, tuned on full missions together with the mid-ranks and
+    the rank tolerance below (docs/sensor-estimator.md §3b). With the paper's ranks the tuned value
+    was 0.5 (docs/robot-core.md); smaller values declare after a few iterations on a wrong cell,
+    because 1 Hz readings of a sensor with a 16 s decay are far from independent.
     lag_aware: pass each candidate's predictions along the path through the sensor's first-order
     lag (tau_rise_s while the prediction rises, tau_decay_s while it falls, exact exponential over
     sample_period_s) before ranking. Off = the paper.
@@ -28,16 +29,18 @@ class EstimatorParams:
     when (1 + δ)·ĉ_j < ĉ_t. A candidate whose predictions along the path vary by less than δ then
     gets the same rank everywhere (0.5 with "mid": no information either way) instead of ranks set
     by differences the steady model cannot resolve. 0 = the paper (docs/sensor-estimator.md §3b).
+    The paper's ranks at the earlier defaults: rank_ties="max", rank_tolerance=0, sigma_m2 =
+    sigma_e2 = 0.25.
     """
 
-    sigma_m2: float = 0.25
-    sigma_e2: float = 0.25
+    sigma_m2: float = 0.15
+    sigma_e2: float = 0.15
     lag_aware: bool = False
     tau_rise_s: float = 2.96
     tau_decay_s: float = 15.71
     sample_period_s: float = 1.0
-    rank_ties: str = "max"
-    rank_tolerance: float = 0.0
+    rank_ties: str = "mid"
+    rank_tolerance: float = 0.3
 
     def __post_init__(self):
         for name in ("sigma_m2", "sigma_e2"):

@@ -35,7 +35,7 @@ class RobotParams:
     allocation: AllocationParams = field(default_factory=AllocationParams)
     entropy_threshold_nats: float = 1.0
     min_iterations: int = 5
-    max_iterations: int = 30
+    max_iterations: int = 50   # DESIGN §10: 30–50; 50 measured with the §3b ranks (docs/sensor-estimator.md)
     sense_while_waiting: bool = True
     # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
     # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate

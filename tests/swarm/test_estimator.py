@@ -12,6 +12,8 @@ from swarm.estimator import (EstimatorParams, RankEstimator, full_log_likelihood
 from swarm.sensor import SensorParams, MoxSensor
 
 TOL = 1e-9
+# the paper's EDF ranks (eqs. 4–5) at the σ² = 0.5 used before docs/sensor-estimator.md §3b
+PAPER = EstimatorParams(rank_ties="max", rank_tolerance=0.0, sigma_m2=0.25, sigma_e2=0.25)
 
 
 def history(seed: int, n: int, n_e: int, levels: int, zero_fraction: float):
@@ -63,7 +65,7 @@ def test_incremental_equals_full_recomputation(seed, n, n_e, levels, zero_fracti
 def test_incremental_matches_scipy_max_rank():
     from scipy.stats import rankdata
     z, predictions, _ = history(3, 200, 30, levels=4, zero_fraction=0.6)
-    params = EstimatorParams()
+    params = PAPER
     z_rank = rankdata(z, method="max") / len(z)
     c_rank = rankdata(predictions, method="max", axis=0) / len(z)
     expected = -0.5 * ((c_rank - z_rank[:, None]) ** 2).sum(axis=0) / params.variance
@@ -288,7 +290,8 @@ def test_tolerance_makes_nearly_constant_predictions_uninformative():
     assert ll[0] == pytest.approx(neutral, abs=1e-9)
     assert ll[1] == pytest.approx(neutral, abs=1e-9)
     # the paper's ranks score the 5 % wiggles as if they meant something (about N/6 for noise)
-    paper = full_log_likelihood(z, predictions, EstimatorParams())
+    paper = full_log_likelihood(z, predictions, EstimatorParams(sigma_m2=tolerant.sigma_m2, sigma_e2=tolerant.sigma_e2,
+                                                                rank_ties="max", rank_tolerance=0.0))
     assert paper[0] < ll[0] - 10
     # an aligned candidate still beats "no information" under both
     assert ll[2] > ll[0] and paper[2] > paper[0]
@@ -299,5 +302,6 @@ def test_rank_options_are_validated():
         EstimatorParams(rank_ties="min")
     with pytest.raises(ValueError, match="rank_tolerance"):
         EstimatorParams(rank_tolerance=-0.1)
-    assert EstimatorParams().paper_ranks
-    assert not EstimatorParams(rank_ties="mid").paper_ranks
+    assert PAPER.paper_ranks
+    assert not EstimatorParams(rank_ties="mid", rank_tolerance=0.0).paper_ranks
+    assert not EstimatorParams(rank_ties="max", rank_tolerance=0.1).paper_ranks
