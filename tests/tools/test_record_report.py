@@ -24,6 +24,7 @@ import pytest
 from mcap.reader import make_reader
 
 from swarm import fusion
+from swarm_helpers import wait_gone
 from swarm.allocation import allocate
 from swarm.protocol import (TOOL_SENDER, BeliefMessage, CommandMessage, Keys, LinkLossMessage, LinkLossSpec,
                             MeasurementsMessage, ReportMessage, StateMessage, Wire, WorldResult, decode_log_belief)
@@ -145,34 +146,6 @@ class ProtoSchema:
 
 
 # ------------------------------------------------------------------------------- fixtures
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] == "Z"
-    except FileNotFoundError:
-        return True
-
-
-def _end(pids, timeout_s: float = 20.0) -> list[int]:
-    """Wait for these processes to be gone; SIGKILL (by PID) whatever is left."""
-    deadline = time.monotonic() + timeout_s
-    left = list(pids)
-    while left and time.monotonic() < deadline:
-        left = [p for p in left if not _gone(p)]
-        if left:
-            time.sleep(0.05)   # polling process state, with a deadline
-    for p in left:
-        try:
-            os.kill(p, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    return left
-
-
 def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
     env = dict(os.environ, GSL_SWARM_CACHE=str(cache), PYTHONUNBUFFERED="1")
     mcap = out / "run.mcap"
@@ -187,7 +160,7 @@ def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
         stdout, stderr = proc.communicate()
     m = re.search(r"swarm-up: started (.*)", stderr)
     pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else []
-    left = _end(pids)
+    left = wait_gone(pids)
     lines = stdout.strip().splitlines()
     return {"rc": proc.returncode, "stderr": stderr, "record": json.loads(lines[-1]) if lines else None,
             "mcap": mcap, "left": left, "wall_s": time.perf_counter() - t0}
