@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean venv
+.PHONY: demo test bench bench-swarm clean venv
 
 venv: $(STAMP)
 
@@ -27,6 +27,12 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_gas.py
 	$(BIN)/python benchmarks/bench_world.py
 	$(BIN)/python benchmarks/bench_plume_match.py --average-s 300
+
+# the swarm's benchmarks (processes over Zenoh; run on an otherwise idle machine)
+bench-swarm: $(STAMP)
+	$(BIN)/python benchmarks/bench_codecs.py --seeds 3 --out docs/benchmarks-codecs.md
+	$(BIN)/python benchmarks/bench_swarm.py --out docs/benchmarks-swarm.md
+	$(BIN)/python benchmarks/bench_scalability.py --out docs/scalability.md --plot docs/img/scalability.png
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

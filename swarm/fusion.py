@@ -95,9 +95,10 @@ class FusionParams:
     ``poe`` is the paper's product of experts. ``floored`` first raises every expert's log-belief
     to at least (its maximum − ``floor_nats``), so that no single expert can veto a cell (a zero
     from a poisoned or broken robot becomes a penalty of ``floor_nats``). ``robust`` floors and
-    then leaves out an expert whose Bhattacharyya overlap with the product of the others is below
-    ``reject_overlap`` — a robot that disagrees with the consensus of the rest (needs ≥ 3 experts;
-    at most a minority is left out, the least overlapping first).
+    then leaves out an expert that disagrees with the consensus of the others: its Bhattacharyya
+    overlap with the product of the others is below ``reject_overlap``, or it sits on its floor at
+    the others' most probable cell (it vetoes their consensus). Needs ≥ 3 experts; at most a
+    minority is left out, the least overlapping first.
     """
 
     mode: str = "poe"
@@ -137,7 +138,13 @@ def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionPa
         scores = []
         for i in kept:
             others = fuse([experts[j] for j in kept if j != i])
-            scores.append((overlap(experts[i], others), i))
-        out = [i for score, i in sorted(scores) if score < params.reject_overlap][:max_out]
+            # an expert that sits on its floor at the others' best cell vetoes their consensus
+            # (a poisoned belief need only push the MAP half a metre away to defeat the team)
+            best = int(np.argmax(others))
+            vetoes = experts[i][best] <= experts[i].max() - params.floor_nats + 1e-9
+            score = overlap(experts[i], others)
+            if vetoes or score < params.reject_overlap:
+                scores.append((score, i))
+        out = [i for _, i in sorted(scores)][:max_out]
         kept = [i for i in kept if i not in out]
     return fuse([experts[i] for i in kept]), tuple(kept)

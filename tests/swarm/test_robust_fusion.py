@@ -80,3 +80,14 @@ def test_a_stuck_sensor_is_detected_and_its_robot_shares_the_prior(wind_cache_di
     stuck, healthy = mission.robots[1], mission.robots[0]
     assert stuck.sensor_failed and not healthy.sensor_failed and not mission.robots[2].sensor_failed
     assert np.allclose(stuck._own_share.log_belief, stuck._own_share.log_belief[0])   # uniform
+
+
+def test_robust_leaves_out_an_expert_that_vetoes_the_consensus():
+    honest = [gaussian(200, 100, 10), gaussian(200, 103, 12), gaussian(200, 97, 11)]
+    poisoned = gaussian(200, 100, 10)
+    poisoned[95:106] = -np.inf                       # its own belief, zeroed at the source
+    fused, kept = fuse_with([*honest, poisoned], FusionParams("robust"))
+    assert kept == (0, 1, 2)
+    assert abs(fusion.map_index(fused) - 100) <= 2
+    plain = fusion.fuse([*honest, poisoned])
+    assert abs(fusion.map_index(plain) - 100) > 5       # the plain product is pushed off the source
