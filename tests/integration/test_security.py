@@ -208,7 +208,14 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
     robot0.liveliness().declare_token("gsl/alive/0")      # its own
     # same session, same priority: everything robot0 sent before its last put has arrived with it
     seen.wait_for(allowed[-1])
-    alive.wait_for("gsl/alive/0")
+    # the token reaches the world either through its liveliness subscriber or, if that declaration
+    # was still on its way to the router, through a liveliness query: ask until it is there
+    deadline = time.monotonic() + 30
+    while "gsl/alive/0" not in alive.keys:
+        assert time.monotonic() < deadline, f"gsl/alive/0 never reached the world; saw {alive.keys}"
+        for reply in world.liveliness().get("gsl/alive/*", timeout=2.0):
+            if reply.ok is not None:
+                alive(reply.ok)
     with seen.cv:
         received = list(seen.keys)
     assert sorted(set(received) - {sync}) == sorted(allowed)
