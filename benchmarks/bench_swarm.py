@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     maps = args.maps.split(",")
-    teams = [int(v) for v in args.teams.split(",")]
+    teams = [int(v) for v in args.teams.split(",") if v]
     for name in {*maps, args.topology_map}:
         build_knowledge(MissionConfig(map=name))          # warm the caches outside the timings
 

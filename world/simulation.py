@@ -76,6 +76,7 @@ class World:
         self.gas: FilamentState = filaments.warm_up(wind, self.grid, self.source_xy, params.gas, rng,
                                                     duration_s=params.warm_up_s)
         self._buffers: list[list[tuple[float, float, float, float]]] = [[] for _ in poses]
+        self._prepared: tuple[float, list[FilamentState]] | None = None
 
     @property
     def n_robots(self) -> int:
@@ -100,24 +101,50 @@ class World:
         """True instantaneous concentration (ppm) at points (N, 2)."""
         return filaments.concentration(self.gas, points_m, self.params.gas)
 
+    def _substeps(self, dt_s: float) -> tuple[int, float, FilamentParams]:
+        n_sub = max(1, math.ceil(dt_s / self.params.gas.dt_s - 1e-9))
+        h = dt_s / n_sub
+        gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(
+            self.params.gas, dt_s=h)
+        return n_sub, h, gas_params
+
+    def prepare_step(self, dt_s: float) -> None:
+        """Advance the gas of the next ``step(…, dt_s)`` ahead of time. The gas does not depend
+        on the robots, so a runtime can do this while it waits for their commands; ``step`` then
+        only moves the robots and samples, with bit-identical results (same draws, same order)."""
+        if self._prepared is not None and self._prepared[0] == dt_s:
+            return
+        n_sub, _, gas_params = self._substeps(dt_s)
+        states, gas = [], self.gas
+        for _ in range(n_sub):
+            gas = filaments.step(gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+            states.append(replace(gas, positions_m=gas.positions_m.copy(), sigma2_m2=gas.sigma2_m2.copy(),
+                                  mass_ppm_m2=gas.mass_ppm_m2.copy(), ids=gas.ids.copy()))
+        self._prepared = (dt_s, states)
+
     def step(self, commands: np.ndarray, dt_s: float) -> np.ndarray:
         """Apply (linear_mps, angular_radps) commands (M, 2) for ``dt_s`` seconds.
 
         Returns (M,) bool: which robots were stopped by a collision during the step.
         """
         commands = np.asarray(commands, dtype=float).reshape(self.n_robots, 2)
-        n_sub = max(1, math.ceil(dt_s / self.params.gas.dt_s - 1e-9))
-        h = dt_s / n_sub
-        gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(
-            self.params.gas, dt_s=h)
+        n_sub, h, gas_params = self._substeps(dt_s)
+        prepared = self._prepared[1] if self._prepared is not None and self._prepared[0] == dt_s else None
+        if self._prepared is not None and prepared is None:
+            raise ValueError(f"step({dt_s}) after prepare_step({self._prepared[0]}): the gas was advanced for "
+                             "another step length")
+        self._prepared = None
         stopped = np.zeros(self.n_robots, dtype=bool)
-        for _ in range(n_sub):
+        for i in range(n_sub):
             motion = move_robots(self.spec, self._poses, commands, h, self.params.robot)
             self._poses = motion.poses
             self._path_m += motion.distance_m
             self._collisions += motion.collided
             stopped |= motion.collided
-            self.gas = filaments.step(self.gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+            if prepared is not None:
+                self.gas = prepared[i]
+            else:
+                self.gas = filaments.step(self.gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
             self.t_s += h
             conc = self.concentration_at(self._poses[:, :2])
             for m in range(self.n_robots):

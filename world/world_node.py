@@ -217,6 +217,7 @@ class WorldNode:
             self.cmds = {}
             self._publish_clock(expect)
             last_pub = last_progress = time.monotonic()
+            self._prepared = False
             while True:
                 waiting = [r for r in self.team if r in self.live and r not in self.cmds and r not in left_behind]
                 if not waiting:
@@ -228,6 +229,11 @@ class WorldNode:
                     left_behind.update(waiting)
                     break
                 n_before = len(self.cmds)
+                if not self._prepared and self._events.empty():
+                    # the robots are busy with tick k: advance the gas of the coming step meanwhile
+                    self.world.prepare_step(self.period_s)
+                    self._prepared = True
+                    continue
                 if self._pump(min(self.timeouts.republish_s, last_pub + self.timeouts.republish_s - now)):
                     if len(self.cmds) > n_before:
                         last_progress = time.monotonic()

@@ -85,3 +85,35 @@ def test_robot_samples_follow_its_path_and_gas_reaches_downwind():
 def test_bad_start_is_rejected():
     with pytest.raises(ValueError, match="robot 0 starts"):
         World(SPEC, WIND, SOURCE, np.array([[0.02, 1.0, 0.0]]), np.random.default_rng(0), PARAMS)
+
+
+def test_advancing_the_gas_ahead_of_time_changes_nothing(builtin_winds):
+    """prepare_step (the swarm world does it while the robots think) keeps every draw in order."""
+    from world.maps import resolve_map
+    from world.physics import world_params
+    from world.scenario import draw_source, draw_starts
+
+    spec = resolve_map("office")
+    params = world_params(spec)
+
+    def world():
+        rng = np.random.default_rng(11)
+        source, starts = draw_source(spec, rng), draw_starts(spec, 3, rng, params.robot)
+        return World(spec, builtin_winds["office"], source, starts, rng, params)
+
+    a, b = world(), world()
+    cmd_rng = np.random.default_rng(0)
+    for k in range(120):
+        cmd = cmd_rng.uniform([-0.1, -1.0], [0.27, 1.0], size=(3, 2))
+        if k % 3:
+            b.prepare_step(0.2)
+            b.prepare_step(0.2)          # idempotent
+        a.step(cmd, 0.2)
+        b.step(cmd, 0.2)
+        sa, sb = a.sense(k % 3), b.sense(k % 3)
+        assert np.array_equal(sa.concentration_ppm, sb.concentration_ppm)
+        assert np.array_equal(a.poses, b.poses)
+    assert np.array_equal(a.gas.positions_m, b.gas.positions_m)
+    b.prepare_step(0.2)
+    with pytest.raises(ValueError, match="another step length"):
+        b.step(np.zeros((3, 2)), 0.5)
