@@ -25,6 +25,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tables import median_time  # noqa: E402
 
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
@@ -33,15 +36,6 @@ from world.wind import potential_flow  # noqa: E402
 
 BELIEF_CELL_M = 0.2
 N_POSITIONS = 1800
-
-
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def get_wind(spec, mode: str):

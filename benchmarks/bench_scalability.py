@@ -16,7 +16,6 @@ import argparse
 import datetime
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_swarm import swarm_up  # noqa: E402
-from tables import emit  # noqa: E402
+from tables import emit, median_time  # noqa: E402
 
 from swarm import fusion  # noqa: E402
 from swarm.allocation import allocate  # noqa: E402
@@ -48,16 +47,6 @@ def realistic_log_belief(grid, rng: np.random.Generator, span_nats: float = 30.0
     return fusion.normalize_log(log_b)
 
 
-def timed(fn, repeat: int) -> float:
-    """Median seconds of ``fn()``."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def component_rows(teams: list[int], cells: list[int], repeat: int) -> tuple[list[str], dict]:
     spec = resolve_map("wind_tunnel")
     rng = np.random.default_rng(0)
@@ -69,13 +58,13 @@ def component_rows(teams: list[int], cells: list[int], repeat: int) -> tuple[lis
         msgs = [BeliefMessage(0, 1, 0.0, 1, np.zeros(3), b) for b in beliefs]
         payloads = [wire.encode(m) for m in msgs]
         size = statistics.mean(len(p) for p in payloads)
-        enc = timed(lambda: wire.encode(msgs[0]), repeat)
-        dec = timed(lambda: wire.decode("gsl/belief/0", payloads[0]), repeat)
+        enc = median_time(lambda: wire.encode(msgs[0]), repeat)
+        dec = median_time(lambda: wire.decode("gsl/belief/0", payloads[0]), repeat)
         xy_all = rng.uniform([0.5, 0.5], [2.0, 3.5], size=(max(teams), 2))
         for m in teams:
-            fuse = timed(lambda: fusion.fuse(beliefs[:m]), repeat)
+            fuse = median_time(lambda: fusion.fuse(beliefs[:m]), repeat)
             p = fusion.probabilities(fusion.fuse(beliefs[:m]))
-            alloc = timed(lambda: allocate(p, grid, xy_all[:m]), max(3, repeat // 5))
+            alloc = median_time(lambda: allocate(p, grid, xy_all[:m]), max(3, repeat // 5))
             mesh = m * (m - 1) * size
             data[(n_cells, m)] = dict(size=size, mesh=mesh, fuse=fuse, alloc=alloc, enc=enc, dec=dec)
             rows.append(f"| {n_cells} | {grid.n_candidates} | {m} | {size:.0f} | {4 * n_cells} | {mesh / 1e3:.1f} | "

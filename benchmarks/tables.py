@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
+import statistics
+import time
 from pathlib import Path
+
+
+def median_time(fn, repeat: int) -> float:
+    """Median wall seconds of ``fn()`` over ``repeat`` calls."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def emit(lines: list[str], out: str | Path | None) -> int:

@@ -82,10 +82,12 @@ class ReceiverLinks:
         return not lost
 
 
-def parse_links(items) -> dict[str, float]:
-    """``["0->2=0.5", "*->1=1"]`` → {"0->2": 0.5, "*->1": 1.0}; raises ValueError naming the item."""
+def parse_links(items: str | list[str]) -> dict[str, float]:
+    """``"0->2=0.5,*->1=1"`` (or a list of such texts; ``,`` and ``;`` separate) →
+    {"0->2": 0.5, "*->1": 1.0}; raises ValueError naming the item."""
+    texts = [items] if isinstance(items, str) else list(items)
     out: dict[str, float] = {}
-    for item in items:
+    for item in (t.strip() for text in texts for t in text.replace(";", ",").split(",") if t.strip()):
         try:
             link, p = item.split("=")
             src, dst = link.split("->")

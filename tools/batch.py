@@ -65,8 +65,8 @@ class MissionConfig:
             raise bad("belief_codec", f"must be one of {', '.join(BELIEF_CODECS)}, got {self.belief_codec!r}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
-        for key, parse in (("link_links", lambda t: parse_links([x for x in t.replace(";", ",").split(",") if x.strip()])),
-                           ("link_partition", parse_partitions), ("link_burst", parse_burst)):
+        for key, parse in (("link_links", parse_links), ("link_partition", parse_partitions),
+                           ("link_burst", parse_burst)):
             try:
                 parse(getattr(self, key))
             except ValueError as exc:
@@ -92,8 +92,7 @@ class MissionConfig:
 
     def link_spec(self) -> LinkLossSpec:
         """The loss every receiver applies (swarm.linkloss)."""
-        links = parse_links([t for t in self.link_links.replace(";", ",").split(",") if t.strip()])
-        return LinkLossSpec(self.link_loss, links, parse_partitions(self.link_partition), parse_burst(self.link_burst))
+        return LinkLossSpec(self.link_loss, parse_links(self.link_links), parse_partitions(self.link_partition), parse_burst(self.link_burst))
 
 
 class LinkModel:

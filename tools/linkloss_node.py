@@ -21,8 +21,7 @@ from swarm.transport import add_zenoh_arguments, exit_on_sigterm, open_session, 
 
 def spec_from_args(args: argparse.Namespace) -> LinkLossSpec:
     try:
-        links = parse_links([t for item in args.links for t in item.split(",") if t.strip()])
-        return LinkLossSpec(args.default, links, parse_partitions(args.partition), parse_burst(args.burst))
+        return LinkLossSpec(args.default, parse_links(args.links), parse_partitions(args.partition), parse_burst(args.burst))
     except ValueError as exc:
         raise ConfigError("swarm-linkloss", "--default/--links/--partition/--burst", str(exc)) from None
 
