@@ -201,13 +201,19 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
     forbidden = ["gsl/belief/1", "gsl/state/1", "gsl/meas/1", "gsl/report/1", "gsl/robot/1/cmd", "gsl/world/clock",
                  "gsl/world/result", "gsl/world/sense/0", "gsl/ctl/linkloss"]
     allowed = ["gsl/state/0", "gsl/meas/0", "gsl/report/0", "gsl/robot/0/cmd", "gsl/belief/0"]
-    for bad, good in zip(forbidden, allowed + allowed[-1:] * (len(forbidden) - len(allowed))):
-        robot0.put(bad, b"forged")
-        robot0.put(good, b"own")
     robot0.liveliness().declare_token("gsl/alive/1")      # forged
     robot0.liveliness().declare_token("gsl/alive/0")      # its own
-    # same session, same priority: everything robot0 sent before its last put has arrived with it
-    seen.wait_for(allowed[-1])
+    # robot0 may not yet be routed to the world's subscription (an mTLS join can take a while on a
+    # loaded machine): send the interleaved sequence again until its last allowed put arrives. Same
+    # session, same priority: everything robot0 sent before that put has arrived with it
+    deadline = time.monotonic() + 30
+    while allowed[-1] not in seen.keys:
+        assert time.monotonic() < deadline, f"robot0's own puts never reached the world; saw {seen.keys}"
+        for bad, good in zip(forbidden, allowed + allowed[-1:] * (len(forbidden) - len(allowed))):
+            robot0.put(bad, b"forged")
+            robot0.put(good, b"own")
+        with seen.cv:
+            seen.cv.wait_for(lambda: allowed[-1] in seen.keys, timeout=1.0)
     # the token reaches the world either through its liveliness subscriber or, if that declaration
     # was still on its way to the router, through a liveliness query: ask until it is there
     deadline = time.monotonic() + 30
