@@ -24,10 +24,20 @@ SCHEMA_VERSION = 1
 WORLD_SENDER = -1          # the world (simulator or the robots' drivers)
 TOOL_SENDER = -2           # tools: link-loss injector, recorder, launcher
 
-BELIEF_CODECS = ("logu16-zstd", "logu8-clip", "raw-f32")
-DEFAULT_BELIEF_CODEC = "logu16-zstd"
+BELIEF_CODECS = ("logkl-zstd", "logu16-zstd", "logu8-clip", "raw-f32")
+DEFAULT_BELIEF_CODEC = "logkl-zstd"
 LOGU8_CLIP_NATS = 14.0     # logu8-clip keeps log b within this many nats of its maximum
 ZSTD_LEVEL = 3
+# logkl-zstd: the quantization step grows with the distance d below the peak as
+# step0·e^(d/KL_COMPAND_NATS) (the high-resolution optimum for a KL budget is e^(d/2)), up to
+# KL_STEP_CAP_NATS; the encoder picks the coarsest step0 = 2^(−j/8) whose decoded belief is within
+# KL_TARGET of the original, so every message's KL is below 1e-6 by construction.
+KL_COMPAND_NATS = 2.0
+KL_STEP_CAP_NATS = 1.0
+KL_TARGET = 8e-7
+KL_LADDER = (8, 240)       # j in step0 = 2^(−j/8): step0 from 0.5 down to 2^-30 nats
+KL_ZSTD_LEVEL = 19
+KL_MAX_DEPTH_NATS = float(1 << 20)   # cells further below the peak are sent at this depth (not zero)
 MAX_PAYLOAD_BYTES = 16 << 20
 MAX_CELLS = 1 << 20        # belief grid cells (DESIGN: up to ~24k in practice)
 MAX_SAMPLES = 1 << 20      # readings or world samples in one message
@@ -227,6 +237,9 @@ class ClockMessage:
     expect: dict[int, tuple[int, ...]] = field(default_factory=dict)
     done: bool = False
     alive: tuple[int, ...] = ()      # the robots the world knows to be alive (liveliness)
+    # lockstep: each live robot's sensor reading for this tick, pushed with the clock so robots
+    # need not query for it (optional; a robot not listed queries gsl/world/sense/<id>)
+    readings: dict[int, "SenseReply"] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -368,18 +381,105 @@ _KIND_OF_TYPE = {"belief": "belief", "meas": "meas", "state": "state", "cmd": "c
 
 
 # -------------------------------------------------------------------------------- belief codecs
-def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> dict:
-    """The ``enc``/``lmin``/``lmax``/``data`` fields for a flat log-belief (−inf allowed)."""
-    log_b = np.asarray(log_b, dtype=np.float64).reshape(-1)
-    if codec not in BELIEF_CODECS:
-        raise ValueError(f"unknown belief codec {codec!r}; known: {', '.join(BELIEF_CODECS)}")
+def _kl_nats(p_log: np.ndarray, q_log: np.ndarray) -> float:
+    """KL(p‖q) of two log-beliefs over the same cells (−inf where zero), after normalising."""
+    finite = np.isfinite(p_log)
+    a = p_log[finite] - p_log[finite].max()
+    b = q_log[finite] - q_log[finite].max()
+    pa = np.exp(a)
+    za, zb = pa.sum(), np.exp(b).sum()
+    return float(np.dot(pa, a - b) / za + math.log(zb) - math.log(za))
+
+
+def _kl_breaks(step0: float) -> tuple[float, float]:
+    """Where logkl's step reaches its cap: the distance d_s below the peak and the level u_s there."""
+    k, cap = KL_COMPAND_NATS, KL_STEP_CAP_NATS
+    return k * math.log(cap / step0), k / step0 - k / cap
+
+
+def _kl_levels(depth: np.ndarray, step0: float) -> np.ndarray:
+    """logkl's level (an integer ≥ 0) of each distance below the peak (nats, ≥ 0)."""
+    k, cap = KL_COMPAND_NATS, KL_STEP_CAP_NATS
+    d_s, u_s = _kl_breaks(step0)
+    with np.errstate(over="ignore", under="ignore"):
+        u = np.where(depth <= d_s, (k / step0) * -np.expm1(-np.minimum(depth, d_s) / k), u_s + (depth - d_s) / cap)
+    return np.rint(u)
+
+
+def _kl_depths(levels: np.ndarray, step0: float) -> np.ndarray:
+    """The inverse of ``_kl_levels`` on the levels (float64, exactly as receivers evaluate it)."""
+    k, cap = KL_COMPAND_NATS, KL_STEP_CAP_NATS
+    d_s, u_s = _kl_breaks(step0)
+    return np.where(levels <= u_s, -k * np.log1p(-np.minimum(levels, u_s) * step0 / k), d_s + (levels - u_s) * cap)
+
+
+def _kl_quantize(log_b: np.ndarray, finite: np.ndarray, lmax: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """(step0, levels of the finite cells, their decoded log values): the coarsest ladder step
+    whose decoded belief is within KL_TARGET of ``log_b``."""
+    exact = log_b[finite]
+    depth = np.minimum(lmax - exact, KL_MAX_DEPTH_NATS)
+
+    def attempt(j: int):
+        step0 = 2.0 ** (-j / 8)
+        q = _kl_levels(depth, step0)
+        return step0, q, lmax - _kl_depths(q, step0)
+
+    lo, hi = KL_LADDER
+    with np.errstate(under="ignore"):   # tiny probabilities underflowing to 0 in the KL is harmless
+        best = attempt(hi)
+        while lo < hi:                  # the smallest j (coarsest step) that meets the target
+            mid = (lo + hi) // 2
+            trial = attempt(mid)
+            if _kl_nats(exact, trial[2]) <= KL_TARGET:
+                hi, best = mid, trial
+            else:
+                lo = mid + 1
+    return best                     # (the finest step if even that misses the target)
+
+
+def _planar_residuals(v: np.ndarray) -> np.ndarray:
+    """Zigzag residuals of the planar predictor left + up − up-left (zero outside the grid)."""
+    e = np.diff(np.diff(v, axis=0, prepend=0), axis=1, prepend=0).reshape(-1)
+    return ((e << 1) ^ (e >> 63)).astype(np.uint64)
+
+
+def _planar_values(z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    z = z.astype(np.int64)
+    e = (z >> 1) ^ -(z & 1)
+    return np.cumsum(np.cumsum(e.reshape(shape), axis=0), axis=1).reshape(-1)
+
+
+def _check_log_belief(log_b: np.ndarray) -> np.ndarray:
     finite = np.isfinite(log_b)
     if np.any(np.isnan(log_b)) or np.any(log_b == np.inf) or not finite.any():
         raise ValueError("a log-belief must be finite or -inf, with at least one finite entry")
+    return finite
+
+
+def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC,
+                      shape: tuple[int, int] | None = None) -> dict:
+    """The ``enc``/``lmin``/``lmax``/``data`` fields (and ``step0``/``width`` for logkl-zstd) for
+    a flat log-belief (−inf allowed) over a grid of ``shape`` (default: one row)."""
+    log_b = np.asarray(log_b, dtype=np.float64).reshape(-1)
+    if codec not in BELIEF_CODECS:
+        raise ValueError(f"unknown belief codec {codec!r}; known: {', '.join(BELIEF_CODECS)}")
+    finite = _check_log_belief(log_b)
     lmax = float(log_b[finite].max())
     lmin = float(log_b[finite].min())
     if codec == "raw-f32":
         return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": log_b.astype("<f4").tobytes()}
+    if codec == "logkl-zstd":
+        shape = (1, log_b.size) if shape is None else tuple(int(v) for v in shape)
+        if shape[0] * shape[1] != log_b.size:
+            raise ValueError(f"shape {shape} does not hold {log_b.size} cells")
+        step0, q, _ = _kl_quantize(log_b, finite, lmax)
+        v = np.zeros(log_b.size, dtype=np.int64)
+        v[finite] = q.astype(np.int64) + 1        # 0: probability exactly zero
+        z = _planar_residuals(v.reshape(shape))
+        width = 2 if int(z.max()) < 1 << 16 else 4
+        planes = np.ascontiguousarray(z.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T).tobytes()
+        data = zstandard.ZstdCompressor(level=KL_ZSTD_LEVEL).compress(planes)
+        return {"enc": codec, "lmin": lmin, "lmax": lmax, "step0": step0, "width": width, "data": data}
     if codec == "logu8-clip":
         lmin = max(lmin, lmax - LOGU8_CLIP_NATS)
         levels, dtype = 254, "<u1"
@@ -396,8 +496,25 @@ def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> d
     return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": data}
 
 
-def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object = "?") -> np.ndarray:
-    """Inverse of ``encode_log_belief`` for a grid of ``n_cells`` cells; validates everything."""
+def _zstd_exact(data: bytes, size: int, bad) -> bytes:
+    try:
+        # decompress() allocates and fills whatever size the frame header declares, whatever
+        # max_output_size says: check the declared size first (-1: not declared, bounded below)
+        declared = zstandard.frame_content_size(data)
+        if declared not in (-1, size):
+            raise bad(f"belief data declares {declared} decompressed bytes, expected {size}")
+        raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    except zstandard.ZstdError as exc:
+        raise bad(f"belief data is not valid zstd of {size} bytes ({exc})") from None
+    if len(raw) != size:
+        raise bad(f"belief decompresses to {len(raw)} bytes, expected {size}")
+    return raw
+
+
+def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object = "?",
+                      shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Inverse of ``encode_log_belief`` for a grid of ``n_cells`` cells of ``shape`` (default: the
+    ``shape`` field if ``fields`` carries one, else one row); validates everything."""
     def bad(problem):
         return ProtocolError(key, sender, problem)
 
@@ -417,20 +534,34 @@ def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object
             out = np.frombuffer(data, dtype="<f4").astype(np.float64)
         if np.any(np.isnan(out)) or np.any(out == np.inf):
             raise bad("raw-f32 belief holds NaN or +inf")
+    elif codec == "logkl-zstd":
+        if shape is None:           # a belief message carries its grid's shape (checked by Wire)
+            carried = fields.get("shape")
+            shape = (1, n_cells)
+            if isinstance(carried, (list, tuple)) and len(carried) == 2 and all(type(v) is int for v in carried):
+                shape = tuple(carried)
+        shape = tuple(int(v) for v in shape)
+        if shape[0] * shape[1] != n_cells or min(shape) < 1:
+            raise bad(f"belief shape {list(shape)} does not hold {n_cells} cells")
+        step0 = _float(fields, "step0", key, sender)
+        if not 2.0 ** (-KL_LADDER[1] / 8) <= step0 <= KL_STEP_CAP_NATS:
+            raise bad(f"logkl step0 {step0} outside [2^-30, {KL_STEP_CAP_NATS}] nats")
+        width = fields.get("width")
+        if type(width) is not int or width not in (2, 4):
+            raise bad(f"logkl width must be 2 or 4, got {width!r}")
+        raw = _zstd_exact(data, width * n_cells, bad)
+        z = np.frombuffer(raw, dtype=np.uint8).reshape(width, n_cells).T.copy().view(f"<u{width}").reshape(-1)
+        v = _planar_values(z, shape)
+        if np.any(v < 0) or np.any(v > 1 << 22):
+            raise bad("logkl level out of range (negative or above 2^22)")
+        out = np.full(n_cells, -np.inf)
+        finite = v > 0
+        out[finite] = lmax - _kl_depths((v[finite] - 1).astype(np.float64), step0)
+        if not np.all(np.isfinite(out[finite])):
+            raise bad("logkl levels decode to non-finite values")
     else:
         levels, dtype, width = (254, "<u1", 1) if codec == "logu8-clip" else (65534, "<u2", 2)
-        try:
-            # decompress() allocates and fills whatever size the frame header declares, whatever
-            # max_output_size says: check the declared size first (-1: not declared, bounded below)
-            declared = zstandard.frame_content_size(data)
-            if declared not in (-1, width * n_cells):
-                raise bad(f"belief data declares {declared} decompressed bytes, expected {width * n_cells}")
-            raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=width * n_cells)
-        except zstandard.ZstdError as exc:
-            raise bad(f"belief data is not valid zstd of {width * n_cells} bytes ({exc})") from None
-        if len(raw) != width * n_cells:
-            raise bad(f"belief decompresses to {len(raw)} bytes, expected {width * n_cells}")
-        q = np.frombuffer(raw, dtype=dtype)
+        q = np.frombuffer(_zstd_exact(data, width * n_cells, bad), dtype=dtype)
         if np.any(q > levels + 1):
             raise bad(f"belief level above {levels + 1}")
         out = lmin + q.astype(np.float64) * ((lmax - lmin) / levels)
@@ -442,8 +573,15 @@ def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object
 
 def roundtrip_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC) -> np.ndarray:
     """The log-belief exactly as peers decode it. A robot fuses this version of its own belief,
-    so every robot fuses the same numbers and computes the same allocation."""
+    so every robot fuses the same numbers and computes the same allocation. (Quantization is per
+    cell — logkl's step depends only on the finite values — so a flat vector of the candidates
+    decodes to the same numbers as the full grid.)"""
     log_b = np.asarray(log_b, dtype=np.float64).reshape(-1)
+    if codec == "logkl-zstd":
+        finite = _check_log_belief(log_b)
+        out = np.full(log_b.size, -np.inf)
+        out[finite] = _kl_quantize(log_b, finite, float(log_b[finite].max()))[2]
+        return out
     return decode_log_belief(encode_log_belief(log_b, codec), log_b.size)
 
 
@@ -490,6 +628,25 @@ def _array(d: dict, name: str, shape: tuple[int, ...], key: str, sender: object)
     if not np.isfinite(a).all():
         raise ProtocolError(key, sender, f"field {name!r} holds a non-finite value")
     return a
+
+
+def _reading_fields(r: "SenseReply") -> dict:
+    return {"pose": [float(v) for v in r.pose[:3]], "n": int(r.sample_t_s.size), "t": _f64(r.sample_t_s),
+            "positions": _f64(r.positions_m), "conc": _f64(r.concentration_ppm)}
+
+
+def _reading(d: dict, sender: int, seq: int, t_sim: float, tick: int, robot: int, key: str,
+             where: str = "") -> "SenseReply":
+    """A sensor reading's fields (a ``sense`` reply, or one entry of a clock's ``readings``)."""
+    try:
+        n = _int(d, "n", key, sender, hi=MAX_SAMPLES)
+        return SenseReply(sender, seq, t_sim, tick, robot, _vec(d, "pose", 3, key, sender),
+                          _array(d, "t", (n,), key, sender), _array(d, "positions", (n, 2), key, sender),
+                          _array(d, "conc", (n,), key, sender))
+    except ProtocolError as exc:
+        if not where:
+            raise
+        raise ProtocolError(key, sender, f"{where}{exc.problem}") from None
 
 
 def _latency(d: dict, key: str, sender: object) -> tuple[float, ...]:
@@ -579,7 +736,7 @@ class Wire:
             full[self.free.reshape(-1)] = msg.log_belief
             d.update(iteration=int(msg.iteration), pose=[float(v) for v in msg.pose[:3]],
                      shape=list(self.free.shape), cell_m=self.cell_size_m,
-                     **encode_log_belief(full, self.belief_codec))
+                     **encode_log_belief(full, self.belief_codec, self.free.shape))
         elif isinstance(msg, MeasurementsMessage):
             d.update(iteration=int(msg.iteration), n=int(msg.values.size), positions=_f64(msg.positions_m),
                      values=_f64(msg.values))
@@ -592,12 +749,12 @@ class Wire:
         elif isinstance(msg, ClockMessage):
             d.update(tick=int(msg.tick), mode=msg.mode, done=bool(msg.done), alive=[int(r) for r in msg.alive],
                      expect={str(int(r)): [int(s) for s in seqs] for r, seqs in msg.expect.items()})
+            if msg.readings:
+                d["readings"] = {str(int(r)): _reading_fields(rd) for r, rd in msg.readings.items()}
         elif isinstance(msg, SenseRequest):
             d.update(tick=int(msg.tick))
         elif isinstance(msg, SenseReply):
-            d.update(tick=int(msg.tick), robot=int(msg.robot_id), pose=[float(v) for v in msg.pose[:3]],
-                     n=int(msg.sample_t_s.size), t=_f64(msg.sample_t_s), positions=_f64(msg.positions_m),
-                     conc=_f64(msg.concentration_ppm))
+            d.update(tick=int(msg.tick), robot=int(msg.robot_id), **_reading_fields(msg))
         elif isinstance(msg, ReportMessage):
             d.update(iteration=int(msg.iteration), declared=bool(msg.declared),
                      estimate=[float(v) for v in msg.estimate_xy[:2]], entropy=float(msg.final_entropy),
@@ -675,7 +832,7 @@ class Wire:
             cell = _float(d, "cell_m", key, sender)
             if abs(cell - self.cell_size_m) > 1e-9:
                 raise ProtocolError(key, sender, f"belief cell size {cell} m differs from ours {self.cell_size_m} m")
-            full = decode_log_belief(d, self.free.size, key, sender)
+            full = decode_log_belief(d, self.free.size, key, sender, self.free.shape)
             flat_free = self.free.reshape(-1)
             if np.any(np.isfinite(full[~flat_free])):
                 raise ProtocolError(key, sender, "belief gives probability to cells that are not candidates")
@@ -714,18 +871,25 @@ class Wire:
             done = d.get("done")
             if not isinstance(done, bool):
                 raise ProtocolError(key, sender, "field 'done' must be a boolean")
-            return ClockMessage(sender, seq, t_sim, _int(d, "tick", key, sender), mode, expect, done,
-                                _seqs(d.get("alive"), "alive", key, sender))
+            tick = _int(d, "tick", key, sender)
+            readings = {}
+            readings_raw = d.get("readings", {})
+            if not isinstance(readings_raw, dict) or len(readings_raw) > MAX_ROBOTS:
+                raise ProtocolError(key, sender, "field 'readings' must be a map of robot id to a reading")
+            for r, fields_ in readings_raw.items():
+                rid = _robot_number(r) if isinstance(r, str) else None
+                if rid is None or not isinstance(fields_, dict):
+                    raise ProtocolError(key, sender, f"'readings' key {r!r} is not a robot id with a reading")
+                readings[rid] = _reading(fields_, sender, seq, t_sim, tick, rid, key, f"readings[{r}].")
+            return ClockMessage(sender, seq, t_sim, tick, mode, expect, done,
+                                _seqs(d.get("alive"), "alive", key, sender), readings)
         if mtype == "sense_req":
             return SenseRequest(sender, seq, t_sim, _int(d, "tick", key, sender))
         if mtype == "sense":
             robot = _int(d, "robot", key, sender, hi=MAX_ROBOTS)
             if robot != key_sender:
                 raise ProtocolError(key, sender, f"reply for robot {robot} on robot {key_sender}'s key")
-            n = _int(d, "n", key, sender, hi=MAX_SAMPLES)
-            return SenseReply(sender, seq, t_sim, _int(d, "tick", key, sender), robot, _vec(d, "pose", 3, key, sender),
-                              _array(d, "t", (n,), key, sender), _array(d, "positions", (n, 2), key, sender),
-                              _array(d, "conc", (n,), key, sender))
+            return _reading(d, sender, seq, t_sim, _int(d, "tick", key, sender), robot, key)
         if mtype == "report":
             declared = d.get("declared")
             if not isinstance(declared, bool):

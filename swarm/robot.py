@@ -7,7 +7,7 @@ observation carries.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -212,9 +212,11 @@ class Robot:
             near = np.hypot(*(self.grid.centers_m() - np.asarray(self.params.poison_xy)).T) <= self.params.poison_radius_m
             if not near.all():
                 log_b = np.where(near, -np.inf, log_b)
+        # peers get the wire's decoding of log_b; the robot fuses exactly that version of its own
+        # (quantizing the quantized belief again is not the identity for every codec)
         belief = BeliefMessage(self.id, self._next_seq(), t_s, self.iteration, np.asarray(pose, dtype=float).copy(),
-                               roundtrip_log_belief(log_b, self.params.belief_codec))
-        self._own_share = belief
+                               np.asarray(log_b, dtype=float).copy())
+        self._own_share = replace(belief, log_belief=roundtrip_log_belief(log_b, self.params.belief_codec))
         out.append(belief)
         return out
 

@@ -332,7 +332,9 @@ class RobotNode:
         else:
             self._drain()
         inbox = self._inbox()
-        s = self._sense(clock)
+        s = clock.readings.get(self.id) if self.lockstep else None
+        if s is None or s.tick != clock.tick:
+            s = self._sense(clock)
         self.tick, self.t_sim = clock.tick, s.t_sim
         obs = Observation(t_s=s.t_sim, pose=s.pose, sample_t_s=s.sample_t_s, positions_m=s.positions_m,
                           concentration_ppm=s.concentration_ppm)

@@ -22,6 +22,10 @@ from swarm.protocol import (WORLD_SENDER, ClockMessage, CommandMessage, Protocol
                             SenseRequest, Wire, WorldResult)
 from world.simulation import World
 
+# lockstep: the gas of the next step is advanced once every live robot has queried its sensor in
+# this tick, or this long after the clock went out (a robot that does not query must not stall it)
+PREPARE_AFTER_S = 0.05
+
 
 @dataclass(frozen=True)
 class WorldTimeouts:
@@ -70,6 +74,8 @@ class WorldNode:
         self.malformed = 0
         self.queries = 0
         self._over = False
+        self._sensed: set[int] = set()      # robots that have their sensor reading for this tick
+        self._readings: dict[int, SenseReply] = {}   # lockstep: this tick's readings, by robot
 
     # ------------------------------------------------------------------- callbacks: queue only
     def _on_cmd(self, sample) -> None:
@@ -145,10 +151,13 @@ class WorldNode:
             query.reply_err(str(exc).encode())
             query.drop()
             return
-        s = self.world.sense(rid)
         self.queries += 1
-        reply = SenseReply(WORLD_SENDER, self._next_seq(), s.t_s, self.tick, rid, s.pose, s.sample_t_s,
-                           s.positions_m, s.concentration_ppm)
+        reply = self._readings.get(rid)
+        if reply is None:
+            reply = self._reply(rid, self.world.sense(rid))
+            if not self.realtime:
+                self._readings[rid] = reply     # a second query in this tick gets the same samples
+        self._sensed.add(rid)
         query.reply(query.key_expr, self.wire.encode(reply))
         query.drop()
 
@@ -201,9 +210,22 @@ class WorldNode:
 
     def _publish_clock(self, expect: dict, done: bool = False) -> None:
         mode = "realtime" if self.realtime else "lockstep"
+        readings = {} if done else self._readings
         self._clock_pub.put(self.wire.encode(ClockMessage(WORLD_SENDER, self._next_seq(), self.world.t_s,
                                                           max(self.tick, 0), mode, expect, done,
-                                                          tuple(sorted(self.live & set(self.team))))))
+                                                          tuple(sorted(self.live & set(self.team))), readings)))
+
+    def _take_readings(self) -> None:
+        """Lockstep: read every live robot's sensor for this tick now, to push with the clock (it
+        saves each robot a query round trip); a query for this tick gets the same reading."""
+        self._readings = {}
+        for rid in sorted(self.live & set(self.team)):
+            self._readings[rid] = self._reply(rid, self.world.sense(rid))
+        self._sensed = set(self._readings)
+
+    def _reply(self, rid: int, s) -> SenseReply:
+        return SenseReply(WORLD_SENDER, self._next_seq(), s.t_s, self.tick, rid, s.pose, s.sample_t_s,
+                          s.positions_m, s.concentration_ppm)
 
     def _all_declared(self, cmds: dict[int, CommandMessage]) -> bool:
         live = [r for r in self.team if r in self.live]
@@ -215,6 +237,7 @@ class WorldNode:
         for tick in range(self.max_steps):
             self.tick = tick
             self.cmds = {}
+            self._take_readings()
             self._publish_clock(expect)
             last_pub = last_progress = time.monotonic()
             self._prepared = False
@@ -229,8 +252,10 @@ class WorldNode:
                     left_behind.update(waiting)
                     break
                 n_before = len(self.cmds)
-                if not self._prepared and self._events.empty():
-                    # the robots are busy with tick k: advance the gas of the coming step meanwhile
+                if not self._prepared and self._events.empty() and (
+                        self._sensed >= {r for r in self.team if r in self.live} or now - last_pub > PREPARE_AFTER_S):
+                    # every robot has its reading and thinks about tick k: advance the gas of the
+                    # coming step meanwhile (before that, a query would wait for the gas)
                     self.world.prepare_step(self.period_s)
                     self._prepared = True
                     continue

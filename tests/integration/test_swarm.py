@@ -128,16 +128,30 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     (port,) = free_tcp_ports(1)
     connect = ",".join(endpoints[name] for name in ("world", "robot 0", "robot 2"))
     env = dict(os.environ, GSL_SWARM_CACHE=str(warm_cache), PYTHONUNBUFFERED="1")
-    again = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "robot", "--id", "1", *args, "--robots", "3",
-                              "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}", "--connect", connect],
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    # the world pauses while the new process starts (imports, caches), or a short mission could
+    # end before it joins; the others wait for the clock meanwhile (up to 30 s)
+    os.kill(pids["world"], signal.SIGSTOP)
+    lines: list[str] = []
+    try:
+        again = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "robot", "--id", "1", *args, "--robots", "3",
+                                  "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}", "--connect", connect],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        reader = threading.Thread(target=lambda: lines.extend(again.stdout), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 25
+        while not any("saying hello" in line for line in list(lines)) and time.monotonic() < deadline:
+            reader.join(timeout=0.2)
+    finally:
+        os.kill(pids["world"], signal.SIGCONT)
     try:
         rc, record = run.finish(timeout_s=300)
-        out, _ = again.communicate(timeout=60)
+        again.wait(timeout=60)
+        reader.join(timeout=5)
     finally:
         if again.poll() is None:
             again.kill()
             again.wait()
+    out = "".join(lines)
     assert rc == 0, "\n".join(run.lines[-40:])
     assert "joining a running mission" in out, out[-3000:]
     assert any("robot 1 is alive" in line for line in run.lines[-400:])

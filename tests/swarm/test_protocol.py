@@ -8,6 +8,7 @@ import math
 import re
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import msgpack
@@ -17,10 +18,11 @@ import zstandard
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from swarm.protocol import (BELIEF_CODECS, LOGU8_CLIP_NATS, MAX_PAYLOAD_BYTES, MAX_ROBOTS, SCHEMA_VERSION, TOOL_SENDER,
+from swarm.protocol import (BELIEF_CODECS, KL_MAX_DEPTH_NATS, KL_STEP_CAP_NATS, KL_TARGET, LOGU8_CLIP_NATS, MAX_PAYLOAD_BYTES, MAX_ROBOTS, SCHEMA_VERSION, TOOL_SENDER,
                             WORLD_SENDER, BeliefMessage, ClockMessage, CommandMessage, Keys, LinkBurst, LinkLossMessage,
                             LinkLossSpec, MeasurementsMessage, Partition, ProtocolError, ReportMessage, SenseReply,
-                            SenseRequest, StateMessage, Wire, WorldResult, decode_log_belief, encode_log_belief)
+                            SenseRequest, StateMessage, Wire, WorldResult, decode_log_belief, encode_log_belief,
+                            roundtrip_log_belief)
 
 ROOT = Path(__file__).resolve().parents[2]
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -101,7 +103,7 @@ def belief_fields(free=FREE, full=None, codec="logu16-zstd", **override) -> dict
         full = np.full(free.size, -np.inf)
         full[free.reshape(-1)] = smooth_log_belief(np.random.default_rng(1), free.shape, 25.0, free)
     d = header("belief", 2, iteration=1, pose=[0.0, 0.0, 0.0], shape=list(free.shape), cell_m=CELL_M,
-               **encode_log_belief(full, codec))
+               **encode_log_belief(full, codec, free.shape))
     d.update(override)
     return d
 
@@ -174,6 +176,43 @@ def assert_same(a, b) -> None:
             assert va == vb, name
 
 
+def clock_with_readings() -> ClockMessage:
+    m = messages()
+    sense = m["sense"]
+    other = SenseReply(WORLD_SENDER, 15, 13.4, 67, 0, np.array([3.0, 1.0, -0.5]), np.zeros(0), np.zeros((0, 2)),
+                       np.zeros(0))
+    return replace(m["clock"], readings={2: replace(sense, seq=15), 0: other})
+
+
+def test_clock_carries_each_robots_reading_for_the_tick():
+    wire = make_wire()
+    msg = clock_with_readings()
+    back = wire.decode(wire.keys.clock, wire.encode(msg))
+    assert sorted(back.readings) == [0, 2]
+    for rid, reading in msg.readings.items():
+        got = back.readings[rid]
+        assert (got.sender, got.seq, got.tick, got.robot_id, got.t_sim) == (WORLD_SENDER, msg.seq, msg.tick, rid,
+                                                                             msg.t_sim)
+        for name in ("pose", "sample_t_s", "positions_m", "concentration_ppm"):
+            assert np.array_equal(getattr(got, name), getattr(reading, name)), name
+    assert "readings" not in unpack(wire.encode(messages()["clock"]))     # optional: absent when empty
+
+
+@pytest.mark.parametrize("readings, match", [
+    ([1, 2], "readings"), ({"x": {}}, "readings"), ({"01": {}}, "readings"), ({"2": 5}, "readings"),
+    ({"2": {"pose": [0, 0, 0], "n": 2, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
+    ({"2": {"pose": [0, 0], "n": 0, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
+    ({"2": {"pose": [0, 0, 0], "n": 1, "t": np.array([1.0]).tobytes(), "positions": np.zeros(2).tobytes(),
+            "conc": np.array([np.nan]).tobytes()}}, "non-finite"),
+])
+def test_malformed_clock_readings_are_protocol_errors(readings, match):
+    wire = make_wire()
+    d = unpack(wire.encode(messages()["clock"]))
+    d["readings"] = readings
+    with pytest.raises(ProtocolError, match=match):
+        wire.decode(wire.keys.clock, pack(d))
+
+
 @pytest.mark.parametrize("name", [n for n in messages() if n != "belief"])
 def test_every_message_round_trips_exactly(name):
     wire = make_wire()
@@ -230,6 +269,9 @@ def test_belief_round_trips_within_the_codec_bound(codec):
         assert np.array_equal(b[finite], a[finite].astype(np.float32).astype(float))
     elif codec == "logu16-zstd":
         assert np.abs(b[finite] - a[finite]).max() <= (lmax - lmin) / 65534 / 2 * (1 + 1e-9)
+    elif codec == "logkl-zstd":
+        assert kl(a, b) <= KL_TARGET
+        assert np.abs(b[finite] - a[finite]).max() <= KL_STEP_CAP_NATS / 2 * (1 + 1e-9)
     else:
         lo = lmax - LOGU8_CLIP_NATS
         kept = finite & (a >= lo)
@@ -496,9 +538,10 @@ def test_a_belief_giving_probability_to_a_non_candidate_cell_is_rejected(codec):
     ("logu16-zstd", zstandard.ZstdCompressor().compress(np.full(60, 65535, "<u2").tobytes())),
     ("logu8-clip", zstandard.ZstdCompressor().compress(np.full(60, 255, "<u1").tobytes())),
     ("raw-f32", np.full(60, -np.inf, "<f4").tobytes()),
+    ("logkl-zstd", zstandard.ZstdCompressor().compress(np.zeros(120, "<u1").tobytes())),
 ])
 def test_an_all_minus_inf_belief_is_rejected(codec, data):
-    d = belief_fields(enc=codec, data=data)
+    d = belief_fields(enc=codec, data=data, step0=0.01, width=2)
     with pytest.raises(ProtocolError, match="no finite entry"):
         make_wire().decode("gsl/belief/2", pack(d))
 
@@ -907,6 +950,67 @@ def test_codecs_keep_exactly_the_zero_cells(values_, codec):
     out = decode_log_belief(encode_log_belief(log_b, codec), log_b.size)
     assert np.array_equal(np.isneginf(out), np.isneginf(log_b))
     assert np.isfinite(out[np.isfinite(log_b)]).all()
+
+
+@FUZZ
+@given(values_=st.lists(st.floats(-1e4, 1e4) | st.just(-np.inf), min_size=1, max_size=300),
+       scale=st.sampled_from([1e-3, 1.0, 30.0, 1e3]))
+def test_logkl_meets_its_kl_target_and_error_bound_whatever_the_belief(values_, scale):
+    """logkl-zstd picks its step per message: KL below 8e-7 (so below the issue's 1e-6) and at
+    most half a cap (0.5 nats) of error on any cell, so a product of experts keeps its vetoes."""
+    log_b = np.array(values_) * scale
+    finite = np.isfinite(log_b)
+    if not finite.any():
+        return
+    out = decode_log_belief(encode_log_belief(log_b, "logkl-zstd"), log_b.size)
+    assert np.array_equal(np.isfinite(out), finite)
+    assert kl(log_b, out) <= KL_TARGET
+    near = finite & (log_b >= log_b[finite].max() - KL_MAX_DEPTH_NATS)
+    assert np.abs(out[near] - log_b[near]).max() <= KL_STEP_CAP_NATS / 2 * (1 + 1e-9)
+
+
+@FUZZ
+@given(seed=st.integers(0, 2 ** 32 - 1), span=st.floats(1.0, 200.0), zeros=st.integers(0, 5))
+def test_logkl_roundtrip_of_the_candidates_equals_the_wire(seed, span, zeros):
+    """A robot fuses roundtrip_log_belief(its candidates); peers decode the full grid from the
+    wire: the numbers must be identical, bit for bit (batch ≡ swarm rests on it)."""
+    rng = np.random.default_rng(seed)
+    log_b = smooth_log_belief(rng, FREE.shape, span, FREE)
+    log_b[rng.choice(log_b.size, size=zeros, replace=False)] = -np.inf
+    if not np.isfinite(log_b).any():
+        return
+    wire = make_wire("logkl-zstd")
+    back = wire.decode(wire.keys.belief(2), wire.encode(BeliefMessage(2, 1, 0.0, 0, np.zeros(3), log_b)))
+    assert np.array_equal(back.log_belief, roundtrip_log_belief(log_b, "logkl-zstd"))
+
+
+def test_logkl_rejects_bad_step_width_and_sizes():
+    wire = make_wire("logkl-zstd")
+    good = unpack(wire.encode(messages()["belief"]))
+    bad = {"step0 zero": {"step0": 0.0}, "step0 above the cap": {"step0": 2.0}, "step0 nan": {"step0": math.nan},
+           "width 3": {"width": 3}, "width str": {"width": "2"}, "no step0": {"step0": None},
+           "short data": {"data": zstandard.ZstdCompressor().compress(b"\x00" * (2 * FREE.size - 2))},
+           "negative level": {"data": zstandard.ZstdCompressor().compress(
+               np.array([1] + [0] * (FREE.size - 1), dtype="<u2").view(np.uint8).reshape(-1, 2).T.tobytes())}}
+    for what, change in bad.items():
+        d = {**good, **change}
+        if change.get("step0", 0) is None:
+            del d["step0"]
+        with pytest.raises(ProtocolError):
+            wire.decode(wire.keys.belief(2), msgpack.packb(d, use_bin_type=True))
+            pytest.fail(f"{what}: accepted")
+
+
+def test_logkl_is_smaller_than_logu16_on_realistic_beliefs():
+    rng = np.random.default_rng(11)
+    free = np.ones((20, 50), dtype=bool)
+    free[5:8, 10:30] = False
+    sizes = {"logkl-zstd": 0, "logu16-zstd": 0}
+    for span in np.linspace(20.0, 50.0, 8):
+        log_b = smooth_log_belief(rng, free.shape, span, free)
+        for codec in sizes:
+            sizes[codec] += len(Wire(free, CELL_M, codec).encode(BeliefMessage(0, 1, 0.0, 0, np.zeros(3), log_b)))
+    assert sizes["logkl-zstd"] < 0.75 * sizes["logu16-zstd"]
 
 
 # ----------------------------------------------------------------- the documented decoder

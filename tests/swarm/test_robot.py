@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.protocol import BeliefMessage, StateMessage
+from swarm.protocol import BeliefMessage, StateMessage, Wire
 from swarm.robot import DECLARED, MOVING, WAITING, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams
 
@@ -33,6 +33,7 @@ def toy_table() -> PredictionTable:
 
 TABLE = toy_table()
 SENSOR = SensorParams(calibrated=True)
+WIRE = Wire(GRID.free, GRID.cell_size_m)   # messages travel as on the network: encoded, then decoded
 
 
 def unicycle(pose, cmd, dt):
@@ -56,6 +57,7 @@ def fly(robots, poses, inbox_filter=lambda msg, receiver: True, t_max=400.0, dt=
             inboxes[r.id] = []
         for sender, out in outs.items():
             for msg in out.outbox:
+                msg = WIRE.decode(WIRE.key_for(msg), WIRE.encode(msg))
                 for r in robots:
                     if r.id != sender and inbox_filter(msg, r.id):
                         inboxes[r.id].append(msg)
