@@ -104,6 +104,8 @@ class FusionParams:
     mode: str = "poe"
     floor_nats: float = 20.0
     reject_overlap: float = 0.05
+    reject_mass: float = 1.0        # robust: leave out an expert on its floor under this much of the others' mass
+    sticky: bool = False            # robust: an expert once left out stays out for the rest of the mission
 
     def __post_init__(self):
         if self.mode not in FUSION_MODES:
@@ -112,6 +114,8 @@ class FusionParams:
             raise ValueError(f"floor_nats must be > 0, got {self.floor_nats}")
         if not 0 <= self.reject_overlap < 1:
             raise ValueError(f"reject_overlap must be in [0, 1), got {self.reject_overlap}")
+        if not 0 < self.reject_mass <= 1:
+            raise ValueError(f"reject_mass must be in (0, 1], got {self.reject_mass}")
 
 
 def floored(log_b: np.ndarray, floor_nats: float) -> np.ndarray:
@@ -126,22 +130,30 @@ def overlap(log_p: np.ndarray, log_q: np.ndarray) -> float:
     return float(np.sum(np.exp(0.5 * (lp + lq))))
 
 
-def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams()
-              ) -> tuple[np.ndarray, tuple[int, ...]]:
-    """(fused normalized log belief, indices of the experts used) under ``params``."""
+def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams(),
+              distrusted: Sequence[int] = ()) -> tuple[np.ndarray, tuple[int, ...]]:
+    """(fused normalized log belief, indices of the experts used) under ``params``. ``robust``
+    leaves the ``distrusted`` experts out first (a sticky rejection from earlier iterations), at
+    most a minority in all."""
     if params.mode == "poe":
         return fuse(log_beliefs), tuple(range(len(log_beliefs)))
     experts = [floored(b, params.floor_nats) for b in log_beliefs]
     kept = list(range(len(experts)))
     if params.mode == "robust" and len(experts) >= 3:
         max_out = (len(experts) - 1) // 2
+        gone = sorted(set(distrusted) & set(kept))[:max_out]
+        kept = [i for i in kept if i not in gone]
+        max_out -= len(gone)
         scores = []
         for i in kept:
             others = fuse([experts[j] for j in kept if j != i])
             # an expert that sits on its floor at the others' best cell vetoes their consensus
             # (a poisoned belief need only push the MAP half a metre away to defeat the team)
             best = int(np.argmax(others))
-            vetoes = experts[i][best] <= experts[i].max() - params.floor_nats + 1e-9
+            on_floor = experts[i] <= experts[i].max() - params.floor_nats + 1e-9
+            vetoes = bool(on_floor[best])
+            if params.reject_mass < 1:      # ... or on a good part of their mass
+                vetoes = vetoes or float(np.exp(others[on_floor]).sum()) >= params.reject_mass
             score = overlap(experts[i], others)
             if vetoes or score < params.reject_overlap:
                 scores.append((score, i))

@@ -13,6 +13,7 @@ the byte-level format.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -437,6 +438,20 @@ def _kl_quantize(log_b: np.ndarray, finite: np.ndarray, lmax: float) -> tuple[fl
     return best                     # (the finest step if even that misses the target)
 
 
+_ZSTD = threading.local()
+
+
+def _compressor(level: int) -> zstandard.ZstdCompressor:
+    """One compressor per thread and level: a new level-19 context costs ~4 ms to set up, a reused
+    one ~0.5 ms per belief (a ZstdCompressor must not be shared between threads)."""
+    cache = getattr(_ZSTD, "by_level", None)
+    if cache is None:
+        cache = _ZSTD.by_level = {}
+    if level not in cache:
+        cache[level] = zstandard.ZstdCompressor(level=level)
+    return cache[level]
+
+
 def _planar_residuals(v: np.ndarray) -> np.ndarray:
     """Zigzag residuals of the planar predictor left + up − up-left (zero outside the grid)."""
     e = np.diff(np.diff(v, axis=0, prepend=0), axis=1, prepend=0).reshape(-1)
@@ -478,7 +493,7 @@ def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC,
         z = _planar_residuals(v.reshape(shape))
         width = 2 if int(z.max()) < 1 << 16 else 4
         planes = np.ascontiguousarray(z.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T).tobytes()
-        data = zstandard.ZstdCompressor(level=KL_ZSTD_LEVEL).compress(planes)
+        data = _compressor(KL_ZSTD_LEVEL).compress(planes)
         return {"enc": codec, "lmin": lmin, "lmax": lmax, "step0": step0, "width": width, "data": data}
     if codec == "logu8-clip":
         lmin = max(lmin, lmax - LOGU8_CLIP_NATS)
@@ -492,7 +507,7 @@ def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC,
     if span > 0:
         q[finite] = np.rint((np.clip(log_b[finite], lmin, lmax) - lmin) / span * levels)
     q[~finite] = levels + 1                     # the sentinel: probability exactly zero
-    data = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(q.astype(dtype).tobytes())
+    data = _compressor(ZSTD_LEVEL).compress(q.astype(dtype).tobytes())
     return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": data}
 
 

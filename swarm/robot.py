@@ -152,6 +152,7 @@ class Robot:
         self.final_entropy_nats: float = math.log(grid.n_candidates)
         self.messages_malformed = 0
         self.rejected: tuple[int, ...] = ()          # experts the last robust fusion left out
+        self._distrusted: set[int] = set()           # every expert robust fusion ever left out
         self.sensor_failed = False                   # the health check found the sensor stuck
 
     # ----------------------------------------------------------------- sensing
@@ -248,8 +249,10 @@ class Robot:
             # lost, so its belief restarts from the prior and the peers' beliefs carry the team
             self.iteration = team_iteration
         if self.params.method == BELIEF_SHARING:
-            fused, kept = fusion.fuse_with([shares[r].log_belief for r in used], self.params.fusion)
+            distrusted = [k for k, r in enumerate(used) if r in self._distrusted] if self.params.fusion.sticky else ()
+            fused, kept = fusion.fuse_with([shares[r].log_belief for r in used], self.params.fusion, distrusted)
             self.rejected = tuple(r for k, r in enumerate(used) if k not in kept)
+            self._distrusted.update(self.rejected)
         else:
             # the pooled set now holds every robot's readings up to its share of this iteration
             # (readings taken while waiting are held back), so every robot gets the same belief

@@ -46,7 +46,8 @@ def test_robust_leaves_out_the_expert_that_disagrees_and_only_a_minority():
     assert overlap(good[0], good[0]) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("bad", [dict(mode="vote"), dict(floor_nats=0.0), dict(reject_overlap=1.0)])
+@pytest.mark.parametrize("bad", [dict(mode="vote"), dict(floor_nats=0.0), dict(reject_overlap=1.0),
+                                 dict(reject_mass=0.0), dict(reject_mass=1.5)])
 def test_fusion_params_are_checked(bad):
     with pytest.raises(ValueError):
         FusionParams(**bad)
@@ -91,3 +92,27 @@ def test_robust_leaves_out_an_expert_that_vetoes_the_consensus():
     assert abs(fusion.map_index(fused) - 100) <= 2
     plain = fusion.fuse([*honest, poisoned])
     assert abs(fusion.map_index(plain) - 100) > 5       # the plain product is pushed off the source
+
+
+def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
+    """A hole beside the consensus' peak: the others' MAP is outside it, so the MAP rule misses
+    it, but a third of their mass is on the hole's floor; reject_mass catches it."""
+    honest = [gaussian(200, 104, 10), gaussian(200, 106, 12), gaussian(200, 103, 11)]
+    poisoned = gaussian(200, 104, 10)
+    poisoned[92:102] = -np.inf                       # zero just below the consensus' peak
+    _, kept = fuse_with([*honest, poisoned], FusionParams("robust"))
+    assert kept == (0, 1, 2, 3)                      # the MAP rule alone keeps it
+    _, kept = fuse_with([*honest, poisoned], FusionParams("robust", reject_mass=0.2))
+    assert kept == (0, 1, 2)
+    _, kept = fuse_with(honest, FusionParams("robust", reject_mass=0.2))
+    assert kept == (0, 1, 2)                         # agreeing experts are never on each other's floor
+
+
+def test_sticky_robust_keeps_a_distrusted_expert_out_but_only_a_minority():
+    good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10)]
+    _, kept = fuse_with(good, FusionParams("robust", sticky=True), distrusted=[1])
+    assert kept == (0, 2)                            # left out although it agrees now
+    _, kept = fuse_with(good, FusionParams("robust", sticky=True), distrusted=[0, 1, 2])
+    assert len(kept) == 2                            # never more than (M − 1) // 2
+    _, kept = fuse_with(good, FusionParams("poe"), distrusted=[1])
+    assert kept == (0, 1, 2)                         # plain PoE ignores reputations
