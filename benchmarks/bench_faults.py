@@ -57,9 +57,10 @@ def main(argv=None) -> int:
              f"(30 paired trials per cell); robot {args.faulty} is the faulty one. *stuck*: the sensor reads the "
              "clean-air voltage forever; *reversed*: it reports supply − output (rises when the gas falls); "
              "*poison*: the robot shares its belief with zero probability within 0.5 m of the true source (an "
-             "adversary that knows the truth). *robust*: experts floored at 20 nats below their maximum, and the "
-             "expert whose Bhattacharyya overlap with the product of the others is below 0.05 left out "
-             "(swarm/fusion.py). Every robot also runs the sensor health check (20 bit-identical readings = stuck "
+             "adversary that knows the truth). *robust*: experts floored at 20 nats below their maximum; an "
+             "expert whose Bhattacharyya overlap with the product of the others is below 0.05, or that sits on "
+             "its floor at the others' MAP cell or under ≥ 20 % of their mass, is left out, and stays out for the "
+             "rest of the mission (sticky; at most a minority; swarm/fusion.py). Every robot also runs the sensor health check (20 bit-identical readings = stuck "
              "→ it shares the prior).", "",
              "| robots | fault | fusion | success | 95 % interval | median error (m) | vs fault-free, same fusion (points) |",
              "|---|---|---|---|---|---|---|"]

@@ -97,15 +97,17 @@ class FusionParams:
     from a poisoned or broken robot becomes a penalty of ``floor_nats``). ``robust`` floors and
     then leaves out an expert that disagrees with the consensus of the others: its Bhattacharyya
     overlap with the product of the others is below ``reject_overlap``, or it sits on its floor at
-    the others' most probable cell (it vetoes their consensus). Needs ≥ 3 experts; at most a
-    minority is left out, the least overlapping first.
+    the others' most probable cell or under ``reject_mass`` of their mass (it vetoes their
+    consensus). With ``sticky`` an expert once left out stays out (the robot remembers it; a
+    poisoned or reversed robot does not become honest). Needs ≥ 3 experts; at most a minority is
+    left out, the distrusted and then the least overlapping first.
     """
 
     mode: str = "poe"
     floor_nats: float = 20.0
     reject_overlap: float = 0.05
-    reject_mass: float = 1.0        # robust: leave out an expert on its floor under this much of the others' mass
-    sticky: bool = False            # robust: an expert once left out stays out for the rest of the mission
+    reject_mass: float = 0.2        # robust: leave out an expert on its floor under this much of the others' mass
+    sticky: bool = True             # robust: an expert once left out stays out for the rest of the mission
 
     def __post_init__(self):
         if self.mode not in FUSION_MODES:

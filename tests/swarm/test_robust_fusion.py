@@ -100,7 +100,7 @@ def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
     honest = [gaussian(200, 104, 10), gaussian(200, 106, 12), gaussian(200, 103, 11)]
     poisoned = gaussian(200, 104, 10)
     poisoned[92:102] = -np.inf                       # zero just below the consensus' peak
-    _, kept = fuse_with([*honest, poisoned], FusionParams("robust"))
+    _, kept = fuse_with([*honest, poisoned], FusionParams("robust", reject_mass=1.0))
     assert kept == (0, 1, 2, 3)                      # the MAP rule alone keeps it
     _, kept = fuse_with([*honest, poisoned], FusionParams("robust", reject_mass=0.2))
     assert kept == (0, 1, 2)
