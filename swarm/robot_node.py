@@ -84,6 +84,12 @@ class RobotNode:
         self.queue_overflows = 0
         self.received = 0
         self.latencies_ns: list[int] = []
+        # lockstep: the encoded commands of the last two ticks handled, to re-send when the clock
+        # of one of them comes again (a restarted world lost them; docs/protocol.md §5)
+        self._sent_cmds: dict[int, bytes] = {}
+        self._resent_at: dict[int, float] = {}
+        self.commands_resent = 0
+        self._world_back = False        # the world was silent, and is back: say so if it repeats a tick
 
     # ------------------------------------------------------------------ callbacks (O(1))
     def _on_peer(self, sample) -> None:
@@ -216,8 +222,31 @@ class RobotNode:
             if warned:
                 self.log.info("the world is back (tick %d)", clock.tick)
                 warned = False
+                self._world_back = True
             if clock.done or clock.tick > self.tick:
+                self._world_back = False
                 return clock
+            self._resend_cmd(clock.tick)
+
+    RESEND_MIN_S = 0.2      # at most this often per tick (the world repeats its clock every 0.5 s)
+
+    def _resend_cmd(self, tick: int) -> None:
+        """A clock for a tick already handled: the world is waiting for that tick's command —
+        it restarted from a checkpoint and lost it, or the command was lost — so publish the
+        same bytes again (the world keeps one command per robot and tick). Never steps again."""
+        payload = self._sent_cmds.get(tick)
+        now = time.monotonic()
+        if payload is None or now - self._resent_at.get(tick, -1e9) < self.RESEND_MIN_S:
+            return
+        self._resent_at = {tick: now}
+        self._pubs["cmd"].put(payload)
+        self.commands_resent += 1
+        if self._world_back:
+            self._world_back = False
+            self.log.info("the world is back at tick %d, which this robot has handled%s: command of tick %d "
+                          "re-sent", tick, "" if tick == self.tick else f" (it is at tick {self.tick})", tick)
+        else:
+            self.log.debug("the world repeats the clock of tick %d: command re-sent", tick)
 
     def _drain(self) -> None:
         """Decode everything the callbacks stored; keep it pending until its tick."""
@@ -324,6 +353,7 @@ class RobotNode:
             if time.monotonic() > deadline:
                 raise WorldLost(f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "
                                 f"(tick {clock.tick})")
+            time.sleep(0.1)     # retry back-off (e.g. a world resuming from its checkpoint refuses queries)
 
     def _tick(self, clock: ClockMessage) -> None:
         self.lockstep = clock.mode == "lockstep"
@@ -347,8 +377,10 @@ class RobotNode:
             self.bytes_sent += len(payload) * (len(self.team) - 1)
             sent.append(msg.seq)
         status = "declared" if self.robot.phase == DECLARED else "searching"
-        self._publish_cmd(CommandMessage(self.id, self._next_seq(), s.t_sim, clock.tick, out.command, status,
-                                         tuple(sent)))
+        payload = self._publish_cmd(CommandMessage(self.id, self._next_seq(), s.t_sim, clock.tick, out.command,
+                                                   status, tuple(sent)))
+        self._sent_cmds = {t: p for t, p in self._sent_cmds.items() if t == clock.tick - 1}
+        self._sent_cmds[clock.tick] = payload
         if self.robot.iteration != iteration and self.robot.history:
             h = self.robot.history[-1]
             self.log.info("iteration %d at t_sim %.1f s: fused entropy %.2f nats over robots %s, goal %s",
@@ -360,8 +392,10 @@ class RobotNode:
                           "entropy %.2f nats", xy[0], xy[1], self.robot.iteration, s.t_sim,
                           self.robot.final_entropy_nats)
 
-    def _publish_cmd(self, cmd: CommandMessage) -> None:
-        self._pubs["cmd"].put(self.wire.encode(cmd))
+    def _publish_cmd(self, cmd: CommandMessage) -> bytes:
+        payload = self.wire.encode(cmd)
+        self._pubs["cmd"].put(payload)
+        return payload
 
     def _final_report(self) -> None:
         """Publish the report until the world's result shows it was collected."""
@@ -381,8 +415,9 @@ class RobotNode:
                 self.log.warning("the world did not acknowledge the report within %.0f s", self.timeouts.report_s)
                 break
         self.log.info("done: %d messages received, %d dropped by the link model, %d late, %d malformed, "
-                      "%d bytes sent; belief latency p50 %.2f ms p99 %.2f ms", self.received, self.messages_dropped,
-                      self.messages_late, self.messages_malformed, self.bytes_sent,
+                      "%d bytes sent, %d commands re-sent; belief latency p50 %.2f ms p99 %.2f ms", self.received,
+                      self.messages_dropped, self.messages_late, self.messages_malformed, self.bytes_sent,
+                      self.commands_resent,
                       *(np.percentile(lat, [50, 99]) if lat.size else (float("nan"),) * 2))
 
     def _next_seq(self) -> int:

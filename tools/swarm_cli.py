@@ -95,7 +95,8 @@ def _bad_input(prog: str, exc: Exception) -> int:
 # ------------------------------------------------------------------------------------- world
 def world_main(argv: list[str] | None = None) -> int:
     """swarm-world: the simulator; serves sensor queries, takes commands, is the clock."""
-    from world.world_node import WorldNode, WorldTimeouts, max_steps_for
+    from world.world_node import (CheckpointError, WorldNode, WorldTimeouts, checkpoint_mission, max_steps_for,
+                                  read_checkpoint)
 
     parser = argparse.ArgumentParser(prog="swarm-world", description=world_main.__doc__)
     add_mission_arguments(parser)
@@ -105,27 +106,41 @@ def world_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--result", default=None, help="write the result record (JSON) here")
     parser.add_argument("--trajectory", default=None, help="write every robot's pose per tick (npz) here")
     parser.add_argument("--start-timeout-s", type=float, default=WorldTimeouts.start_s)
+    parser.add_argument("--checkpoint", default=None, metavar="FILE",
+                        help="lockstep: write the world's state here at the start of every tick (atomically)")
+    parser.add_argument("--resume", default=None, metavar="FILE",
+                        help="lockstep: go on with the mission of this checkpoint (no hello phase); a missing, "
+                             "corrupt or other mission's checkpoint exits 2")
     parser.add_argument("--log-name", default="world", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     log = setup_logging(args.log_name, args.log_level)
     t_start = time.perf_counter()
+    resume = None
     try:
         if args.realtime is not None and not args.realtime > 0:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
+        if args.realtime is not None and (args.checkpoint or args.resume):
+            raise ConfigError("--checkpoint" if args.checkpoint else "--resume", "realtime",
+                              "checkpoints are for lockstep runs; drop --realtime")
         config = mission_from_args(args)
         settings = settings_from_args(args)
         settings.config()          # a bad Zenoh file fails here with exit code 2
         spec, world = build_world(config, args.cache_dir)
-    except (ConfigError, MapError) as exc:
+        max_steps = max_steps_for(config.max_time_s, config.control_period_s)
+        mission = checkpoint_mission(spec.name, spec.content_hash(), config.seed, config.robots,
+                                     config.control_period_s, max_steps)
+        if args.resume:
+            resume = read_checkpoint(args.resume, mission, world)
+    except (ConfigError, MapError, CheckpointError) as exc:
         return _bad_input("swarm-world", exc)
     exit_on_sigterm()
     log.info("map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m", spec.name,
              config.robots, config.method, config.sensors, config.seed, *world.source_xy)
     wire = Wire(None, keys=Keys(args.prefix))     # the world never handles beliefs
     with open_session(settings, what="swarm-world") as session:
-        node = WorldNode(world, wire, session, config.robots, config.control_period_s,
-                         max_steps_for(config.max_time_s, config.control_period_s), args.realtime,
-                         replace(WorldTimeouts(), start_s=args.start_timeout_s), log)
+        node = WorldNode(world, wire, session, config.robots, config.control_period_s, max_steps, args.realtime,
+                         replace(WorldTimeouts(), start_s=args.start_timeout_s), log,
+                         checkpoint=args.checkpoint or None, mission=mission, resume=resume)
         outcome = node.run()
     missing = sorted(set(range(config.robots)) - set(outcome.reports))
     if missing:
@@ -283,11 +298,23 @@ def up_main(argv: list[str] | None = None) -> int:
                         help="also run swarm-record: every message on gsl/** and Foxglove views into this MCAP file")
     parser.add_argument("--live", action="store_true", help="with --record: serve a live Foxglove view on "
                                                             "ws://127.0.0.1:8765")
+    parser.add_argument("--checkpoint", default=None, metavar="FILE",
+                        help="lockstep: the world checkpoints its state here every tick (default: OUT/world.ckpt; "
+                             "'' for none)")
+    parser.add_argument("--world-restarts", type=int, default=0, metavar="N",
+                        help="lockstep: restart a world that crashes or is killed from its checkpoint, up to N "
+                             "times; the robots wait for it and the mission goes on unchanged (default 0: a dead "
+                             "world ends the run)")
     args = parser.parse_args(argv)
     try:
         config = mission_from_args(args)
         if args.realtime is not None and not args.realtime > 0:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
+        if args.world_restarts < 0:
+            raise ConfigError("--world-restarts", "N", f"must be >= 0, got {args.world_restarts}")
+        if args.world_restarts and (args.realtime or args.checkpoint == ""):
+            raise ConfigError("--world-restarts", "N", "needs a lockstep run with a checkpoint "
+                                                       "(no --realtime, no --checkpoint '')")
         # solve (or load) the wind and the plume table once here, so the N + 1 children only read the cache
         t_prep = time.perf_counter()
         load_sensor_params(config.sensor_file)        # a bad sensor file fails here, not in N robots
@@ -300,6 +327,10 @@ def up_main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result_path, traj_path = out / "result.json", out / "trajectory.npz"
     result_path.unlink(missing_ok=True)
+    checkpoint = None
+    if not args.realtime and args.checkpoint != "":
+        checkpoint = Path(args.checkpoint).resolve() if args.checkpoint else (out / "world.ckpt").resolve()
+        checkpoint.unlink(missing_ok=True)        # a stale one of an earlier run must not be resumed
 
     n = config.robots
     ports = free_tcp_ports(n + 2)
@@ -328,6 +359,8 @@ def up_main(argv: list[str] | None = None) -> int:
                                                        "--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]
     if args.realtime:
         world_argv += ["--realtime", repr(args.realtime)]
+    if checkpoint is not None:
+        world_argv += ["--checkpoint", str(checkpoint)]
     plan.append(("world", world_argv))
     for i in range(n):
         plan.append((f"robot {i}", py + ["robot", "--id", str(i)] + common + robot_net[i]
@@ -378,9 +411,14 @@ def up_main(argv: list[str] | None = None) -> int:
         listens = {name: argv[argv.index("--listen") + 1] for name, argv in plan if "--listen" in argv}
         print("swarm-up: endpoints " + ", ".join(f"{name}={ep_}" for name, ep_ in listens.items()),
               file=sys.stderr, flush=True)
+        if checkpoint is not None:
+            print(f"swarm-up: world checkpoint {checkpoint} (every tick); the world is restarted from it "
+                  + (f"up to {args.world_restarts} times" if args.world_restarts else "never (--world-restarts 0)"),
+                  file=sys.stderr, flush=True)
+        restarts = 0
         world = next(c for c in children if c.name == "world")
         robots = [c for c in children if c.name.startswith("robot ")]
-        reported: set[str] = set()
+        reported: set[int] = set()
         announced = False
         deadline = time.monotonic() + args.start_timeout_s
         while True:
@@ -400,13 +438,22 @@ def up_main(argv: list[str] | None = None) -> int:
                 break
             for c in children:
                 code = c.poll()
-                if code not in (None, 0) and c.name not in reported and c is not world:
-                    reported.add(c.name)
+                if code not in (None, 0) and c.pid not in reported and c is not world:
+                    reported.add(c.pid)
                     _report_death(c, code)
             code = world.poll()
             if code is not None:
                 if code != 0:
+                    reported.add(world.pid)
                     _report_death(world, code)
+                    if (code != 2 and restarts < args.world_restarts and started["ready"]
+                            and checkpoint is not None and checkpoint.is_file()):
+                        restarts += 1
+                        world = _restart_world(world_argv, checkpoint, plan, args.topology, env, on_line, wake)
+                        children.append(world)
+                        print(f"swarm-up: restarting the world from {checkpoint} (restart {restarts} of "
+                              f"{args.world_restarts}): world (pid {world.pid})", file=sys.stderr, flush=True)
+                        continue
                     rc = code if code == 2 else 1
                     break
                 for c in robots:          # robots leave once the world has acknowledged their report
@@ -428,6 +475,21 @@ def up_main(argv: list[str] | None = None) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     return rc
+
+
+def _restart_world(world_argv: list[str], checkpoint: Path, plan: list, topology: str, env: dict, on_line,
+                   wake: threading.Event) -> Child:
+    """A new world that resumes from ``checkpoint``. Peer topology: it listens on a fresh port
+    (the dead world's may still be held by the kernel) and connects to every robot (and the
+    recorder) itself, so nobody has to find it; router topology: it connects to the router."""
+    argv = list(world_argv)
+    if topology == "peer":
+        i = argv.index("--listen")
+        argv[i + 1] = f"tcp/127.0.0.1:{free_tcp_ports(1)[0]}"
+        others = [a[a.index("--listen") + 1] for name, a in plan if name != "world" and "--listen" in a]
+        if others:
+            argv += ["--connect", ",".join(others)]
+    return Child("world", argv + ["--resume", str(checkpoint)], env, on_line, wake)
 
 
 def _report_death(child: Child, code: int) -> None:

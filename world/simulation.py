@@ -7,7 +7,7 @@ constructor, so the same seed, inputs and commands give the same run bit for bit
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -160,3 +160,69 @@ class World:
         return Sensing(robot_id=robot_id, t_s=self.t_s, pose=self._poses[robot_id].copy(),
                        sample_t_s=samples[:, 0], positions_m=samples[:, 1:3],
                        concentration_ppm=samples[:, 3])
+
+    # ------------------------------------------------------------------------ checkpoints
+    def snapshot(self) -> dict:
+        """Every piece of mutable state, copied: ``restore`` on a world built from the same map,
+        wind, source, starts and params continues bit for bit (the same draws, the same samples).
+
+        Returns {"meta": JSON-able scalars (the generator's state included), "arrays": name →
+        ndarray}; the static parts (map, wind, source, params) are not in it."""
+        arrays: dict[str, np.ndarray] = {"poses": self._poses.copy(), "path_m": self._path_m.copy(),
+                                         "collisions": self._collisions.copy()}
+        meta: dict = {"n_robots": self.n_robots, "t_s": self.t_s, "rng": self._rng.bit_generator.state,
+                      "gas": _put_gas(self.gas, "gas", arrays), "prepared": None}
+        for m, buf in enumerate(self._buffers):
+            arrays[f"buffer_{m}"] = np.array(buf, dtype=float).reshape(-1, 4)
+        if self._prepared is not None:
+            dt_s, states = self._prepared
+            meta["prepared"] = {"dt_s": dt_s, "states": [_put_gas(g, f"prepared_{i}", arrays)
+                                                          for i, g in enumerate(states)]}
+        return {"meta": meta, "arrays": arrays}
+
+    def restore(self, snapshot: dict) -> None:
+        """Continue from ``snapshot`` (from ``snapshot()`` of a world of the same trial). Raises
+        ValueError (naming what is wrong) for a snapshot of another team size or a broken one."""
+        meta, arrays = snapshot["meta"], snapshot["arrays"]
+        try:
+            if int(meta["n_robots"]) != self.n_robots:
+                raise ValueError(f"snapshot of {meta['n_robots']} robots, this world has {self.n_robots}")
+            poses = np.array(arrays["poses"], dtype=float)
+            if poses.shape != self._poses.shape:
+                raise ValueError(f"poses of shape {poses.shape}, expected {self._poses.shape}")
+            rng_state = meta["rng"]
+            if rng_state.get("bit_generator") != type(self._rng.bit_generator).__name__:
+                raise ValueError(f"generator {rng_state.get('bit_generator')!r}, this world uses "
+                                 f"{type(self._rng.bit_generator).__name__!r}")
+            gas = _get_gas(meta["gas"], "gas", arrays)
+            prepared = None
+            if meta["prepared"] is not None:
+                prepared = (float(meta["prepared"]["dt_s"]),
+                            [_get_gas(g, f"prepared_{i}", arrays) for i, g in enumerate(meta["prepared"]["states"])])
+            buffers = [[tuple(row) for row in np.asarray(arrays[f"buffer_{m}"], dtype=float).reshape(-1, 4).tolist()]
+                       for m in range(self.n_robots)]
+            path_m = np.array(arrays["path_m"], dtype=float).reshape(self.n_robots)
+            collisions = np.array(arrays["collisions"], dtype=np.int64).reshape(self.n_robots)
+            t_s = float(meta["t_s"])
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"incomplete world snapshot: {type(exc).__name__} {exc}") from None
+        self._rng.bit_generator.state = rng_state
+        self._poses, self._path_m, self._collisions, self.t_s = poses, path_m, collisions, t_s
+        self.gas, self._prepared, self._buffers = gas, prepared, buffers
+
+
+_GAS_ARRAYS = ("positions_m", "sigma2_m2", "mass_ppm_m2", "ids")
+
+
+def _put_gas(gas: FilamentState, name: str, arrays: dict) -> dict:
+    """Store the filament arrays under ``name.field``; return the scalar fields."""
+    for f in _GAS_ARRAYS:
+        arrays[f"{name}.{f}"] = getattr(gas, f).copy()
+    return {f.name: getattr(gas, f.name) for f in fields(gas) if f.name not in _GAS_ARRAYS}
+
+
+def _get_gas(scalars: dict, name: str, arrays: dict) -> FilamentState:
+    values = {f: np.array(arrays[f"{name}.{f}"]) for f in _GAS_ARRAYS}
+    values["positions_m"] = values["positions_m"].astype(float).reshape(-1, 2)
+    values["ids"] = values["ids"].astype(np.int64)
+    return FilamentState(**values, **scalars)

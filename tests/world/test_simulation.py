@@ -117,3 +117,65 @@ def test_advancing_the_gas_ahead_of_time_changes_nothing(builtin_winds):
     b.prepare_step(0.2)
     with pytest.raises(ValueError, match="another step length"):
         b.step(np.zeros((3, 2)), 0.5)
+
+
+def _fresh(seed: int) -> World:
+    return World(SPEC, WIND, SOURCE, STARTS, np.random.default_rng(seed), PARAMS)
+
+
+def _state(world: World):
+    g = world.gas
+    return (world.poses, world.path_length_m, world.collisions, world.t_s, g.positions_m, g.sigma2_m2,
+            g.mass_ppm_m2, g.ids, g.meander_rad, g.release_accumulator, g.n_released)
+
+
+def _same(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.parametrize("prepared", [False, True], ids=["plain", "after-prepare_step"])
+def test_a_restored_snapshot_continues_bit_for_bit(prepared):
+    """Step n ticks (readings left in the buffers, robot 2 not drained), snapshot, restore into a
+    freshly built world — other seed, so nothing is inherited — and continue both: the same poses,
+    gas, samples and generator draws."""
+    cmd = np.array([[0.27, 0.0], [0.2, 0.3], [0.1, -0.2]])
+    a = _fresh(1)
+    for k in range(12):
+        a.step(cmd, 0.1)
+        if k % 3 == 0:
+            a.sense(0)
+        a.sense(1)
+    if prepared:
+        a.prepare_step(0.1)     # the gas of the next step is already drawn
+    snap = a.snapshot()
+    b = _fresh(7)
+    b.restore(snap)
+    assert _same(_state(a), _state(b))
+    a.step(cmd, 0.1)            # the snapshot is a copy: stepping a does not change it
+    c = _fresh(9)
+    c.restore(snap)
+    c.step(cmd, 0.1)
+    b.step(cmd, 0.1)
+    for k in range(15):
+        for w in (a, b, c):
+            if k == 5:
+                w.prepare_step(0.1)
+            w.step(cmd * (1 + k % 2), 0.1)
+        assert _same(_state(a), _state(b)) and _same(_state(a), _state(c))
+        for m in range(3):
+            sa, sb, sc = a.sense(m), b.sense(m), c.sense(m)
+            for x, y in ((sa, sb), (sa, sc)):
+                assert np.array_equal(x.sample_t_s, y.sample_t_s) and np.array_equal(x.pose, y.pose)
+                assert np.array_equal(x.concentration_ppm, y.concentration_ppm)
+                assert np.array_equal(x.positions_m, y.positions_m)
+    assert a._rng.random() == b._rng.random() == c._rng.random()
+
+
+def test_a_snapshot_of_another_team_is_refused():
+    snap = _fresh(1).snapshot()
+    two = World(SPEC, WIND, SOURCE, STARTS[:2], np.random.default_rng(1), PARAMS)
+    with pytest.raises(ValueError, match="3 robots, this world has 2"):
+        two.restore(snap)
+    del snap["arrays"]["gas.ids"]
+    with pytest.raises(ValueError, match="incomplete"):
+        _fresh(1).restore(snap)
