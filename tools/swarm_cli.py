@@ -299,8 +299,8 @@ def up_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--live", action="store_true", help="with --record: serve a live Foxglove view on "
                                                             "ws://127.0.0.1:8765")
     parser.add_argument("--checkpoint", default=None, metavar="FILE",
-                        help="lockstep: the world checkpoints its state here every tick (default: OUT/world.ckpt; "
-                             "'' for none)")
+                        help="lockstep: the world checkpoints its state here every tick (default: none, or "
+                             "OUT/world.ckpt with --world-restarts; '' for none)")
     parser.add_argument("--world-restarts", type=int, default=0, metavar="N",
                         help="lockstep: restart a world that crashes or is killed from its checkpoint, up to N "
                              "times; the robots wait for it and the mission goes on unchanged (default 0: a dead "
@@ -327,8 +327,8 @@ def up_main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result_path, traj_path = out / "result.json", out / "trajectory.npz"
     result_path.unlink(missing_ok=True)
-    checkpoint = None
-    if not args.realtime and args.checkpoint != "":
+    checkpoint = None     # checkpointing costs the world ~0.3 ms per tick and a writer thread: only when asked
+    if not args.realtime and (args.checkpoint or args.world_restarts):
         checkpoint = Path(args.checkpoint).resolve() if args.checkpoint else (out / "world.ckpt").resolve()
         checkpoint.unlink(missing_ok=True)        # a stale one of an earlier run must not be resumed
 
