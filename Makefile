@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# e.g. TORCH_INDEX=https://download.pytorch.org/whl/cpu for torch's CPU-only build (docs/plume-model.md)
+TORCH_INDEX ?=
 
 .PHONY: demo test bench bench-swarm clean venv
 
@@ -11,7 +13,8 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(if $(TORCH_INDEX),$(BIN)/pip install --quiet torch==2.13.0 --index-url $(TORCH_INDEX))
+	$(BIN)/pip install --quiet -e '.[test,ddpm]'
 	touch $(STAMP)
 
 # a 3-robot uncalibrated belief-sharing mission: the world and each robot a separate process over Zenoh

@@ -18,8 +18,9 @@ from swarm.robot import DECLARED, METHODS, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams, load_sensor_params
 from world.geometry import rasterize
 from world.maps import MapSpec, resolve_map
-from world.physics import matched_diffusivity_m2ps, world_params
-from world.plume import PlumeParams, load_plume_table
+from world.physics import world_params
+from world.plume import PlumeParams
+from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS, plume_model
 from world.scenario import draw_source, draw_starts
 from world.simulation import World
 from world.wind import load_wind
@@ -42,6 +43,7 @@ class MissionConfig:
     control_period_s: float = 0.2
     max_time_s: float = 900.0
     belief_cell_m: float = 0.2
+    plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (world.plume_models registry)
     link_loss: float = 0.0
     link_links: str = ""          # per-link losses, "0->2=0.5,*->1=0.2"
     link_partition: str = ""      # robots cut off for a while, "1@60-120" (simulated seconds)
@@ -59,6 +61,8 @@ class MissionConfig:
             raise bad("method", f"must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.sensors not in SENSOR_SETTINGS:
             raise bad("sensors", f"must be one of {', '.join(SENSOR_SETTINGS)}, got {self.sensors!r}")
+        if self.plume not in PLUME_MODELS:
+            raise bad("plume", f"must be one of {', '.join(PLUME_MODELS)}, got {self.plume!r}")
         if self.robots < 1:
             raise bad("robots", f"must be >= 1, got {self.robots}")
         if self.belief_codec not in BELIEF_CODECS:
@@ -171,9 +175,7 @@ def build_knowledge(config: MissionConfig, cache_dir: str | Path | None = None) 
     params = world_params(spec)
     grid = belief_grid(spec, config.belief_cell_m)
     plume = PlumeParams()
-    k = matched_diffusivity_m2ps(wind, params.gas, plume)
-    values = load_plume_table(wind, grid.centers_m(), plume, 1.0, diffusivity_m2ps=k,
-                              key_parts=(spec.content_hash(), "matched"), label=spec.name, cache_dir=cache_dir)
+    values = plume_model(config.plume).table(spec, wind, grid.centers_m(), cache_dir=cache_dir)
     coarse_shape = (round(spec.height_m / plume.cell_size_m), round(spec.width_m / plume.cell_size_m))
     table = PredictionTable(cell_size_m=plume.cell_size_m, shape=coarse_shape, values=values)
     occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
@@ -322,6 +324,7 @@ def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], 
         "link_partition": cfg.link_partition,
         "link_burst": cfg.link_burst,
         "belief_codec": cfg.belief_codec,
+        "plume": cfg.plume,
         "faults": cfg.faults,
         "runtime": runtime,
         "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,

@@ -20,17 +20,18 @@ from swarm.errors import ConfigError
 from swarm.robot import METHODS
 from tools.batch import SENSOR_SETTINGS, MissionConfig, build_mission, run_mission
 from world.maps import MapError, builtin_map_names, resolve_map
+from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 # the design's axes have their own flags; setting them through --set would make rows lie about their identity
 AXIS_KEYS = {"map": "--maps", "seed": "--seeds", "method": "--methods", "sensors": "--sensors",
-             "robots": "--robots", "robot.method": "--methods"}
-IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag")
+             "robots": "--robots", "robot.method": "--methods", "plume": "--plume"}
+IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume")
 COLUMNS = ("status", "tag", "map", "seed", "method", "sensors", "robots", "link_loss",
            "true_x_m", "true_y_m", "declared_x_m", "declared_y_m", "error_m", "success", "declared",
            "team_path_m", "iterations", "t_sim_s", "wall_s", "final_entropy", "bytes_sent_total",
-           "bytes_sent_per_robot", "messages_dropped", "measurements_total", "overrides", "failure")
+           "bytes_sent_per_robot", "messages_dropped", "measurements_total", "overrides", "failure", "plume")
 
 
 @dataclass(frozen=True)
@@ -44,13 +45,16 @@ class RunSpec:
     robots: int
     tag: str
     overrides: tuple[tuple[str, object], ...] = ()
+    plume: str = DEFAULT_PLUME_MODEL
 
     def key(self) -> tuple[str, ...]:
         return tuple(str(getattr(self, name)) for name in IDENTITY)
 
     def label(self) -> str:
         tag = f" tag={self.tag}" if self.tag else ""
-        return f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} robots={self.robots}{tag}"
+        plume = f" plume={self.plume}" if self.plume != DEFAULT_PLUME_MODEL else ""
+        return (f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} "
+                f"robots={self.robots}{tag}{plume}")
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -191,17 +195,19 @@ def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple)
 
 
 def mission_config(spec: RunSpec) -> MissionConfig:
-    base = MissionConfig(map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed)
+    base = MissionConfig(map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed,
+                         plume=spec.plume)
     return apply_overrides(base, spec.overrides)
 
 
 def design(maps: list[str], seeds: list[int], methods: list[str], sensors: list[str], robots: list[int],
-           tag: str, overrides: dict[str, object]) -> list[RunSpec]:
+           tag: str, overrides: dict[str, object], plumes: list[str] = (DEFAULT_PLUME_MODEL,)) -> list[RunSpec]:
     """Every run, ordered so the configurations of one trial (same map, seed, team size) are adjacent:
     a paired comparison is usable as soon as its trial is done, even if the sweep is cut short."""
     frozen = tuple(sorted(overrides.items()))
-    return [RunSpec(m, seed, method, sensor, n, tag, frozen)
-            for m in maps for seed in seeds for n in robots for method in methods for sensor in sensors]
+    return [RunSpec(m, seed, method, sensor, n, tag, frozen, plume)
+            for m in maps for seed in seeds for n in robots for plume in plumes for method in methods
+            for sensor in sensors]
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -240,6 +246,7 @@ def row_from_record(spec: RunSpec, record: dict) -> dict:
         "messages_dropped": record["messages_dropped"],
         "measurements_total": sum(record.get("measurements", [])),
         "overrides": json.dumps(dict(spec.overrides), sort_keys=True), "failure": "",
+        "plume": record.get("plume", spec.plume),
     }
 
 
@@ -248,7 +255,7 @@ def failed_row(spec: RunSpec, message: str) -> dict:
     row.update({"status": "failed", "tag": spec.tag, "map": spec.map, "seed": spec.seed, "method": spec.method,
                 "sensors": spec.sensors, "robots": spec.robots,
                 "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
-                "failure": " ".join(message.split())[:500]})
+                "failure": " ".join(message.split())[:500], "plume": spec.plume})
     return row
 
 
@@ -272,7 +279,9 @@ def completed_keys(path: Path, retry_failed: bool) -> set[tuple[str, ...]]:
     for row in rows:
         if retry_failed and row.get("status", "ok") != "ok":
             continue
-        done.add(tuple(row.get(name, "") or "" for name in IDENTITY))
+        # files written before the plume axis existed hold exact-model rows
+        done.add(tuple((row.get(name, "") or "") if name != "plume" else (row.get("plume") or DEFAULT_PLUME_MODEL)
+                       for name in IDENTITY))
     return done
 
 
@@ -410,6 +419,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list from {', '.join(METHODS)}")
     parser.add_argument("--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}")
     parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5 (default 3)")
+    parser.add_argument("--plume", default=DEFAULT_PLUME_MODEL,
+                        help=f"comma list of plume models from {', '.join(PLUME_MODELS)} (default {DEFAULT_PLUME_MODEL})")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})")
     parser.add_argument("--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
@@ -428,15 +439,24 @@ def main(argv: list[str] | None = None) -> int:
         robots = parse_int_list(args.robots, "--robots")
         methods = parse_name_list(args.methods, METHODS, "--methods")
         sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
+        plumes = parse_name_list(args.plume, list(PLUME_MODELS), "--plume")
         if args.jobs < 1:
             raise ConfigError("<command line>", "--jobs", f"must be >= 1, got {args.jobs}")
         overrides = parse_set(args.overrides)
-        specs = design(maps, seeds, methods, sensors, robots, args.tag, overrides)
+        specs = design(maps, seeds, methods, sensors, robots, args.tag, overrides, plumes)
         # validate every distinct configuration now, not in a worker an hour into the sweep
         for n in robots:
             for method in methods:
                 for sensor in sensors:
-                    mission_config(RunSpec(maps[0], seeds[0], method, sensor, n, args.tag, tuple(overrides.items())))
+                    for plume in plumes:
+                        mission_config(RunSpec(maps[0], seeds[0], method, sensor, n, args.tag,
+                                               tuple(overrides.items()), plume))
+        out = Path(args.out)
+        if plumes != [DEFAULT_PLUME_MODEL] and out.exists() and out.stat().st_size:
+            with out.open(newline="") as fh:
+                if "plume" not in next(csv.reader(fh), []):
+                    raise ConfigError("--out", str(out), "was written without a plume column; its rows would "
+                                      "not say which plume model made them (write to a new file)")
     except (ConfigError, MapError) as exc:
         print(f"gsl-bench: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,9 @@ from dataclasses import replace
 from swarm.errors import ConfigError
 from swarm.robot import METHODS
 from tools.batch import SENSOR_SETTINGS, MissionConfig, run_mission
+from world.ddpm import CheckpointError
 from world.maps import MapError, builtin_map_names
+from world.plume_models import PLUME_MODELS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", choices=METHODS, default="belief-sharing")
     parser.add_argument("--sensors", choices=SENSOR_SETTINGS, default="uncalibrated")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--plume", default=MissionConfig.plume,
+                        help=f"the estimator's plume model: {' or '.join(PLUME_MODELS)} (default {MissionConfig.plume})")
     parser.add_argument("--max-time-s", type=float, default=MissionConfig.max_time_s)
     parser.add_argument("--link-loss", type=float, default=0.0, help="loss probability on every directed link")
     parser.add_argument("--links", default="", help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
@@ -37,14 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
-                               seed=args.seed, max_time_s=args.max_time_s, link_loss=args.link_loss,
+                               seed=args.seed, plume=args.plume, max_time_s=args.max_time_s, link_loss=args.link_loss,
                                link_links=args.links, link_partition=args.partition, link_burst=args.burst,
                                sensor_file=args.sensor_file)
         if args.lag_aware:
             config = replace(config, robot=replace(config.robot, estimator=replace(
                 config.robot.estimator, lag_aware=True)))
         record, mission = run_mission(config, cache_dir=args.cache_dir)
-    except (MapError, ConfigError) as exc:
+    except (MapError, ConfigError, CheckpointError) as exc:
         print(f"gsl-run: {exc}", file=sys.stderr)
         return 2
     if args.figure:

@@ -31,6 +31,7 @@ from swarm.transport import (add_zenoh_arguments, exit_on_sigterm, free_tcp_port
                              settings_from_args, setup_logging)
 from tools.batch import (SENSOR_SETTINGS, MissionConfig, build_knowledge, build_robot, build_world, compose_record,
                          mission_wire)
+from world.ddpm import CheckpointError
 from world.maps import MapError, builtin_map_names
 
 TOPOLOGIES = ("peer", "router")
@@ -45,6 +46,7 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--method", choices=METHODS, default=MissionConfig.method)
     g.add_argument("--sensors", choices=SENSOR_SETTINGS, default=MissionConfig.sensors)
     g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--plume", default=MissionConfig.plume, help="the estimator's plume model: exact or ddpm")
     g.add_argument("--max-time-s", type=float, default=MissionConfig.max_time_s)
     g.add_argument("--codec", choices=BELIEF_CODECS, default=DEFAULT_BELIEF_CODEC, help="belief encoding on the wire")
     g.add_argument("--link-loss", type=float, default=0.0, help="loss probability of every directed link")
@@ -63,7 +65,7 @@ def mission_from_args(args: argparse.Namespace) -> MissionConfig:
     from tools.bench import apply_overrides, parse_set
 
     config = MissionConfig(map=args.map, robots=args.robots, method=args.method, sensors=args.sensors,
-                           seed=args.seed, max_time_s=args.max_time_s, belief_codec=args.codec,
+                           seed=args.seed, plume=args.plume, max_time_s=args.max_time_s, belief_codec=args.codec,
                            link_loss=args.link_loss, link_links=args.links, link_partition=args.partition,
                            link_burst=args.burst, faults=args.faults)
     return apply_overrides(config, parse_set(args.set)) if args.set else config
@@ -72,7 +74,7 @@ def mission_from_args(args: argparse.Namespace) -> MissionConfig:
 def mission_argv(args: argparse.Namespace) -> list[str]:
     """The mission flags to hand to a child process."""
     argv = ["--map", args.map, "--robots", str(args.robots), "--method", args.method, "--sensors", args.sensors,
-            "--seed", str(args.seed), "--max-time-s", repr(args.max_time_s), "--codec", args.codec,
+            "--seed", str(args.seed), "--plume", args.plume, "--max-time-s", repr(args.max_time_s), "--codec", args.codec,
             "--log-level", args.log_level, "--link-loss", repr(args.link_loss)]
     for flag, value in (("--links", args.links), ("--partition", args.partition), ("--burst", args.burst),
                         ("--faults", args.faults)):
@@ -116,7 +118,7 @@ def world_main(argv: list[str] | None = None) -> int:
         settings = settings_from_args(args)
         settings.config()          # a bad Zenoh file fails here with exit code 2
         spec, world = build_world(config, args.cache_dir)
-    except (ConfigError, MapError) as exc:
+    except (ConfigError, MapError, CheckpointError) as exc:
         return _bad_input("swarm-world", exc)
     exit_on_sigterm()
     log.info("map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m", spec.name,
@@ -173,7 +175,7 @@ def robot_main(argv: list[str] | None = None) -> int:
         settings.config()          # a bad Zenoh file fails here with exit code 2
         knowledge = build_knowledge(config, args.cache_dir)
         robot = build_robot(config, args.id, knowledge)
-    except (ConfigError, MapError) as exc:
+    except (ConfigError, MapError, CheckpointError) as exc:
         return _bad_input("swarm-robot", exc)
     exit_on_sigterm()
     wire = mission_wire(config, knowledge.grid, Keys(args.prefix))
@@ -294,7 +296,7 @@ def up_main(argv: list[str] | None = None) -> int:
         build_knowledge(config, args.cache_dir)
         print(f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
               "(cached on disk)", file=sys.stderr, flush=True)
-    except (ConfigError, MapError) as exc:
+    except (ConfigError, MapError, CheckpointError) as exc:
         return _bad_input("swarm-up", exc)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="swarm-up-"))
     out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,211 @@
+"""The DDPM (world/ddpm.py, world/plume_models.py): input encoding, checkpoints, deterministic
+training, and the committed checkpoint's tables against the exact solver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from tools.batch import belief_grid  # noqa: E402
+from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
+from tools.train_plume import TrainParams, train  # noqa: E402
+from world.ddpm import (DEFAULT_CHECKPOINT, FLUID, INLET_CELL, OUTLET_CELL, SOLID, WALL_CELL,  # noqa: E402
+                        Checkpoint, CheckpointError, DDPMConfig, encode_layout, load_checkpoint, log_target,
+                        save_checkpoint, source_channel, table_from_log)
+from world.geometry import rasterize  # noqa: E402
+from world.maps import builtin_map_names, parse_map, resolve_map  # noqa: E402
+from world.plume_models import PLUME_MODELS, plume_model  # noqa: E402
+
+TINY = DDPMConfig(filters=(4, 8), layers=1, kernel_size=3)
+
+# Spearman rank correlation of the committed checkpoint's table with the exact table, pooled over
+# the fluid cells of 40 candidates of each built-in map; measured 0.9x (docs/plume-model.md), the
+# threshold leaves a margin.
+MIN_SPEARMAN = 0.85
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(a, b).statistic)
+
+
+# ------------------------------------------------------------------------------ encoding
+
+
+@pytest.mark.parametrize("name", builtin_map_names())
+def test_labels_match_the_map(name):
+    spec = resolve_map(name)
+    enc = encode_layout(spec)
+    ny, nx = enc.shape
+    assert (ny, nx) == (round(spec.height_m / 0.1), round(spec.width_m / 0.1))
+    fine = rasterize(spec).solid.reshape(ny, 2, nx, 2).all(axis=(1, 3))
+    assert np.array_equal(enc.solid, fine)
+    assert np.array_equal(enc.labels == SOLID, fine)
+    xs = (np.arange(nx) + 0.5) * 0.1
+    ys = (np.arange(ny) + 0.5) * 0.1
+    for op in spec.inlets:
+        assert op.wall == "east"
+        on = (ys > op.start_m) & (ys < op.end_m) & ~enc.solid[:, -1]
+        assert np.all(enc.labels[on, -1] == INLET_CELL)
+        assert np.allclose(enc.crop(enc.static[2])[on, -1], op.speed_mps)
+    for op in spec.outlets:
+        on = (ys > op.start_m) & (ys < op.end_m) & ~enc.solid[:, 0]
+        assert np.all(enc.labels[on, 0] == OUTLET_CELL)
+    interior = enc.labels[1:-1, 1:-1]
+    assert set(np.unique(interior)) <= {SOLID, FLUID}
+    assert np.all(enc.labels[-1, 1:-1][~enc.solid[-1, 1:-1]] == WALL_CELL)  # the north wall
+    sdf = enc.crop(enc.static[1])
+    assert np.all(sdf[enc.solid] < 0) and np.all(sdf[~enc.solid] > 0)
+    assert np.all(enc.crop(enc.static[2])[enc.labels != INLET_CELL] == 0)
+    assert xs.shape == (nx,)
+
+
+def test_source_channel_peaks_at_the_source():
+    enc = encode_layout(resolve_map("office"))
+    sources = np.array([[9.05, 2.05], [3.0, 2.0], [0.55, 0.35]])
+    ch = source_channel(enc, sources)
+    xs, ys = enc.grid_xy_m()
+    for k, (sx, sy) in enumerate(sources):
+        j, i = np.unravel_index(np.argmax(ch[k]), ch[k].shape)
+        assert abs(xs[i] - sx) <= 0.05 + 1e-9 and abs(ys[j] - sy) <= 0.05 + 1e-9
+        assert ch[k].max() == pytest.approx(1.0)       # the floor: 1/max(d, 0.5 h) scaled by 0.5 h
+        assert np.all(ch[k] > 0) and np.all(ch[k] <= 1.0)
+    # inverse distance away from the floor
+    d = np.hypot(xs[20] - sources[1, 0], ys[10] - sources[1, 1])
+    assert ch[1, 10, 20] == pytest.approx(0.05 / d, rel=1e-5)
+
+
+def test_log_target_floor_and_peak():
+    f = np.zeros((2, 4, 5))
+    f[0, 1, 2], f[0, 0, 0] = 8.0, 8e-3
+    f[1, 3, 4], f[1, 2, 4] = 1.0, 1e-9
+    t = log_target(f)
+    assert t.dtype == np.float32 and t.max(axis=(1, 2)).tolist() == [0.0, 0.0]
+    assert t[0, 0, 0] == pytest.approx(-3.0) and t.min() == pytest.approx(-6.0)
+    assert t[1, 2, 4] == pytest.approx(-6.0)       # below the 1e-6 relative floor
+
+
+def test_table_from_log_has_the_exact_tables_conventions():
+    enc = encode_layout(resolve_map("warehouse"))
+    rng = np.random.default_rng(0)
+    t = rng.uniform(-6.0, 0.0, size=(3,) + enc.shape).astype(np.float32)
+    table = table_from_log(t, enc, DDPMConfig())
+    assert table.shape == (enc.shape[0] * enc.shape[1], 3) and table.dtype == np.float32
+    assert np.all(table[enc.solid.ravel()] == 0)
+    assert np.allclose(table.max(axis=0), 1.0)
+    rel = t.reshape(3, -1) - t.reshape(3, -1)[:, ~enc.solid.ravel()].max(axis=1, keepdims=True)
+    assert np.all(table.T[(rel < DDPMConfig().zero_below_log10)] == 0)
+
+
+# ---------------------------------------------------------------------------- checkpoint
+
+
+def _tiny_dataset(winds, cache_dir) -> Dataset:
+    """Two layouts, a few exact fields each."""
+    layouts = []
+    for name in ("office", "warehouse"):
+        spec = resolve_map(name)
+        cands = belief_grid(spec, 0.2).centers_m()[::150][:6]
+        table = plume_model("exact").table(spec, winds[name], cands, cache_dir=cache_dir)
+        targets = log_target(table.T.reshape(len(cands), 40, 100))
+        split = np.array([TRAIN] * 5 + [VAL], dtype=np.int8)
+        layouts.append(Layout(spec, {"builtin": name}, "builtin", cands, targets, split))
+    return Dataset(layouts, data_hash="tiny", params={})
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(builtin_winds, wind_cache_dir):
+    return _tiny_dataset(builtin_winds, wind_cache_dir)
+
+
+def test_training_is_deterministic_under_a_seed(tiny_dataset):
+    params = TrainParams(max_epochs=2, batch=4, patience=2)
+    a = train(tiny_dataset, TINY, params, progress=False)
+    b = train(tiny_dataset, TINY, params, progress=False)
+    c = train(tiny_dataset, TINY, TrainParams(max_epochs=2, batch=4, patience=2, seed=1), progress=False)
+    assert a.state.keys() == b.state.keys()
+    assert all(torch.equal(a.state[k], b.state[k]) for k in a.state)
+    assert not all(torch.equal(a.state[k], c.state[k]) for k in a.state)
+    assert a.training["history"] == b.training["history"]
+
+
+def test_checkpoint_round_trip_and_errors(tiny_dataset, tmp_path):
+    ckpt = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4), progress=False)
+    path = save_checkpoint(tmp_path / "tiny.pt", ckpt)
+    back = load_checkpoint(path, expect_data_hash="tiny")
+    assert back.config == TINY and back.data_hash == "tiny"
+    assert all(torch.equal(back.state[k], ckpt.state[k]) for k in ckpt.state)
+    x = torch.zeros((1, TINY.in_channels, 48, 112))
+    assert torch.equal(back.network()(x), ckpt.network()(x))
+
+    with pytest.raises(CheckpointError, match="tiny.pt: trained on data"):
+        load_checkpoint(path, expect_data_hash="other")
+    bad = tmp_path / "truncated.pt"
+    bad.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="truncated.pt: unreadable"):
+        load_checkpoint(bad)
+    # weights edited after saving: the digest no longer matches
+    state = {k: v.clone() for k, v in ckpt.state.items()}
+    blob = torch.load(path, weights_only=True)
+    first = sorted(state)[0]
+    blob["state"][first] = blob["state"][first] + 1.0
+    edited = tmp_path / "edited.pt"
+    torch.save(blob, edited)
+    with pytest.raises(CheckpointError, match="edited.pt: weights fail their sha256"):
+        load_checkpoint(edited)
+    # a config that does not fit the weights
+    wrong = save_checkpoint(tmp_path / "wrong.pt", Checkpoint(config=DDPMConfig(), state=ckpt.state, data_hash="x"))
+    with pytest.raises(CheckpointError, match="wrong.pt: weights do not fit"):
+        load_checkpoint(wrong)
+    with pytest.raises(CheckpointError, match="missing.pt: no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+# ----------------------------------------------------------------------------- registry
+
+
+def test_registry_models_give_the_same_table_layout(tmp_path, builtin_winds, wind_cache_dir):
+    assert set(PLUME_MODELS) == {"exact", "ddpm"}
+    spec = resolve_map("wind_tunnel")
+    wind = builtin_winds["wind_tunnel"]
+    cands = belief_grid(spec, 0.2).centers_m()[::97]
+    exact = plume_model("exact").table(spec, wind, cands, cache_dir=wind_cache_dir)
+    ddpm = plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path)
+    assert exact.shape == ddpm.shape == (4000, len(cands))
+    assert exact.dtype == ddpm.dtype == np.float32
+    solid = encode_layout(spec).solid.ravel()
+    assert np.all(exact[solid] == 0) and np.all(ddpm[solid] == 0)
+    assert np.all(ddpm >= 0) and np.any(ddpm == 0)
+    # a second call comes from the cache (same array)
+    assert np.array_equal(plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path), ddpm)
+    with pytest.raises(KeyError, match="unknown plume model 'cnn'"):
+        plume_model("cnn")
+
+
+@pytest.mark.parametrize("name", builtin_map_names())
+def test_committed_checkpoint_ranks_like_the_exact_solver(name, tmp_path, builtin_winds, wind_cache_dir):
+    ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    assert ckpt.training["best_epoch"] >= 1
+    spec = resolve_map(name)
+    wind = builtin_winds[name]
+    cands = belief_grid(spec, 0.2).centers_m()[::23]
+    exact = plume_model("exact").table(spec, wind, cands, cache_dir=wind_cache_dir)
+    ddpm = plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path)
+    fluid = ~encode_layout(spec).solid.ravel()
+    rho = spearman(np.log10(np.maximum(exact[fluid], 1e-7)).ravel(), np.log10(np.maximum(ddpm[fluid], 1e-7)).ravel())
+    assert rho > MIN_SPEARMAN
+
+
+def test_random_layouts_are_valid_maps_and_seeded():
+    a = [random_layout_dict(np.random.default_rng(3), f"r{k}") for k in range(1)]
+    b = [random_layout_dict(np.random.default_rng(3), f"r{k}") for k in range(1)]
+    assert a == b
+    rng = np.random.default_rng(7)
+    for k in range(20):
+        spec = parse_map(random_layout_dict(rng, f"r{k}"))
+        assert 1 <= len(spec.obstacles) <= 5
+        assert spec.inlets[0].wall == "east" and spec.outlets[0].wall == "west"
+        assert 0.4 <= spec.inlets[0].speed_mps <= 1.0

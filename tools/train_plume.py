@@ -1,0 +1,228 @@
+"""gsl-train-plume: train the DDPM (world/ddpm.py) on a gsl-plume-dataset dataset, seeded and
+deterministic on the CPU, with early stopping on the validation sources; writes a checkpoint.
+
+Training is reproducible bit for bit for the same dataset, seed and ``--threads`` (torch's
+deterministic algorithms, one seeded generator for initialisation and one for shuffling); a
+different thread count changes the order of floating-point sums and so the weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarm.errors import ConfigError
+from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, LineProgress, build_dataset
+from world.ddpm import DEFAULT_CHECKPOINT, Checkpoint, DDPMConfig, encode_layout, save_checkpoint, source_channel
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    """Optimiser and stopping rule (DeepCFD's AdamW, with a cosine schedule for a short CPU budget).
+
+    lr, weight_decay: AdamW (DeepCFD: 1e-3, 0.005); lr decays by a cosine to lr_final_fraction·lr
+        over max_epochs. batch: samples per step (DeepCFD: 32). patience: stop after this many
+        epochs without a better validation loss; the best epoch's weights are kept.
+    """
+
+    seed: int = 0
+    max_epochs: int = 14
+    batch: int = 32
+    lr: float = 2e-3
+    lr_final_fraction: float = 0.05
+    weight_decay: float = 0.005
+    patience: int = 3
+    threads: int = 1
+
+    def __post_init__(self):
+        for name in ("max_epochs", "batch", "patience", "threads"):
+            if getattr(self, name) < 1:
+                raise ConfigError("<train>", name, f"must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ConfigError("<train>", "lr", f"must be positive, got {self.lr}")
+
+
+class _Samples:
+    """The dataset as tensors: per-layout static channels and fluid masks, per-sample targets."""
+
+    def __init__(self, dataset: Dataset, config: DDPMConfig):
+        import torch
+
+        self.config = config
+        self.encodings = [encode_layout(lay.spec, config) for lay in dataset.layouts]
+        grids = {(e.shape, e.padded_shape, e.offset) for e in self.encodings}
+        if len(grids) != 1:
+            raise ValueError(f"all layouts of a dataset must share one plume grid, got {sorted(grids)}")
+        self.static = torch.from_numpy(np.stack([e.static for e in self.encodings]))
+        self.fluid = torch.from_numpy(np.stack([~e.solid for e in self.encodings]))
+        self.layout_of, self.source_of, self.split = [], [], []
+        targets, sources = [], []
+        for li, lay in enumerate(dataset.layouts):
+            n = len(lay.sources_xy)
+            self.layout_of.append(np.full(n, li))
+            self.split.append(lay.split)
+            targets.append(lay.targets)
+            sources.append(lay.sources_xy)
+        self.layout_of = np.concatenate(self.layout_of)
+        self.split = np.concatenate(self.split)
+        self.sources = np.concatenate(sources)
+        self.targets = torch.from_numpy(np.concatenate(targets).astype(np.float32))
+
+    def indices(self, split: int) -> np.ndarray:
+        return np.flatnonzero(self.split == split)
+
+    def batch(self, idx: np.ndarray):
+        import torch
+
+        lay = self.layout_of[idx]
+        src = np.concatenate([source_channel(self.encodings[l], self.sources[i][None], self.config)
+                              for i, l in zip(idx, lay)])
+        x = torch.cat([self.static[lay], torch.from_numpy(src)[:, None]], dim=1)
+        return x, self.targets[idx], self.fluid[lay]
+
+    def crop(self, y):
+        j0, i0 = self.encodings[0].offset
+        ny, nx = self.encodings[0].shape
+        return y[..., j0:j0 + ny, i0:i0 + nx]
+
+
+def _masked_mse(pred, target, mask):
+    diff = (pred - target) ** 2
+    return (diff * mask).sum() / mask.sum()
+
+
+def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64) -> float:
+    """Mean squared log10 error over the fluid cells of the samples ``idx``."""
+    import torch
+
+    total, cells = 0.0, 0.0
+    with torch.no_grad():
+        for s in range(0, len(idx), batch):
+            part = idx[s:s + batch]
+            x, t, m = samples.batch(part)
+            y = samples.crop(net(x)[:, 0])
+            total += float((((y - t) ** 2) * m).sum())
+            cells += float(m.sum())
+    return total / max(cells, 1.0)
+
+
+def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainParams = TrainParams(),
+          progress: bool = True) -> Checkpoint:
+    """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources."""
+    import torch
+
+    from world.ddpm import build_network
+
+    saved_threads = torch.get_num_threads()
+    saved_det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(params.threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        torch.manual_seed(params.seed)
+        samples = _Samples(dataset, config)
+        net = build_network(config)
+        train_idx, val_idx = samples.indices(TRAIN), samples.indices(VAL)
+        if len(train_idx) == 0:
+            raise ValueError("the dataset has no training sources")
+        with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
+            mask = samples.fluid[samples.layout_of[train_idx]]
+            last = [m for m in net.modules() if isinstance(m, torch.nn.ConvTranspose2d)][-1]
+            last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
+        opt = torch.optim.AdamW(net.parameters(), lr=params.lr, weight_decay=params.weight_decay)
+        steps_per_epoch = math.ceil(len(samples.indices(TRAIN)) / params.batch)
+        total_steps = steps_per_epoch * params.max_epochs
+        floor = params.lr_final_fraction
+
+        def lr_at(step: int) -> float:
+            return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_at)
+        shuffle = torch.Generator().manual_seed(params.seed + 1)
+        best = (math.inf, -1, None)
+        history = []
+        t0 = time.perf_counter()
+        bar = LineProgress(total_steps, "steps", every=100) if progress else None
+        for epoch in range(params.max_epochs):
+            net.train()
+            order = train_idx[torch.randperm(len(train_idx), generator=shuffle).numpy()]
+            n_batches = math.ceil(len(order) / params.batch)
+            running = 0.0
+            for bi in range(n_batches):
+                idx = order[bi * params.batch:(bi + 1) * params.batch]
+                x, t, m = samples.batch(idx)
+                y = samples.crop(net(x)[:, 0])
+                loss = _masked_mse(y, t, m)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                running += loss.item()
+                if bar:
+                    bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
+            net.eval()
+            val = evaluate(net, samples, val_idx) if len(val_idx) else running / n_batches
+            history.append({"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
+                            "wall_s": round(time.perf_counter() - t0, 1)})
+            if bar:
+                bar.stream.write(f"\nepoch {epoch + 1}: train mse {running / n_batches:.4f}  val mse {val:.4f}\n")
+            if val < best[0]:
+                best = (val, epoch + 1, {k: v.detach().clone() for k, v in net.state_dict().items()})
+            elif epoch + 1 - best[1] >= params.patience:
+                break
+        if bar:
+            bar.close()
+        training = {"params": asdict(params), "history": history, "best_epoch": best[1], "best_val_mse": best[0],
+                    "train_sources": int(len(train_idx)), "val_sources": int(len(val_idx)),
+                    "dataset": dataset.params, "wall_s": round(time.perf_counter() - t0, 1),
+                    "n_parameters": int(sum(p.numel() for p in net.parameters()))}
+        return Checkpoint(config=config, state=best[2], data_hash=dataset.data_hash, training=training)
+    finally:
+        torch.set_num_threads(saved_threads)
+        torch.use_deterministic_algorithms(saved_det)
+
+
+def main(argv: list[str] | None = None) -> int:
+    d, t = DatasetParams(), TrainParams()
+    parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default=str(DEFAULT_CHECKPOINT), help=f"checkpoint to write (default {DEFAULT_CHECKPOINT})")
+    parser.add_argument("--seed", type=int, default=t.seed, help="training seed (initialisation and shuffling)")
+    parser.add_argument("--max-epochs", type=int, default=t.max_epochs)
+    parser.add_argument("--patience", type=int, default=t.patience)
+    parser.add_argument("--batch", type=int, default=t.batch)
+    parser.add_argument("--lr", type=float, default=t.lr)
+    parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (default 1; changes the weights)")
+    parser.add_argument("--random-layouts", type=int, default=d.random_layouts, help="dataset: see gsl-plume-dataset")
+    parser.add_argument("--sources-per-random-layout", type=int, default=d.sources_per_random_layout)
+    parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
+    parser.add_argument("--data-seed", type=int, default=d.seed, help="dataset seed (gsl-plume-dataset --seed)")
+    parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        params = TrainParams(seed=args.seed, max_epochs=args.max_epochs, patience=args.patience, batch=args.batch,
+                             lr=args.lr, threads=args.threads)
+        dparams = DatasetParams(random_layouts=args.random_layouts,
+                                sources_per_random_layout=args.sources_per_random_layout,
+                                val_fraction=args.val_fraction, seed=args.data_seed)
+    except ConfigError as exc:
+        print(f"gsl-train-plume: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    dataset = build_dataset(dparams, cache_dir=args.cache_dir)
+    ckpt = train(dataset, DDPMConfig(), params)
+    path = save_checkpoint(args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)}))
+    print(f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "
+          f"(log10²), {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
