@@ -38,12 +38,17 @@ def field_errors(ckpt, net, layout, split: int) -> dict:
     fluid = ~enc.solid
     err = np.abs(pred - true)[:, fluid]
     rhos = [spearmanr(true[k][fluid], pred[k][fluid]).statistic for k in range(len(sel))]
+    xs = (np.arange(enc.shape[1]) + 0.5) * enc.cell_size_m
+    ys = (np.arange(enc.shape[0]) + 0.5) * enc.cell_size_m
+    src = layout.sources_xy[sel]
+    near = (np.hypot(xs[None, None, :] - src[:, 0, None, None], ys[None, :, None] - src[:, 1, None, None]) <= 1.0) & fluid
+    mae_near = float(np.abs(pred - true)[near].mean())
     above = true[:, fluid] > ckpt.config.log_floor + 1e-6
     # how well the table's exact zeros match: exact floored cells the DDPM also zeroes, and
     # exact positive cells it keeps
     rel = pred[:, fluid] - pred[:, fluid].max(axis=1, keepdims=True)
     zero = rel < ckpt.config.zero_below_log10
-    return {"n": len(sel), "mae": float(err.mean()), "mae_above_floor": float(err[above].mean()),
+    return {"n": len(sel), "mae": float(err.mean()), "mae_above_floor": float(err[above].mean()), "mae_near": mae_near,
             "rho_median": float(np.median(rhos)), "rho_mean": float(np.mean(rhos)),
             "zero_agree": float((zero == ~above).mean()), "pred": pred, "true": true, "sel": sel}
 
@@ -100,10 +105,19 @@ def figure(ckpt, ds, results: dict, path: str) -> None:
     print(f"figure: {path}", file=sys.stderr)
 
 
-def localization(path: str) -> None:
-    rows = [r for r in csv.DictReader(open(path, newline="")) if r["status"] == "ok"]
+def localization(path: str, exact_path: str | None) -> None:
+    """Paired table from gsl-bench rows (belief sharing, uncalibrated, 3 robots); exact-model rows
+    missing from ``path`` are taken from ``exact_path`` (the committed benchmark, bit-identical
+    for the same code and seeds)."""
+    def ok(r):
+        return (r["status"] == "ok" and r["method"] == "belief-sharing" and r["sensors"] == "uncalibrated"
+                and r["robots"] == "3" and not r.get("tag") and r.get("overrides", "{}") in ("", "{}"))
+
+    rows = [r for r in csv.DictReader(open(path, newline="")) if ok(r)]
+    if exact_path:
+        rows = [r for r in csv.DictReader(open(exact_path, newline="")) if ok(r)] + rows
     cells: dict = defaultdict(dict)
-    for r in rows:
+    for r in rows:  # later rows (this run's) win
         cells[(r["map"], r.get("plume") or "exact")][int(r["seed"])] = (r["success"] == "True", float(r["error_m"]),
                                                                        float(r["t_sim_s"]))
     maps = sorted({m for m, _ in cells})
@@ -136,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--figure", default=None)
     parser.add_argument("--results", default=None, help="gsl-bench CSV with rows of both plume models")
+    parser.add_argument("--exact-results", default="docs/results/results.csv",
+                        help="exact-model rows for seeds the --results file lacks ('' for none)")
     parser.add_argument("--no-timing", action="store_true")
     args = parser.parse_args(argv)
     import torch
@@ -151,9 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"checkpoint {args.checkpoint}: best epoch {tr['best_epoch']} of {len(tr['history'])}, "
           f"val mse {tr['best_val_mse']:.4f}, training {tr['wall_s']} s, {tr['n_parameters']} parameters, "
           f"{tr['train_sources']} train / {tr['val_sources']} val sources\n")
-    print("| layout | role | sources | log10 MAE (fluid cells) | MAE where exact > floor | "
+    print("| layout | role | sources | log10 MAE (fluid cells) | MAE where exact > floor | MAE within 1 m of the source | "
           "Spearman ρ median (mean) | zero/non-zero agreement |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     results = {}
     pooled = defaultdict(list)
     for lay in ds.layouts:
@@ -163,12 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         group = {"builtin": "built-in maps, held-out sources", "random": "random layouts, held-out sources",
                  "test": "held-out layout"}[lay.role]
         pooled[group].append(r)
-        print(f"| {lay.spec.name} | {group} | {r['n']} | {r['mae']:.3f} | {r['mae_above_floor']:.3f} | "
+        print(f"| {lay.spec.name} | {group} | {r['n']} | {r['mae']:.3f} | {r['mae_above_floor']:.3f} | {r['mae_near']:.3f} | "
               f"{r['rho_median']:.3f} ({r['rho_mean']:.3f}) | {r['zero_agree']:.3f} |")
     for group, rs in pooled.items():
         n = sum(r["n"] for r in rs)
         w = lambda key: sum(r[key] * r["n"] for r in rs) / n  # noqa: E731
-        print(f"| **all** | {group} | {n} | {w('mae'):.3f} | {w('mae_above_floor'):.3f} | "
+        print(f"| **all** | {group} | {n} | {w('mae'):.3f} | {w('mae_above_floor'):.3f} | {w('mae_near'):.3f} | "
               f"– ({w('rho_mean'):.3f}) | {w('zero_agree'):.3f} |")
     train_r = field_errors(ckpt, net, ds.layouts[0], TRAIN)
     print(f"\n(for comparison, training sources of {ds.layouts[0].spec.name}: MAE {train_r['mae']:.3f}, "
@@ -181,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             te, td, n = timing(ckpt, name)
             print(f"| {name} | {n} | {te:.2f} | {td:.2f} |")
     if args.results:
-        localization(args.results)
+        localization(args.results, args.exact_results or None)
     return 0
 
 

@@ -20,7 +20,8 @@ import numpy as np
 
 from swarm.errors import ConfigError
 from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, LineProgress, build_dataset
-from world.ddpm import DEFAULT_CHECKPOINT, Checkpoint, DDPMConfig, encode_layout, save_checkpoint, source_channel
+from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, CheckpointError, DDPMConfig, encode_layout, load_checkpoint,
+                        save_checkpoint, source_channel)
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,11 @@ def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64) -> float:
 
 
 def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainParams = TrainParams(),
-          progress: bool = True) -> Checkpoint:
-    """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources."""
+          progress: bool = True, init: Checkpoint | None = None) -> Checkpoint:
+    """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources.
+
+    ``init``: start from these weights (a stage of a longer schedule; same config and data)
+    instead of a seeded initialisation."""
     import torch
 
     from world.ddpm import build_network
@@ -131,10 +135,15 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         train_idx, val_idx = samples.indices(TRAIN), samples.indices(VAL)
         if len(train_idx) == 0:
             raise ValueError("the dataset has no training sources")
-        with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
-            mask = samples.fluid[samples.layout_of[train_idx]]
-            last = [m for m in net.modules() if isinstance(m, torch.nn.ConvTranspose2d)][-1]
-            last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
+        if init is not None:
+            if init.config != config:
+                raise ValueError(f"{init.path}: its config differs from the one being trained")
+            net.load_state_dict(init.state)
+        else:
+            with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
+                mask = samples.fluid[samples.layout_of[train_idx]]
+                last = [m for m in net.modules() if isinstance(m, torch.nn.ConvTranspose2d)][-1]
+                last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
         opt = torch.optim.AdamW(net.parameters(), lr=params.lr, weight_decay=params.weight_decay)
         steps_per_epoch = math.ceil(len(samples.indices(TRAIN)) / params.batch)
         total_steps = steps_per_epoch * params.max_epochs
@@ -181,7 +190,12 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         training = {"params": asdict(params), "history": history, "best_epoch": best[1], "best_val_mse": best[0],
                     "train_sources": int(len(train_idx)), "val_sources": int(len(val_idx)),
                     "dataset": dataset.params, "wall_s": round(time.perf_counter() - t0, 1),
-                    "n_parameters": int(sum(p.numel() for p in net.parameters()))}
+                    "n_parameters": int(sum(p.numel() for p in net.parameters())),
+                    "stages": [*(init.training.get("stages", [init.training]) if init is not None else []),
+                               {"params": asdict(params), "best_epoch": best[1], "best_val_mse": best[0],
+                                "wall_s": round(time.perf_counter() - t0, 1)}]}
+        if init is not None:
+            training["history"] = [*init.training.get("history", []), *history]
         return Checkpoint(config=config, state=best[2], data_hash=dataset.data_hash, training=training)
     finally:
         torch.set_num_threads(saved_threads)
@@ -202,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sources-per-random-layout", type=int, default=d.sources_per_random_layout)
     parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
     parser.add_argument("--data-seed", type=int, default=d.seed, help="dataset seed (gsl-plume-dataset --seed)")
+    parser.add_argument("--init", default=None, metavar="CHECKPOINT",
+                        help="continue from this checkpoint's weights (the next stage of a longer schedule; "
+                             "it must be trained on the same dataset)")
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -216,7 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     dataset = build_dataset(dparams, cache_dir=args.cache_dir)
-    ckpt = train(dataset, DDPMConfig(), params)
+    init = None
+    if args.init:
+        try:
+            init = load_checkpoint(args.init, expect_data_hash=dataset.data_hash)
+        except CheckpointError as exc:
+            print(f"gsl-train-plume: --init: {exc}", file=sys.stderr)
+            return 2
+    ckpt = train(dataset, init.config if init else DDPMConfig(), params, init=init)
     path = save_checkpoint(args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)}))
     print(f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "
           f"(log10²), {time.perf_counter() - t0:.0f} s", file=sys.stderr)

@@ -20,9 +20,9 @@ from world.plume_models import PLUME_MODELS, plume_model  # noqa: E402
 
 TINY = DDPMConfig(filters=(4, 8), layers=1, kernel_size=3)
 
-# Spearman rank correlation of the committed checkpoint's table with the exact table, pooled over
-# the fluid cells of 40 candidates of each built-in map; measured 0.9x (docs/plume-model.md), the
-# threshold leaves a margin.
+# Spearman rank correlation of the committed checkpoint's table with the exact table (log values,
+# pooled over the fluid cells of every 23rd candidate of each built-in map); measured 0.942 office,
+# 0.945 warehouse, 0.911 wind_tunnel; the threshold leaves a margin.
 MIN_SPEARMAN = 0.85
 
 
@@ -33,6 +33,16 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------ encoding
+
+
+def test_network_is_the_seed_authors_unetex():
+    from world.ddpm_net import UNetEx
+
+    assert sum(p.numel() for p in UNetEx(3).parameters()) == 380_497      # the seed's DDPM.pt
+    net = UNetEx(DDPMConfig().in_channels)
+    assert sum(p.numel() for p in net.parameters()) == 380_697
+    x = torch.zeros((2, 4, 48, 112))
+    assert net(x).shape == (2, 1, 48, 112)
 
 
 @pytest.mark.parametrize("name", builtin_map_names())
@@ -65,16 +75,17 @@ def test_labels_match_the_map(name):
 
 def test_source_channel_peaks_at_the_source():
     enc = encode_layout(resolve_map("office"))
-    sources = np.array([[9.05, 2.05], [3.0, 2.0], [0.55, 0.35]])
-    ch = source_channel(enc, sources)
     xs, ys = enc.grid_xy_m()
+    # on a cell centre, on a cell corner (the 0.2 m candidates' case), near the south-west corner
+    sources = np.array([[9.05, 2.05], [3.0, 2.0], [0.55, 0.35]])
+    peaks = [1.0, 0.05 / np.hypot(0.05, 0.05), 1.0]
+    ch = source_channel(enc, sources)
     for k, (sx, sy) in enumerate(sources):
         j, i = np.unravel_index(np.argmax(ch[k]), ch[k].shape)
         assert abs(xs[i] - sx) <= 0.05 + 1e-9 and abs(ys[j] - sy) <= 0.05 + 1e-9
-        assert ch[k].max() == pytest.approx(1.0)       # the floor: 1/max(d, 0.5 h) scaled by 0.5 h
+        assert ch[k].max() == pytest.approx(peaks[k], rel=1e-5)   # 0.5 h / max(d, 0.5 h)
         assert np.all(ch[k] > 0) and np.all(ch[k] <= 1.0)
-    # inverse distance away from the floor
-    d = np.hypot(xs[20] - sources[1, 0], ys[10] - sources[1, 1])
+    d = np.hypot(xs[20] - sources[1, 0], ys[10] - sources[1, 1])     # inverse distance off the floor
     assert ch[1, 10, 20] == pytest.approx(0.05 / d, rel=1e-5)
 
 
@@ -129,7 +140,8 @@ def test_training_is_deterministic_under_a_seed(tiny_dataset):
     assert a.state.keys() == b.state.keys()
     assert all(torch.equal(a.state[k], b.state[k]) for k in a.state)
     assert not all(torch.equal(a.state[k], c.state[k]) for k in a.state)
-    assert a.training["history"] == b.training["history"]
+    strip = lambda h: [{k: v for k, v in e.items() if k != "wall_s"} for e in h]  # noqa: E731
+    assert strip(a.training["history"]) == strip(b.training["history"])
 
 
 def test_checkpoint_round_trip_and_errors(tiny_dataset, tmp_path):
