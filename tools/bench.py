@@ -376,9 +376,9 @@ def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer:
         os.environ[name] = "1"
     try:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=limit_threads) as pool:
-            warm: dict[str, RunSpec] = {}
+            warm: dict[tuple[str, str], RunSpec] = {}
             for spec in specs:
-                warm.setdefault(spec.map, spec)
+                warm.setdefault((spec.map, spec.plume), spec)  # each plume model has its own table
             warm_futures = {pool.submit(warm_cache, spec, cache_dir): spec for spec in warm.values()}
             for future, spec in warm_futures.items():
                 exc = future.exception()
