@@ -11,7 +11,7 @@ from dataclasses import replace
 from swarm.errors import ConfigError
 from swarm.robot import METHODS
 from tools.batch import SENSOR_SETTINGS, MissionConfig, run_mission
-from world.ddpm import CheckpointError
+from world.ddpm import DDPMCheckpointError
 from world.maps import MapError, builtin_map_names
 from world.plume_models import PLUME_MODELS
 
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
             config = replace(config, robot=replace(config.robot, estimator=replace(
                 config.robot.estimator, lag_aware=True)))
         record, mission = run_mission(config, cache_dir=args.cache_dir)
-    except (MapError, ConfigError, CheckpointError) as exc:
+    except (MapError, ConfigError, DDPMCheckpointError) as exc:
         print(f"gsl-run: {exc}", file=sys.stderr)
         return 2
     if args.figure:

@@ -31,7 +31,7 @@ from swarm.transport import (add_zenoh_arguments, exit_on_sigterm, free_tcp_port
                              settings_from_args, setup_logging)
 from tools.batch import (SENSOR_SETTINGS, MissionConfig, build_knowledge, build_robot, build_world, compose_record,
                          mission_wire)
-from world.ddpm import CheckpointError
+from world.ddpm import DDPMCheckpointError
 from world.maps import MapError, builtin_map_names
 
 TOPOLOGIES = ("peer", "router")
@@ -118,7 +118,7 @@ def world_main(argv: list[str] | None = None) -> int:
         settings = settings_from_args(args)
         settings.config()          # a bad Zenoh file fails here with exit code 2
         spec, world = build_world(config, args.cache_dir)
-    except (ConfigError, MapError, CheckpointError) as exc:
+    except (ConfigError, MapError) as exc:
         return _bad_input("swarm-world", exc)
     exit_on_sigterm()
     log.info("map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m", spec.name,
@@ -175,7 +175,7 @@ def robot_main(argv: list[str] | None = None) -> int:
         settings.config()          # a bad Zenoh file fails here with exit code 2
         knowledge = build_knowledge(config, args.cache_dir)
         robot = build_robot(config, args.id, knowledge)
-    except (ConfigError, MapError, CheckpointError) as exc:
+    except (ConfigError, MapError, DDPMCheckpointError) as exc:
         return _bad_input("swarm-robot", exc)
     exit_on_sigterm()
     wire = mission_wire(config, knowledge.grid, Keys(args.prefix))
@@ -296,7 +296,7 @@ def up_main(argv: list[str] | None = None) -> int:
         build_knowledge(config, args.cache_dir)
         print(f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
               "(cached on disk)", file=sys.stderr, flush=True)
-    except (ConfigError, MapError, CheckpointError) as exc:
+    except (ConfigError, MapError, DDPMCheckpointError) as exc:
         return _bad_input("swarm-up", exc)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="swarm-up-"))
     out.mkdir(parents=True, exist_ok=True)

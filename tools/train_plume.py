@@ -20,7 +20,7 @@ import numpy as np
 
 from swarm.errors import ConfigError
 from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, LineProgress, build_dataset
-from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, CheckpointError, DDPMConfig, encode_layout, load_checkpoint,
+from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint,
                         save_checkpoint, source_channel)
 
 
@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.init:
         try:
             init = load_checkpoint(args.init, expect_data_hash=dataset.data_hash)
-        except CheckpointError as exc:
+        except DDPMCheckpointError as exc:
             print(f"gsl-train-plume: --init: {exc}", file=sys.stderr)
             return 2
     ckpt = train(dataset, init.config if init else DDPMConfig(), params, init=init)

@@ -42,7 +42,7 @@ SOLID, FLUID, WALL_CELL, INLET_CELL, OUTLET_CELL = 0, 1, 2, 3, 4
 N_STATIC = 3
 
 
-class CheckpointError(ValueError):
+class DDPMCheckpointError(ValueError):
     """A DDPM checkpoint is unreadable, corrupted or made for another model; names the file."""
 
     def __init__(self, path: str | Path, problem: str):
@@ -243,7 +243,7 @@ class Checkpoint:
         try:
             net.load_state_dict(self.state)
         except RuntimeError as exc:
-            raise CheckpointError(self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}") from None
+            raise DDPMCheckpointError(self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}") from None
         net.eval()
         return net
 
@@ -276,7 +276,7 @@ def save_checkpoint(path: str | Path, ckpt: Checkpoint) -> Path:
 
 
 def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: str | None = None) -> Checkpoint:
-    """Read and verify a checkpoint; any problem is a :class:`CheckpointError` naming ``path``.
+    """Read and verify a checkpoint; any problem is a :class:`DDPMCheckpointError` naming ``path``.
 
     Checked: readable (no network, ``weights_only``), this model version, a valid config, the
     weights' digest, the weights fitting the config, and (if given) the training data's hash.
@@ -285,25 +285,25 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
 
     path = Path(path)
     if not path.exists():
-        raise CheckpointError(path, "no such checkpoint (retrain with gsl-train-plume)")
+        raise DDPMCheckpointError(path, "no such checkpoint (retrain with gsl-train-plume)")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         header = json.loads(blob["header"])
         state = blob["state"]
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a damaged file
-        raise CheckpointError(path, f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise DDPMCheckpointError(path, f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     if header.get("format") != CHECKPOINT_FORMAT or header.get("version") != DDPM_VERSION:
-        raise CheckpointError(path, f"made for model {header.get('version')!r} format {header.get('format')!r}; "
+        raise DDPMCheckpointError(path, f"made for model {header.get('version')!r} format {header.get('format')!r}; "
                                     f"this build reads {DDPM_VERSION!r} format {CHECKPOINT_FORMAT}")
     try:
         config = DDPMConfig.from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(path, f"bad model config: {exc}") from None
+        raise DDPMCheckpointError(path, f"bad model config: {exc}") from None
     if state_digest(state) != header.get("weights_sha256"):
-        raise CheckpointError(path, "weights fail their sha256 check (corrupted or edited)")
+        raise DDPMCheckpointError(path, "weights fail their sha256 check (corrupted or edited)")
     data_hash = str(header.get("data_hash", ""))
     if expect_data_hash is not None and data_hash != expect_data_hash:
-        raise CheckpointError(path, f"trained on data {data_hash[:16]}, expected {expect_data_hash[:16]}")
+        raise DDPMCheckpointError(path, f"trained on data {data_hash[:16]}, expected {expect_data_hash[:16]}")
     ckpt = Checkpoint(config=config, state=state, data_hash=data_hash, training=header.get("training", {}),
                       version=header["version"], path=str(path))
     ckpt.network()  # the weights must fit the config

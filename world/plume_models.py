@@ -68,14 +68,14 @@ class DDPMPlume:
 
     def table(self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *,
               cache_dir: str | Path | None = None) -> np.ndarray:
-        from world.ddpm import DDPM_VERSION, CheckpointError, ddpm_table, file_sha256, load_checkpoint
+        from world.ddpm import DDPM_VERSION, DDPMCheckpointError, ddpm_table, file_sha256, load_checkpoint
 
         if not self.checkpoint.exists():
-            raise CheckpointError(self.checkpoint, "no such checkpoint (retrain with gsl-train-plume)")
+            raise DDPMCheckpointError(self.checkpoint, "no such checkpoint (retrain with gsl-train-plume)")
         try:
             import torch
         except ImportError:
-            raise CheckpointError(self.checkpoint, "the ddpm plume model needs torch: "
+            raise DDPMCheckpointError(self.checkpoint, "the ddpm plume model needs torch: "
                                   "pip install -e '.[ddpm]' (docs/plume-model.md)") from None
         cands = np.asarray(candidates_xy, dtype=float).reshape(-1, 2)
         key = content_key(DDPM_VERSION, file_sha256(self.checkpoint), spec.content_hash(), _array_digest(cands))

@@ -12,7 +12,7 @@ from tools.batch import belief_grid  # noqa: E402
 from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
 from tools.train_plume import TrainParams, train  # noqa: E402
 from world.ddpm import (DEFAULT_CHECKPOINT, FLUID, INLET_CELL, OUTLET_CELL, SOLID, WALL_CELL,  # noqa: E402
-                        Checkpoint, CheckpointError, DDPMConfig, encode_layout, load_checkpoint, log_target,
+                        Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint, log_target,
                         save_checkpoint, source_channel, table_from_log)
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, parse_map, resolve_map  # noqa: E402
@@ -153,11 +153,11 @@ def test_checkpoint_round_trip_and_errors(tiny_dataset, tmp_path):
     x = torch.zeros((1, TINY.in_channels, 48, 112))
     assert torch.equal(back.network()(x), ckpt.network()(x))
 
-    with pytest.raises(CheckpointError, match="tiny.pt: trained on data"):
+    with pytest.raises(DDPMCheckpointError, match="tiny.pt: trained on data"):
         load_checkpoint(path, expect_data_hash="other")
     bad = tmp_path / "truncated.pt"
     bad.write_bytes(path.read_bytes()[:1000])
-    with pytest.raises(CheckpointError, match="truncated.pt: unreadable"):
+    with pytest.raises(DDPMCheckpointError, match="truncated.pt: unreadable"):
         load_checkpoint(bad)
     # weights edited after saving: the digest no longer matches
     state = {k: v.clone() for k, v in ckpt.state.items()}
@@ -166,13 +166,13 @@ def test_checkpoint_round_trip_and_errors(tiny_dataset, tmp_path):
     blob["state"][first] = blob["state"][first] + 1.0
     edited = tmp_path / "edited.pt"
     torch.save(blob, edited)
-    with pytest.raises(CheckpointError, match="edited.pt: weights fail their sha256"):
+    with pytest.raises(DDPMCheckpointError, match="edited.pt: weights fail their sha256"):
         load_checkpoint(edited)
     # a config that does not fit the weights
     wrong = save_checkpoint(tmp_path / "wrong.pt", Checkpoint(config=DDPMConfig(), state=ckpt.state, data_hash="x"))
-    with pytest.raises(CheckpointError, match="wrong.pt: weights do not fit"):
+    with pytest.raises(DDPMCheckpointError, match="wrong.pt: weights do not fit"):
         load_checkpoint(wrong)
-    with pytest.raises(CheckpointError, match="missing.pt: no such checkpoint"):
+    with pytest.raises(DDPMCheckpointError, match="missing.pt: no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
 
 
