@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
@@ -375,41 +376,63 @@ def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer:
     for name in THREAD_ENV:
         os.environ[name] = "1"
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=limit_threads) as pool:
-            warm: dict[tuple[str, str], RunSpec] = {}
-            for spec in specs:
-                warm.setdefault((spec.map, spec.plume), spec)  # each plume model has its own table
-            warm_futures = {pool.submit(warm_cache, spec, cache_dir): spec for spec in warm.values()}
-            for future, spec in warm_futures.items():
-                exc = future.exception()
-                if exc is not None:
-                    # the runs of this map will fail on their own and be recorded; say why once here
-                    print(f"gsl-bench: preparing map {spec.map} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
-            pending: dict[Future, RunSpec] = {}
-            queue = iter(specs)
-            # a bounded queue keeps submission order ≈ execution order and a trial's runs together
-            for spec in queue:
-                pending[pool.submit(run_one, spec, cache_dir)] = spec
-                if len(pending) >= 2 * jobs:
-                    break
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    spec = pending.pop(future)
-                    exc = future.exception()
-                    row = failed_row(spec, f"worker died: {type(exc).__name__}: {exc}") if exc else future.result()
-                    writer.write(row)
-                    _report_failure(row, spec, progress)
-                    progress.update(row)
-                    nxt = next(queue, None)
-                    if nxt is not None:
-                        pending[pool.submit(run_one, nxt, cache_dir)] = nxt
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=limit_threads)
+        try:
+            _drive(pool, specs, jobs, cache_dir, writer, progress)
+        except BaseException:
+            # Ctrl-C or SIGTERM: stop the workers now; left alone they would finish (or, with the
+            # parent gone, outlive) the missions they are flying
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
     finally:
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+def _drive(pool: ProcessPoolExecutor, specs: list[RunSpec], jobs: int, cache_dir: str | None, writer: RowWriter,
+           progress: Progress) -> None:
+    warm: dict[tuple[str, str], RunSpec] = {}
+    for spec in specs:
+        warm.setdefault((spec.map, spec.plume), spec)  # each plume model has its own table
+    warm_futures = {pool.submit(warm_cache, spec, cache_dir): spec for spec in warm.values()}
+    for future, spec in warm_futures.items():
+        exc = future.exception()
+        if exc is not None:
+            # the runs of this map will fail on their own and be recorded; say why once here
+            print(f"gsl-bench: preparing map {spec.map} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+    pending: dict[Future, RunSpec] = {}
+    queue = iter(specs)
+    # a bounded queue keeps submission order ≈ execution order and a trial's runs together
+    for spec in queue:
+        pending[pool.submit(run_one, spec, cache_dir)] = spec
+        if len(pending) >= 2 * jobs:
+            break
+    while pending:
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+        for future in finished:
+            spec = pending.pop(future)
+            exc = future.exception()
+            row = failed_row(spec, f"worker died: {type(exc).__name__}: {exc}") if exc else future.result()
+            writer.write(row)
+            _report_failure(row, spec, progress)
+            progress.update(row)
+            nxt = next(queue, None)
+            if nxt is not None:
+                pending[pool.submit(run_one, nxt, cache_dir)] = nxt
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: finished rows are kept, the workers are stopped."""
+
+
+def _terminated(signum, frame) -> None:
+    raise Terminated()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -468,6 +491,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gsl-bench: {skipped} of {len(specs)} runs already in {out}; running {len(todo)}", file=sys.stderr)
     writer = RowWriter(out)
     progress = Progress(len(todo))
+    previous = signal.signal(signal.SIGTERM, _terminated)    # SIGTERM ends the sweep as Ctrl-C does
     try:
         if todo:
             if args.jobs == 1:
@@ -475,11 +499,12 @@ def main(argv: list[str] | None = None) -> int:
                 run_serial(todo, args.cache_dir, writer, progress)
             else:
                 run_parallel(todo, min(args.jobs, len(todo)), args.cache_dir, writer, progress)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         progress.close()
         print(f"gsl-bench: interrupted; finished rows are in {out} and a rerun resumes", file=sys.stderr)
-        return 130
+        return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         writer.close()
     progress.close()
     print(out)

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -215,3 +220,44 @@ def test_report_writes_files_and_filters_tags(synthetic_csv, tmp_path, capsys):
 
     assert report.main([str(synthetic_csv), "--out", str(tmp_path / "abl"), "--tag", "ablation"]) == 0
     assert "| office | uncalibrated | Belief Sharing | 1 | 99.00 |" in (tmp_path / "abl" / "summary.md").read_text()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def test_sigterm_stops_the_sweep_and_its_workers(tmp_path, wind_cache_dir, builtin_winds):
+    """SIGTERM is handled as Ctrl-C: exit 143, finished rows kept, and no worker left flying."""
+    from swarm_helpers import wait_gone
+
+    proc = subprocess.Popen([sys.executable, "-m", "tools.bench", "--maps", "warehouse", "--seeds", "0-5",
+                             "--methods", "belief-sharing", "--sensors", "uncalibrated", "--jobs", "2",
+                             "--out", str(tmp_path / "r.csv"), "--cache-dir", str(wind_cache_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        workers: list[int] = []
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read()]
+            time.sleep(0.1)   # polling the process table, with a deadline
+        assert len(workers) == 2, "the pool's two workers never appeared"
+        everything = _children(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "interrupted" in err
+    assert wait_gone(everything) == []
