@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import signal
 import sys
-import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, fields, is_dataclass, replace
@@ -20,6 +18,7 @@ from typing import TextIO
 from swarm.errors import ConfigError
 from swarm.robot import METHODS
 from tools.batch import SENSOR_SETTINGS, MissionConfig, build_mission, run_mission
+from tools.progress import LineProgress
 from world.maps import MapError, builtin_map_names, resolve_map
 from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
@@ -286,49 +285,21 @@ def completed_keys(path: Path, retry_failed: bool) -> set[tuple[str, ...]]:
     return done
 
 
-class Progress:
+class Progress(LineProgress):
     """done/total, ETA and the running success rate on one stderr line."""
 
     def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 28):
-        self.total, self.stream, self.width = total, stream, width
-        self.done = self.ok = self.success = self.failed = 0
-        self.t0 = time.monotonic()
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        super().__init__(total, "", stream, width)
+        self.ok = self.success = self.failed = 0
 
     def update(self, row: dict) -> None:
-        self.done += 1
         if row["status"] == "ok":
             self.ok += 1
             self.success += row["success"] is True or str(row["success"]) == "True"
         else:
             self.failed += 1
-        self.draw()
-
-    def draw(self) -> None:
-        frac = self.done / self.total if self.total else 1.0
-        filled = int(round(frac * self.width))
-        elapsed = time.monotonic() - self.t0
-        eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
         rate = f"{100 * self.success / self.ok:.0f}% ({self.success}/{self.ok})" if self.ok else "-"
-        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} "
-                f"elapsed {_duration(elapsed)} ETA {_duration(eta)} success {rate}"
-                + (f" failed {self.failed}" if self.failed else ""))
-        self.stream.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def _duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "--"
-    seconds = int(round(seconds))
-    h, rest = divmod(seconds, 3600)
-    m, s = divmod(rest, 60)
-    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+        super().update(f"success {rate}" + (f" failed {self.failed}" if self.failed else ""))
 
 
 class RowWriter:

@@ -17,12 +17,12 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
 from swarm.errors import ConfigError
 from tools.batch import belief_grid
+from tools.progress import LineProgress
 from world.cache import _digest, content_key, default_cache_dir, load_arrays, save_arrays
 from world.ddpm import DDPM_VERSION, DDPMConfig, log_target
 from world.maps import MapSpec, builtin_map_names, parse_map, resolve_map
@@ -135,34 +135,6 @@ class Dataset:
 
     def count(self, split: int) -> int:
         return int(sum((lay.split == split).sum() for lay in self.layouts))
-
-
-class LineProgress:
-    """done/total with an ETA on one stderr line (redrawn in place on a terminal)."""
-
-    def __init__(self, total: int, what: str, stream: TextIO = sys.stderr, width: int = 28, every: int = 1):
-        self.total, self.what, self.stream, self.width, self.every = total, what, stream, width, every
-        self.done = 0
-        self.t0 = time.monotonic()
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
-
-    def update(self, note: str = "", step: int = 1) -> None:
-        self.done += step
-        if not self.tty and self.done % self.every and self.done != self.total:
-            return  # a log file gets one line every ``every`` steps
-        frac = self.done / self.total if self.total else 1.0
-        elapsed = time.monotonic() - self.t0
-        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
-        filled = int(round(frac * self.width))
-        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} {self.what} "
-                f"elapsed {elapsed:.0f}s ETA {eta:.0f}s {note}")
-        self.stream.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 def layout_specs(params: DatasetParams, max_draws: int = 50) -> list[tuple[MapSpec, dict, str]]:

@@ -14,12 +14,12 @@ import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
 from swarm.errors import ConfigError
-from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, LineProgress, build_dataset
+from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, build_dataset
+from tools.progress import LineProgress
 from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint,
                         save_checkpoint, source_channel)
 
