@@ -336,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "benchmarks/bench_codecs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
         "# Benchmark: belief codecs on real beliefs", "",
-        f"Command: `.venv/bin/python {command.strip()}` (total {total_s:.0f} s on a shared 2-core machine; "
+        f"Command: `.venv/bin/python {command.strip()}` (total {total_s:.0f} s on a 2-core machine; "
         f"numpy {np.__version__}, zstandard {zstandard.__version__}, msgpack "
         f"{'.'.join(map(str, msgpack.version))}).", "",
         f"Beliefs: every local belief the robots shared in batch missions (3 robots, belief sharing, "
