@@ -202,7 +202,7 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
                  "gsl/world/result", "gsl/world/sense/0", "gsl/ctl/linkloss"]
     allowed = ["gsl/state/0", "gsl/meas/0", "gsl/report/0", "gsl/robot/0/cmd", "gsl/belief/0"]
     robot0.liveliness().declare_token("gsl/alive/1")      # forged
-    robot0.liveliness().declare_token("gsl/alive/0")      # its own
+    token = robot0.liveliness().declare_token("gsl/alive/0")      # its own
     # robot0 may not yet be routed to the world's subscription (an mTLS join can take a while on a
     # loaded machine): send the interleaved sequence again until its last allowed put arrives. Same
     # session, same priority: everything robot0 sent before that put has arrived with it
@@ -216,12 +216,17 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
             seen.cv.wait_for(lambda: allowed[-1] in seen.keys, timeout=1.0)
     # the token reaches the world either through its liveliness subscriber or, if that declaration
     # was still on its way to the router, through a liveliness query: ask until it is there
+    # (once in a few CI runs under mTLS + ACL the router never got the first declaration at all, so
+    # each round also declares the token anew: the permissions under test are the same)
     deadline = time.monotonic() + 30
     while "gsl/alive/0" not in alive.keys:
         assert time.monotonic() < deadline, f"gsl/alive/0 never reached the world; saw {alive.keys}"
         for reply in world.liveliness().get("gsl/alive/*", timeout=2.0):
             if reply.ok is not None:
                 alive(reply.ok)
+        if "gsl/alive/0" not in alive.keys:
+            token.undeclare()
+            token = robot0.liveliness().declare_token("gsl/alive/0")
     with seen.cv:
         received = list(seen.keys)
     assert sorted(set(received) - {sync}) == sorted(allowed)
