@@ -162,6 +162,16 @@ def normalize_log(log_weights: np.ndarray) -> np.ndarray:
 _REBUILD_FACTOR = 8.0
 
 
+@numba.njit(inline="always", cache=True)
+def _squared_rank_gap(m: np.ndarray, counts: np.ndarray, n: int):
+    """Σ_t (m_t − counts_t)² over the first ``n`` samples (exact, in integers)."""
+    s = 0
+    for t in range(n):
+        d = m[t] - counts[t]
+        s += d * d
+    return s
+
+
 @numba.njit(cache=True)
 def _add_measurements(z: np.ndarray, m: np.ndarray, n0: int, k_new: int) -> None:
     # m[t] = #{j: z_j ≤ z_t}; each new z_n bumps older counts by (z_n ≤ z_t) and counts itself
@@ -194,11 +204,7 @@ def _add_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.
                 row_n[t] += p <= q
                 own += q <= p
             row_n[n] = own
-        s = 0
-        for t in range(n_total):
-            d = m[t] - row_n[t]
-            s += d * d
-        ssq[i] = s
+        ssq[i] = _squared_rank_gap(m, row_n, n_total)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -214,11 +220,7 @@ def _rank_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np
             if k < n - 1 and row_c[order[k]] != row_c[order[k + 1]]:
                 end = k + 1
             row_n[order[k]] = end
-        s = 0
-        for t in range(n):
-            d = m[t] - row_n[t]
-            s += d * d
-        ssq[i] = s
+        ssq[i] = _squared_rank_gap(m, row_n, n)
 
 
 @numba.njit(cache=True)
@@ -261,11 +263,7 @@ def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, 
                     row_n[t] += pg < q
                     own += qg < p
             row_n[n] = own
-        s = 0
-        for t in range(n_total):
-            d = m[t] - row_n[t]
-            s += d * d
-        ssq[i] = s
+        ssq[i] = _squared_rank_gap(m, row_n, n_total)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -277,12 +275,8 @@ def _rank_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray,
         up = np.searchsorted(srt, row * g, side="right")
         if mid:
             up += np.searchsorted(srt * g, row, side="left")
-        s = 0
-        for t in range(n):
-            cnt[i, t] = up[t]
-            d = m[t] - up[t]
-            s += d * d
-        ssq[i] = s
+        cnt[i, :n] = up
+        ssq[i] = _squared_rank_gap(m, up, n)
 
 
 class RankEstimator:
