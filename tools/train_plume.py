@@ -20,6 +20,7 @@ import numpy as np
 from swarm.errors import ConfigError
 from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, build_dataset
 from tools.progress import LineProgress
+from world.wind import load_wind
 from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint,
                         save_checkpoint, source_channel)
 
@@ -31,6 +32,9 @@ class TrainParams:
     lr, weight_decay: AdamW (DeepCFD: 1e-3, 0.005); lr decays by a cosine to lr_final_fraction·lr
         over max_epochs. batch: samples per step (DeepCFD: 32). patience: stop after this many
         epochs without a better validation loss; the best epoch's weights are kept.
+    peak_weight: the loss weighs a cell by 1 + peak_weight·clip(1 + t/3, 0, 1) — up to
+        1 + peak_weight at the field's maximum, 1 below a thousandth of it — so the plume, where
+        the robots measure and the ranks are decided, counts more than the far field (0: plain MSE).
     """
 
     seed: int = 0
@@ -41,6 +45,7 @@ class TrainParams:
     weight_decay: float = 0.005
     patience: int = 3
     threads: int = 1
+    peak_weight: float = 0.0
 
     def __post_init__(self):
         for name in ("max_epochs", "batch", "patience", "threads"):
@@ -48,16 +53,19 @@ class TrainParams:
                 raise ConfigError("<train>", name, f"must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ConfigError("<train>", "lr", f"must be positive, got {self.lr}")
+        if not self.peak_weight >= 0:
+            raise ConfigError("<train>", "peak_weight", f"must be >= 0, got {self.peak_weight}")
 
 
 class _Samples:
     """The dataset as tensors: per-layout static channels and fluid masks, per-sample targets."""
 
-    def __init__(self, dataset: Dataset, config: DDPMConfig):
+    def __init__(self, dataset: Dataset, config: DDPMConfig, cache_dir=None):
         import torch
 
         self.config = config
-        self.encodings = [encode_layout(lay.spec, config) for lay in dataset.layouts]
+        winds = [load_wind(lay.spec, cache_dir=cache_dir) if config.wind_channels else None for lay in dataset.layouts]
+        self.encodings = [encode_layout(lay.spec, config, wind) for lay, wind in zip(dataset.layouts, winds)]
         grids = {(e.shape, e.padded_shape, e.offset) for e in self.encodings}
         if len(grids) != 1:
             raise ValueError(f"all layouts of a dataset must share one plume grid, got {sorted(grids)}")
@@ -94,32 +102,57 @@ class _Samples:
         return y[..., j0:j0 + ny, i0:i0 + nx]
 
 
-def _masked_mse(pred, target, mask):
-    diff = (pred - target) ** 2
-    return (diff * mask).sum() / mask.sum()
+def cell_weights(target, mask, peak_weight: float):
+    """The loss weight of each cell: fluid mask × (1 + peak_weight·clip(1 + t/3, 0, 1))."""
+    if peak_weight == 0:
+        return mask.to(target.dtype)
+    return mask * (1.0 + peak_weight * (1.0 + target / 3.0).clamp(0.0, 1.0))
 
 
-def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64) -> float:
-    """Mean squared log10 error over the fluid cells of the samples ``idx``."""
+def _weighted_mse(pred, target, weight):
+    return (((pred - target) ** 2) * weight).sum() / weight.sum()
+
+
+def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0) -> float:
+    """Mean squared log10 error over the fluid cells of the samples ``idx``, cells weighted as in
+    training (:func:`cell_weights`; 0: every fluid cell alike)."""
     import torch
 
-    total, cells = 0.0, 0.0
+    total, weights = 0.0, 0.0
     with torch.no_grad():
         for s in range(0, len(idx), batch):
             part = idx[s:s + batch]
             x, t, m = samples.batch(part)
             y = samples.crop(net(x)[:, 0])
-            total += float((((y - t) ** 2) * m).sum())
-            cells += float(m.sum())
-    return total / max(cells, 1.0)
+            w = cell_weights(t, m, peak_weight)
+            total += float((((y - t) ** 2) * w).sum())
+            weights += float(w.sum())
+    return total / max(weights, 1.0)
+
+
+def widen_state(state: dict, old: DDPMConfig, new: DDPMConfig) -> dict:
+    """Weights of a network without wind channels as the equal network with them: the first
+    convolution gets zero weights for u and v (inserted before the source channel), so the widened
+    network computes exactly the old function until training teaches it to use the wind."""
+    import torch
+
+    if replace(old, wind_channels=new.wind_channels) != new or old.wind_channels or not new.wind_channels:
+        raise ValueError("only a checkpoint without wind channels can be widened to the same config with them")
+    key = "encoders.0.0.weight"
+    w = state[key]
+    extra = torch.zeros((w.shape[0], new.in_channels - old.in_channels) + tuple(w.shape[2:]), dtype=w.dtype)
+    out = dict(state)
+    out[key] = torch.cat([w[:, :old.n_static], extra, w[:, old.n_static:]], dim=1)
+    return out
 
 
 def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainParams = TrainParams(),
-          progress: bool = True, init: Checkpoint | None = None) -> Checkpoint:
+          progress: bool = True, init: Checkpoint | None = None, cache_dir=None) -> Checkpoint:
     """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources.
 
-    ``init``: start from these weights (a stage of a longer schedule; same config and data)
-    instead of a seeded initialisation."""
+    ``init``: start from these weights (a stage of a longer schedule; same config and data, or the
+    same config without wind channels, see :func:`widen_state`) instead of a seeded
+    initialisation. ``cache_dir``: where the layouts' winds are cached (wind channels only)."""
     import torch
 
     from world.ddpm import build_network
@@ -130,15 +163,19 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
     torch.use_deterministic_algorithms(True)
     try:
         torch.manual_seed(params.seed)
-        samples = _Samples(dataset, config)
+        samples = _Samples(dataset, config, cache_dir)
         net = build_network(config)
         train_idx, val_idx = samples.indices(TRAIN), samples.indices(VAL)
         if len(train_idx) == 0:
             raise ValueError("the dataset has no training sources")
         if init is not None:
+            state = init.state
             if init.config != config:
-                raise ValueError(f"{init.path}: its config differs from the one being trained")
-            net.load_state_dict(init.state)
+                try:
+                    state = widen_state(init.state, init.config, config)
+                except ValueError:
+                    raise ValueError(f"{init.path}: its config differs from the one being trained") from None
+            net.load_state_dict(state)
         else:
             with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
                 mask = samples.fluid[samples.layout_of[train_idx]]
@@ -167,7 +204,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 idx = order[bi * params.batch:(bi + 1) * params.batch]
                 x, t, m = samples.batch(idx)
                 y = samples.crop(net(x)[:, 0])
-                loss = _masked_mse(y, t, m)
+                loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight))
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -176,11 +213,15 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 if bar:
                     bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
             net.eval()
-            val = evaluate(net, samples, val_idx) if len(val_idx) else running / n_batches
-            history.append({"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
-                            "wall_s": round(time.perf_counter() - t0, 1)})
+            val = evaluate(net, samples, val_idx, peak_weight=params.peak_weight) if len(val_idx) else running / n_batches
+            entry = {"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
+                     "wall_s": round(time.perf_counter() - t0, 1)}
+            if params.peak_weight and len(val_idx):
+                entry["val_mse_unweighted"] = round(evaluate(net, samples, val_idx), 6)
+            history.append(entry)
             if bar:
-                bar.stream.write(f"\nepoch {epoch + 1}: train mse {running / n_batches:.4f}  val mse {val:.4f}\n")
+                extra = f"  (unweighted {entry['val_mse_unweighted']:.4f})" if "val_mse_unweighted" in entry else ""
+                bar.stream.write(f"\nepoch {epoch + 1}: train mse {running / n_batches:.4f}  val mse {val:.4f}{extra}\n")
             if val < best[0]:
                 best = (val, epoch + 1, {k: v.detach().clone() for k, v in net.state_dict().items()})
             elif epoch + 1 - best[1] >= params.patience:
@@ -212,6 +253,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=t.batch)
     parser.add_argument("--lr", type=float, default=t.lr)
     parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (default 1; changes the weights)")
+    parser.add_argument("--peak-weight", type=float, default=t.peak_weight,
+                        help="extra loss weight of the plume's high-concentration cells (0: plain MSE; see TrainParams)")
+    parser.add_argument("--wind", action="store_true",
+                        help="give the network the map's wind (u, v) as two more inputs; with --init from a "
+                             "checkpoint without them, its weights are widened with zeros")
     parser.add_argument("--random-layouts", type=int, default=d.random_layouts, help="dataset: see gsl-plume-dataset")
     parser.add_argument("--sources-per-random-layout", type=int, default=d.sources_per_random_layout)
     parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
@@ -224,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         params = TrainParams(seed=args.seed, max_epochs=args.max_epochs, patience=args.patience, batch=args.batch,
-                             lr=args.lr, threads=args.threads)
+                             lr=args.lr, threads=args.threads, peak_weight=args.peak_weight)
         dparams = DatasetParams(random_layouts=args.random_layouts,
                                 sources_per_random_layout=args.sources_per_random_layout,
                                 val_fraction=args.val_fraction, seed=args.data_seed)
@@ -240,7 +286,10 @@ def main(argv: list[str] | None = None) -> int:
         except DDPMCheckpointError as exc:
             print(f"gsl-train-plume: --init: {exc}", file=sys.stderr)
             return 2
-    ckpt = train(dataset, init.config if init else DDPMConfig(), params, init=init)
+    config = init.config if init else DDPMConfig()
+    if args.wind:
+        config = replace(config, wind_channels=True)
+    ckpt = train(dataset, config, params, init=init, cache_dir=args.cache_dir)
     path = save_checkpoint(args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)}))
     print(f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "
           f"(log10²), {time.perf_counter() - t0:.0f} s", file=sys.stderr)

@@ -8,7 +8,10 @@ a multiple of 16 cells with solid cells (:class:`LayoutEncoding`):
 1. signed distance to the nearest solid cell or wall (m; negative inside solids);
 2. the inlet speed (m/s) on inlet cells, 0 elsewhere (the seed's model had one fixed inlet; ours
    is trained on layouts with different inlet speeds, which it cannot tell apart otherwise);
-3. the source: inverse distance with a floor, 0.5·h / max(d, 0.5·h) ∈ (0, 1] (h the plume cell).
+3., 4. only with ``DDPMConfig.wind_channels``: the steady wind's x and y components (m/s) on the
+   plume grid, 0 in solids (ours, not the seed's: the network then learns the dispersion on a given
+   flow instead of also guessing the flow from the geometry);
+last. the source: inverse distance with a floor, 0.5·h / max(d, 0.5·h) ∈ (0, 1] (h the plume cell).
 
 Output: t = log10(c / c_max), the log of the concentration relative to the field's own maximum,
 floored at log10(PlumeParams.relative_floor) = −6 like the exact table. The estimator ranks each
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from world.flow import WindField
 from world.geometry import INLET, OUTLET, WALL, rasterize
 from world.maps import MapSpec
 from world.plume import PlumeParams
@@ -63,6 +67,8 @@ class DDPMConfig:
         The exact table's floor is −6; the network's predictions in the floored region scatter
         around −6, so its cut sits above it to give the same exact zeros (ties) there.
     source_floor_cells: the source channel is inverse distance floored at this many cells.
+    wind_channels: also feed the wind (u, v in m/s on the plume grid) as two input channels; the
+        table then needs the map's wind. False is the seed authors' inputs.
     """
 
     filters: tuple[int, ...] = (8, 16, 32, 32)
@@ -73,10 +79,15 @@ class DDPMConfig:
     log_floor: float = math.log10(PlumeParams().relative_floor)
     zero_below_log10: float = -5.0
     source_floor_cells: float = 0.5
+    wind_channels: bool = False
+
+    @property
+    def n_static(self) -> int:
+        return N_STATIC + (2 if self.wind_channels else 0)
 
     @property
     def in_channels(self) -> int:
-        return N_STATIC + 1
+        return self.n_static + 1
 
     @classmethod
     def from_dict(cls, data: dict) -> "DDPMConfig":
@@ -94,7 +105,8 @@ class DDPMConfig:
 class LayoutEncoding:
     """The static input channels of one map on the padded plume grid.
 
-    static: (3, H, W) float32 — labels / 4, signed distance (m), inlet speed (m/s).
+    static: (3, H, W) float32 — labels / 4, signed distance (m), inlet speed (m/s); (5, H, W) with
+        the wind's u, v (m/s) appended when the config has wind_channels.
     solid: (ny, nx) bool on the unpadded plume grid (True: solid, its table rows are 0).
     labels: (ny, nx) int8 flow-region labels on the unpadded grid.
     offset: (rows, cols) of padding before the grid; cell_size_m: h.
@@ -137,8 +149,9 @@ def _coarse_kinds(kind: np.ndarray, factor: int) -> np.ndarray:
     return out
 
 
-def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig()) -> LayoutEncoding:
-    """The static channels of ``spec`` (deterministic, from the map file alone; no wind)."""
+def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig(), wind: WindField | None = None) -> LayoutEncoding:
+    """The static channels of ``spec`` (deterministic, from the map file alone; with
+    ``config.wind_channels`` also from ``wind``, the map's steady wind, which is then required)."""
     h = config.cell_size_m
     fine = rasterize(spec)
     factor = round(h / fine.cell_size_m)
@@ -180,8 +193,30 @@ def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig()) -> LayoutEnc
     pad_labels[j0:j0 + ny, i0:i0 + nx] = labels
     pad_speed = np.zeros((hh, ww))
     pad_speed[j0:j0 + ny, i0:i0 + nx] = speed
-    static = np.stack([pad_labels / 4.0, sdf, pad_speed]).astype(np.float32)
+    channels = [pad_labels / 4.0, sdf, pad_speed]
+    if config.wind_channels:
+        channels += _wind_channels(spec, wind, config, (ny, nx), (hh, ww), (j0, i0))
+    static = np.stack(channels).astype(np.float32)
     return LayoutEncoding(static=static, solid=solid, labels=labels, offset=(j0, i0), cell_size_m=h)
+
+
+def _wind_channels(spec: MapSpec, wind: WindField | None, config: DDPMConfig, shape, padded_shape, offset) -> list:
+    if wind is None:
+        raise ValueError(f"map {spec.name!r}: this DDPM takes the wind as input (wind_channels) but none was given")
+    factor = round(config.cell_size_m / wind.cell_size_m)
+    if factor < 1 or abs(config.cell_size_m / wind.cell_size_m - factor) > 1e-6:
+        raise ValueError(f"map {spec.name!r}: plume cell {config.cell_size_m} m is not a whole multiple of the "
+                         f"wind cell {wind.cell_size_m} m")
+    coarse = wind.coarsen(factor) if factor > 1 else wind
+    if coarse.shape != tuple(shape):
+        raise ValueError(f"map {spec.name!r}: wind grid {coarse.shape} does not match the plume grid {tuple(shape)}")
+    vel = coarse.cell_velocity_mps()
+    out = []
+    for comp in range(2):
+        pad = np.zeros(padded_shape)
+        pad[offset[0]:offset[0] + shape[0], offset[1]:offset[1] + shape[1]] = vel[..., comp]
+        out.append(pad)
+    return out
 
 
 def source_channel(encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig = DDPMConfig()) -> np.ndarray:
@@ -216,7 +251,7 @@ def build_network(config: DDPMConfig):
 
 
 def network_input(encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig = DDPMConfig()):
-    """(N, 4, H, W) float32 torch tensor for N sources on one layout."""
+    """(N, in_channels, H, W) float32 torch tensor for N sources on one layout."""
     import torch
 
     src = source_channel(encoding, sources_xy, config)
@@ -345,8 +380,10 @@ def table_from_log(t: np.ndarray, encoding: LayoutEncoding, config: DDPMConfig) 
     return np.ascontiguousarray(values.T, dtype=np.float32)
 
 
-def ddpm_table(ckpt: Checkpoint, spec: MapSpec, candidates_xy: np.ndarray, batch: int = 64) -> np.ndarray:
-    """The DDPM's (ny·nx, N_e) prediction table of ``spec`` for the candidates."""
-    encoding = encode_layout(spec, ckpt.config)
+def ddpm_table(ckpt: Checkpoint, spec: MapSpec, candidates_xy: np.ndarray, batch: int = 64,
+               wind: WindField | None = None) -> np.ndarray:
+    """The DDPM's (ny·nx, N_e) prediction table of ``spec`` for the candidates (``wind``: the
+    map's wind, needed by a model with wind channels, ignored by one without)."""
+    encoding = encode_layout(spec, ckpt.config, wind)
     t = predict_log(ckpt.network(), encoding, candidates_xy, ckpt.config, batch)
     return table_from_log(t, encoding, ckpt.config)

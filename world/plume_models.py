@@ -53,8 +53,9 @@ class ExactPlume:
 class DDPMPlume:
     """The trained U-Net (world/ddpm.py); by default the committed checkpoint of the built-in maps.
 
-    It reads only the map (labels, distances, inlet speeds) and the candidates, never the wind.
-    The table is cached under a key of the checkpoint file's sha256, the map and the candidates.
+    The seed authors' inputs read only the map (labels, distances, inlet speeds) and the candidates;
+    a checkpoint with wind channels also reads the map's wind. The table is cached under a key of
+    the checkpoint file's sha256, the map, the wind and the candidates.
     """
 
     name = "ddpm"
@@ -78,7 +79,8 @@ class DDPMPlume:
             raise DDPMCheckpointError(self.checkpoint, "the ddpm plume model needs torch: "
                                   "pip install -e '.[ddpm]' (docs/plume-model.md)") from None
         cands = np.asarray(candidates_xy, dtype=float).reshape(-1, 2)
-        key = content_key(DDPM_VERSION, file_sha256(self.checkpoint), spec.content_hash(), _array_digest(cands))
+        key = content_key(DDPM_VERSION, file_sha256(self.checkpoint), spec.content_hash(), _array_digest(cands),
+                          _array_digest(wind.u_face_mps), _array_digest(wind.v_face_mps))
         path = default_cache_dir(cache_dir) / "plume" / f"{spec.name}-ddpm-{key[:16]}.npz"
         cached = load_arrays(path, key)
         if cached is not None and "table" in cached:
@@ -87,7 +89,7 @@ class DDPMPlume:
         saved = torch.get_num_threads()
         torch.set_num_threads(self.threads)  # one core by default: missions run beside other work
         try:
-            table = ddpm_table(load_checkpoint(self.checkpoint), spec, cands, self.batch)
+            table = ddpm_table(load_checkpoint(self.checkpoint), spec, cands, self.batch, wind=wind)
         finally:
             torch.set_num_threads(saved)
         save_arrays(path, key, {"table": table})

@@ -3,6 +3,8 @@ training, and the committed checkpoint's tables against the exact solver."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 from tools.batch import belief_grid  # noqa: E402
 from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
-from tools.train_plume import TrainParams, train  # noqa: E402
+from tools.train_plume import TrainParams, cell_weights, train, widen_state  # noqa: E402
 from world.ddpm import (DEFAULT_CHECKPOINT, FLUID, INLET_CELL, OUTLET_CELL, SOLID, WALL_CELL,  # noqa: E402
                         Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint, log_target,
                         save_checkpoint, source_channel, table_from_log)
@@ -174,6 +176,68 @@ def test_checkpoint_round_trip_and_errors(tiny_dataset, tmp_path):
         load_checkpoint(wrong)
     with pytest.raises(DDPMCheckpointError, match="missing.pt: no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+# -------------------------------------------------------------------------- wind channels
+
+TINY_WIND = DDPMConfig(filters=(4, 8), layers=1, kernel_size=3, wind_channels=True)
+
+
+def test_wind_channels_hold_the_maps_wind(builtin_winds):
+    spec = resolve_map("office")
+    wind = builtin_winds["office"]
+    plain = encode_layout(spec)
+    enc = encode_layout(spec, TINY_WIND, wind)
+    assert plain.static.shape[0] == 3 and enc.static.shape[0] == 5 == TINY_WIND.n_static
+    assert np.array_equal(enc.static[:3], plain.static)
+    vel = wind.coarsen(2).cell_velocity_mps()
+    for c in range(2):
+        assert np.allclose(enc.crop(enc.static[3 + c]), vel[..., c], atol=1e-6)
+        inside = np.zeros(enc.padded_shape, dtype=bool)
+        inside[enc.offset[0]:enc.offset[0] + 40, enc.offset[1]:enc.offset[1] + 100] = True
+        assert np.all(enc.static[3 + c][~inside] == 0)          # padding carries no wind
+        assert np.all(enc.crop(enc.static[3 + c])[enc.solid] == 0)
+    assert np.abs(enc.static[3]).max() > 0.1                     # the inlet jet is there
+    with pytest.raises(ValueError, match="'office': this DDPM takes the wind"):
+        encode_layout(spec, TINY_WIND)
+
+
+def test_cell_weights_favour_the_plume():
+    t = torch.tensor([0.0, -1.5, -3.0, -6.0, 0.0])
+    m = torch.tensor([1.0, 1.0, 1.0, 1.0, 0.0])
+    assert torch.allclose(cell_weights(t, m, 4.0), torch.tensor([5.0, 3.0, 1.0, 1.0, 0.0]))
+    assert torch.equal(cell_weights(t, m, 0.0), m)
+
+
+def test_widening_keeps_the_function_and_training_then_uses_the_wind(tiny_dataset, builtin_winds, wind_cache_dir, tmp_path):
+    base = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4), progress=False)
+    wide = widen_state(base.state, TINY, TINY_WIND)
+    net_a, net_b = base.network(), Checkpoint(config=TINY_WIND, state=wide, data_hash="tiny").network()
+    x = torch.rand((2, TINY.in_channels, 48, 112), generator=torch.Generator().manual_seed(0))
+    wind_in = torch.rand((2, 2, 48, 112), generator=torch.Generator().manual_seed(1))
+    xw = torch.cat([x[:, :3], wind_in, x[:, 3:]], dim=1)       # u, v go before the source channel
+    assert torch.equal(net_a(x), net_b(xw))
+    with pytest.raises(ValueError, match="only a checkpoint without wind channels"):
+        widen_state(wide, TINY_WIND, TINY_WIND)
+    with pytest.raises(ValueError, match="only a checkpoint without wind channels"):
+        widen_state(base.state, TINY, DDPMConfig(wind_channels=True))  # other filters: not the same network
+    # a training stage from the plain checkpoint with wind and the plume weighting (seeded: twice the same)
+    params = TrainParams(max_epochs=1, batch=4, peak_weight=4.0)
+    a = train(tiny_dataset, TINY_WIND, params, progress=False, init=base, cache_dir=wind_cache_dir)
+    b = train(tiny_dataset, TINY_WIND, params, progress=False, init=base, cache_dir=wind_cache_dir)
+    assert a.config.wind_channels and all(torch.equal(a.state[k], b.state[k]) for k in a.state)
+    assert a.state["encoders.0.0.weight"][:, 3:5].abs().sum() > 0   # it learned to read the wind
+    assert "val_mse_unweighted" in a.training["history"][-1]
+    # the model's table depends on the wind it is given (and is cached under it)
+    path = save_checkpoint(tmp_path / "wind.pt", a)
+    spec = resolve_map("office")
+    wind = builtin_winds["office"]
+    cands = belief_grid(spec, 0.2).centers_m()[::200]
+    model = PLUME_MODELS["ddpm"](checkpoint=path)
+    t1 = model.table(spec, wind, cands, cache_dir=tmp_path)
+    calm = dataclasses.replace(wind, u_face_mps=wind.u_face_mps * 0.2, v_face_mps=wind.v_face_mps * 0.2)
+    t2 = model.table(spec, calm, cands, cache_dir=tmp_path)
+    assert t1.shape == t2.shape and not np.array_equal(t1, t2)
 
 
 # ----------------------------------------------------------------------------- registry
