@@ -35,6 +35,9 @@ class TrainParams:
     peak_weight: the loss weighs a cell by 1 + peak_weight·clip(1 + t/3, 0, 1) — up to
         1 + peak_weight at the field's maximum, 1 below a thousandth of it — so the plume, where
         the robots measure and the ranks are decided, counts more than the far field (0: plain MSE).
+    near_weight: adds near_weight·s to a cell's weight, s the source channel (1 at the source,
+        0.1 half a metre away): the steep fall-off next to the source, a few cells of ~4000, decides
+        which neighbouring candidate wins and is otherwise smoothed away.
     """
 
     seed: int = 0
@@ -46,6 +49,7 @@ class TrainParams:
     patience: int = 3
     threads: int = 1
     peak_weight: float = 0.0
+    near_weight: float = 0.0
 
     def __post_init__(self):
         for name in ("max_epochs", "batch", "patience", "threads"):
@@ -53,8 +57,9 @@ class TrainParams:
                 raise ConfigError("<train>", name, f"must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ConfigError("<train>", "lr", f"must be positive, got {self.lr}")
-        if not self.peak_weight >= 0:
-            raise ConfigError("<train>", "peak_weight", f"must be >= 0, got {self.peak_weight}")
+        for name in ("peak_weight", "near_weight"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError("<train>", name, f"must be >= 0, got {getattr(self, name)}")
 
 
 class _Samples:
@@ -96,24 +101,33 @@ class _Samples:
         x = torch.cat([self.static[lay], torch.from_numpy(src)[:, None]], dim=1)
         return x, self.targets[idx], self.fluid[lay]
 
+    def source(self, x):
+        """The (cropped) source channel of a batch's input."""
+        return self.crop(x[:, -1])
+
     def crop(self, y):
         j0, i0 = self.encodings[0].offset
         ny, nx = self.encodings[0].shape
         return y[..., j0:j0 + ny, i0:i0 + nx]
 
 
-def cell_weights(target, mask, peak_weight: float):
-    """The loss weight of each cell: fluid mask × (1 + peak_weight·clip(1 + t/3, 0, 1))."""
-    if peak_weight == 0:
-        return mask.to(target.dtype)
-    return mask * (1.0 + peak_weight * (1.0 + target / 3.0).clamp(0.0, 1.0))
+def cell_weights(target, mask, peak_weight: float, source=None, near_weight: float = 0.0):
+    """The loss weight of each cell: fluid mask × (1 + peak_weight·clip(1 + t/3, 0, 1)
+    + near_weight·s), s the source channel (1 at the source, 1/d beyond the floor radius)."""
+    w = mask.to(target.dtype)
+    if peak_weight:
+        w = w * (1.0 + peak_weight * (1.0 + target / 3.0).clamp(0.0, 1.0))
+    if near_weight:
+        w = w + mask * near_weight * source
+    return w
 
 
 def _weighted_mse(pred, target, weight):
     return (((pred - target) ** 2) * weight).sum() / weight.sum()
 
 
-def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0) -> float:
+def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0,
+             near_weight: float = 0.0) -> float:
     """Mean squared log10 error over the fluid cells of the samples ``idx``, cells weighted as in
     training (:func:`cell_weights`; 0: every fluid cell alike)."""
     import torch
@@ -124,25 +138,32 @@ def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weig
             part = idx[s:s + batch]
             x, t, m = samples.batch(part)
             y = samples.crop(net(x)[:, 0])
-            w = cell_weights(t, m, peak_weight)
+            w = cell_weights(t, m, peak_weight, samples.source(x), near_weight)
             total += float((((y - t) ** 2) * w).sum())
             weights += float(w.sum())
     return total / max(weights, 1.0)
 
 
 def widen_state(state: dict, old: DDPMConfig, new: DDPMConfig) -> dict:
-    """Weights of a network without wind channels as the equal network with them: the first
-    convolution gets zero weights for u and v (inserted before the source channel), so the widened
-    network computes exactly the old function until training teaches it to use the wind."""
+    """Weights of a network as the equal network with wind channels and/or the source skip added:
+    the first convolution gets zero weights for u and v (inserted before the source channel), the
+    skip a zero scale, so the widened network computes exactly the old function until training
+    teaches it to use them."""
     import torch
 
-    if replace(old, wind_channels=new.wind_channels) != new or old.wind_channels or not new.wind_channels:
-        raise ValueError("only a checkpoint without wind channels can be widened to the same config with them")
-    key = "encoders.0.0.weight"
-    w = state[key]
-    extra = torch.zeros((w.shape[0], new.in_channels - old.in_channels) + tuple(w.shape[2:]), dtype=w.dtype)
+    added = [f for f in ("wind_channels", "source_skip") if getattr(new, f) and not getattr(old, f)]
+    removed = [f for f in ("wind_channels", "source_skip") if getattr(old, f) and not getattr(new, f)]
+    if removed or not added or replace(old, wind_channels=new.wind_channels, source_skip=new.source_skip) != new:
+        raise ValueError("a checkpoint can only be widened to the same config with wind channels or "
+                         "the source skip added")
     out = dict(state)
-    out[key] = torch.cat([w[:, :old.n_static], extra, w[:, old.n_static:]], dim=1)
+    if "wind_channels" in added:
+        key = "encoders.0.0.weight"
+        w = state[key]
+        extra = torch.zeros((w.shape[0], new.in_channels - old.in_channels) + tuple(w.shape[2:]), dtype=w.dtype)
+        out[key] = torch.cat([w[:, :old.n_static], extra, w[:, old.n_static:]], dim=1)
+    if "source_skip" in added:
+        out["skip_scale"] = torch.zeros(1)
     return out
 
 
@@ -204,7 +225,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 idx = order[bi * params.batch:(bi + 1) * params.batch]
                 x, t, m = samples.batch(idx)
                 y = samples.crop(net(x)[:, 0])
-                loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight))
+                loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight, samples.source(x), params.near_weight))
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -213,10 +234,11 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 if bar:
                     bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
             net.eval()
-            val = evaluate(net, samples, val_idx, peak_weight=params.peak_weight) if len(val_idx) else running / n_batches
+            val = (evaluate(net, samples, val_idx, peak_weight=params.peak_weight, near_weight=params.near_weight)
+                   if len(val_idx) else running / n_batches)
             entry = {"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
                      "wall_s": round(time.perf_counter() - t0, 1)}
-            if params.peak_weight and len(val_idx):
+            if (params.peak_weight or params.near_weight) and len(val_idx):
                 entry["val_mse_unweighted"] = round(evaluate(net, samples, val_idx), 6)
             history.append(entry)
             if bar:
@@ -255,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (default 1; changes the weights)")
     parser.add_argument("--peak-weight", type=float, default=t.peak_weight,
                         help="extra loss weight of the plume's high-concentration cells (0: plain MSE; see TrainParams)")
+    parser.add_argument("--near-weight", type=float, default=t.near_weight,
+                        help="extra loss weight next to the source (times the source channel; see TrainParams)")
+    parser.add_argument("--source-skip", action="store_true",
+                        help="add the learned near-source cusp to the network (DDPMConfig.source_skip); with "
+                             "--init from a checkpoint without it, it starts at 0")
     parser.add_argument("--wind", action="store_true",
                         help="give the network the map's wind (u, v) as two more inputs; with --init from a "
                              "checkpoint without them, its weights are widened with zeros")
@@ -270,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         params = TrainParams(seed=args.seed, max_epochs=args.max_epochs, patience=args.patience, batch=args.batch,
-                             lr=args.lr, threads=args.threads, peak_weight=args.peak_weight)
+                             lr=args.lr, threads=args.threads, peak_weight=args.peak_weight,
+                             near_weight=args.near_weight)
         dparams = DatasetParams(random_layouts=args.random_layouts,
                                 sources_per_random_layout=args.sources_per_random_layout,
                                 val_fraction=args.val_fraction, seed=args.data_seed)
@@ -289,6 +317,8 @@ def main(argv: list[str] | None = None) -> int:
     config = init.config if init else DDPMConfig()
     if args.wind:
         config = replace(config, wind_channels=True)
+    if args.source_skip:
+        config = replace(config, source_skip=True)
     ckpt = train(dataset, config, params, init=init, cache_dir=args.cache_dir)
     path = save_checkpoint(args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)}))
     print(f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "

@@ -69,6 +69,8 @@ class DDPMConfig:
     source_floor_cells: the source channel is inverse distance floored at this many cells.
     wind_channels: also feed the wind (u, v in m/s on the plume grid) as two input channels; the
         table then needs the map's wind. False is the seed authors' inputs.
+    source_skip: the network adds a learned multiple of max(log10 s, −1) of its source channel s to
+        its output (world/ddpm_net.py): keeps the plume's peak at the source. False: plain UNetEx.
     """
 
     filters: tuple[int, ...] = (8, 16, 32, 32)
@@ -80,6 +82,7 @@ class DDPMConfig:
     zero_below_log10: float = -5.0
     source_floor_cells: float = 0.5
     wind_channels: bool = False
+    source_skip: bool = False
 
     @property
     def n_static(self) -> int:
@@ -247,7 +250,8 @@ def build_network(config: DDPMConfig):
     """A fresh UNetEx for ``config`` (torch imported here)."""
     from world.ddpm_net import UNetEx
 
-    return UNetEx(config.in_channels, 1, config.kernel_size, tuple(config.filters), config.layers)
+    return UNetEx(config.in_channels, 1, config.kernel_size, tuple(config.filters), config.layers,
+                  source_skip=config.source_skip)
 
 
 def network_input(encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig = DDPMConfig()):

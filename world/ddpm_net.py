@@ -36,11 +36,20 @@ class UNetEx(nn.Module):
     the seed checkpoint's 380 497 parameters.
 
     x: (B, in_channels, H, W) with H and W divisible by 2**len(filters) -> (B, out_channels, H, W).
+
+    source_skip (ours, not DeepCFD's): add ``skip_scale`` · max(log10 s, −1) to the output, s the
+    last input channel (the source's inverse distance, 1 at the source): a cusp of one learned
+    height within ten floor radii of the source. The convolutions smooth the steep near-source
+    fall-off of a point source's plume and put the maximum downstream of it; this term lets the
+    network keep the peak at the source. One parameter, 0 at initialisation.
     """
 
     def __init__(self, in_channels: int, out_channels: int = 1, kernel_size: int = 5,
-                 filters: tuple[int, ...] = (8, 16, 32, 32), layers: int = 3):
+                 filters: tuple[int, ...] = (8, 16, 32, 32), layers: int = 3, source_skip: bool = False):
         super().__init__()
+        self.source_skip = source_skip
+        if source_skip:
+            self.skip_scale = nn.Parameter(torch.zeros(1))
         chans = [in_channels, *filters]
         self.encoders = nn.ModuleList(_encoder_block(chans[i], chans[i + 1], kernel_size, layers)
                                       for i in range(len(filters)))
@@ -51,6 +60,7 @@ class UNetEx(nn.Module):
         self.decoders = nn.ModuleList(decoders)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        source = x[:, -1:]
         skips, pooled = [], []
         for enc in self.encoders:
             x = enc(x)
@@ -61,6 +71,8 @@ class UNetEx(nn.Module):
             skip = skips.pop()
             x = _unpool(x, skip, pooled.pop())
             x = dec(torch.cat([skip, x], dim=1))
+        if self.source_skip:
+            x = x + self.skip_scale * torch.log10(source.clamp(min=0.1))
         return x
 
 

@@ -207,6 +207,31 @@ def test_cell_weights_favour_the_plume():
     m = torch.tensor([1.0, 1.0, 1.0, 1.0, 0.0])
     assert torch.allclose(cell_weights(t, m, 4.0), torch.tensor([5.0, 3.0, 1.0, 1.0, 0.0]))
     assert torch.equal(cell_weights(t, m, 0.0), m)
+    src = torch.tensor([1.0, 0.5, 0.1, 0.01, 1.0])
+    assert torch.allclose(cell_weights(t, m, 0.0, src, 20.0), torch.tensor([21.0, 11.0, 3.0, 1.2, 0.0]))
+    assert torch.allclose(cell_weights(t, m, 4.0, src, 20.0), torch.tensor([25.0, 13.0, 3.0, 1.2, 0.0]))
+
+
+def test_source_skip_adds_a_cusp_at_the_source():
+    from world.ddpm_net import UNetEx
+
+    plain = UNetEx(TINY.in_channels, 1, 3, (4, 8), 1)
+    skip = UNetEx(TINY.in_channels, 1, 3, (4, 8), 1, source_skip=True)
+    assert sum(p.numel() for p in skip.parameters()) == sum(p.numel() for p in plain.parameters()) + 1
+    skip.load_state_dict(widen_state(plain.state_dict(), TINY, dataclasses.replace(TINY, source_skip=True)))
+    spec = resolve_map("office")
+    enc = encode_layout(spec, TINY)
+    src = np.array([[5.05, 2.05]])                                  # a plume cell's centre
+    from world.ddpm import network_input
+
+    x = network_input(enc, src, TINY)
+    with torch.no_grad():
+        assert torch.equal(plain(x), skip(x))                       # scale 0: the same function
+        skip.skip_scale.fill_(0.5)
+        d = (skip(x) - plain(x))[0, 0]
+    s_ch = x[0, -1]
+    assert torch.allclose(d, 0.5 * torch.log10(s_ch.clamp(min=0.1)))
+    assert float(d.max()) == 0.0 and float(d.min()) == pytest.approx(-0.5)   # 0 at the source, −0.5 far away
 
 
 def test_widening_keeps_the_function_and_training_then_uses_the_wind(tiny_dataset, builtin_winds, wind_cache_dir, tmp_path):
@@ -217,10 +242,12 @@ def test_widening_keeps_the_function_and_training_then_uses_the_wind(tiny_datase
     wind_in = torch.rand((2, 2, 48, 112), generator=torch.Generator().manual_seed(1))
     xw = torch.cat([x[:, :3], wind_in, x[:, 3:]], dim=1)       # u, v go before the source channel
     assert torch.equal(net_a(x), net_b(xw))
-    with pytest.raises(ValueError, match="only a checkpoint without wind channels"):
+    with pytest.raises(ValueError, match="can only be widened"):
         widen_state(wide, TINY_WIND, TINY_WIND)
-    with pytest.raises(ValueError, match="only a checkpoint without wind channels"):
+    with pytest.raises(ValueError, match="can only be widened"):
         widen_state(base.state, TINY, DDPMConfig(wind_channels=True))  # other filters: not the same network
+    with pytest.raises(ValueError, match="can only be widened"):
+        widen_state(wide, TINY_WIND, TINY)                             # channels are never removed
     # a training stage from the plain checkpoint with wind and the plume weighting (seeded: twice the same)
     params = TrainParams(max_epochs=1, batch=4, peak_weight=4.0)
     a = train(tiny_dataset, TINY_WIND, params, progress=False, init=base, cache_dir=wind_cache_dir)
