@@ -27,12 +27,25 @@ from world.plume import PlumeModel, PlumeParams
 from world.wind import load_wind
 
 
+def _encoding(ckpt, spec):
+    """The checkpoint's inputs for ``spec`` (with its wind when the model reads the wind)."""
+    return encode_layout(spec, ckpt.config, load_wind(spec) if ckpt.config.wind_channels else None)
+
+
+def peak_offset_m(fields: np.ndarray, sources_xy: np.ndarray, cell_m: float) -> np.ndarray:
+    """(N,) distance from each field's maximum (cell centre) to its source, m."""
+    n, ny, nx = fields.shape
+    j, i = np.unravel_index(fields.reshape(n, -1).argmax(axis=1), (ny, nx))
+    return np.hypot((i + 0.5) * cell_m - sources_xy[:, 0], (j + 0.5) * cell_m - sources_xy[:, 1])
+
+
 def field_errors(ckpt, net, layout, split: int) -> dict:
-    """Log10 MAE over fluid cells and the per-source Spearman ρ of t (exact vs DDPM)."""
+    """Log10 MAE over fluid cells and the per-source Spearman ρ of t (exact vs DDPM), and how far
+    each field's maximum lies from its source."""
     sel = np.flatnonzero(layout.split == split)
     if len(sel) == 0:
         return {}
-    enc = encode_layout(layout.spec, ckpt.config)
+    enc = _encoding(ckpt, layout.spec)
     pred = predict_log(net, enc, layout.sources_xy[sel], ckpt.config)
     true = layout.targets[sel]
     fluid = ~enc.solid
@@ -49,6 +62,8 @@ def field_errors(ckpt, net, layout, split: int) -> dict:
     rel = pred[:, fluid] - pred[:, fluid].max(axis=1, keepdims=True)
     zero = rel < ckpt.config.zero_below_log10
     return {"n": len(sel), "mae": float(err.mean()), "mae_above_floor": float(err[above].mean()), "mae_near": mae_near,
+            "peak_offset": float(np.mean(peak_offset_m(pred, src, enc.cell_size_m))),
+            "peak_offset_exact": float(np.mean(peak_offset_m(true, src, enc.cell_size_m))),
             "rho_median": float(np.median(rhos)), "rho_mean": float(np.mean(rhos)),
             "zero_agree": float((zero == ~above).mean()), "pred": pred, "true": true, "sel": sel}
 
@@ -66,7 +81,7 @@ def timing(ckpt, name: str) -> tuple[float, float, int]:
     PlumeModel(wind, params, diffusivity_m2ps=k).table(cands)
     t1 = time.perf_counter()
     torch.set_num_threads(1)
-    enc = encode_layout(spec, ckpt.config)
+    enc = encode_layout(spec, ckpt.config, wind if ckpt.config.wind_channels else None)
     table_from_log(predict_log(ckpt.network(), enc, cands, ckpt.config), enc, ckpt.config)
     t2 = time.perf_counter()
     return t1 - t0, t2 - t1, len(cands)
@@ -163,13 +178,19 @@ def main(argv: list[str] | None = None) -> int:
     if ds.data_hash != ckpt.data_hash:
         print(f"warning: checkpoint was trained on data {ckpt.data_hash[:16]}, dataset is {ds.data_hash[:16]}",
               file=sys.stderr)
-    tr = ckpt.training
-    print(f"checkpoint {args.checkpoint}: best epoch {tr['best_epoch']} of {len(tr['history'])}, "
-          f"val mse {tr['best_val_mse']:.4f}, training {tr['wall_s']} s, {tr['n_parameters']} parameters, "
-          f"{tr['train_sources']} train / {tr['val_sources']} val sources\n")
+    members = ckpt.training.get("members", [ckpt.training])
+    print(f"checkpoint {args.checkpoint}: {len(members)} network(s)")
+    for tr in members:
+        stages = tr.get("stages", [tr])
+        walls = ", ".join(f"{st['wall_s']:.0f}" for st in stages)
+        print(f"- {len(stages)} stages ({walls} s); last stage: "
+              f"best epoch {tr['best_epoch']}, val mse {tr['best_val_mse']:.4f} (its own loss), "
+              f"{sum(st['wall_s'] for st in stages):.0f} s in all, {tr['n_parameters']} parameters, "
+              f"{tr['train_sources']} train / {tr['val_sources']} val sources")
+    print()
     print("| layout | role | sources | log10 MAE (fluid cells) | MAE where exact > floor | MAE within 1 m of the source | "
-          "Spearman ρ median (mean) | zero/non-zero agreement |")
-    print("|---|---|---|---|---|---|---|---|")
+          "Spearman ρ median (mean) | zero/non-zero agreement | field maximum to source, m (exact) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     results = {}
     pooled = defaultdict(list)
     for lay in ds.layouts:
@@ -180,12 +201,13 @@ def main(argv: list[str] | None = None) -> int:
                  "test": "held-out layout"}[lay.role]
         pooled[group].append(r)
         print(f"| {lay.spec.name} | {group} | {r['n']} | {r['mae']:.3f} | {r['mae_above_floor']:.3f} | {r['mae_near']:.3f} | "
-              f"{r['rho_median']:.3f} ({r['rho_mean']:.3f}) | {r['zero_agree']:.3f} |")
+              f"{r['rho_median']:.3f} ({r['rho_mean']:.3f}) | {r['zero_agree']:.3f} | "
+              f"{r['peak_offset']:.2f} ({r['peak_offset_exact']:.2f}) |")
     for group, rs in pooled.items():
         n = sum(r["n"] for r in rs)
         w = lambda key: sum(r[key] * r["n"] for r in rs) / n  # noqa: E731
         print(f"| **all** | {group} | {n} | {w('mae'):.3f} | {w('mae_above_floor'):.3f} | {w('mae_near'):.3f} | "
-              f"– ({w('rho_mean'):.3f}) | {w('zero_agree'):.3f} |")
+              f"– ({w('rho_mean'):.3f}) | {w('zero_agree'):.3f} | {w('peak_offset'):.2f} ({w('peak_offset_exact'):.2f}) |")
     train_r = field_errors(ckpt, net, ds.layouts[0], TRAIN)
     print(f"\n(for comparison, training sources of {ds.layouts[0].spec.name}: MAE {train_r['mae']:.3f}, "
           f"ρ median {train_r['rho_median']:.3f})")

@@ -21,7 +21,7 @@ from swarm.errors import ConfigError
 from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, build_dataset
 from tools.progress import LineProgress
 from world.wind import load_wind
-from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint,
+from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, ensemble, load_checkpoint,
                         save_checkpoint, source_channel)
 
 
@@ -265,6 +265,17 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         torch.use_deterministic_algorithms(saved_det)
 
 
+def _write_ensemble(paths: list[str], out: str) -> int:
+    try:
+        ckpt = ensemble([load_checkpoint(p) for p in paths])
+    except (DDPMCheckpointError, ValueError) as exc:
+        print(f"gsl-train-plume: --ensemble: {exc}", file=sys.stderr)
+        return 2
+    print(f"gsl-train-plume: ensemble of {len(ckpt.states)} networks", file=sys.stderr)
+    print(save_checkpoint(out, ckpt))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     d, t = DatasetParams(), TrainParams()
     parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
@@ -292,6 +303,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--init", default=None, metavar="CHECKPOINT",
                         help="continue from this checkpoint's weights (the next stage of a longer schedule; "
                              "it must be trained on the same dataset)")
+    parser.add_argument("--ensemble", nargs="+", default=None, metavar="CHECKPOINT",
+                        help="train nothing: write one checkpoint whose model is the mean of these "
+                             "checkpoints' predictions (same config and dataset)")
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -306,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gsl-train-plume: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    if args.ensemble:
+        return _write_ensemble(args.ensemble, args.out)
     dataset = build_dataset(dparams, cache_dir=args.cache_dir)
     init = None
     if args.init:

@@ -268,7 +268,12 @@ def network_input(encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPM
 
 @dataclass(frozen=True)
 class Checkpoint:
-    """A trained DDPM: weights, config, the training data's hash and what training reported."""
+    """A trained DDPM: weights, config, the training data's hash and what training reported.
+
+    members: the weights of further networks of the same config (an ensemble, :func:`ensemble`);
+    the model is then the mean of the members' predictions t, each clipped to [log_floor, 0]
+    first. ``training`` of an ensemble holds each member's training under "members".
+    """
 
     config: DDPMConfig
     state: dict[str, Any]
@@ -276,15 +281,50 @@ class Checkpoint:
     training: dict = field(default_factory=dict)
     version: str = DDPM_VERSION
     path: str = "<memory>"
+    members: tuple = ()
+
+    @property
+    def states(self) -> tuple:
+        return (self.state, *self.members)
 
     def network(self):
-        net = build_network(self.config)
-        try:
-            net.load_state_dict(self.state)
-        except RuntimeError as exc:
-            raise DDPMCheckpointError(self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}") from None
-        net.eval()
-        return net
+        nets = []
+        for state in self.states:
+            net = build_network(self.config)
+            try:
+                net.load_state_dict(state)
+            except RuntimeError as exc:
+                raise DDPMCheckpointError(self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}") from None
+            net.eval()
+            nets.append(net)
+        if len(nets) == 1:
+            return nets[0]
+        from world.ddpm_net import ClippedMean
+
+        return ClippedMean(nets, self.config.log_floor, 0.0).eval()
+
+
+def ensemble(checkpoints: list[Checkpoint]) -> Checkpoint:
+    """One checkpoint whose model is the mean of ``checkpoints``' (clipped) predictions; they
+    must share the config and the training data (a ValueError naming the odd one otherwise)."""
+    if len(checkpoints) < 2:
+        raise ValueError("an ensemble needs at least two checkpoints")
+    first = checkpoints[0]
+    for c in checkpoints[1:]:
+        if c.config != first.config:
+            raise ValueError(f"{c.path}: its config differs from {first.path}'s")
+        if c.data_hash != first.data_hash:
+            raise ValueError(f"{c.path}: trained on data {c.data_hash[:16]}, {first.path} on {first.data_hash[:16]}")
+    states = [s for c in checkpoints for s in c.states]
+    members = [c.training for c in checkpoints]
+    return Checkpoint(config=first.config, state=states[0], data_hash=first.data_hash, members=tuple(states[1:]),
+                      training={"members": members, "sources": [c.path for c in checkpoints]})
+
+
+def weights_digest(states) -> str:
+    """state_digest of a single network; for an ensemble, sha256 over the members' digests."""
+    digests = [state_digest(s) for s in states]
+    return digests[0] if len(digests) == 1 else hashlib.sha256("".join(digests).encode()).hexdigest()
 
 
 def state_digest(state: dict) -> str:
@@ -304,8 +344,11 @@ def save_checkpoint(path: str | Path, ckpt: Checkpoint) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     header = {"format": CHECKPOINT_FORMAT, "version": ckpt.version, "config": asdict(ckpt.config),
-              "data_hash": ckpt.data_hash, "weights_sha256": state_digest(ckpt.state), "training": ckpt.training}
-    blob = {"header": json.dumps(header, sort_keys=True), "state": {k: v.detach().cpu().clone() for k, v in ckpt.state.items()}}
+              "data_hash": ckpt.data_hash, "weights_sha256": weights_digest(ckpt.states), "training": ckpt.training}
+    plain = lambda st: {k: v.detach().cpu().clone() for k, v in st.items()}  # noqa: E731
+    blob = {"header": json.dumps(header, sort_keys=True), "state": plain(ckpt.state)}
+    if ckpt.members:
+        blob["members"] = [plain(st) for st in ckpt.members]
     buf = io.BytesIO()
     torch.save(blob, buf)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -318,7 +361,8 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
     """Read and verify a checkpoint; any problem is a :class:`DDPMCheckpointError` naming ``path``.
 
     Checked: readable (no network, ``weights_only``), this model version, a valid config, the
-    weights' digest, the weights fitting the config, and (if given) the training data's hash.
+    weights' digest (every member's, for an ensemble), the weights fitting the config, and (if
+    given) the training data's hash.
     """
     import torch
 
@@ -329,6 +373,7 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
         blob = torch.load(path, map_location="cpu", weights_only=True)
         header = json.loads(blob["header"])
         state = blob["state"]
+        members = tuple(blob.get("members", ()))
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a damaged file
         raise DDPMCheckpointError(path, f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     if header.get("format") != CHECKPOINT_FORMAT or header.get("version") != DDPM_VERSION:
@@ -338,13 +383,13 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
         config = DDPMConfig.from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as exc:
         raise DDPMCheckpointError(path, f"bad model config: {exc}") from None
-    if state_digest(state) != header.get("weights_sha256"):
+    if weights_digest((state, *members)) != header.get("weights_sha256"):
         raise DDPMCheckpointError(path, "weights fail their sha256 check (corrupted or edited)")
     data_hash = str(header.get("data_hash", ""))
     if expect_data_hash is not None and data_hash != expect_data_hash:
         raise DDPMCheckpointError(path, f"trained on data {data_hash[:16]}, expected {expect_data_hash[:16]}")
     ckpt = Checkpoint(config=config, state=state, data_hash=data_hash, training=header.get("training", {}),
-                      version=header["version"], path=str(path))
+                      version=header["version"], path=str(path), members=members)
     ckpt.network()  # the weights must fit the config
     return ckpt
 

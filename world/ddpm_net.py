@@ -87,3 +87,19 @@ def _unpool(x: torch.Tensor, before: torch.Tensor, pooled: torch.Tensor) -> torc
     up = lambda t: t.repeat_interleave(2, dim=2).repeat_interleave(2, dim=3)  # noqa: E731
     mask = (before == up(pooled)).to(x.dtype)
     return up(x) * mask
+
+
+class ClippedMean(nn.Module):
+    """An ensemble: the mean of its networks' outputs, each clamped to [lo, hi] first (the DDPM's
+    t range), so one member's excursion beyond the floor or above the peak cannot dominate."""
+
+    def __init__(self, nets, lo: float, hi: float):
+        super().__init__()
+        self.nets = nn.ModuleList(nets)
+        self.lo, self.hi = lo, hi
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.nets[0](x).clamp(self.lo, self.hi)
+        for net in self.nets[1:]:
+            out = out + net(x).clamp(self.lo, self.hi)
+        return out / len(self.nets)

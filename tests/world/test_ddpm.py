@@ -267,6 +267,35 @@ def test_widening_keeps_the_function_and_training_then_uses_the_wind(tiny_datase
     assert t1.shape == t2.shape and not np.array_equal(t1, t2)
 
 
+def test_an_ensemble_is_the_mean_of_its_clipped_members(tiny_dataset, tmp_path):
+    from tools.train_plume import main
+    from world.ddpm import ensemble, predict_log
+
+    a = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4), progress=False)
+    b = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4, seed=1), progress=False)
+    pa, pb = save_checkpoint(tmp_path / "a.pt", a), save_checkpoint(tmp_path / "b.pt", b)
+    assert main(["--ensemble", str(pa), str(pb), "--out", str(tmp_path / "e.pt")]) == 0
+    e = load_checkpoint(tmp_path / "e.pt", expect_data_hash="tiny")
+    assert len(e.states) == 2 and [m["best_epoch"] for m in e.training["members"]] == [1, 1]
+    spec = resolve_map("office")
+    enc = encode_layout(spec, TINY)
+    src = belief_grid(spec, 0.2).centers_m()[::300]
+    mean = (predict_log(a.network(), enc, src, TINY) + predict_log(b.network(), enc, src, TINY)) / 2
+    assert np.allclose(predict_log(e.network(), enc, src, TINY), mean, atol=1e-6)
+    # a member edited after saving fails the digest; mismatched members are refused, naming the file
+    blob = torch.load(tmp_path / "e.pt", weights_only=True)
+    first = sorted(blob["members"][0])[0]
+    blob["members"][0][first] = blob["members"][0][first] + 1.0
+    torch.save(blob, tmp_path / "edited.pt")
+    with pytest.raises(DDPMCheckpointError, match="edited.pt: weights fail their sha256"):
+        load_checkpoint(tmp_path / "edited.pt")
+    other = save_checkpoint(tmp_path / "other.pt", dataclasses.replace(b, data_hash="else"))
+    with pytest.raises(ValueError, match="other.pt: trained on data else"):
+        ensemble([load_checkpoint(pa), load_checkpoint(other)])
+    assert main(["--ensemble", str(pa), str(tmp_path / "missing.pt"), "--out", str(tmp_path / "f.pt")]) == 2
+    assert not (tmp_path / "f.pt").exists()
+
+
 # ----------------------------------------------------------------------------- registry
 
 
@@ -291,7 +320,7 @@ def test_registry_models_give_the_same_table_layout(tmp_path, builtin_winds, win
 @pytest.mark.parametrize("name", builtin_map_names())
 def test_committed_checkpoint_ranks_like_the_exact_solver(name, tmp_path, builtin_winds, wind_cache_dir):
     ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
-    assert ckpt.training["best_epoch"] >= 1
+    assert all(m["best_epoch"] >= 1 for m in ckpt.training.get("members", [ckpt.training]))
     spec = resolve_map(name)
     wind = builtin_winds[name]
     cands = belief_grid(spec, 0.2).centers_m()[::23]
@@ -312,3 +341,13 @@ def test_random_layouts_are_valid_maps_and_seeded():
         assert 1 <= len(spec.obstacles) <= 5
         assert spec.inlets[0].wall == "east" and spec.outlets[0].wall == "west"
         assert 0.4 <= spec.inlets[0].speed_mps <= 1.0
+
+
+@pytest.mark.parametrize("flag, key", [("--near-weight", "near_weight"), ("--peak-weight", "peak_weight"),
+                                       ("--lr", "lr")])
+def test_train_command_rejects_a_negative_weight_naming_it(flag, key, capsys, tmp_path):
+    from tools.train_plume import main
+
+    assert main([flag, "-1", "--out", str(tmp_path / "x.pt"), "--cache-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert key in err and not (tmp_path / "x.pt").exists()
