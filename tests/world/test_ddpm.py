@@ -23,8 +23,8 @@ from world.plume_models import PLUME_MODELS, plume_model  # noqa: E402
 TINY = DDPMConfig(filters=(4, 8), layers=1, kernel_size=3)
 
 # Spearman rank correlation of the committed checkpoint's table with the exact table (log values,
-# pooled over the fluid cells of every 23rd candidate of each built-in map); measured 0.942 office,
-# 0.945 warehouse, 0.911 wind_tunnel; the threshold leaves a margin.
+# pooled over the fluid cells of every 23rd candidate of each built-in map); measured for the
+# committed ensemble 0.950 office, 0.955 warehouse, 0.920 wind_tunnel; the threshold leaves a margin.
 MIN_SPEARMAN = 0.85
 
 
