@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import statistics
 import sys
 from pathlib import Path
@@ -149,7 +150,7 @@ def main(argv=None) -> int:
              "cells. *Mesh kB* is what a full mesh carries per iteration, M·(M−1) copies of one belief of S "
              "bytes (paper §4.3: O(M²·N_e)). *Robot ms* is one robot's share of an iteration: decode M−1 "
              "beliefs, fuse M, allocate, encode its own.", "",
-             "| N_e (cells) | candidates | M | S (B, logu16-zstd) | raw f32 (B) | mesh kB per iteration | fusion (ms) "
+             f"| N_e (cells) | candidates | M | S (B, {Wire().belief_codec}) | raw f32 (B) | mesh kB per iteration | fusion (ms) "
              "| allocation (ms) | encode / decode (µs) | robot ms per iteration |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     rows, comp = component_rows(teams, cells, args.repeat)
@@ -168,7 +169,7 @@ def main(argv=None) -> int:
         lines += rows
     if args.plot:
         plot(comp, swarm, teams, cells, args.plot)
-        lines += ["", f"![scalability]({Path(args.plot).relative_to(Path(args.out).parent) if args.out else args.plot})"]
+        lines += ["", f"![scalability]({os.path.relpath(args.plot, Path(args.out).parent) if args.out else args.plot})"]
     return emit(lines, args.out)
 
 
