@@ -223,22 +223,32 @@ def dataset_from_arrays(arrays: dict[str, np.ndarray], params: DatasetParams | N
     return Dataset(layouts=layouts, data_hash=_digest(arrays), params=asdict(params) if params else {}, path=path)
 
 
-def main(argv: list[str] | None = None) -> int:
+def add_dataset_arguments(parser: argparse.ArgumentParser, seed_flag: str) -> None:
+    """The dataset's command-line options (gsl-plume-dataset, gsl-train-plume); read back with
+    :func:`dataset_params`. ``seed_flag`` names the dataset seed's option."""
     defaults = DatasetParams()
-    parser = argparse.ArgumentParser(prog="gsl-plume-dataset", description=__doc__.split("\n\n")[0])
     parser.add_argument("--random-layouts", type=int, default=defaults.random_layouts,
                         help="random layouts after the built-in maps; the last is held out for testing")
     parser.add_argument("--sources-per-random-layout", type=int, default=defaults.sources_per_random_layout)
     parser.add_argument("--val-fraction", type=float, default=defaults.val_fraction,
                         help="share of each training layout's sources held out for validation")
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument(seed_flag, dest="data_seed", type=int, default=defaults.seed, help="dataset seed")
+
+
+def dataset_params(args: argparse.Namespace) -> DatasetParams:
+    """DatasetParams from options added by :func:`add_dataset_arguments` (ConfigError on bad values)."""
+    return DatasetParams(random_layouts=args.random_layouts, sources_per_random_layout=args.sources_per_random_layout,
+                         val_fraction=args.val_fraction, seed=args.data_seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="gsl-plume-dataset", description=__doc__.split("\n\n")[0])
+    add_dataset_arguments(parser, seed_flag="--seed")
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        params = DatasetParams(random_layouts=args.random_layouts,
-                               sources_per_random_layout=args.sources_per_random_layout,
-                               val_fraction=args.val_fraction, seed=args.seed)
+        params = dataset_params(args)
     except ConfigError as exc:
         print(f"gsl-plume-dataset: {exc}", file=sys.stderr)
         return 2

@@ -18,11 +18,11 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from swarm.errors import ConfigError
-from tools.plume_dataset import TRAIN, VAL, Dataset, DatasetParams, build_dataset
+from tools.plume_dataset import TRAIN, VAL, Dataset, add_dataset_arguments, build_dataset, dataset_params
 from tools.progress import LineProgress
-from world.wind import load_wind
 from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, ensemble, load_checkpoint,
                         save_checkpoint, source_channel)
+from world.wind import load_wind
 
 
 @dataclass(frozen=True)
@@ -127,21 +127,23 @@ def _weighted_mse(pred, target, weight):
 
 
 def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0,
-             near_weight: float = 0.0) -> float:
-    """Mean squared log10 error over the fluid cells of the samples ``idx``, cells weighted as in
-    training (:func:`cell_weights`; 0: every fluid cell alike)."""
+             near_weight: float = 0.0) -> tuple[float, float]:
+    """Mean squared log10 error over the fluid cells of the samples ``idx``: (cells weighted as in
+    training, :func:`cell_weights`; every fluid cell alike), from one pass over the samples."""
     import torch
 
-    total, weights = 0.0, 0.0
+    total, weights, plain, cells = 0.0, 0.0, 0.0, 0.0
     with torch.no_grad():
         for s in range(0, len(idx), batch):
             part = idx[s:s + batch]
             x, t, m = samples.batch(part)
-            y = samples.crop(net(x)[:, 0])
+            sq = (samples.crop(net(x)[:, 0]) - t) ** 2
             w = cell_weights(t, m, peak_weight, samples.source(x), near_weight)
-            total += float((((y - t) ** 2) * w).sum())
+            total += float((sq * w).sum())
             weights += float(w.sum())
-    return total / max(weights, 1.0)
+            plain += float((sq * m).sum())
+            cells += float(m.sum())
+    return total / max(weights, 1.0), plain / max(cells, 1.0)
 
 
 def widen_state(state: dict, old: DDPMConfig, new: DDPMConfig) -> dict:
@@ -234,12 +236,12 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 if bar:
                     bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
             net.eval()
-            val = (evaluate(net, samples, val_idx, peak_weight=params.peak_weight, near_weight=params.near_weight)
-                   if len(val_idx) else running / n_batches)
+            val, val_plain = (evaluate(net, samples, val_idx, peak_weight=params.peak_weight,
+                                       near_weight=params.near_weight) if len(val_idx) else (running / n_batches, None))
             entry = {"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
                      "wall_s": round(time.perf_counter() - t0, 1)}
-            if (params.peak_weight or params.near_weight) and len(val_idx):
-                entry["val_mse_unweighted"] = round(evaluate(net, samples, val_idx), 6)
+            if (params.peak_weight or params.near_weight) and val_plain is not None:
+                entry["val_mse_unweighted"] = round(val_plain, 6)
             history.append(entry)
             if bar:
                 extra = f"  (unweighted {entry['val_mse_unweighted']:.4f})" if "val_mse_unweighted" in entry else ""
@@ -277,7 +279,7 @@ def _write_ensemble(paths: list[str], out: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    d, t = DatasetParams(), TrainParams()
+    t = TrainParams()
     parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(DEFAULT_CHECKPOINT), help=f"checkpoint to write (default {DEFAULT_CHECKPOINT})")
     parser.add_argument("--seed", type=int, default=t.seed, help="training seed (initialisation and shuffling)")
@@ -296,10 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--wind", action="store_true",
                         help="give the network the map's wind (u, v) as two more inputs; with --init from a "
                              "checkpoint without them, its weights are widened with zeros")
-    parser.add_argument("--random-layouts", type=int, default=d.random_layouts, help="dataset: see gsl-plume-dataset")
-    parser.add_argument("--sources-per-random-layout", type=int, default=d.sources_per_random_layout)
-    parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
-    parser.add_argument("--data-seed", type=int, default=d.seed, help="dataset seed (gsl-plume-dataset --seed)")
+    add_dataset_arguments(parser, seed_flag="--data-seed")  # gsl-plume-dataset's options; its --seed is --data-seed
     parser.add_argument("--init", default=None, metavar="CHECKPOINT",
                         help="continue from this checkpoint's weights (the next stage of a longer schedule; "
                              "it must be trained on the same dataset)")
@@ -313,9 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         params = TrainParams(seed=args.seed, max_epochs=args.max_epochs, patience=args.patience, batch=args.batch,
                              lr=args.lr, threads=args.threads, peak_weight=args.peak_weight,
                              near_weight=args.near_weight)
-        dparams = DatasetParams(random_layouts=args.random_layouts,
-                                sources_per_random_layout=args.sources_per_random_layout,
-                                val_fraction=args.val_fraction, seed=args.data_seed)
+        dparams = dataset_params(args)
     except ConfigError as exc:
         print(f"gsl-train-plume: {exc}", file=sys.stderr)
         return 2
