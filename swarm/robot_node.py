@@ -46,6 +46,15 @@ class WorldLost(RuntimeError):
     """The world stopped answering."""
 
 
+class TickPassed(Exception):
+    """Lockstep: the world went on to a later tick without this robot's command (it was not in
+    the live set when that tick started, e.g. it joined just then); handle the later clock."""
+
+    def __init__(self, tick: int, now: int):
+        super().__init__(f"tick {tick} passed; the world is at tick {now}")
+        self.tick, self.now = tick, now
+
+
 class RobotNode:
     """Runs one ``Robot`` over an open Zenoh session until the world ends the mission."""
 
@@ -331,10 +340,37 @@ class RobotNode:
                 inbox.append(m)
         return inbox
 
+    def _reading_in_repeated_clock(self, tick: int) -> SenseReply | None:
+        """This robot's reading for ``tick`` from a repeat of that tick's clock, if one came:
+        the world adds the reading of a robot that appears during a tick and re-sends the clock
+        (docs/protocol.md §5). A clock of a later tick raises TickPassed; it, or the end, stays
+        for ``_next_clock``."""
+        with self._cv:
+            raw = self._clock_raw
+        if raw is None:
+            return None
+        try:
+            clock = self.wire.decode(self.keys.clock, raw)
+        except ProtocolError:
+            return None         # _next_clock drops and counts it
+        if clock.done:
+            return None
+        if clock.tick > tick:
+            raise TickPassed(tick, clock.tick)
+        reading = clock.readings.get(self.id)
+        if clock.tick != tick or reading is None or reading.tick != tick:
+            return None
+        with self._cv:
+            if self._clock_raw is raw:
+                self._clock_raw = None      # a repeat of the tick being handled: nothing more in it
+        return reading
+
     def _sense(self, clock: ClockMessage) -> SenseReply:
         key = self.keys.sense(self.id)
         deadline = time.monotonic() + self.timeouts.world_s
         while True:
+            if self.lockstep and (reading := self._reading_in_repeated_clock(clock.tick)) is not None:
+                return reading
             request = self.wire.encode(SenseRequest(self.id, self._next_seq(), clock.t_sim, clock.tick))
             for reply in self.session.get(key, payload=request, timeout=self.timeouts.sense_s):
                 if reply.ok is None:
@@ -350,6 +386,8 @@ class RobotNode:
                 if isinstance(msg, SenseReply) and (msg.tick == clock.tick or
                                                     (not self.lockstep and msg.tick >= clock.tick)):
                     return msg
+                if isinstance(msg, SenseReply) and msg.tick > clock.tick:
+                    raise TickPassed(clock.tick, msg.tick)  # the world keeps that reading for its tick
             if time.monotonic() > deadline:
                 raise WorldLost(f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "
                                 f"(tick {clock.tick})")
@@ -361,10 +399,16 @@ class RobotNode:
             self._barrier(clock)
         else:
             self._drain()
-        inbox = self._inbox()
         s = clock.readings.get(self.id) if self.lockstep else None
         if s is None or s.tick != clock.tick:
-            s = self._sense(clock)
+            try:
+                s = self._sense(clock)
+            except TickPassed as exc:
+                # nothing of this tick is used yet: the messages stay pending for the later tick
+                self.log.warning("%s without this robot's command (it was not live, or left behind, when "
+                                 "the tick started): going on with tick %d", exc, exc.now)
+                return
+        inbox = self._inbox()
         self.tick, self.t_sim = clock.tick, s.t_sim
         obs = Observation(t_s=s.t_sim, pose=s.pose, sample_t_s=s.sample_t_s, positions_m=s.positions_m,
                           concentration_ppm=s.concentration_ppm)

@@ -110,6 +110,8 @@ class WorldNode:
         self._wall_before = 0.0                 # loop wall time of the run(s) before a resume
         self._t0 = time.perf_counter()
         self._resuming = False
+        self._in_tick = False       # lockstep: this tick's readings are taken, its commands awaited
+        self._republish = False     # re-send the clock now (a joiner's reading was added)
 
     # ------------------------------------------------------------------- callbacks: queue only
     def _on_cmd(self, sample) -> None:
@@ -134,6 +136,7 @@ class WorldNode:
             if present:
                 self.live.add(rid)
                 self.log.info("robot %d is alive", rid)
+                self._read_for_joiner(rid)
             elif rid in self.live:
                 self.live.discard(rid)
                 if self._over:
@@ -162,6 +165,17 @@ class WorldNode:
             msg = self._decode(event[1], event[2])
             if msg is not None and msg.sender in self.team and msg.sender not in self.reports:
                 self.reports[msg.sender] = msg
+
+    def _read_for_joiner(self, rid: int) -> None:
+        """A robot that appears during a lockstep tick (restarted, or its link back) was not in
+        the tick's readings: take its reading now and re-send the clock with it at once, so it
+        needs no sensor query round trip (docs/protocol.md §5)."""
+        if not self._in_tick or rid not in self.team or rid in self._readings:
+            return
+        self._readings[rid] = self._reply(rid, self.world.sense(rid), seq=0)
+        self._sensed.add(rid)
+        self._republish = True
+        self.log.info("robot %d appeared during tick %d: its reading goes out with the clock", rid, self.tick)
 
     def _decode(self, key: str, payload: bytes):
         try:
@@ -384,6 +398,7 @@ class WorldNode:
             self.cmds = {}
             self._write_checkpoint(expect, left_behind, trajectory)
             self._take_readings()
+            self._in_tick = True
             self._publish_clock(expect)
             last_pub = last_progress = time.monotonic()
             self._prepared = False
@@ -408,9 +423,10 @@ class WorldNode:
                 if self._pump(min(self.timeouts.republish_s, last_pub + self.timeouts.republish_s - now)):
                     if len(self.cmds) > n_before:
                         last_progress = time.monotonic()
-                if time.monotonic() - last_pub >= self.timeouts.republish_s:
+                if self._republish or time.monotonic() - last_pub >= self.timeouts.republish_s:
                     self._publish_clock(expect)     # a robot that missed the clock gets it again
-                    last_pub = time.monotonic()
+                    last_pub, self._republish = time.monotonic(), False
+            self._in_tick = False
             if self._all_declared(self.cmds):
                 self._write_checkpoint(expect, left_behind, trajectory, over=True)
                 break

@@ -155,7 +155,10 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     assert rc == 0, "\n".join(run.lines[-40:])
     assert "joining a running mission" in out, out[-3000:]
     assert any("robot 1 is alive" in line for line in run.lines[-400:])
-    assert record["robots_reported"] == [0, 1, 2]
+    # its reading came with a repeat of the clock (docs/protocol.md §5)
+    assert any("robot 1 appeared during tick" in line for line in run.lines), "\n".join(run.lines[-40:])
+    story = "\n".join(line for line in run.lines if "world" in line or "WARN" in line or "robot 1" in line)
+    assert record["robots_reported"] == [0, 1, 2], f"{story}\n--- the restarted robot 1 ---\n{out[-3000:]}"
     assert record["declared"]
     assert wait_gone([*pids.values(), again.pid]) == []
 
