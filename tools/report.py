@@ -17,6 +17,7 @@ SUCCESS_RADIUS_M = 0.5
 METHOD_ORDER = ("belief-sharing", "measurement-aggregation")
 METHOD_LABEL = {"belief-sharing": "Belief Sharing", "measurement-aggregation": "Measurement Aggregation"}
 SENSOR_ORDER = ("uncalibrated", "calibrated")
+PLUME_ORDER = ("exact", "ddpm")     # DEFAULT_PLUME_MODEL first; rows written before the axis are exact
 Z_95 = float(stats.norm.ppf(0.975))
 
 
@@ -34,6 +35,7 @@ class Run:
     team_path_m: float
     iterations: int
     t_sim_s: float
+    plume: str = PLUME_ORDER[0]
 
 
 class ReportError(ValueError):
@@ -51,11 +53,15 @@ def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def read_runs(path: Path, tag: str | None) -> tuple[list[Run], int]:
-    """The ok rows (the last row of each identity wins, so a retried run replaces its failure) and the
-    number of failed runs left after that."""
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int]:
+    """The ok rows of one CSV or several read in turn (the last row of each identity wins, so a
+    retried run replaces its failure) and the number of failed runs left after that."""
+    paths = [paths] if isinstance(paths, Path) else list(paths)
+    path = paths[0] if len(paths) == 1 else Path(" + ".join(str(p) for p in paths))   # for messages
+    rows = []
+    for p in paths:
+        with p.open(newline="") as fh:
+            rows += list(csv.DictReader(fh))
     tags = sorted({row.get("tag", "") or "" for row in rows})
     if tag is None:
         if len(tags) > 1:
@@ -64,10 +70,11 @@ def read_runs(path: Path, tag: str | None) -> tuple[list[Run], int]:
         rows = [row for row in rows if (row.get("tag", "") or "") == tag]
     latest: dict[tuple, dict] = {}
     for row in rows:
-        key = (row["map"], row["seed"], row["method"], row["sensors"], row["robots"], row.get("tag", ""))
+        row["plume"] = row.get("plume") or PLUME_ORDER[0]
+        key = (row["map"], row["seed"], row["method"], row["sensors"], row["robots"], row.get("tag", ""), row["plume"])
         latest[key] = row
     runs, failed = [], 0
-    for row in latest.values():
+    for key, row in latest.items():
         if (row.get("status") or "ok") != "ok":
             failed += 1
             continue
@@ -76,7 +83,7 @@ def read_runs(path: Path, tag: str | None) -> tuple[list[Run], int]:
                             robots=int(row["robots"]), error_m=float(row["error_m"]),
                             success=row["success"].strip().lower() in ("true", "1"),
                             team_path_m=float(row["team_path_m"]), iterations=int(float(row["iterations"])),
-                            t_sim_s=float(row["t_sim_s"])))
+                            t_sim_s=float(row["t_sim_s"]), plume=row["plume"]))
         except (KeyError, ValueError) as exc:
             raise ReportError(f"{path}: bad row {key}: {exc}") from None
     return runs, failed
@@ -112,15 +119,21 @@ def group_summary(runs: list[Run]) -> dict:
             "t_sim_median_s": med([r.t_sim_s for r in runs])}
 
 
-def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD_ORDER[1]) -> dict:
-    """Method a minus method b over trials (same map, seed, sensors, robots) that both completed.
+def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD_ORDER[1],
+                      by: str = "method") -> dict:
+    """a minus b over trials that both completed: ``by`` is the field they differ in (``method``,
+    or ``plume``), every other field of the configuration (map, seed, sensors, robots, and the
+    method or plume) is the same within a pair.
 
     Error: the median paired difference, a Wilcoxon signed-rank p-value and a sign-test p-value.
     Success: the discordant pairs (a only, b only) with McNemar's exact test, a binomial test on them.
     """
+    if by not in ("method", "plume"):
+        raise ValueError(f"paired by {by!r}: only 'method' or 'plume'")
+    other = "plume" if by == "method" else "method"
     by_trial: dict[tuple, dict[str, Run]] = defaultdict(dict)
     for r in runs:
-        by_trial[(r.map, r.seed, r.sensors, r.robots)][r.method] = r
+        by_trial[(r.map, r.seed, r.sensors, r.robots, getattr(r, other))][getattr(r, by)] = r
     pairs = [(t[a], t[b]) for t in by_trial.values() if a in t and b in t]
     diffs = np.array([x.error_m - y.error_m for x, y in pairs])
     a_only = sum(x.success and not y.success for x, y in pairs)
@@ -149,91 +162,132 @@ def _groups(runs: list[Run]):
     sensors = _ordered([r.sensors for r in runs], SENSOR_ORDER)
     methods = _ordered([r.method for r in runs], METHOD_ORDER)
     robots = sorted({r.robots for r in runs})
-    return maps, sensors, methods, robots
+    plumes = _ordered([r.plume for r in runs], PLUME_ORDER)
+    return maps, sensors, methods, robots, plumes
 
 
-def summary_markdown(runs: list[Run], failed: int, source: Path, tag: str | None) -> str:
-    maps, sensors, methods, robots = _groups(runs)
-    lines = [f"# Results: {source.name}" + (f" (tag {tag!r})" if tag else ""), "",
-             f"Generated by `gsl-report {source}` from the CSV alone; {len(runs)} completed runs"
+def _paired_row(label: str, cells: list[str], p: dict) -> str:
+    return (f"| {label} | " + "".join(f"{c} | " for c in cells) +
+            f"{p['pairs']} | {_fmt(p['error_diff_median_m'], 3)} | {p['a_lower']} / {p['b_lower']} | "
+            f"{_pvalue(p['wilcoxon_p'])} | {_pvalue(p['sign_p'])} | {p['success_a']} / {p['success_b']} | "
+            f"{p['a_only']} | {p['b_only']} | {p['both']} | {p['neither']} | {_pvalue(p['mcnemar_p'])} |")
+
+
+def summary_markdown(runs: list[Run], failed: int, source: Path | list[Path], tag: str | None) -> str:
+    maps, sensors, methods, robots, plumes = _groups(runs)
+    several = len(plumes) > 1       # a plume column, and a plume-vs-plume comparison
+    sources = [source] if isinstance(source, Path) else list(source)
+    lines = [f"# Results: {' + '.join(p.name for p in sources)}" + (f" (tag {tag!r})" if tag else ""), "",
+             f"Generated by `gsl-report {' '.join(str(p) for p in sources)}` from the "
+             f"CSV{'s' if len(sources) > 1 else ''} alone; {len(runs)} completed runs"
              + (f", {failed} failed runs excluded" if failed else "") + f". Success: error ≤ {SUCCESS_RADIUS_M} m; "
-             "intervals are 95 % Wilson score intervals.", ""]
+             "intervals are 95 % Wilson score intervals."
+             + (f" Plume models: {', '.join(plumes)}." if several else ""), ""]
     for n_robots in robots:
         team = [r for r in runs if r.robots == n_robots]
         lines += [f"## Per configuration, {n_robots} robots", "",
-                  "| map | sensors | method | n | median error (m) | IQR error (m) | success | success rate "
-                  "[95 % CI] | median team path (m) | median iterations | median t_sim (s) |",
-                  "|---|---|---|---:|---:|---:|---:|---|---:|---:|---:|"]
+                  "| map | sensors | method | " + ("plume | " if several else "") + "n | median error (m) | "
+                  "IQR error (m) | success | success rate [95 % CI] | median team path (m) | median iterations | "
+                  "median t_sim (s) |",
+                  "|---|---|---|" + ("---|" if several else "") + "---:|---:|---:|---:|---|---:|---:|---:|"]
         for map_name in maps + ["all maps"]:
             for sensor in sensors:
                 for method in methods:
-                    group = [r for r in team if r.sensors == sensor and r.method == method
-                             and (map_name == "all maps" or r.map == map_name)]
-                    if not group:
-                        continue
-                    s = group_summary(group)
-                    label = f"**{map_name}**" if map_name == "all maps" else map_name
-                    lines.append(
-                        f"| {label} | {sensor} | {METHOD_LABEL.get(method, method)} | {s['n']} | "
-                        f"{_fmt(s['error_median_m'])} | {_fmt(s['error_q1_m'])}–{_fmt(s['error_q3_m'])} | "
-                        f"{s['successes']}/{s['n']} | {_fmt(100 * s['success_rate'], 0)} % "
-                        f"[{_fmt(100 * s['wilson_lo'], 0)}, {_fmt(100 * s['wilson_hi'], 0)}] | "
-                        f"{_fmt(s['path_median_m'], 1)} | {_fmt(s['iterations_median'], 1)} | "
-                        f"{_fmt(s['t_sim_median_s'], 1)} |")
+                    for plume in plumes:
+                        group = [r for r in team if r.sensors == sensor and r.method == method and r.plume == plume
+                                 and (map_name == "all maps" or r.map == map_name)]
+                        if not group:
+                            continue
+                        s = group_summary(group)
+                        label = f"**{map_name}**" if map_name == "all maps" else map_name
+                        lines.append(
+                            f"| {label} | {sensor} | {METHOD_LABEL.get(method, method)} | "
+                            + (f"{plume} | " if several else "") +
+                            f"{s['n']} | "
+                            f"{_fmt(s['error_median_m'])} | {_fmt(s['error_q1_m'])}–{_fmt(s['error_q3_m'])} | "
+                            f"{s['successes']}/{s['n']} | {_fmt(100 * s['success_rate'], 0)} % "
+                            f"[{_fmt(100 * s['wilson_lo'], 0)}, {_fmt(100 * s['wilson_hi'], 0)}] | "
+                            f"{_fmt(s['path_median_m'], 1)} | {_fmt(s['iterations_median'], 1)} | "
+                            f"{_fmt(s['t_sim_median_s'], 1)} |")
         lines.append("")
-        if not all(m in methods for m in METHOD_ORDER):
-            continue
-        a, b = (METHOD_LABEL[m] for m in METHOD_ORDER)
-        lines += [f"## Paired: {a} − {b}, {n_robots} robots", "",
-                  f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. Wilcoxon signed-rank and "
-                  f"sign-test p-values on Δ error (zero differences dropped); success counts are McNemar-style: "
-                  f"discordant pairs where only one method succeeded, with the exact (binomial) McNemar p-value.", "",
-                  "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
-                  "success BS / MA | BS only | MA only | both | neither | McNemar p |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for map_name in maps + ["all maps"]:
-            for sensor in sensors:
-                group = [r for r in team if r.sensors == sensor and (map_name == "all maps" or r.map == map_name)]
-                p = paired_statistics(group)
-                if not p["pairs"]:
+        if all(m in methods for m in METHOD_ORDER):
+            a, b = (METHOD_LABEL[m] for m in METHOD_ORDER)
+            for plume in plumes:
+                rows = []
+                for map_name in maps + ["all maps"]:
+                    for sensor in sensors:
+                        group = [r for r in team if r.sensors == sensor and r.plume == plume
+                                 and (map_name == "all maps" or r.map == map_name)]
+                        p = paired_statistics(group)
+                        if p["pairs"]:
+                            rows.append(_paired_row(f"**{map_name}**" if map_name == "all maps" else map_name,
+                                                    [sensor], p))
+                if not rows:
                     continue
-                label = f"**{map_name}**" if map_name == "all maps" else map_name
-                lines.append(
-                    f"| {label} | {sensor} | {p['pairs']} | {_fmt(p['error_diff_median_m'], 3)} | "
-                    f"{p['a_lower']} / {p['b_lower']} | {_pvalue(p['wilcoxon_p'])} | {_pvalue(p['sign_p'])} | "
-                    f"{p['success_a']} / {p['success_b']} | {p['a_only']} | {p['b_only']} | {p['both']} | "
-                    f"{p['neither']} | {_pvalue(p['mcnemar_p'])} |")
-        lines.append("")
+                lines += [f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else ""), "",
+                          f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. Wilcoxon signed-rank "
+                          f"and sign-test p-values on Δ error (zero differences dropped); success counts are "
+                          f"McNemar-style: discordant pairs where only one method succeeded, with the exact "
+                          f"(binomial) McNemar p-value.", "",
+                          "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
+                          "success BS / MA | BS only | MA only | both | neither | McNemar p |",
+                          "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
+        for other in plumes[1:] if several else ():
+            base = plumes[0]
+            rows = []
+            for map_name in maps + ["all maps"]:
+                for sensor in sensors:
+                    for method in methods:
+                        group = [r for r in team if r.sensors == sensor and r.method == method
+                                 and (map_name == "all maps" or r.map == map_name)]
+                        p = paired_statistics(group, base, other, by="plume")
+                        if p["pairs"]:
+                            rows.append(_paired_row(f"**{map_name}**" if map_name == "all maps" else map_name,
+                                                    [sensor, METHOD_LABEL.get(method, method)], p))
+            if not rows:
+                continue
+            lines += [f"## Paired: plume {base} − {other}, {n_robots} robots", "",
+                      f"Per trial (same map, seed, sensors and method), the plume model the robots predict with "
+                      f"being the only difference. Δ error < 0 favours {base}. Wilcoxon signed-rank and sign-test "
+                      f"p-values on Δ error (zero differences dropped); exact (binomial) McNemar p-value on the "
+                      f"discordant successes.", "",
+                      f"| map | sensors | method | pairs | median Δ error (m) | {base} lower / {other} lower | "
+                      f"Wilcoxon p | sign p | success {base} / {other} | {base} only | {other} only | both | "
+                      f"neither | McNemar p |",
+                      "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
     return "\n".join(lines)
 
 
 def boxplot(runs: list[Run], metric: str, ylabel: str, path: Path, success_line: bool) -> None:
-    """One panel per map (×team size); within it, a pair of boxes (one per method) per sensor setting,
-    in the manner of the paper's Fig. 5."""
+    """One panel per map (×team size); within it, a group of boxes (one per method, and per plume
+    model when there are several) per sensor setting, in the manner of the paper's Fig. 5."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    maps, sensors, methods, robots = _groups(runs)
+    maps, sensors, methods, robots, plumes = _groups(runs)
+    present = {(r.method, r.plume) for r in runs}
+    series = [(m, p) for m in methods for p in plumes if (m, p) in present]
+    name = lambda m, p: METHOD_LABEL.get(m, m) + (f" ({p})" if len(plumes) > 1 else "")  # noqa: E731
     panels = [(m, n) for n in robots for m in maps]
-    colours = dict(zip(methods, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    colours = dict(zip(series, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4))
     fig, axes = plt.subplots(1, len(panels), figsize=(max(3.6 * len(panels) + 0.8, 7.5), 3.8), squeeze=False, sharey=True)
-    width = 0.8 / max(len(methods), 1)
+    width = 0.8 / max(len(series), 1)
     for ax, (map_name, n_robots) in zip(axes[0], panels):
-        for j, method in enumerate(methods):
+        for j, (method, plume) in enumerate(series):
             data, positions = [], []
             for i, sensor in enumerate(sensors):
                 values = [getattr(r, metric) for r in runs
-                          if (r.map, r.robots, r.sensors, r.method) == (map_name, n_robots, sensor, method)]
+                          if (r.map, r.robots, r.sensors, r.method, r.plume) == (map_name, n_robots, sensor, method, plume)]
                 if values:
                     data.append(values)
-                    positions.append(i + (j - (len(methods) - 1) / 2) * width)
+                    positions.append(i + (j - (len(series) - 1) / 2) * width)
             if data:
                 parts = ax.boxplot(data, positions=positions, widths=width * 0.85, patch_artist=True,
                                    showfliers=True, manage_ticks=False)
                 for box in parts["boxes"]:
-                    box.set(facecolor=colours[method], alpha=0.6)
+                    box.set(facecolor=colours[(method, plume)], alpha=0.6)
                 for median in parts["medians"]:
                     median.set(color="black")
         if success_line:
@@ -242,31 +296,34 @@ def boxplot(runs: list[Run], metric: str, ylabel: str, path: Path, success_line:
         ax.set_title(map_name if len(robots) == 1 else f"{map_name}, {n_robots} robots")
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel(ylabel)
-    handles = [plt.Rectangle((0, 0), 1, 1, facecolor=colours[m], alpha=0.6) for m in methods]
-    labels = [METHOD_LABEL.get(m, m) for m in methods]
+    handles = [plt.Rectangle((0, 0), 1, 1, facecolor=colours[k], alpha=0.6) for k in series]
+    labels = [name(*k) for k in series]
     if success_line:
         handles.append(plt.Line2D([], [], color="tab:red", linestyle="--"))
         labels.append(f"success radius {SUCCESS_RADIUS_M} m")
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False,
+    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), frameon=False,
                fontsize="small")
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    fig.tight_layout(rect=(0, 0, 1, 0.9 if len(labels) <= 3 else 0.84))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="gsl-report", description=__doc__)
-    parser.add_argument("csv", help="results CSV written by gsl-bench")
+    parser.add_argument("csv", nargs="+", help="results CSV(s) written by gsl-bench, read in turn (e.g. one per "
+                                               "plume model)")
     parser.add_argument("--out", default="docs/results", help="output folder (default docs/results)")
     parser.add_argument("--tag", default=None, help="report only rows with this tag ('' for untagged rows)")
     args = parser.parse_args(argv)
-    source = Path(args.csv)
+    sources = [Path(c) for c in args.csv]
     try:
-        if not source.exists():
-            raise ReportError(f"{source}: no such file")
-        runs, failed = read_runs(source, args.tag)
+        for source in sources:
+            if not source.exists():
+                raise ReportError(f"{source}: no such file")
+        runs, failed = read_runs(sources, args.tag)
         if not runs:
-            raise ReportError(f"{source}: no completed runs" + (f" with tag {args.tag!r}" if args.tag is not None else ""))
+            raise ReportError(f"{' + '.join(args.csv)}: no completed runs"
+                              + (f" with tag {args.tag!r}" if args.tag is not None else ""))
     except ReportError as exc:
         print(f"gsl-report: {exc}", file=sys.stderr)
         return 2
@@ -275,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     written = [out / "error_boxplot.png", out / "path_boxplot.png", out / "summary.md"]
     boxplot(runs, "error_m", "localization error (m)", written[0], success_line=True)
     boxplot(runs, "team_path_m", "team trajectory length (m)", written[1], success_line=False)
-    written[2].write_text(summary_markdown(runs, failed, source, args.tag))
+    written[2].write_text(summary_markdown(runs, failed, sources if len(sources) > 1 else sources[0], args.tag))
     for path in written:
         print(path)
     return 0

@@ -154,11 +154,11 @@ def test_tiny_run_resumes_and_reports(tmp_path, wind_cache_dir, builtin_winds, m
 # ---------------------------------------------------------------------------------------------- report
 
 
-def _row(seed, method, error_m, success, tag="", status="ok", map_name="office", sensors="uncalibrated"):
+def _row(seed, method, error_m, success, tag="", status="ok", map_name="office", sensors="uncalibrated", plume=""):
     row = {name: "" for name in bench.COLUMNS}
     row.update(status=status, tag=tag, map=map_name, seed=seed, method=method, sensors=sensors, robots=3,
                error_m=error_m, success=success, team_path_m=10.0 + seed, iterations=5 + seed % 3,
-               t_sim_s=100.0 + seed, bytes_sent_total=0, overrides="{}")
+               t_sim_s=100.0 + seed, bytes_sent_total=0, overrides="{}", plume=plume)
     return row
 
 
@@ -261,3 +261,37 @@ def test_sigterm_stops_the_sweep_and_its_workers(tmp_path, wind_cache_dir, built
     assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
     assert "interrupted" in err
     assert wait_gone(everything) == []
+
+
+def test_report_keeps_plume_models_apart_and_pairs_them(tmp_path):
+    """Rows of the same trial under two plume models are two runs, not a retry of one: both are
+    kept, tabled apart, and compared pair by pair (same map, seed, sensors, method). Rows with
+    an empty plume (files from before the axis) are exact."""
+    rows = []
+    for s in range(6):
+        rows.append(_row(s, "belief-sharing", 0.1, True))                                   # exact, old style
+        rows.append(_row(s, "belief-sharing", 0.1 + 0.2 * s, s < 2, plume="ddpm"))
+    path = tmp_path / "plumes.csv"
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=bench.COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    runs, failed = report.read_runs(path, tag=None)
+    assert failed == 0 and len(runs) == 12
+    assert sorted({r.plume for r in runs}) == ["ddpm", "exact"]
+    p = report.paired_statistics(runs, "exact", "ddpm", by="plume")
+    # Δ = 0, −0.2, −0.4, … : five exact-lower pairs, one tie; successes 6 vs 2, exact-only on seeds 2–5
+    assert p["pairs"] == 6 and (p["a_lower"], p["b_lower"]) == (5, 0)
+    assert (p["success_a"], p["success_b"], p["a_only"], p["b_only"]) == (6, 2, 4, 0)
+    assert p["mcnemar_p"] == pytest.approx(0.125)
+    with pytest.raises(ValueError, match="paired by 'map'"):
+        report.paired_statistics(runs, "office", "x", by="map")
+    out = tmp_path / "out"
+    assert report.main([str(path), "--out", str(out)]) == 0
+    summary = (out / "summary.md").read_text()
+    assert "Plume models: exact, ddpm." in summary
+    assert "| office | uncalibrated | Belief Sharing | exact | 6 | 0.10 |" in summary
+    assert "| office | uncalibrated | Belief Sharing | ddpm | 6 | 0.60 |" in summary
+    assert "## Paired: plume exact − ddpm, 3 robots" in summary
+    assert "| office | uncalibrated | Belief Sharing | 6 | -0.500 | 5 / 0 |" in summary
+    assert (out / "error_boxplot.png").stat().st_size > 0
