@@ -12,6 +12,7 @@ the byte-level format.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import threading
 import time
@@ -414,10 +415,36 @@ def _kl_depths(levels: np.ndarray, step0: float) -> np.ndarray:
     return np.where(levels <= u_s, -k * np.log1p(-np.minimum(levels, u_s) * step0 / k), d_s + (levels - u_s) * cap)
 
 
+_KL_MEMO = threading.local()
+KL_MEMO_SIZE = 16       # quantized beliefs kept per thread (a team's shares of one step, and more)
+
+
 def _kl_quantize(log_b: np.ndarray, finite: np.ndarray, lmax: float) -> tuple[float, np.ndarray, np.ndarray]:
     """(step0, levels of the finite cells, their decoded log values): the coarsest ladder step
-    whose decoded belief is within KL_TARGET of ``log_b``."""
+    whose decoded belief is within KL_TARGET of ``log_b``.
+
+    A function of the finite values alone, so the last KL_MEMO_SIZE results are kept per thread,
+    keyed by a hash of their bytes: a robot quantizes its belief to fuse the peers' version of it,
+    then the wire encodes the same values on the full grid — the step search (~0.8 ms at 1000
+    cells, ~7 ms at 16 000) runs once per share (in the batch runtime too, which steps every
+    robot before it encodes their messages). The arrays returned are read-only."""
     exact = log_b[finite]
+    key = (hashlib.blake2b(exact.tobytes(), digest_size=16).digest(), lmax)
+    memo = getattr(_KL_MEMO, "results", None)
+    if memo is None:
+        memo = _KL_MEMO.results = {}
+    if key in memo:
+        return memo[key]
+    result = _kl_search(exact, lmax)
+    for a in result[1:]:
+        a.flags.writeable = False
+    if len(memo) >= KL_MEMO_SIZE:
+        del memo[next(iter(memo))]      # the oldest
+    memo[key] = result
+    return result
+
+
+def _kl_search(exact: np.ndarray, lmax: float) -> tuple[float, np.ndarray, np.ndarray]:
     depth = np.minimum(lmax - exact, KL_MAX_DEPTH_NATS)
 
     def attempt(j: int):
