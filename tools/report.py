@@ -17,7 +17,9 @@ SUCCESS_RADIUS_M = 0.5
 METHOD_ORDER = ("belief-sharing", "measurement-aggregation")
 METHOD_LABEL = {"belief-sharing": "Belief Sharing", "measurement-aggregation": "Measurement Aggregation"}
 SENSOR_ORDER = ("uncalibrated", "calibrated")
-PLUME_ORDER = ("exact", "ddpm")     # DEFAULT_PLUME_MODEL first; rows written before the axis are exact
+# world.plume_models' names, DEFAULT_PLUME_MODEL first (not imported: 1.2 s of imports for a CSV
+# tool); rows written before the plume axis are exact
+PLUME_ORDER = ("exact", "ddpm")
 Z_95 = float(stats.norm.ppf(0.975))
 
 
@@ -166,6 +168,19 @@ def _groups(runs: list[Run]):
     return maps, sensors, methods, robots, plumes
 
 
+def _scopes(team: list[Run], maps: list[str]):
+    """(row label, runs) for each map, then for all maps together."""
+    for map_name in maps:
+        yield map_name, [r for r in team if r.map == map_name]
+    yield "**all maps**", team
+
+
+def _tests_note(what: str) -> str:
+    return ("Wilcoxon signed-rank and sign-test p-values on Δ error (zero differences dropped); success counts are "
+            f"McNemar-style: discordant pairs where only one {what} succeeded, with the exact (binomial) McNemar "
+            "p-value.")
+
+
 def _paired_row(label: str, cells: list[str], p: dict) -> str:
     return (f"| {label} | " + "".join(f"{c} | " for c in cells) +
             f"{p['pairs']} | {_fmt(p['error_diff_median_m'], 3)} | {p['a_lower']} / {p['b_lower']} | "
@@ -190,16 +205,14 @@ def summary_markdown(runs: list[Run], failed: int, source: Path | list[Path], ta
                   "IQR error (m) | success | success rate [95 % CI] | median team path (m) | median iterations | "
                   "median t_sim (s) |",
                   "|---|---|---|" + ("---|" if several else "") + "---:|---:|---:|---:|---|---:|---:|---:|"]
-        for map_name in maps + ["all maps"]:
+        for label, scope in _scopes(team, maps):
             for sensor in sensors:
                 for method in methods:
                     for plume in plumes:
-                        group = [r for r in team if r.sensors == sensor and r.method == method and r.plume == plume
-                                 and (map_name == "all maps" or r.map == map_name)]
+                        group = [r for r in scope if r.sensors == sensor and r.method == method and r.plume == plume]
                         if not group:
                             continue
                         s = group_summary(group)
-                        label = f"**{map_name}**" if map_name == "all maps" else map_name
                         lines.append(
                             f"| {label} | {sensor} | {METHOD_LABEL.get(method, method)} | "
                             + (f"{plume} | " if several else "") +
@@ -213,44 +226,26 @@ def summary_markdown(runs: list[Run], failed: int, source: Path | list[Path], ta
         if all(m in methods for m in METHOD_ORDER):
             a, b = (METHOD_LABEL[m] for m in METHOD_ORDER)
             for plume in plumes:
-                rows = []
-                for map_name in maps + ["all maps"]:
-                    for sensor in sensors:
-                        group = [r for r in team if r.sensors == sensor and r.plume == plume
-                                 and (map_name == "all maps" or r.map == map_name)]
-                        p = paired_statistics(group)
-                        if p["pairs"]:
-                            rows.append(_paired_row(f"**{map_name}**" if map_name == "all maps" else map_name,
-                                                    [sensor], p))
+                rows = [_paired_row(label, [sensor], p) for label, scope in _scopes(team, maps) for sensor in sensors
+                        if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.plume == plume]))["pairs"]]
                 if not rows:
                     continue
                 lines += [f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else ""), "",
-                          f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. Wilcoxon signed-rank "
-                          f"and sign-test p-values on Δ error (zero differences dropped); success counts are "
-                          f"McNemar-style: discordant pairs where only one method succeeded, with the exact "
-                          f"(binomial) McNemar p-value.", "",
+                          f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. {_tests_note('method')}", "",
                           "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
                           "success BS / MA | BS only | MA only | both | neither | McNemar p |",
                           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
         for other in plumes[1:] if several else ():
             base = plumes[0]
-            rows = []
-            for map_name in maps + ["all maps"]:
-                for sensor in sensors:
-                    for method in methods:
-                        group = [r for r in team if r.sensors == sensor and r.method == method
-                                 and (map_name == "all maps" or r.map == map_name)]
-                        p = paired_statistics(group, base, other, by="plume")
-                        if p["pairs"]:
-                            rows.append(_paired_row(f"**{map_name}**" if map_name == "all maps" else map_name,
-                                                    [sensor, METHOD_LABEL.get(method, method)], p))
+            rows = [_paired_row(label, [sensor, METHOD_LABEL.get(method, method)], p)
+                    for label, scope in _scopes(team, maps) for sensor in sensors for method in methods
+                    if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.method == method],
+                                               base, other, by="plume"))["pairs"]]
             if not rows:
                 continue
             lines += [f"## Paired: plume {base} − {other}, {n_robots} robots", "",
                       f"Per trial (same map, seed, sensors and method), the plume model the robots predict with "
-                      f"being the only difference. Δ error < 0 favours {base}. Wilcoxon signed-rank and sign-test "
-                      f"p-values on Δ error (zero differences dropped); exact (binomial) McNemar p-value on the "
-                      f"discordant successes.", "",
+                      f"being the only difference. Δ error < 0 favours {base}. {_tests_note('model')}", "",
                       f"| map | sensors | method | pairs | median Δ error (m) | {base} lower / {other} lower | "
                       f"Wilcoxon p | sign p | success {base} / {other} | {base} only | {other} only | both | "
                       f"neither | McNemar p |",

@@ -1067,7 +1067,7 @@ def test_documented_byte_dump_is_what_we_send():
     assert len(documented) == 71
 
 
-def test_logkl_step_search_runs_once_per_belief_and_gives_what_a_fresh_search_gives():
+def test_logkl_step_search_runs_once_per_belief_and_gives_what_a_fresh_search_gives(monkeypatch):
     """The robot's roundtrip and the wire's encode of the same belief share one step search
     (a per-thread memo keyed by the finite values); a belief that differs anywhere is searched
     anew, and what comes out of the memo is what a search gives, read-only."""
@@ -1085,23 +1085,20 @@ def test_logkl_step_search_runs_once_per_belief_and_gives_what_a_fresh_search_gi
         searched.append(exact.size)
         return real(exact, top)
 
-    P._kl_search = counting
-    try:
-        P._KL_MEMO.results = {}
-        first = P._kl_quantize(log_b, finite, lmax)
-        again = roundtrip_log_belief(log_b)
-        assert len(searched) == 1
-        assert np.array_equal(again[finite], first[2]) and np.all(np.isneginf(again[~finite]))
-        fresh = real(log_b[finite], lmax)
-        assert first[0] == fresh[0] and np.array_equal(first[1], fresh[1]) and np.array_equal(first[2], fresh[2])
-        assert not first[1].flags.writeable and not first[2].flags.writeable
-        other = log_b.copy()
-        other[3] -= 1e-9                                # one cell, a nano-nat: searched again
-        P._kl_quantize(other, finite, float(other[finite].max()))
-        assert len(searched) == 2
-        for k in range(P.KL_MEMO_SIZE + 1):             # the memo stays bounded
-            shifted = log_b - 0.01 * (k + 1)
-            P._kl_quantize(shifted, finite, float(shifted[finite].max()))
-        assert len(P._KL_MEMO.results) == P.KL_MEMO_SIZE
-    finally:
-        P._kl_search = real
+    monkeypatch.setattr(P, "_kl_search", counting)
+    monkeypatch.setattr(P._KL_MEMO, "results", {}, raising=False)
+    first = P._kl_quantize(log_b, finite, lmax)
+    again = roundtrip_log_belief(log_b)
+    assert len(searched) == 1
+    assert np.array_equal(again[finite], first[2]) and np.all(np.isneginf(again[~finite]))
+    fresh = real(log_b[finite], lmax)
+    assert first[0] == fresh[0] and np.array_equal(first[1], fresh[1]) and np.array_equal(first[2], fresh[2])
+    assert not first[1].flags.writeable and not first[2].flags.writeable
+    other = log_b.copy()
+    other[3] -= 1e-9                                # one cell, a nano-nat: searched again
+    P._kl_quantize(other, finite, float(other[finite].max()))
+    assert len(searched) == 2
+    for k in range(P.KL_MEMO_SIZE + 1):             # the memo stays bounded
+        shifted = log_b - 0.01 * (k + 1)
+        P._kl_quantize(shifted, finite, float(shifted[finite].max()))
+    assert len(P._KL_MEMO.results) == P.KL_MEMO_SIZE
