@@ -1,9 +1,9 @@
-"""Benchmark of the belief codecs (swarm/protocol.py) on real beliefs: belief message size against
+"""Benchmark of the belief codecs (swarm/wire/) on real beliefs: belief message size against
 raw float32 (4 B × grid cells), the KL divergence each codec introduces, and encode / decode time,
 on the local beliefs robots share during batch missions on every built-in map, at the default 0.2 m
 belief cell and at 0.1 m, early (iterations 1–3) and late (each robot's last 3 shares) separately.
 
-Every wire codec of swarm/protocol.py is measured; the summary also gives the whole-mission ratio
+Every wire codec of swarm/wire/ is measured; the summary also gives the whole-mission ratio
 (every share of every robot, bytes summed).
 
     .venv/bin/python benchmarks/bench_codecs.py [--seeds 3] [--out docs/benchmarks-codecs.md]
@@ -29,8 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
-from swarm.protocol import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, Wire  # noqa: E402
-from tools.batch import MissionConfig, build_mission, run_mission  # noqa: E402
+from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, Wire  # noqa: E402
+from tools.mission import MissionConfig  # noqa: E402
+from tools.batch import build_mission, run_mission  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402
 
 CELLS_M = (0.2, 0.1)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
-from tools.batch import belief_grid
+from tools.mission import belief_grid
 from tools.plume_dataset import TEST, TRAIN, VAL, build_dataset
 from world.ddpm import DEFAULT_CHECKPOINT, encode_layout, load_checkpoint, predict_log, table_from_log
 from world.maps import builtin_map_names, resolve_map

@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_swarm import swarm_up  # noqa: E402
 from tables import emit  # noqa: E402
 
-from tools.batch import MissionConfig, run_mission  # noqa: E402
+from tools.mission import MissionConfig  # noqa: E402
+from tools.batch import run_mission  # noqa: E402
 from tools.bench import main as gsl_bench  # noqa: E402
 from tools.report import wilson_interval as wilson  # noqa: E402
 

@@ -1,5 +1,5 @@
 """Mission benchmark: success rate, error and wall time of batch missions for every method ×
-sensor setting on every built-in map, over a range of seeds (the paired design of DESIGN §8 at
+sensor setting on every built-in map, over a range of seeds (the paired design of docs/results/README.md at
 small scale; the full 360-run experiment is gsl-bench's). Prints markdown; --out writes it.
 
     .venv/bin/python benchmarks/bench_missions.py --seeds 0-2 --out docs/benchmarks-missions.md
@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables import emit  # noqa: E402
 
 from swarm.robot import METHODS  # noqa: E402
-from tools.batch import SENSOR_SETTINGS, MissionConfig, run_mission  # noqa: E402
+from tools.mission import SENSOR_SETTINGS, MissionConfig  # noqa: E402
+from tools.batch import run_mission  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402
 
 

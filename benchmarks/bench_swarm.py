@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
-from tools.batch import MissionConfig, build_knowledge, run_mission  # noqa: E402
+from tools.mission import MissionConfig, build_knowledge  # noqa: E402
+from tools.batch import run_mission  # noqa: E402
 
 
 def children_cpu_s() -> float:

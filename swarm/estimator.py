@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from swarm.fusion import normalize_log  # noqa: F401 - also this module's normalize_log
+
 
 @dataclass(frozen=True)
 class EstimatorParams:
@@ -146,14 +148,6 @@ def rank_counts(x: np.ndarray, g: float = 1.0, mid: bool = False) -> np.ndarray:
     if not mid:
         return up.astype(np.int64)
     return (up + np.searchsorted(s * g, x, side="left")).astype(np.int64)
-
-
-def normalize_log(log_weights: np.ndarray) -> np.ndarray:
-    """log b − logsumexp(log b): a normalized log-belief (N_e,)."""
-    top = np.max(log_weights)
-    if not np.isfinite(top):
-        raise ValueError("log-belief has no finite entry")
-    return log_weights - (top + np.log(np.sum(np.exp(log_weights - top))))
 
 
 # add_many re-ranks from scratch instead of updating when K > this × log2(N): at N_e = 6000,

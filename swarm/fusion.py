@@ -8,19 +8,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-
-def _check_log_belief(log_b: np.ndarray, what: str = "log belief") -> np.ndarray:
-    """A (N_e,) float array with no NaN or +inf and at least one finite entry."""
-    a = np.asarray(log_b, dtype=float)
-    if a.ndim != 1 or a.size == 0:
-        raise ValueError(f"{what}: expected a non-empty (N_e,) array, got shape {a.shape}")
-    if np.isnan(a).any():
-        raise ValueError(f"{what}: contains NaN")
-    if np.isposinf(a).any():
-        raise ValueError(f"{what}: contains +inf")
-    if not np.isfinite(a).any():
-        raise ValueError(f"{what}: every cell is -inf (zero probability everywhere)")
-    return a
+# the one check of a log-belief (NaN, +inf, no finite entry), shared with the belief codecs
+from swarm.wire.logbelief import check_log_belief as _check_log_belief
 
 
 def _logsumexp(a: np.ndarray) -> float:

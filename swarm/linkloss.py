@@ -1,7 +1,7 @@
 """Link loss applied on each robot's receive path (pure, seeded).
 
 Zenoh runs over TCP, so real packet loss becomes delay, and its interceptors cannot drop at
-random (shared/notes/zenoh-mcap-foxglove.md §4). Loss is therefore injected where it can be
+random (docs/traffic.md). Loss is therefore injected where it can be
 controlled and repeated: every receiver decides, for each message it would deliver, whether the
 link from the sender dropped it. The batch runtime and the swarm use this same model with the same
 per-receiver generators and draw in the same order (messages by sender, then sequence number), so
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.protocol import LinkBurst, LinkLossSpec, Partition
+from swarm.wire import LinkBurst, LinkLossSpec, Partition
 
 __all__ = ["LinkBurst", "LinkLossSpec", "Partition", "ReceiverLinks", "parse_partitions", "parse_burst",
            "parse_links", "receiver_rng"]
@@ -31,7 +31,7 @@ __all__ = ["LinkBurst", "LinkLossSpec", "Partition", "ReceiverLinks", "parse_par
 
 def receiver_rng(seed: int, receiver: int) -> np.random.Generator:
     """Robot ``receiver``'s link generator for trial ``seed``: child (2, receiver) of the trial's
-    SeedSequence, the link stream of DESIGN's stream layout (trial, gas, link, robots...)."""
+    SeedSequence, the link stream of the seed layout (trial, gas, link, robots...; docs/architecture.md)."""
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(2, int(receiver))))
 
 

@@ -1,5 +1,5 @@
 """One robot: sensor, estimator, fusion, allocation and planner composed with the paper's
-iteration logic (DESIGN §7). Pure: ``Robot.step`` takes an observation and the messages that
+iteration logic (docs/robot-core.md). Pure: ``Robot.step`` takes an observation and the messages that
 arrived, and returns a motion command and the messages to send; time is the simulated time the
 observation carries.
 """
@@ -16,7 +16,7 @@ from swarm.allocation import Allocation, AllocationParams, allocate
 from swarm.estimator import EstimatorParams, RankEstimator
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
-from swarm.protocol import (BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, MeasurementsMessage, Message,
+from swarm.wire import (BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, MeasurementsMessage, Message,
                             ReportMessage, StateMessage, roundtrip_log_belief)
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 
@@ -29,7 +29,7 @@ MOVING, WAITING, DECLARED = "moving", "waiting", "declared"
 
 @dataclass(frozen=True)
 class RobotParams:
-    """How a robot searches (DESIGN §7, §10)."""
+    """How a robot searches (docs/robot-core.md; docs/architecture.md, defaults)."""
 
     method: str = BELIEF_SHARING
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
@@ -37,7 +37,7 @@ class RobotParams:
     fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
     entropy_threshold_nats: float = 1.0
     min_iterations: int = 5
-    max_iterations: int = 50   # DESIGN §10: 30–50; 50 measured with the §3b ranks (docs/sensor-estimator.md)
+    max_iterations: int = 50   # docs/architecture.md, defaults: 30–50; 50 measured with the §3b ranks (docs/sensor-estimator.md)
     sense_while_waiting: bool = True
     # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
     # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate

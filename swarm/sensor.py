@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm.errors import ConfigError
+import configs
+from swarm.errors import ConfigError, UnknownNameError
 
 SCHEMA_VERSION = 1
 
@@ -110,9 +111,27 @@ _SECTIONS = ("curve", "circuit", "dynamics", "noise", "readout")
 _TOP_KEYS = {"schema_version", "name", *_SECTIONS}
 
 
+DEFAULT_SENSOR_TYPE = "tgs2620"
+
+
+def builtin_sensor_names() -> list[str]:
+    """The sensor types shipped with the package (package data ``configs/sensors/*.toml``)."""
+    return sorted(p.stem for p in configs.builtin_dir("sensors").glob("*.toml"))
+
+
+def builtin_sensor_file(name: str = DEFAULT_SENSOR_TYPE) -> Path:
+    """The file of the shipped sensor type ``name`` (default the TGS2620-like MOX sensor); an
+    UnknownNameError for a name that is not shipped. A user's own sensor file is passed by path."""
+    path = configs.builtin_dir("sensors") / f"{name}.toml"
+    if not path.is_file():
+        raise UnknownNameError("built-in sensor type", name, builtin_sensor_names())
+    return path
+
+
 def load_sensor_params(path: str | Path, baseline_ohm: float | None = None) -> SensorParams:
-    """Read one sensor-type file (``configs/sensors/*.toml``); ``baseline_ohm`` overrides the file's R0
-    (each robot's sensor has its own). Every key is required; unknown keys are errors."""
+    """Read one sensor-type file (:func:`builtin_sensor_file`, or a user's own TOML file);
+    ``baseline_ohm`` overrides the file's R0 (each robot's sensor has its own). Every key is
+    required; unknown keys are errors."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())

@@ -1,6 +1,6 @@
 """Zenoh sessions for every node: configuration from the standard flags, opening with retries,
-and a clean exit on SIGTERM (DESIGN §4 idioms). The only module besides the nodes that imports
-zenoh."""
+and a clean exit on SIGTERM (the Zenoh idioms of docs/architecture.md, the wire). The only module
+besides the nodes that imports zenoh."""
 
 from __future__ import annotations
 

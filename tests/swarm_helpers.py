@@ -23,7 +23,7 @@ class SwarmUp:
     def __init__(self, *args: str, cache_dir: Path, out: Path):
         self.out = out
         env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "up", "--json", "--out", str(out), *args],
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self.lines: list[str] = []
         self.stdout: list[str] = []

@@ -10,23 +10,21 @@ import signal
 import sys
 import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, fields, is_dataclass, replace
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import TextIO
 
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, GslError
 from swarm.robot import METHODS
-from tools.batch import SENSOR_SETTINGS, MissionConfig, build_mission, run_mission
+from tools.mission import SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set
+from tools.batch import build_mission, run_mission
 from tools.progress import LineProgress
 from world.maps import MapError, builtin_map_names, resolve_map
 from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-# the design's axes have their own flags; setting them through --set would make rows lie about their identity
-AXIS_KEYS = {"map": "--maps", "seed": "--seeds", "method": "--methods", "sensors": "--sensors",
-             "robots": "--robots", "robot.method": "--methods", "plume": "--plume"}
 IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume")
 COLUMNS = ("status", "tag", "map", "seed", "method", "sensors", "robots", "link_loss",
            "true_x_m", "true_y_m", "declared_x_m", "declared_y_m", "error_m", "success", "declared",
@@ -93,105 +91,6 @@ def parse_name_list(text: str, allowed: list[str] | tuple[str, ...], key: str) -
         if name not in allowed:
             raise ConfigError("<command line>", key, f"unknown {name!r}; choose from {', '.join(allowed)}")
     return list(dict.fromkeys(names))
-
-
-def parse_value(text: str) -> object:
-    """JSON where it parses (``true``, ``2.0``, ``null``, ``[1, 2]``), else the text itself."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_set(items: list[str]) -> dict[str, object]:
-    """``["robot.allocation.alpha=2.0", ...]`` → ``{"robot.allocation.alpha": 2.0, ...}``."""
-    overrides: dict[str, object] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ConfigError("--set", item, "expected key=value")
-        overrides[key] = parse_value(text.strip())
-    return overrides
-
-
-def _coerce(value: object, current: object, key: str) -> object:
-    """Check a value against the type of the default it replaces (frozen dataclasses do not)."""
-    if current is None or value is None:
-        return value
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise ConfigError("--set", key, f"expects true or false, got {value!r}")
-        return value
-    if isinstance(current, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError("--set", key, f"expects an integer, got {value!r}")
-        return value
-    if isinstance(current, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError("--set", key, f"expects a number, got {value!r}")
-        return float(value)
-    if isinstance(current, str):
-        if isinstance(value, (dict, list)):
-            raise ConfigError("--set", key, f"expects a string, got {value!r}")
-        return value if isinstance(value, str) else json.dumps(value)
-    if isinstance(current, tuple):
-        if not isinstance(value, list):
-            raise ConfigError("--set", key, f"expects a list, got {value!r}")
-        return tuple(value)
-    return value
-
-
-def _apply(obj, tree: dict, prefix: str):
-    known = {f.name for f in fields(obj)}
-    changes = {}
-    for name, sub in tree.items():
-        key = f"{prefix}{name}"
-        if name not in known:
-            raise ConfigError("--set", key, f"unknown key; known here: {', '.join(sorted(known))}")
-        current = getattr(obj, name)
-        if isinstance(sub, dict):
-            if not is_dataclass(current):
-                raise ConfigError("--set", key, "is a value, not a group of parameters")
-            changes[name] = _apply(current, sub, f"{key}.")
-        elif is_dataclass(current):
-            raise ConfigError("--set", key, f"is a group of parameters; set one of {key}.<field>")
-        else:
-            changes[name] = _coerce(sub.value, current, key)
-    try:
-        return replace(obj, **changes)
-    except ConfigError as exc:
-        raise ConfigError("--set", f"{prefix}{exc.key}", exc.problem) from None
-    except (ValueError, TypeError) as exc:
-        keys = ", ".join(f"{prefix}{name}" for name in tree if not isinstance(tree[name], dict))
-        raise ConfigError("--set", keys or prefix.rstrip("."), str(exc)) from None
-
-
-@dataclass(frozen=True)
-class _Leaf:
-    value: object
-
-
-def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple) -> MissionConfig:
-    """Apply dotted-key overrides (``robot.estimator.lag_aware``) to a config; every change at one
-    level is made in one ``replace`` so validators that relate two fields see both new values."""
-    tree: dict = {}
-    for key, value in dict(overrides).items():
-        if key in AXIS_KEYS:
-            raise ConfigError("--set", key, f"is a design axis; use {AXIS_KEYS[key]}")
-        parts = key.split(".")
-        if any(not p for p in parts):
-            raise ConfigError("--set", key, "empty path component")
-        node = tree
-        for i, part in enumerate(parts[:-1]):
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError("--set", ".".join(parts[:i + 1]), "set both as a value and as a group")
-            node = child
-        if isinstance(node.get(parts[-1]), dict):
-            raise ConfigError("--set", key, "set both as a value and as a group")
-        node[parts[-1]] = _Leaf(value)
-    return _apply(config, tree, "")
 
 
 def mission_config(spec: RunSpec) -> MissionConfig:
@@ -451,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
                 if "plume" not in next(csv.reader(fh), []):
                     raise ConfigError("--out", str(out), "was written without a plume column; its rows would "
                                       "not say which plume model made them (write to a new file)")
-    except (ConfigError, MapError) as exc:
+    except GslError as exc:
         print(f"gsl-bench: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)

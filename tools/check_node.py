@@ -17,8 +17,8 @@ import time
 
 import zenoh
 
-from swarm.errors import ConfigError
-from swarm.protocol import Keys
+from swarm.errors import GslError
+from swarm.wire import Keys
 from swarm.transport import (
     add_zenoh_arguments,
     open_session,
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = settings_from_args(args)
         keys = Keys(args.prefix)
-    except (ConfigError, ValueError) as exc:
+    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
         print(f"swarm check: {exc}", file=sys.stderr)
         return 2
     team = set(range(args.robots))

@@ -13,9 +13,9 @@ import time
 
 import zenoh
 
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, GslError
 from swarm.linkloss import parse_burst, parse_links, parse_partitions
-from swarm.protocol import TOOL_SENDER, Keys, LinkLossMessage, LinkLossSpec, Wire
+from swarm.wire import TOOL_SENDER, Keys, LinkLossMessage, LinkLossSpec, Wire
 from swarm.transport import add_zenoh_arguments, exit_on_sigterm, open_session, settings_from_args, setup_logging
 
 
@@ -45,7 +45,7 @@ def linkloss_main(argv: list[str] | None = None) -> int:
         spec = spec_from_args(args)
         settings = settings_from_args(args)
         keys = Keys(args.prefix)
-    except (ConfigError, ValueError) as exc:
+    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
         print(f"swarm-linkloss: {exc}", file=sys.stderr)
         return 2
     exit_on_sigterm()

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.errors import ConfigError
-from tools.batch import belief_grid
+from swarm.errors import ConfigError, GslError
+from tools.mission import belief_grid
 from tools.progress import LineProgress
 from world.cache import _digest, content_key, default_cache_dir, load_arrays, save_arrays
 from world.ddpm import DDPM_VERSION, DDPMConfig, log_target
@@ -249,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         params = dataset_params(args)
-    except ConfigError as exc:
+    except GslError as exc:
         print(f"gsl-plume-dataset: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()

@@ -2,7 +2,7 @@
 
 One subscriber on ``<prefix>/gsl/**`` and a liveliness subscriber on ``gsl/alive/*``. The Zenoh
 callbacks only put ``(kind, key, payload, receive time)`` on a bounded queue; the main loop
-writes the file (DESIGN §4 idioms: callbacks stay O(1), the session is closed with ``with``).
+writes the file (the Zenoh idioms of docs/architecture.md: callbacks stay O(1), the session is closed with ``with``).
 
 What the file holds (docs/traffic.md):
 
@@ -42,7 +42,6 @@ from collections import Counter, defaultdict
 from dataclasses import asdict
 from pathlib import Path
 
-import msgpack
 import numpy as np
 import zenoh
 from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, Grid, LinePrimitive, LinePrimitiveLineType,
@@ -54,9 +53,10 @@ from mcap.writer import CompressionType, Writer
 
 from swarm import fusion
 from swarm.allocation import AllocationParams, allocate
-from swarm.errors import ConfigError
+from swarm.errors import GslError
 from swarm.grids import BeliefGrid
-from swarm.protocol import BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult
+from swarm.wire import (BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult,
+                        peek_fields)
 from swarm.transport import add_zenoh_arguments, open_session, settings_from_args, setup_logging
 
 log = logging.getLogger("gsl.record")
@@ -80,12 +80,9 @@ def _version(dist: str) -> str:
 
 
 def peek_header(payload: bytes) -> dict | None:
-    """The msgpack map of a payload (or None when it is not one), without validating it."""
-    try:
-        d = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:  # noqa: BLE001 - garbage raises many types; all mean "not msgpack"
-        return None
-    return d if isinstance(d, dict) else None
+    """The msgpack map of a payload (or None when it is not one within the decoder's size
+    limits), without validating it."""
+    return peek_fields(payload)
 
 
 def _int_field(d: dict | None, name: str) -> int | None:
@@ -363,16 +360,15 @@ def _color(r: int, alpha: float = 1.0):
 # ---------------------------------------------------------------------------------- process
 def record_main(argv: list[str] | None = None) -> int:
     """swarm-record: subscribe to gsl/** and write every message, plus Foxglove views, into one MCAP file."""
-    from tools.batch import belief_grid, mission_wire
-    from tools.swarm_cli import add_mission_arguments, mission_from_args
-    from world.maps import MapError, resolve_map
+    from tools.mission import add_role_arguments, belief_grid, mission_from_args, mission_wire
+    from world.maps import resolve_map
 
     parser = argparse.ArgumentParser(prog="swarm-record", description=record_main.__doc__)
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
     parser.add_argument("--live", action="store_true", help="also serve a live Foxglove view (WebSocket)")
     parser.add_argument("--port", type=int, default=8765, help="port of the live view (127.0.0.1)")
     parser.add_argument("--chunk-kib", type=int, default=1024, help="MCAP chunk size (zstd-compressed)")
-    add_mission_arguments(parser)
+    add_role_arguments(parser)
     add_zenoh_arguments(parser)
     parser.add_argument("--log-name", default="record", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -384,7 +380,7 @@ def record_main(argv: list[str] | None = None) -> int:
         keys = Keys(args.prefix)
         spec = resolve_map(config.map)
         grid = belief_grid(spec, config.belief_cell_m)
-    except (ConfigError, MapError, ValueError) as exc:
+    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
         print(f"swarm-record: {exc}", file=sys.stderr)
         return 2
     wire = mission_wire(config, grid, keys)

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm.errors import GslError
 from world import filaments
 from world.geometry import rasterize
-from world.maps import MapError, MapSpec, builtin_map_names, resolve_map
+from world.maps import MapSpec, builtin_map_names, resolve_map
 from world.physics import matched_plume_model, world_params
 from world.wind import load_wind
 
@@ -160,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     wanted = set(args.only or ("wind", "gas", "plume"))
     try:
         specs = [resolve_map(n) for n in names]
-    except MapError as exc:
+    except GslError as exc:
         print(f"world-render: {exc}", file=sys.stderr)
         return 2
     for spec in specs:

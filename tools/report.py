@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from swarm.errors import GslError
+
 SUCCESS_RADIUS_M = 0.5
 METHOD_ORDER = ("belief-sharing", "measurement-aggregation")
 METHOD_LABEL = {"belief-sharing": "Belief Sharing", "measurement-aggregation": "Measurement Aggregation"}
@@ -40,8 +42,13 @@ class Run:
     plume: str = PLUME_ORDER[0]
 
 
-class ReportError(ValueError):
-    """The CSV cannot be reported on; the message names the file and what is wrong."""
+class ReportError(GslError, ValueError):
+    """The CSV cannot be reported on; carries the file (or files) and what is wrong."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -67,7 +74,7 @@ def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int
     tags = sorted({row.get("tag", "") or "" for row in rows})
     if tag is None:
         if len(tags) > 1:
-            raise ReportError(f"{path}: rows carry several tags ({', '.join(repr(t) for t in tags)}); pick one with --tag")
+            raise ReportError(path, f"rows carry several tags ({', '.join(repr(t) for t in tags)}); pick one with --tag")
     else:
         rows = [row for row in rows if (row.get("tag", "") or "") == tag]
     latest: dict[tuple, dict] = {}
@@ -87,7 +94,7 @@ def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int
                             team_path_m=float(row["team_path_m"]), iterations=int(float(row["iterations"])),
                             t_sim_s=float(row["t_sim_s"]), plume=row["plume"]))
         except (KeyError, ValueError) as exc:
-            raise ReportError(f"{path}: bad row {key}: {exc}") from None
+            raise ReportError(path, f"bad row {key}: {exc}") from None
     return runs, failed
 
 
@@ -314,12 +321,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for source in sources:
             if not source.exists():
-                raise ReportError(f"{source}: no such file")
+                raise ReportError(source, "no such file")
         runs, failed = read_runs(sources, args.tag)
         if not runs:
-            raise ReportError(f"{' + '.join(args.csv)}: no completed runs"
+            raise ReportError(" + ".join(args.csv), "no completed runs"
                               + (f" with tag {args.tag!r}" if args.tag is not None else ""))
-    except ReportError as exc:
+    except GslError as exc:
         print(f"gsl-report: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)

@@ -29,11 +29,10 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import msgpack
 import numpy as np
 from mcap.reader import make_reader
 
-from swarm.protocol import Keys
+from swarm.wire import Keys, belief_header_bytes, peek_fields
 
 ROBOT_STREAM = ("belief", "meas", "state", "report")     # one counter in the robot's core
 ITERATION_KINDS = ("belief", "meas", "state")             # robot-to-robot messages with an iteration
@@ -76,14 +75,9 @@ def load(path: str | Path) -> Recording:
                 d[1] += len(msg.data)
                 continue
             key = channel.topic
-            try:
-                fields = msgpack.unpackb(msg.data, raw=False, strict_map_key=False)
-            except Exception:  # noqa: BLE001 - a garbage payload is kept as raw bytes by the recorder
-                fields = None
-            if isinstance(fields, dict):
+            fields = peek_fields(msg.data)     # None: a garbage payload (kept as raw bytes by the recorder)
+            if fields is not None:
                 fields = {k: v for k, v in fields.items() if not isinstance(v, bytes)}
-            else:
-                fields = None
             rec.rows.append(Row(key, keys.kind(key) or "other", keys.robot_id(key), len(msg.data), msg.log_time,
                                 msg.publish_time, msg.sequence, fields))
     return rec
@@ -225,12 +219,7 @@ def analyse(rec: Recording) -> dict:
 def _belief_header_bytes(rec: Recording) -> int:
     """Mean size of a belief message without its belief data (the msgpack header and fields)."""
     # load() dropped the data bin: re-pack the other fields with an empty one
-    sizes = []
-    for r in rec.rows:
-        if r.kind == "belief" and r.fields is not None:
-            d = dict(r.fields)
-            d["data"] = b""
-            sizes.append(len(msgpack.packb(d, use_bin_type=True)))
+    sizes = [belief_header_bytes(r.fields) for r in rec.rows if r.kind == "belief" and r.fields is not None]
     return round(float(np.mean(sizes))) if sizes else 0
 
 

@@ -17,10 +17,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, GslError
 from tools.plume_dataset import TRAIN, VAL, Dataset, add_dataset_arguments, build_dataset, dataset_params
 from tools.progress import LineProgress
-from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, ensemble, load_checkpoint,
+from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMConfig, encode_layout, ensemble, load_checkpoint,
                         save_checkpoint, source_channel)
 from world.wind import load_wind
 
@@ -270,7 +270,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
 def _write_ensemble(paths: list[str], out: str) -> int:
     try:
         ckpt = ensemble([load_checkpoint(p) for p in paths])
-    except (DDPMCheckpointError, ValueError) as exc:
+    except GslError as exc:
         print(f"gsl-train-plume: --ensemble: {exc}", file=sys.stderr)
         return 2
     print(f"gsl-train-plume: ensemble of {len(ckpt.states)} networks", file=sys.stderr)
@@ -313,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
                              lr=args.lr, threads=args.threads, peak_weight=args.peak_weight,
                              near_weight=args.near_weight)
         dparams = dataset_params(args)
-    except ConfigError as exc:
+    except GslError as exc:
         print(f"gsl-train-plume: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.init:
         try:
             init = load_checkpoint(args.init, expect_data_hash=dataset.data_hash)
-        except DDPMCheckpointError as exc:
+        except GslError as exc:
             print(f"gsl-train-plume: --init: {exc}", file=sys.stderr)
             return 2
     config = init.config if init else DDPMConfig()

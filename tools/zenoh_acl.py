@@ -20,7 +20,9 @@ subject gets only allow rules, plus explicit denies that document what nobody bu
   reply on ``gsl/ctl/**``;
 - other routers (``router``, or the subjects given by ``--router-*``) may do everything.
 
-This module writes JSON (which is JSON5) and never imports zenoh.
+The annotated examples of every variant ship with the package (:func:`builtin_zenoh_config`,
+``configs/zenoh/*.json5`` in a checkout). This module writes JSON (which is JSON5) and never
+imports zenoh.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import configs
+from swarm.errors import ConfigError, GslError, UnknownNameError
 
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
@@ -51,9 +56,9 @@ def access_control(robots: int, prefix: str = "", by: str = "username", router_u
                    client_interfaces: list[str] | None = None) -> dict:
     """The ``access_control`` section for robots 0 … robots−1 (see the module docstring)."""
     if robots < 1:
-        raise ValueError(f"robots must be >= 1, got {robots}")
+        raise ConfigError("<access_control>", "robots", f"must be >= 1, got {robots}")
     if by not in ("username", "cn"):
-        raise ValueError(f"by must be 'username' or 'cn', got {by!r}")
+        raise ConfigError("<access_control>", "by", f"must be 'username' or 'cn', got {by!r}")
     k = lambda rest: _key(prefix, rest)
     everything = k("**")
     rules = [
@@ -174,6 +179,20 @@ def write(path: str | Path, cfg: dict, header: str = "") -> Path:
     return path
 
 
+def builtin_zenoh_config_names() -> list[str]:
+    """The example Zenoh configs shipped with the package (``peer``, ``router-acl``, …)."""
+    return sorted(p.name.removesuffix(".json5") for p in configs.builtin_dir("zenoh").glob("*.json5"))
+
+
+def builtin_zenoh_config(name: str) -> Path:
+    """The file of the shipped example config ``name`` (``router-acl`` or ``router-acl.json5``);
+    an UnknownNameError for a name that is not shipped."""
+    path = configs.builtin_dir("zenoh") / f"{name.removesuffix('.json5')}.json5"
+    if not path.is_file():
+        raise UnknownNameError("built-in Zenoh config", name, builtin_zenoh_config_names())
+    return path
+
+
 def _csv(values: list[str]) -> list[str]:
     return [e.strip() for v in values for e in v.split(",") if e.strip()]
 
@@ -208,15 +227,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     common = {"connect": _csv(args.connect), "user": args.user, "password": args.password, "ca": args.ca, "cert": args.cert,
                   "key": args.key, "mtls": args.mtls, "lease_ms": args.lease_ms}
-    if args.role == "router":
-        cfg = router_config(listen=_csv(args.listen), robots=args.robots, prefix=args.prefix, by=args.by,
-                            usrpwd_dictionary=args.usrpwd_dictionary,
-                            router_users=_csv(args.router_user) if args.router_user else None,
-                            router_cns=_csv(args.router_cn) if args.router_cn else None,
-                            router_interfaces=_csv(args.router_interface) if args.router_interface else None,
-                            **common)
-    else:
-        cfg = client_config(**common)
+    try:
+        if args.role == "router":
+            cfg = router_config(listen=_csv(args.listen), robots=args.robots, prefix=args.prefix, by=args.by,
+                                usrpwd_dictionary=args.usrpwd_dictionary,
+                                router_users=_csv(args.router_user) if args.router_user else None,
+                                router_cns=_csv(args.router_cn) if args.router_cn else None,
+                                router_interfaces=_csv(args.router_interface) if args.router_interface else None,
+                                **common)
+        else:
+            cfg = client_config(**common)
+    except GslError as exc:
+        print(f"swarm-acl: {exc}", file=sys.stderr)
+        return 2
     shown = list(sys.argv[1:] if argv is None else argv)
     for i, a in enumerate(shown[:-1]):
         if a == "--password" and args.password:

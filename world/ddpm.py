@@ -1,7 +1,7 @@
 """The paper's data-driven plume model (DDPM): a U-Net that maps the environment and a candidate
 source to the steady plume, trained on the exact solver's output (docs/plume-model.md, DDPM).
 
-Inputs, in the seed authors' manner (notes/seed-authors-code.md §2), on the plume grid padded to
+Inputs, in the seed authors' manner (docs/plume-model.md), on the plume grid padded to
 a multiple of 16 cells with solid cells (:class:`LayoutEncoding`):
 
 0. flow-region labels / 4: 0 solid, 1 fluid, 2 fluid cell on a wall, 3 on an inlet, 4 on an outlet;
@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from swarm.errors import ConfigError, DDPMCheckpointError  # the tools import DDPMCheckpointError from here
 from world.flow import WindField
 from world.geometry import INLET, OUTLET, WALL, rasterize
 from world.maps import MapSpec
@@ -44,15 +45,6 @@ CHECKPOINT_FORMAT = 1
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "data" / "ddpm-builtin.pt"
 SOLID, FLUID, WALL_CELL, INLET_CELL, OUTLET_CELL = 0, 1, 2, 3, 4
 N_STATIC = 3
-
-
-class DDPMCheckpointError(ValueError):
-    """A DDPM checkpoint is unreadable, corrupted or made for another model; names the file."""
-
-    def __init__(self, path: str | Path, problem: str):
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -306,15 +298,17 @@ class Checkpoint:
 
 def ensemble(checkpoints: list[Checkpoint]) -> Checkpoint:
     """One checkpoint whose model is the mean of ``checkpoints``' (clipped) predictions; they
-    must share the config and the training data (a ValueError naming the odd one otherwise)."""
+    must share the config and the training data (a DDPMCheckpointError naming the odd one
+    otherwise; both errors are GslErrors and ValueErrors)."""
     if len(checkpoints) < 2:
-        raise ValueError("an ensemble needs at least two checkpoints")
+        raise ConfigError("<ensemble>", "checkpoints", f"an ensemble needs at least two, got {len(checkpoints)}")
     first = checkpoints[0]
     for c in checkpoints[1:]:
         if c.config != first.config:
-            raise ValueError(f"{c.path}: its config differs from {first.path}'s")
+            raise DDPMCheckpointError(c.path, f"its config differs from {first.path}'s")
         if c.data_hash != first.data_hash:
-            raise ValueError(f"{c.path}: trained on data {c.data_hash[:16]}, {first.path} on {first.data_hash[:16]}")
+            raise DDPMCheckpointError(c.path, f"trained on data {c.data_hash[:16]}, "
+                                              f"{first.path} on {first.data_hash[:16]}")
     states = [s for c in checkpoints for s in c.states]
     members = [c.training for c in checkpoints]
     return Checkpoint(config=first.config, state=states[0], data_hash=first.data_hash, members=tuple(states[1:]),

@@ -45,7 +45,7 @@ _OK, _BLOCKED, _GONE = 0, 1, 2
 
 @dataclass(frozen=True)
 class FilamentParams:
-    """Parameters of the filament model (DESIGN §10 defaults)."""
+    """Parameters of the filament model (the defaults of docs/architecture.md as docs/gas.md tuned them)."""
 
     dt_s: float = 0.1
     release_rate_hz: float = 50.0          # filaments per second

@@ -1,4 +1,4 @@
-"""Map files: the TOML format of DESIGN §6 loaded into frozen, validated dataclasses."""
+"""Map files: the TOML format of docs/maps.md loaded into frozen, validated dataclasses."""
 
 from __future__ import annotations
 
@@ -7,23 +7,15 @@ import json
 import math
 import tomllib
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import configs
+from swarm.errors import MapError  # raised here; the tools import it from here too
 
 SCHEMA_VERSION = 1
 WALLS = ("east", "west", "north", "south")
 _EPS = 1e-9
-
-
-class MapError(ValueError):
-    """A map file is unreadable or invalid; the message names the file and the dotted key."""
-
-    def __init__(self, path: str | Path, key: str, problem: str):
-        self.path = str(path)
-        self.key = key
-        self.problem = problem
-        super().__init__(f"{self.path}: {key}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -309,8 +301,8 @@ def load_map(path: str | Path) -> MapSpec:
 
 
 def builtin_map_dir() -> Path:
-    """The folder of the maps shipped with the package (``configs/maps`` in a checkout)."""
-    return Path(str(resources.files("world").joinpath("..", "configs", "maps"))).resolve()
+    """The folder of the maps shipped with the package (package data ``configs/maps``)."""
+    return configs.builtin_dir("maps")
 
 
 def builtin_map_names() -> list[str]:

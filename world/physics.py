@@ -22,7 +22,7 @@ MIXED_CONCENTRATION_PPM = 10.0
 
 def world_params(spec: MapSpec | None = None,
                  mixed_concentration_ppm: float = MIXED_CONCENTRATION_PPM) -> WorldParams:
-    """The defaults of DESIGN §10 as this project tuned them (docs/gas.md), for ``spec``.
+    """The defaults of docs/architecture.md as this project tuned them (docs/gas.md), for ``spec``.
 
     The source strength is set per map so that, once the gas is fully mixed downstream, its
     concentration is ``mixed_concentration_ppm``: Q = C_mix · Φ with Φ the map's total inlet

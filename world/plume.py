@@ -1,6 +1,6 @@
 """The exact plume model: the steady advection-diffusion solution for every candidate source.
 
-This is what the robots' estimator believes (DESIGN §6): ``ĉ(x | S=i)``, the steady mean
+This is what the robots' estimator believes (docs/architecture.md, architecture): ``ĉ(x | S=i)``, the steady mean
 concentration at ``x`` when the source is candidate ``i``, on the same wind as the gas ground
 truth and with an eddy diffusivity matched to the filament model (:func:`eddy_diffusivity_m2ps`).
 
@@ -57,7 +57,7 @@ log = logging.getLogger(__name__)
 PLUME_VERSION = "plume-fv-sg-1"
 
 # The project's filament defaults (world/filaments.py, docs/gas.md): random-walk D = 0.04 m²/s
-# (DESIGN §10 starts from 0.002; a plume of that width is narrower than one 0.1 m plume cell and
+# (the defaults started from 0.002; a plume of that width is narrower than one 0.1 m plume cell and
 # drowns in the scheme's cross-wind false diffusion; GADEN's default is 0.05), width growth
 # γ = 1e-4 m²/s.
 FILAMENT_RANDOM_WALK_M2PS = 0.04
@@ -119,9 +119,9 @@ def eddy_diffusivity_m2ps(
 class PlumeParams:
     """Frozen parameters of the plume model (the cache key includes all of them).
 
-    cell_size_m: plume-grid cell (DESIGN §10: 0.1 m); the physics wind is coarsened to it.
+    cell_size_m: plume-grid cell (docs/architecture.md, defaults: 0.1 m); the physics wind is coarsened to it.
     diffusivity_m2ps: scalar eddy diffusivity K (default: the plain filament match
-        D + γ/2 of DESIGN §10's filament defaults); a per-cell array is passed to
+        D + γ/2 of the filament defaults, docs/gas.md); a per-cell array is passed to
         :class:`PlumeModel` separately.
     relative_floor: per source, values below floor × (max of that source's field) become 0.
     scheme: "exponential" (Scharfetter–Gummel, default) or "upwind" (for comparison only).

@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from swarm.errors import UnknownNameError
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
 from world.maps import MapSpec
@@ -103,9 +104,10 @@ DEFAULT_PLUME_MODEL = "exact"
 
 
 def plume_model(name: str, **kwargs) -> PlumeTableModel:
-    """The registered model ``name`` (``exact`` or ``ddpm``); unknown names are a KeyError."""
+    """The registered model ``name`` (``exact`` or ``ddpm``); an unknown name is an
+    UnknownNameError (a GslError and a KeyError)."""
     try:
         cls = PLUME_MODELS[name]
     except KeyError:
-        raise KeyError(f"unknown plume model {name!r} (known: {', '.join(PLUME_MODELS)})") from None
+        raise UnknownNameError("plume model", name, tuple(PLUME_MODELS)) from None
     return cls(**kwargs)

@@ -1,6 +1,6 @@
 """The steady mean wind of a map: lattice Boltzmann D2Q9 to steady state, projected onto MAC faces.
 
-Pipeline (DESIGN §6, physics-prototypes §1):
+Pipeline (docs/wind.md):
 
 1. :func:`solve_wind` runs a D2Q9 BGK lattice Boltzmann model (optional Smagorinsky) on the map's
    cell grid until the velocity stops changing, with half-way bounce-back on walls and obstacles,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from swarm_helpers import SwarmUp
-from tools.batch import MissionConfig, build_knowledge
+from tools.mission import MissionConfig, build_knowledge
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,9 @@ FILE ...`` (the commands of docs/deployment.md) and ended by its PID; the namesp
 in the fixture teardown, even when a test fails. The mission's record must equal the one-host
 batch record for the same seed.
 
-Needs root and ``ip`` with network namespaces and veth; otherwise the tests are skipped.
+Needs root and ``ip`` with network namespaces and veth: without the ``ip`` binary, without root, or
+when ``ip`` reports no permission or no kernel support, the tests are skipped with the reason; any
+other failure to build the hosts fails them.
 """
 
 from __future__ import annotations
@@ -28,8 +30,9 @@ from pathlib import Path
 
 import pytest
 
-from tools.batch import MissionConfig, build_knowledge, run_mission
-from tools.swarm_cli import _die_with_parent
+from tools.mission import MissionConfig, build_knowledge
+from tools.batch import run_mission
+from tools.launcher import _die_with_parent
 from tools.zenoh_acl import client_config, router_config, write
 
 pytestmark = pytest.mark.zenoh
@@ -46,6 +49,16 @@ def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20, check=check)
 
 
+# what `ip` prints when this machine cannot do it at all (no privilege in a sandbox, no kernel
+# support); any other error of `ip netns add` / `ip link add` fails the test
+_NO_CAPABILITY = ("Operation not permitted", "Permission denied", "Unknown device type", "Operation not supported",
+                  "Read-only file system", "Function not implemented")
+
+
+def _missing_capability(stderr: str) -> bool:
+    return any(text in stderr for text in _NO_CAPABILITY)
+
+
 @pytest.fixture(scope="module")
 def hosts():
     """{"a"|"b"|"c": namespace name}: three hosts, A linked to B and to C by veth pairs."""
@@ -60,14 +73,22 @@ def hosts():
         for name in ns.values():
             r = _ip("netns", "add", name, check=False)
             if r.returncode != 0:
-                pytest.skip(f"cannot create a network namespace (`ip netns add {name}`): {r.stderr.strip()}")
+                what = f"cannot create a network namespace (`ip netns add {name}`): {r.stderr.strip()}"
+                if _missing_capability(r.stderr):
+                    pytest.skip(what)
+                pytest.fail(what)
             made.append(name)
         for peer, subnet in (("b", 1), ("c", 2)):
             va, vp = f"gv{tag}a{peer}", f"gv{tag}{peer}a"       # <= 15 characters
             r = _ip("link", "add", va, "netns", ns["a"], "type", "veth", "peer", "name", vp, "netns", ns[peer],
                     check=False)
             if r.returncode != 0:
-                pytest.skip(f"cannot create a veth pair between namespaces: {r.stderr.strip()}")
+                # namespaces work here: a veth pair that cannot be made is a failure, unless the
+                # kernel has no veth driver or the sandbox forbids it
+                what = f"cannot create a veth pair between namespaces: {r.stderr.strip()}"
+                if _missing_capability(r.stderr):
+                    pytest.skip(what)
+                pytest.fail(what)
             _ip("-n", ns["a"], "addr", "add", f"10.77.{subnet}.1/24", "dev", va)
             _ip("-n", ns[peer], "addr", "add", f"10.77.{subnet}.2/24", "dev", vp)
             _ip("-n", ns["a"], "link", "set", va, "up")
@@ -220,3 +241,12 @@ def test_three_host_mission_equals_the_batch_record(launch, batch_record, tmp_pa
     # every robot saw the liveliness tokens of both peers, across the hosts, before it started
     for r in robots:
         assert "2 peers alive" in r.text(), r.text()[-2000:]
+
+
+def test_only_a_missing_capability_skips_the_deployment():
+    """The hosts fixture skips when this machine cannot make namespaces or veths at all, and fails on
+    any other error (a name clash, a broken iproute2)."""
+    assert _missing_capability("mount --make-shared /run/netns failed: Operation not permitted")
+    assert _missing_capability("Error: Unknown device type.")
+    assert not _missing_capability('Cannot create namespace file "/run/netns/gsl1a": File exists')
+    assert not _missing_capability("RTNETLINK answers: File exists")

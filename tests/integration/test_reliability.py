@@ -14,7 +14,8 @@ import msgpack
 import pytest
 
 from swarm_helpers import VOLATILE, wait_gone
-from tools.batch import MissionConfig, build_world, run_mission
+from tools.mission import MissionConfig, build_world
+from tools.batch import run_mission
 
 pytestmark = pytest.mark.zenoh
 
@@ -78,21 +79,29 @@ def test_a_killed_world_restarts_from_its_checkpoint_and_the_mission_is_unchange
 
 
 def _checkpoint_of(tmp_path, cache_dir, seed=3):
-    """A real checkpoint of the office mission of ``ARGS`` at tick 0, written by the world node
-    without a session."""
-    from swarm.protocol import Wire
-    from world.world_node import WorldNode, checkpoint_mission, max_steps_for
+    """A real checkpoint of the office mission of ``ARGS`` at tick 0, written by the world's state
+    machine without a session: every robot says hello, and tick 0 begins with its checkpoint."""
+    import numpy as np
+
+    from swarm.lockstep import max_steps
+    from swarm.wire import CommandMessage, Wire
+    from world.node import WorldMachine, checkpoint_mission
+    from world.node.machine import CommandIn
 
     config = MissionConfig(map="office", seed=seed, max_time_s=40.0)
     spec, world = build_world(config, cache_dir)
-    steps = max_steps_for(config.max_time_s, config.control_period_s)
+    steps = max_steps(config.max_time_s, config.control_period_s)
     path = tmp_path / "world.ckpt"
-    node = WorldNode(world, Wire(None), None, config.robots, config.control_period_s, steps, checkpoint=path,
-                     mission=checkpoint_mission(spec.name, spec.content_hash(), seed, config.robots,
-                                                config.control_period_s, steps))
-    node.tick = 0
-    node._write_checkpoint({}, set(), [world.poses])
-    node._stop_writer()
+    wire = Wire(None)
+    machine = WorldMachine(world, wire, config.robots, config.control_period_s, steps, checkpoint=path,
+                           mission=checkpoint_mission(spec.name, spec.content_hash(), seed, config.robots,
+                                                      config.control_period_s, steps))
+    machine.start()
+    for r in range(config.robots):
+        hello = CommandMessage(r, 1, 0.0, -1, np.zeros(2), "searching")
+        machine.handle(CommandIn(wire.keys.cmd(r), wire.encode(hello)))
+    machine.poll()
+    machine.close()
     return path
 
 

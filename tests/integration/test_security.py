@@ -29,7 +29,7 @@ import pytest
 import zenoh
 
 from swarm.transport import free_tcp_ports
-from tools.swarm_cli import _die_with_parent
+from tools.launcher import _die_with_parent
 from tools.zenoh_acl import client_config, router_config, write
 from tools.zenoh_acl import main as zenoh_acl_main
 

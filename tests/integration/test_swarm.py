@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from swarm_helpers import VOLATILE, wait_gone
-from tools.batch import MissionConfig, run_mission
+from tools.mission import MissionConfig
+from tools.batch import run_mission
 
 pytestmark = pytest.mark.zenoh
 
@@ -34,7 +35,7 @@ def _same_record(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
 def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
-    """DESIGN §3: lossless links and the lockstep clock give the same record and trajectories."""
+    """docs/architecture.md, lockstep protocol: lossless links and the lockstep clock give the same record and trajectories."""
     kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0)
     run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0")
     pids = run.child_pids()
@@ -103,6 +104,7 @@ def test_a_robot_death_is_noticed_within_a_second_and_the_living_finish(swarm):
     run.wait_for_line(r"iteration 2 at", 180)
     t_kill = _now_of_day()
     os.kill(pids["robot 1"], signal.SIGKILL)
+    killed_at = len(run.lines)      # every line from here on was read after the kill
     gone = run.wait_for_line(r"\[   world\].*robot 1 is gone", 30).string
     assert _log_time(gone) - t_kill < 1.0
     rc, record = run.finish(timeout_s=300)
@@ -110,8 +112,14 @@ def test_a_robot_death_is_noticed_within_a_second_and_the_living_finish(swarm):
     assert rc == 0, "\n".join(run.lines[-40:])
     assert record["robots_reported"] == [0, 2]
     assert record["declared"], "the two living robots must still declare"
-    # after the death the two survivors allocate between themselves
-    assert any(re.search(r"\[ robot 0\].*iteration \d+ at .*goal", line) for line in run.lines)
+    # after the death the two survivors allocate between themselves: an iteration of robot 0,
+    # logged after the kill, whose regions are for robots 0 and 2 only (before the death the
+    # regions are for [0, 1, 2]; robot 1's last belief may still be fused, so "over robots" may
+    # still name it)
+    after = run.lines[killed_at:]
+    assert any(re.search(r"\[ robot 0\].*iteration \d+ at .*regions for robots \[0, 2\], goal \[", line)
+               for line in after), "\n".join(after[-40:])
+    assert not any(re.search(r"regions for robots \[0, 2\]", line) for line in run.lines[:killed_at])
     assert wait_gone(pids.values()) == []
 
 
@@ -123,6 +131,7 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     run.wait_for_line(r"iteration 2 at", 180)
     os.kill(pids["robot 1"], signal.SIGKILL)
     run.wait_for_line(r"\[   world\].*robot 1 is gone", 30)
+    gone_at = len(run.lines)        # the world's "robot 1 is gone" line is before this index
     from swarm.transport import free_tcp_ports
 
     (port,) = free_tcp_ports(1)
@@ -154,7 +163,10 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     out = "".join(lines)
     assert rc == 0, "\n".join(run.lines[-40:])
     assert "joining a running mission" in out, out[-3000:]
-    assert any("robot 1 is alive" in line for line in run.lines[-400:])
+    # the world saw robot 1 alive twice: at the start and again after the restart, after its death
+    assert sum("robot 1 is alive" in line for line in run.lines if "[   world]" in line) >= 2
+    assert any("[   world]" in line and "robot 1 is alive" in line for line in run.lines[gone_at:]), \
+        "\n".join(run.lines[-40:])
     # its reading came with a repeat of the clock (docs/protocol.md §5)
     assert any("robot 1 appeared during tick" in line for line in run.lines), "\n".join(run.lines[-40:])
     story = "\n".join(line for line in run.lines if "world" in line or "WARN" in line or "robot 1" in line)
@@ -180,7 +192,7 @@ def test_sigterm_stops_everything_cleanly(swarm):
     (["--realtime", "-1"], "FACTOR"),
 ])
 def test_bad_config_exits_2_and_names_the_key(tmp_path, args, needle):
-    proc = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "up", "--out", str(tmp_path), *args],
+    proc = subprocess.run([sys.executable, "-m", "tools.launcher", "--out", str(tmp_path), *args],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert needle in proc.stderr
@@ -203,7 +215,7 @@ def test_lossy_swarm_equals_lossy_batch(swarm, warm_cache):
 def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
 
 
-    from swarm.protocol import Wire
+    from swarm.wire import Wire
     from swarm.transport import ZenohSettings, free_tcp_ports, open_session
 
     (port,) = free_tcp_ports(1)

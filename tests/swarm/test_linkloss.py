@@ -7,7 +7,7 @@ import pytest
 
 from swarm.linkloss import (LinkBurst, LinkLossSpec, Partition, ReceiverLinks, parse_burst, parse_links,
                             parse_partitions, receiver_rng)
-from swarm.protocol import LinkLossMessage, ProtocolError, Wire
+from swarm.wire import LinkLossMessage, ProtocolError, Wire
 
 
 def rate(links: ReceiverLinks, sender: int, n: int = 20000, t: float = 0.0) -> float:

@@ -1,4 +1,4 @@
-"""Robot.step scripted without a world: the iteration logic of DESIGN §7 (share on arrival, decide
+"""Robot.step scripted without a world: the iteration logic of docs/robot-core.md (share on arrival, decide
 when every belief is in or after a timeout, declare), driven by a toy plume and a toy motion model."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.protocol import BeliefMessage, StateMessage, Wire
+from swarm.wire import BeliefMessage, StateMessage, Wire
 from swarm.robot import DECLARED, MOVING, WAITING, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams
 
@@ -74,17 +74,27 @@ def make(robot_id, team, params=PARAMS, seed=0):
     return Robot(robot_id, team, params, GRID, OCC, TABLE, SENSOR, np.random.default_rng(seed))
 
 
-def test_lone_robot_iterates_and_declares_a_candidate():
+def _distance_to_source(xy) -> float:
+    return float(np.hypot(*(np.asarray(xy, dtype=float) - GRID.centers_m()[SOURCE])))
+
+
+def test_lone_robot_iterates_and_declares_the_source():
     robot = make(0, (0,))
     poses = {0: np.array([0.5, 1.0, 0.0])}
     t = fly([robot], poses)
     assert robot.phase == DECLARED and t < 400.0
     assert PARAMS.min_iterations <= robot.iteration <= PARAMS.max_iterations
+    # the declared cell is a candidate centre, and the toy source's (2.9, 0.1) m or a neighbour of
+    # it: a noise-free (calibrated) sensor ranks exactly as the source's predictions do (today it
+    # is the source cell itself)
     assert any(np.allclose(robot.declared_xy, c) for c in GRID.centers_m())
+    assert _distance_to_source(robot.declared_xy) <= GRID.cell_size_m + 1e-9, robot.declared_xy
     assert len(robot.readings) > 10
-    # iteration 0 allocates from the prior: the goal is the centroid of the whole (free) map
+    # iteration 0 allocates from the prior: the goal is the centroid of the whole (free) map, (2, 1) m,
+    # snapped to one of the four candidate centres around it
     assert robot.history[0].peers_used == (0,)
     assert robot.history[0].entropy_nats == pytest.approx(math.log(GRID.n_candidates))
+    assert np.hypot(*(robot.history[0].goal_xy - [W / 2, H / 2])) < 0.15
 
 
 def test_team_fuses_the_same_belief_and_splits_the_map():
@@ -100,6 +110,7 @@ def test_team_fuses_the_same_belief_and_splits_the_map():
             assert np.array_equal(a.allocation.labels, b.allocation.labels)
             assert set(np.unique(a.allocation.labels[a.allocation.labels >= 0])) <= {0, 1}
     assert np.array_equal(robots[0].declared_xy, robots[1].declared_xy)
+    assert _distance_to_source(robots[0].declared_xy) <= GRID.cell_size_m + 1e-9, robots[0].declared_xy
 
 
 def test_silent_peer_is_waited_for_only_until_the_timeout():

@@ -74,7 +74,8 @@ def test_stuck_and_reversed_sensors():
 
 
 def test_a_stuck_sensor_is_detected_and_its_robot_shares_the_prior(wind_cache_dir, builtin_winds):
-    from tools.batch import MissionConfig, run_mission
+    from tools.mission import MissionConfig
+    from tools.batch import run_mission
 
     record, mission = run_mission(MissionConfig(map="office", seed=0, faults="1:stuck", max_time_s=60.0),
                                   cache_dir=wind_cache_dir)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from swarm.errors import ConfigError
-from tools.batch import LinkModel, MissionConfig, run_mission
+from tools.mission import MissionConfig
+from tools.batch import LinkModel, run_mission
 from tools.gsl_run import main as gsl_run
 
 pytestmark = pytest.mark.slow

@@ -14,18 +14,18 @@ import pytest
 
 from swarm.errors import ConfigError
 from tools import bench, report
-from tools.batch import MissionConfig
+from tools.mission import MissionConfig, apply_overrides, parse_set
 
 
 # ---------------------------------------------------------------------------------------------- --set
 
 
 def test_set_parses_nested_keys_bools_and_numbers():
-    overrides = bench.parse_set(["robot.estimator.lag_aware=true", "robot.allocation.alpha=2.0",
+    overrides = parse_set(["robot.estimator.lag_aware=true", "robot.allocation.alpha=2.0",
                                  "max_time_s=600", "robot.min_iterations=3", "sensor_file=some/file.toml"])
     assert overrides == {"robot.estimator.lag_aware": True, "robot.allocation.alpha": 2.0, "max_time_s": 600,
                          "robot.min_iterations": 3, "sensor_file": "some/file.toml"}
-    config = bench.apply_overrides(MissionConfig(), overrides)
+    config = apply_overrides(MissionConfig(), overrides)
     assert config.robot.estimator.lag_aware is True
     assert config.robot.allocation.alpha == 2.0
     assert config.max_time_s == 600.0 and isinstance(config.max_time_s, float)
@@ -37,7 +37,7 @@ def test_set_parses_nested_keys_bools_and_numbers():
 
 def test_set_changes_related_fields_together():
     # share_timeout_s must exceed goal_timeout_s: applying them one at a time would fail on the first
-    config = bench.apply_overrides(MissionConfig(), {"robot.goal_timeout_s": 100, "robot.share_timeout_s": 200})
+    config = apply_overrides(MissionConfig(), {"robot.goal_timeout_s": 100, "robot.share_timeout_s": 200})
     assert (config.robot.goal_timeout_s, config.robot.share_timeout_s) == (100.0, 200.0)
 
 
@@ -63,7 +63,7 @@ def test_set_bad_key_or_value_exits_2_naming_the_key(item, key, tmp_path, capsys
 
 def test_set_rejects_item_without_equals():
     with pytest.raises(ConfigError, match="key=value"):
-        bench.parse_set(["max_time_s"])
+        parse_set(["max_time_s"])
 
 
 # ---------------------------------------------------------------------------------------------- lists

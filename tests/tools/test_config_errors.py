@@ -23,7 +23,7 @@ class Result:
 def run_cli(capsys):
     """Run gsl-run or swarm-up in this process (they reject bad input before starting anything)."""
     from tools.gsl_run import main as gsl_run
-    from tools.swarm_cli import up_main
+    from tools.launcher import up_main
 
     def run(tool: str, *args: str) -> Result:
         capsys.readouterr()

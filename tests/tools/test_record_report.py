@@ -26,11 +26,12 @@ from mcap.reader import make_reader
 from swarm import fusion
 from swarm_helpers import wait_gone
 from swarm.allocation import allocate
-from swarm.protocol import (TOOL_SENDER, BeliefMessage, CommandMessage, Keys, LinkLossMessage, LinkLossSpec,
+from swarm.wire import (TOOL_SENDER, BeliefMessage, CommandMessage, Keys, LinkLossMessage, LinkLossSpec,
                             MeasurementsMessage, ReportMessage, StateMessage, Wire, WorldResult, decode_log_belief)
 from swarm.robot import RobotParams
 from swarm.transport import free_tcp_ports
-from tools.batch import MissionConfig, belief_grid, build_knowledge, mission_wire, run_mission
+from tools.mission import MissionConfig, belief_grid, build_knowledge, mission_wire
+from tools.batch import run_mission
 from tools.record_node import belief_probabilities
 from tools.swarm_report import analyse, load, report_main
 from world.maps import resolve_map

@@ -10,7 +10,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from tools.batch import belief_grid  # noqa: E402
+from tools.mission import belief_grid  # noqa: E402
 from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
 from tools.train_plume import TrainParams, cell_weights, train, widen_state  # noqa: E402
 from world.ddpm import (DEFAULT_CHECKPOINT, FLUID, INLET_CELL, OUTLET_CELL, SOLID, WALL_CELL,  # noqa: E402

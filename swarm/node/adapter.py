@@ -1,0 +1,156 @@
+"""A robot as its own process on Zenoh: the thin adapter that runs a ``RobotMachine``.
+
+It declares the subscribers (peers' belief / state / meas, the clock, the world's result, the
+link-loss specification, liveliness with history), the publishers and the liveliness token, and
+queries the link-loss tool once. Callbacks only append events to a queue (peer payloads bounded:
+``QUEUE_LIMIT`` undecoded ones, counting those the machine holds; overflow is counted), so a slow
+step never stalls the session's receive path. The loop hands the queued events to the machine —
+or, when none came by the machine's ``wake_at``, tells it that time passed — and carries out its
+actions: publications, log lines, and sensor queries (a ``get`` on ``gsl/world/sense/<id>``
+whose replies go back to the machine as they come). Everything the robot decides is in
+swarm/node/machine.py.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+
+import zenoh
+
+from swarm.linkloss import ReceiverLinks
+from swarm.node.machine import (Action, AliveChange, ClockSample, Event, LinkLossSample, Log, NodeTimeouts,
+                                PeerSample, Publish, Query, QueryDone, ResultSeen, RobotMachine, SenseFailed,
+                                SenseReplied, Start)
+from swarm.robot import Robot
+from swarm.wire import Wire
+
+_WAIT_CAP_S = 1.0       # the loop looks at the machine at least this often
+_TIMEOUTS = NodeTimeouts()
+
+
+class RobotNode:
+    """Runs one ``Robot`` over an open Zenoh session until the world ends the mission."""
+
+    QUEUE_LIMIT = RobotMachine.QUEUE_LIMIT
+
+    def __init__(self, robot: Robot, wire: Wire, session: zenoh.Session,
+                 timeouts: NodeTimeouts = _TIMEOUTS, links: ReceiverLinks | None = None,
+                 log: logging.Logger | None = None):
+        self.machine = RobotMachine(robot, wire, timeouts, links)
+        self.id = robot.id
+        self.keys = wire.keys
+        self.session = session
+        self.log = log or logging.getLogger(f"gsl.robot.{self.id}")
+        self.queue_overflows = 0        # peer payloads the callbacks had no room for
+        self._cv = threading.Condition()
+        self._events: collections.deque[Event] = collections.deque()
+        self._queued_peers = 0
+        self._pubs: dict[str, zenoh.Publisher] = {}
+
+    @property
+    def seed(self) -> int:
+        """Trial seed, for a link model that arrives from the tool."""
+        return self.machine.seed
+
+    @seed.setter
+    def seed(self, value: int) -> None:
+        self.machine.seed = value
+
+    # ------------------------------------------------------------------ callbacks (O(1))
+    def _push(self, event: Event) -> None:
+        with self._cv:
+            self._events.append(event)
+            self._cv.notify_all()
+
+    def _on_peer(self, sample) -> None:
+        key = str(sample.key_expr)
+        if self.keys.robot_id(key) == self.id:
+            return
+        with self._cv:
+            if self._queued_peers + self.machine.backlog >= self.QUEUE_LIMIT:
+                self.queue_overflows += 1
+                return
+            self._queued_peers += 1
+            self._events.append(PeerSample(key, sample.payload.to_bytes(), time.time_ns()))
+            self._cv.notify_all()
+
+    def _on_clock(self, sample) -> None:
+        self._push(ClockSample(sample.payload.to_bytes()))
+
+    def _on_linkloss(self, sample) -> None:
+        self._push(LinkLossSample(sample.payload.to_bytes()))
+
+    def _on_result(self, sample) -> None:
+        self._push(ResultSeen())
+
+    def _on_alive(self, sample) -> None:
+        self._push(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    # ----------------------------------------------------------------------- main loop
+    def run(self) -> int:
+        """Fly the mission; returns the process exit code (0: the world ended the mission)."""
+        s, k = self.session, self.keys
+        subs = [s.declare_subscriber(k.belief("*"), self._on_peer), s.declare_subscriber(k.state("*"), self._on_peer),
+                s.declare_subscriber(k.meas("*"), self._on_peer), s.declare_subscriber(k.clock, self._on_clock),
+                s.declare_subscriber(k.world_result, self._on_result),
+                s.declare_subscriber(k.linkloss, self._on_linkloss),
+                s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
+        block = zenoh.CongestionControl.BLOCK
+        self._pubs = {kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
+                      for kind in ("belief", "meas", "state", "cmd", "report")}
+        token = s.liveliness().declare_token(k.alive(self.id))
+        for reply in s.get(k.linkloss, timeout=1.0):      # a link-loss tool that started first
+            if reply.ok is not None:
+                self._push(LinkLossSample(reply.ok.payload.to_bytes()))
+        try:
+            self._carry_out(self.machine.handle(*self._take_events(), Start()))
+            while self.machine.exit_code is None:
+                self._carry_out(self.machine.handle(*self._wait_events(self.machine.wake_at)))
+            return self.machine.exit_code
+        finally:
+            token.undeclare()
+            for sub in subs:
+                sub.undeclare()
+
+    def _take_events(self) -> list[Event]:
+        with self._cv:
+            events = list(self._events)
+            self._events.clear()
+            self._queued_peers = 0
+        return events
+
+    def _wait_events(self, wake_at: float | None) -> list[Event]:
+        """The queued events, waiting for one at most until ``wake_at`` (monotonic)."""
+        with self._cv:
+            while not self._events:
+                left = _WAIT_CAP_S if wake_at is None else wake_at - time.monotonic()
+                if left <= 0:
+                    break
+                self._cv.wait(timeout=min(left, _WAIT_CAP_S))
+        return self._take_events()
+
+    def _carry_out(self, actions: list[Action]) -> None:
+        todo = collections.deque(actions)
+        while todo:
+            action = todo.popleft()
+            if isinstance(action, Publish):
+                self._pubs[action.kind].put(action.payload)
+            elif isinstance(action, Log):
+                self.log.log(action.level, action.msg, *action.args)
+            elif isinstance(action, Query):
+                todo.extendleft(reversed(self._query(action)))
+
+    def _query(self, q: Query) -> list[Action]:
+        """Run a sensor query: each reply goes to the machine (with the events queued meanwhile)
+        until it stops waiting for this query; the actions it then returns are for the caller."""
+        for reply in self.session.get(q.key, payload=q.payload, timeout=q.timeout_s):
+            event = (SenseReplied(q.query, reply.ok.payload.to_bytes()) if reply.ok is not None
+                     else SenseFailed(q.query, reply.err.payload.to_string()))
+            actions = self.machine.handle(*self._take_events(), event)
+            if self.machine.awaiting_query != q.query:
+                return actions
+            self._carry_out(actions)        # log lines only: the machine still waits for this query
+        return self.machine.handle(*self._take_events(), QueryDone(q.query))

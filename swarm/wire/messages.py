@@ -1,0 +1,167 @@
+"""The messages: plain frozen dataclasses that the core produces and consumes (docs/protocol.md
+§3), the senders that are not robots, and the closed sets of strings some fields take."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm.wire.linkspec import LinkLossSpec
+
+WORLD_SENDER = -1          # the world (simulator or the robots' drivers)
+TOOL_SENDER = -2           # tools: link-loss injector, recorder, launcher
+STATUSES = ("searching", "declared")
+CLOCK_MODES = ("lockstep", "realtime")
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefMessage:
+    """A robot's local belief after iteration ``iteration`` (log probabilities over the N_e
+    candidates, −inf allowed), with the pose it had when it shared it."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    iteration: int
+    pose: np.ndarray
+    log_belief: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class MeasurementsMessage:
+    """Raw sensor readings with their positions (Measurement Aggregation baseline only).
+
+    positions_m: (K, 2); values: (K,) in the sensor's own units (V, or ppm when calibrated).
+    """
+
+    sender: int
+    seq: int
+    t_sim: float
+    iteration: int
+    positions_m: np.ndarray
+    values: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class StateMessage:
+    """A robot's pose, current goal (NaN when it has none), iteration and status
+    ("searching" / "declared"), published a few times a second for traffic and monitoring."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    iteration: int
+    pose: np.ndarray
+    goal_xy: np.ndarray
+    status: str
+
+
+@dataclass(frozen=True, eq=False)
+class CommandMessage:
+    """A robot's motion command for world tick ``tick`` (linear m/s, angular rad/s), its status,
+    and the sequence numbers of the robot-to-robot messages it published during that tick (the
+    world forwards them in the next clock so receivers know what to wait for in lockstep).
+    ``tick = -1`` is the robot's hello: it is subscribed and has seen its peers."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    command: np.ndarray
+    status: str
+    sent: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class ClockMessage:
+    """World tick ``tick`` has begun at ``t_sim``. ``expect`` maps each robot to the sequence
+    numbers it published during the previous tick; ``done`` ends the mission."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    mode: str = "lockstep"
+    expect: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    done: bool = False
+    alive: tuple[int, ...] = ()      # the robots the world knows to be alive (liveliness)
+    # lockstep: each live robot's sensor reading for this tick, pushed with the clock so robots
+    # need not query for it (optional; a robot not listed queries gsl/world/sense/<id>)
+    readings: dict[int, SenseReply] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class SenseRequest:
+    """A robot asks the world for its pose and samples at tick ``tick``."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+
+
+@dataclass(frozen=True, eq=False)
+class SenseReply:
+    """The world's answer: the robot's pose at ``t_sim`` and the true concentration at every
+    world step since its previous query (sample_t_s (K,), positions_m (K, 2),
+    concentration_ppm (K,))."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    tick: int
+    robot_id: int
+    pose: np.ndarray
+    sample_t_s: np.ndarray
+    positions_m: np.ndarray
+    concentration_ppm: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ReportMessage:
+    """A robot's account at the end of a mission: its estimate (the declared cell, or its fused
+    belief's MAP when it never declared), iterations, readings and traffic counters."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    iteration: int
+    declared: bool
+    estimate_xy: np.ndarray
+    final_entropy: float
+    measurements: int
+    bytes_sent: int
+    messages_dropped: int
+    messages_malformed: int
+    messages_late: int = 0
+    latency_ms: tuple[float, ...] = ()     # belief receive − sender stamp: (p50, p99, max), swarm only
+
+
+@dataclass(frozen=True, eq=False)
+class WorldResult:
+    """The world's account of a finished mission: ticks run, true source, path length and
+    collision steps per robot, and every robot's pose after each tick (T + 1, M, 3)."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    ticks: int
+    source_xy: np.ndarray
+    path_m: np.ndarray
+    collisions: np.ndarray
+    trajectories: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LinkLossMessage:
+    """The link-loss tool's specification, published on (and served from) gsl/ctl/linkloss."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    spec: LinkLossSpec
+
+
+Message = BeliefMessage | MeasurementsMessage | StateMessage
+"""What robots send each other (routed by both runtimes)."""

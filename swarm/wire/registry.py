@@ -1,0 +1,246 @@
+"""The protocol's message types, one ``MessageSpec`` each (docs/protocol.md §3): the fields are
+listed in the order they are written; ``check_order`` is the order a decoder checks them in.
+``DEFAULT_REGISTRY`` is what every ``Wire`` speaks unless given another."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from swarm.wire.codecs import decode_log_belief, encode_log_belief
+from swarm.wire.errors import ProtocolError
+from swarm.wire.fields import check_float, check_int, check_seqs, check_vector, floats
+from swarm.wire.keys import (BELIEF_KEY, CLOCK_KEY, CMD_KEY, LINKLOSS_KEY, MEAS_KEY, REPORT_KEY, RESULT_KEY, SENSE_KEY,
+                             STATE_KEY, robot_number)
+from swarm.wire.limits import MAX_PARTITIONS, MAX_ROBOTS, MAX_SAMPLES
+from swarm.wire.linkspec import LinkBurst, LinkLossSpec, Partition
+from swarm.wire.messages import (CLOCK_MODES, STATUSES, BeliefMessage, ClockMessage, CommandMessage, LinkLossMessage,
+                                 MeasurementsMessage, ReportMessage, SenseReply, SenseRequest, StateMessage,
+                                 WorldResult)
+from swarm.wire.spec import (KEY_ROBOT, TOOL, WORLD, Context, Field, MessageSpec, Registry, boolean, check_fields,
+                             choice, count, f64_array, int_list, integer, number, put_fields, seq_list, vector)
+
+
+# ------------------------------------------------------------------------------------ belief
+def _belief_shape() -> Field:
+    def get(d: dict, c: Context) -> list | tuple:
+        shape, ours = d.get("shape"), list(c.wire.free.shape)
+        if not isinstance(shape, (list, tuple)) or list(shape) != ours:
+            raise ProtocolError(c.key, c.sender, f"belief grid shape {shape!r} differs from ours {ours}")
+        return shape
+    return Field("shape", None, lambda m, w: {"shape": list(w.free.shape)}, get)
+
+
+def _belief_cell() -> Field:
+    def get(d: dict, c: Context) -> float:
+        cell = check_float(d, "cell_m", c.key, c.sender)
+        if abs(cell - c.wire.cell_size_m) > 1e-9:
+            raise ProtocolError(c.key, c.sender, f"belief cell size {cell} m differs from ours {c.wire.cell_size_m} m")
+        return cell
+    return Field("cell_m", None, lambda m, w: {"cell_m": w.cell_size_m}, get)
+
+
+def _belief_data() -> Field:
+    """The codec's fields (§4): the belief over the full grid, −inf off the candidates."""
+    def put(m: BeliefMessage, w: Any) -> dict:
+        full = np.full(w.free.size, -np.inf)
+        full[w.free.reshape(-1)] = m.log_belief
+        return encode_log_belief(full, w.belief_codec, w.free.shape)
+
+    def get(d: dict, c: Context) -> np.ndarray:
+        free = c.wire.free
+        full = decode_log_belief(d, free.size, c.key, c.sender, free.shape)
+        flat_free = free.reshape(-1)
+        if np.any(np.isfinite(full[~flat_free])):
+            raise ProtocolError(c.key, c.sender, "belief gives probability to cells that are not candidates")
+        return full[flat_free]
+    return Field("log_belief", "log_belief", put, get)
+
+
+BELIEF = MessageSpec(
+    "belief", BeliefMessage, BELIEF_KEY, KEY_ROBOT,
+    (integer("iteration"), vector("pose", 3), _belief_shape(), _belief_cell(), _belief_data()),
+    check_order=("shape", "cell_m", "log_belief", "iteration", "pose"), needs_grid=True)
+
+MEAS = MessageSpec(
+    "meas", MeasurementsMessage, MEAS_KEY, KEY_ROBOT,
+    (integer("iteration"), count("n", lambda m: m.values.size, hi=MAX_SAMPLES),
+     f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
+     f64_array("values", "values", lambda got: (got["n"],))),
+    check_order=("n", "iteration", "positions", "values"))
+
+STATE = MessageSpec(
+    "state", StateMessage, STATE_KEY, KEY_ROBOT,
+    (integer("iteration"), vector("pose", 3), vector("goal", 2, "goal_xy", allow_nan=True),
+     choice("status", STATUSES, "status")),
+    check_order=("status", "iteration", "pose", "goal"))
+
+CMD = MessageSpec(
+    "cmd", CommandMessage, CMD_KEY, KEY_ROBOT,
+    (integer("tick", lo=-1), vector("cmd", 2, "command"), choice("status", STATUSES, "status"), seq_list("sent")),
+    check_order=("status", "tick", "cmd", "sent"))
+
+
+# ---------------------------------------------------------------------- sensor readings
+READING_FIELDS = (vector("pose", 3), count("n", lambda m: m.sample_t_s.size, hi=MAX_SAMPLES),
+                  f64_array("t", "sample_t_s", lambda got: (got["n"],)),
+                  f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
+                  f64_array("conc", "concentration_ppm", lambda got: (got["n"],)))
+READING_ORDER = ("n", "pose", "t", "positions", "conc")
+"""A sensor reading's fields: a ``sense`` reply's, and each entry of a clock's ``readings``."""
+
+
+def _reading(d: dict, c: Context, tick: int, robot: int, where: str) -> SenseReply:
+    """One entry of a clock's ``readings`` (problems prefixed with ``where``)."""
+    inner = Context(c.key, c.sender, c.key_robot, c.seq, c.t_sim, c.wire)
+    try:
+        got = check_fields(READING_FIELDS, READING_ORDER, d, inner)
+    except ProtocolError as exc:
+        raise ProtocolError(c.key, c.sender, f"{where}{exc.problem}") from None
+    return SenseReply(c.sender, c.seq, c.t_sim, tick, robot, got["pose"], got["t"], got["positions"], got["conc"])
+
+
+def _sense_robot() -> Field:
+    def get(d: dict, c: Context) -> int:
+        robot = check_int(d, "robot", c.key, c.sender, hi=MAX_ROBOTS)
+        if robot != c.key_robot:
+            raise ProtocolError(c.key, c.sender, f"reply for robot {robot} on robot {c.key_robot}'s key")
+        return robot
+    return Field("robot", "robot_id", lambda m, w: {"robot": int(m.robot_id)}, get)
+
+
+SENSE_REQ = MessageSpec("sense_req", SenseRequest, SENSE_KEY, KEY_ROBOT, (integer("tick"),))
+
+SENSE = MessageSpec(
+    "sense", SenseReply, SENSE_KEY, WORLD, (integer("tick"), _sense_robot(), *READING_FIELDS),
+    check_order=("robot", "tick", *READING_ORDER), key_robot="robot_id")
+
+
+# ------------------------------------------------------------------------------------ clock
+def _robot_map(raw: object, problem: str, c: Context) -> dict:
+    """A map keyed by robot id (at most MAX_ROBOTS entries; its keys are checked by the caller)."""
+    if not isinstance(raw, dict) or len(raw) > MAX_ROBOTS:
+        raise ProtocolError(c.key, c.sender, problem)
+    return raw
+
+
+def _clock_expect() -> Field:
+    def get(d: dict, c: Context) -> dict[int, tuple[int, ...]]:
+        expect = {}
+        raw = _robot_map(d.get("expect"), "field 'expect' must be a map of robot id to sequence numbers", c)
+        for r, seqs in raw.items():
+            rid = robot_number(r) if isinstance(r, str) else None
+            if rid is None:
+                raise ProtocolError(c.key, c.sender, f"'expect' key {r!r} is not a robot id")
+            expect[rid] = check_seqs(seqs, f"expect[{r}]", c.key, c.sender)
+        return expect
+    return Field("expect", "expect", lambda m, w: {"expect": {str(int(r)): [int(s) for s in seqs]
+                                                              for r, seqs in m.expect.items()}}, get)
+
+
+def _clock_readings() -> Field:
+    """Optional: absent when there are none (§3, clock)."""
+    def put(m: ClockMessage, w: Any) -> dict:
+        if not m.readings:
+            return {}
+        return {"readings": {str(int(r)): put_fields(READING_FIELDS, rd, w) for r, rd in m.readings.items()}}
+
+    def get(d: dict, c: Context) -> dict[int, SenseReply]:
+        readings = {}
+        raw = _robot_map(d.get("readings", {}), "field 'readings' must be a map of robot id to a reading", c)
+        for r, fields_ in raw.items():
+            rid = robot_number(r) if isinstance(r, str) else None
+            if rid is None or not isinstance(fields_, dict):
+                raise ProtocolError(c.key, c.sender, f"'readings' key {r!r} is not a robot id with a reading")
+            readings[rid] = _reading(fields_, c, c.got["tick"], rid, f"readings[{r}].")
+        return readings
+    return Field("readings", "readings", put, get)
+
+
+CLOCK = MessageSpec(
+    "clock", ClockMessage, CLOCK_KEY, WORLD,
+    (integer("tick"), choice("mode", CLOCK_MODES, "clock mode"), boolean("done"), seq_list("alive"),
+     _clock_expect(), _clock_readings()),
+    check_order=("mode", "expect", "done", "tick", "readings", "alive"), key_robot=None)
+
+
+# ----------------------------------------------------------------------------------- report
+def _latency() -> Field:
+    def get(d: dict, c: Context) -> tuple[float, ...]:
+        v = d.get("latency_ms")
+        if not isinstance(v, list) or len(v) not in (0, 3):
+            raise ProtocolError(c.key, c.sender, "field 'latency_ms' must be [] or [p50, p99, max]")
+        return tuple(float(x) for x in check_vector(d, "latency_ms", len(v), c.key, c.sender))
+    return Field("latency_ms", "latency_ms", lambda m, w: {"latency_ms": floats(m.latency_ms)}, get)
+
+
+REPORT = MessageSpec(
+    "report", ReportMessage, REPORT_KEY, KEY_ROBOT,
+    (integer("iteration"), boolean("declared"), vector("estimate", 2, "estimate_xy"),
+     number("entropy", "final_entropy", lo=0.0), integer("measurements"), integer("bytes_sent"),
+     integer("dropped", "messages_dropped"), integer("malformed", "messages_malformed"),
+     integer("late", "messages_late"), _latency()),
+    check_order=("declared", "iteration", "estimate", "entropy", "measurements", "bytes_sent", "dropped",
+                 "malformed", "late", "latency_ms"))
+
+
+# ----------------------------------------------------------------------------------- result
+def _trajectories(m: WorldResult) -> np.ndarray:
+    return np.asarray(m.trajectories, dtype=float)
+
+
+def _as_float(v: object) -> np.ndarray:
+    return np.asarray(v, dtype=float)
+
+
+RESULT = MessageSpec(
+    "result", WorldResult, RESULT_KEY, WORLD,
+    (integer("ticks"), count("robots", lambda m: _trajectories(m).shape[1], lo=1, hi=MAX_ROBOTS),
+     count("steps", lambda m: _trajectories(m).shape[0], lo=1, hi=MAX_SAMPLES), vector("source", 2, "source_xy"),
+     f64_array("path", "path_m", lambda got: (got["robots"],)), int_list("collisions", "collisions", "robots"),
+     f64_array("trajectories", "trajectories", lambda got: (got["steps"], got["robots"], 3), as_array=_as_float)),
+    check_order=("robots", "steps", "collisions", "ticks", "source", "path", "trajectories"), key_robot=None)
+
+
+# --------------------------------------------------------------------------------- linkloss
+def _linkloss_put(m: LinkLossMessage, w: Any) -> dict:
+    sp = m.spec
+    return {"default": float(sp.default), "links": {k: float(v) for k, v in sp.links.items()},
+            "partitions": [[list(map(int, p.robots)), float(p.start_s), float(p.end_s)] for p in sp.partitions],
+            "burst": None if sp.burst is None else [float(sp.burst.p_enter), float(sp.burst.p_leave),
+                                                    float(sp.burst.loss_bad)]}
+
+
+def _linkloss_get(d: dict, c: Context) -> LinkLossSpec:
+    key, sender = c.key, c.sender
+    links, parts, burst = d.get("links"), d.get("partitions"), d.get("burst")
+    if not isinstance(links, dict) or len(links) > MAX_ROBOTS or not all(isinstance(k, str) for k in links):
+        raise ProtocolError(key, sender, "field 'links' must be a map of 'i->j' to probabilities")
+    if not isinstance(parts, list) or len(parts) > MAX_PARTITIONS:
+        raise ProtocolError(key, sender, "field 'partitions' must be a list of [robots, start_s, end_s]")
+    try:
+        partitions = []
+        for p in parts:
+            if not (isinstance(p, list) and len(p) == 3 and isinstance(p[0], list)):
+                raise ValueError(f"partition {p!r} must be [robots, start_s, end_s]")
+            robots = check_seqs(p[0], "partitions.robots", key, sender)
+            partitions.append(Partition(robots, check_float({"s": p[1]}, "s", key, sender),
+                                        check_float({"e": p[2]}, "e", key, sender)))
+        if burst is not None:
+            burst = LinkBurst(*check_vector({"burst": burst}, "burst", 3, key, sender))
+        link_p = {k: check_float(links, k, key, sender) for k in links}
+        return LinkLossSpec(check_float(d, "default", key, sender), link_p, tuple(partitions), burst)
+    except ValueError as exc:
+        if isinstance(exc, ProtocolError):
+            raise
+        raise ProtocolError(key, sender, f"invalid link-loss specification: {exc}") from None
+
+
+LINKLOSS = MessageSpec("linkloss", LinkLossMessage, LINKLOSS_KEY, TOOL,
+                       (Field("spec", "spec", _linkloss_put, _linkloss_get),), key_robot=None)
+
+
+SPECS = (BELIEF, MEAS, STATE, CMD, CLOCK, SENSE_REQ, SENSE, REPORT, RESULT, LINKLOSS)
+DEFAULT_REGISTRY = Registry(SPECS)
+"""The message types of schema version 1."""

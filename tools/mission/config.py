@@ -1,0 +1,289 @@
+"""A mission's configuration: the frozen ``MissionConfig``, its ``--set`` dotted-key overrides, and
+the one set of mission flags every command-line tool shares (``gsl-run``, ``gsl-bench``'s base,
+``swarm-up`` and each swarm role), so a mission means the same thing wherever it is started."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+
+from swarm.errors import ConfigError
+from swarm.linkloss import parse_burst, parse_links, parse_partitions
+from swarm.robot import METHODS, RobotParams
+from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, LinkLossSpec
+from world.maps import builtin_map_names
+from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
+
+SENSOR_SETTINGS = ("uncalibrated", "calibrated")
+FAULT_KINDS = ("stuck", "reversed", "poison")
+MISSION_SCHEMA_VERSION = 1
+DEFAULT_SENSOR_FILE = Path(__file__).resolve().parents[2] / "configs" / "sensors" / "tgs2620.toml"
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """One mission: map, team, method, sensors, seed and the runtime's settings."""
+
+    map: str = "wind_tunnel"
+    robots: int = 3
+    method: str = "belief-sharing"
+    sensors: str = "uncalibrated"
+    seed: int = 0
+    control_period_s: float = 0.2
+    max_time_s: float = 900.0
+    belief_cell_m: float = 0.2
+    plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (world.plume_models registry)
+    link_loss: float = 0.0
+    link_links: str = ""          # per-link losses, "0->2=0.5,*->1=0.2"
+    link_partition: str = ""      # robots cut off for a while, "1@60-120" (simulated seconds)
+    link_burst: str = ""          # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
+    belief_codec: str = DEFAULT_BELIEF_CODEC
+    faults: str = ""              # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
+    sensor_file: str = str(DEFAULT_SENSOR_FILE)
+    robot: RobotParams = field(default_factory=RobotParams)
+
+    def __post_init__(self):
+        def bad(key, problem):
+            return ConfigError("<mission>", key, problem)
+
+        for key, allowed in (("method", METHODS), ("sensors", SENSOR_SETTINGS), ("plume", PLUME_MODELS),
+                             ("belief_codec", BELIEF_CODECS)):
+            if getattr(self, key) not in allowed:
+                raise bad(key, f"must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
+        if self.robots < 1:
+            raise bad("robots", f"must be >= 1, got {self.robots}")
+        if not 0.0 <= self.link_loss <= 1.0:
+            raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
+        for key, parse in (("link_links", parse_links), ("link_partition", parse_partitions),
+                           ("link_burst", parse_burst)):
+            try:
+                parse(getattr(self, key))
+            except ValueError as exc:
+                raise bad(key, str(exc)) from None
+        if not self.control_period_s > 0 or not self.max_time_s > 0:
+            raise bad("control_period_s", "control_period_s and max_time_s must be positive")
+        try:
+            faults = self.fault_map()
+        except ValueError as exc:
+            raise bad("faults", str(exc)) from None
+        if any(not 0 <= r < self.robots for r in faults):
+            raise bad("faults", f"robot ids must be in [0, {self.robots - 1}], got {sorted(faults)}")
+
+    def fault_map(self) -> dict[int, str]:
+        """{robot id: fault} from ``faults``; faults are stuck, reversed (sensor) and poison (belief)."""
+        out = {}
+        for item in filter(None, (t.strip() for t in self.faults.split(","))):
+            rid, _, kind = item.partition(":")
+            if not rid.isdigit() or kind not in FAULT_KINDS:
+                raise ValueError(f"fault {item!r} must look like 1:stuck (kinds: {', '.join(FAULT_KINDS)})")
+            out[int(rid)] = kind
+        return out
+
+    def link_spec(self) -> LinkLossSpec:
+        """The loss every receiver applies (swarm.linkloss)."""
+        return LinkLossSpec(self.link_loss, parse_links(self.link_links), parse_partitions(self.link_partition),
+                            parse_burst(self.link_burst))
+
+    def to_dict(self) -> dict:
+        """The whole mission as plain JSON values, with the schema version (``from_dict`` inverts it)."""
+        return {"schema_version": MISSION_SCHEMA_VERSION, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "<mission>") -> MissionConfig:
+        """The mission ``to_dict`` wrote; unknown keys and another schema version are errors."""
+        data = dict(data)
+        version = data.pop("schema_version", None)
+        if version != MISSION_SCHEMA_VERSION:
+            raise ConfigError(source, "schema_version", f"is {version!r}; this build reads {MISSION_SCHEMA_VERSION}")
+        return apply_overrides(MissionConfig(), _flatten(data), source=source, axes_allowed=True)
+
+
+# ------------------------------------------------------------------------------------- overrides
+# the design's axes have their own flags; setting them through --set would make rows lie about their identity
+AXIS_KEYS = {"map": "--maps", "seed": "--seeds", "method": "--methods", "sensors": "--sensors",
+             "robots": "--robots", "robot.method": "--methods", "plume": "--plume"}
+
+
+def parse_value(text: str) -> object:
+    """JSON where it parses (``true``, ``2.0``, ``null``, ``[1, 2]``), else the text itself."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_set(items: list[str]) -> dict[str, object]:
+    """``["robot.allocation.alpha=2.0", ...]`` → ``{"robot.allocation.alpha": 2.0, ...}``."""
+    overrides: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError("--set", item, "expected key=value")
+        overrides[key] = parse_value(text.strip())
+    return overrides
+
+
+def _coerce(value: object, current: object, key: str, source: str) -> object:
+    """Check a value against the type of the default it replaces (frozen dataclasses do not)."""
+    if current is None or value is None:
+        return value
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(source, key, f"expects true or false, got {value!r}")
+        return value
+    if isinstance(current, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, key, f"expects an integer, got {value!r}")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(source, key, f"expects a number, got {value!r}")
+        return float(value)
+    if isinstance(current, str):
+        if isinstance(value, (dict, list)):
+            raise ConfigError(source, key, f"expects a string, got {value!r}")
+        return value if isinstance(value, str) else json.dumps(value)
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(source, key, f"expects a list, got {value!r}")
+        return tuple(value)
+    return value
+
+
+@dataclass(frozen=True)
+class _Leaf:
+    value: object
+
+
+def _apply(obj, tree: dict, prefix: str, source: str):
+    known = {f.name for f in fields(obj)}
+    changes = {}
+    for name, sub in tree.items():
+        key = f"{prefix}{name}"
+        if name not in known:
+            raise ConfigError(source, key, f"unknown key; known here: {', '.join(sorted(known))}")
+        current = getattr(obj, name)
+        if isinstance(sub, dict):
+            if not is_dataclass(current):
+                raise ConfigError(source, key, "is a value, not a group of parameters")
+            changes[name] = _apply(current, sub, f"{key}.", source)
+        elif is_dataclass(current):
+            raise ConfigError(source, key, f"is a group of parameters; set one of {key}.<field>")
+        else:
+            changes[name] = _coerce(sub.value, current, key, source)
+    try:
+        return replace(obj, **changes)
+    except ConfigError as exc:
+        raise ConfigError(source, f"{prefix}{exc.key}", exc.problem) from None
+    except (ValueError, TypeError) as exc:
+        keys = ", ".join(f"{prefix}{name}" for name in tree if not isinstance(tree[name], dict))
+        raise ConfigError(source, keys or prefix.rstrip("."), str(exc)) from None
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for name, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{name}."))
+        else:
+            out[f"{prefix}{name}"] = value
+    return out
+
+
+def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple, source: str = "--set",
+                    axes_allowed: bool = False) -> MissionConfig:
+    """Apply dotted-key overrides (``robot.estimator.lag_aware``) to a config; every change at one
+    level is made in one ``replace`` so validators that relate two fields see both new values."""
+    tree: dict = {}
+    for key, value in dict(overrides).items():
+        if key in AXIS_KEYS and not axes_allowed:
+            raise ConfigError(source, key, f"is a design axis; use {AXIS_KEYS[key]}")
+        parts = key.split(".")
+        if any(not p for p in parts):
+            raise ConfigError(source, key, "empty path component")
+        node = tree
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(source, ".".join(parts[:i + 1]), "set both as a value and as a group")
+            node = child
+        if isinstance(node.get(parts[-1]), dict):
+            raise ConfigError(source, key, "set both as a value and as a group")
+        node[parts[-1]] = _Leaf(value)
+    return _apply(config, tree, "", source)
+
+
+# ----------------------------------------------------------------------------------- mission flags
+def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
+    """The mission flags every tool takes (each process of a swarm run must get the same values)."""
+    d = MissionConfig()
+    g = parser.add_argument_group("mission (every process of a run must get the same values)")
+    g.add_argument("--map", default=d.map, help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path")
+    g.add_argument("--robots", type=int, default=d.robots, help="team size M")
+    g.add_argument("--method", choices=METHODS, default=d.method)
+    g.add_argument("--sensors", choices=SENSOR_SETTINGS, default=d.sensors)
+    g.add_argument("--seed", type=int, default=d.seed)
+    g.add_argument("--plume", default=d.plume, help=f"the estimator's plume model: {' or '.join(PLUME_MODELS)}")
+    g.add_argument("--max-time-s", type=float, default=d.max_time_s)
+    g.add_argument("--codec", choices=BELIEF_CODECS, default=d.belief_codec, help="belief encoding on the wire")
+    g.add_argument("--link-loss", type=float, default=d.link_loss, help="loss probability of every directed link")
+    g.add_argument("--links", default=d.link_links, help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
+    g.add_argument("--partition", default=d.link_partition,
+                   help="robots cut off for a while, e.g. '1@60-120' (simulated s)")
+    g.add_argument("--burst", default=d.link_burst, help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
+    g.add_argument("--faults", default=d.faults, help="faulty robots for reliability runs, e.g. '1:stuck' or '0:poison'")
+    g.add_argument("--sensor-file", default=d.sensor_file, help="sensor type (TOML; built-in: configs/sensors/)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any mission key, e.g. robot.entropy_threshold_nats=0.5 (repeatable)")
+    g.add_argument("--mission", default=None, metavar="FILE",
+                   help="the whole mission from a JSON file (swarm-up writes one for its children); "
+                        "no other mission flag may be given with it")
+    g.add_argument("--cache-dir", default=None, help="wind/plume cache (default $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
+
+
+def add_role_arguments(parser: argparse.ArgumentParser) -> None:
+    """The mission flags plus what every process of a swarm run shares besides (swarm roles, recorder)."""
+    add_mission_arguments(parser)
+    g = parser.add_argument_group("run")
+    g.add_argument("--prefix", default="", help="run prefix of every key (<prefix>/gsl/...)")
+    g.add_argument("--log-level", default="INFO")
+
+
+_FLAG_KEYS = {"map": "map", "robots": "robots", "method": "method", "sensors": "sensors", "seed": "seed",
+              "plume": "plume", "max_time_s": "max_time_s", "codec": "belief_codec", "link_loss": "link_loss",
+              "links": "link_links", "partition": "link_partition", "burst": "link_burst", "faults": "faults",
+              "sensor_file": "sensor_file"}
+
+
+def mission_from_args(args: argparse.Namespace) -> MissionConfig:
+    """The mission the flags (or ``--mission FILE``) describe; a bad value raises ConfigError."""
+    defaults = MissionConfig()
+    if args.mission:
+        given = [f"--{flag.replace('_', '-')}" for flag, key in _FLAG_KEYS.items()
+                 if getattr(args, flag) != getattr(defaults, key)] + (["--set"] if args.set else [])
+        if given:
+            raise ConfigError(args.mission, "--mission", f"comes with {', '.join(given)}; give one or the other")
+        return read_mission(args.mission)
+    config = MissionConfig(**{key: getattr(args, flag) for flag, key in _FLAG_KEYS.items()})
+    return apply_overrides(config, parse_set(args.set)) if args.set else config
+
+
+def read_mission(path: str | Path) -> MissionConfig:
+    """The mission of a JSON file that ``write_mission`` wrote (or a user, in the same form)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(path, "<file>", f"cannot read a mission ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(path, "<file>", "a mission file holds one JSON object")
+    return MissionConfig.from_dict(data, source=str(path))
+
+
+def write_mission(config: MissionConfig, path: str | Path) -> Path:
+    """Write the mission as JSON for the processes of a run to read (``--mission FILE``)."""
+    path = Path(path)
+    path.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    return path

@@ -1,0 +1,69 @@
+"""The result record of a mission (docs/architecture.md, the result record): one JSON object
+composed the same way by both runtimes from the robots' reports and the world's account. Field
+names are a contract: add fields, never rename."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+
+from swarm.wire import ReportMessage
+from tools.mission.config import MissionConfig
+
+SUCCESS_RADIUS_M = 0.5
+
+
+def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], path_m, t_sim_s: float,
+                   messages_dropped: int, wall_s: float, runtime: str) -> dict:
+    """The result record from the robots' reports and the world's account; shared by the batch
+    and the swarm runtime, so with the same inputs the two records are the same."""
+    reports = sorted(reports, key=lambda r: r.sender)
+    lead = next((r for r in reports if r.declared), reports[0])
+    declared = np.asarray(lead.estimate_xy, dtype=float)
+    error = float(np.hypot(*(declared - np.asarray(source_xy, dtype=float))))
+    per_robot = [int(r.bytes_sent) for r in reports]
+    return {
+        "map": cfg.map,
+        "seed": cfg.seed,
+        "method": cfg.method,
+        "sensors": cfg.sensors,
+        "robots": cfg.robots,
+        "true_source_xy_m": [round(float(v), 4) for v in source_xy],
+        "declared_xy_m": [round(float(v), 4) for v in declared],
+        "error_m": round(error, 4),
+        "success": bool(error <= SUCCESS_RADIUS_M),
+        "declared": bool(lead.declared),
+        "team_path_m": round(float(np.sum(path_m)), 3),
+        "iterations": int(max(r.iteration for r in reports)),
+        "t_sim_s": round(float(t_sim_s), 3),
+        "wall_s": round(wall_s, 3),
+        "final_entropy": round(float(lead.final_entropy), 4),
+        "bytes_sent": {"per_robot": per_robot, "total": int(sum(per_robot))},
+        "messages_dropped": int(messages_dropped),
+        "messages_malformed": int(sum(r.messages_malformed for r in reports)),
+        "measurements": [int(r.measurements) for r in reports],
+        "link_loss": cfg.link_loss,
+        "link_links": cfg.link_links,
+        "link_partition": cfg.link_partition,
+        "link_burst": cfg.link_burst,
+        "belief_codec": cfg.belief_codec,
+        "plume": cfg.plume,
+        "faults": cfg.faults,
+        "runtime": runtime,
+        "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,
+                   "belief_cell_m": cfg.belief_cell_m, "robot": plain(asdict(cfg.robot))},
+    }
+
+
+def plain(value):
+    """``value`` with numpy scalars and arrays as Python numbers and lists, tuples as lists (JSON)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value

@@ -1,0 +1,550 @@
+"""The world's state machine, without I/O ("sans-IO"): it owns the World and every piece of
+lockstep and real-time state, takes events and returns actions. No Zenoh here; the adapter
+(world/node/adapter.py) only moves bytes between the session and this machine.
+
+Events (``handle``): a robot's liveliness token appeared or was withdrawn (``TokenChanged``), a
+command (``CommandIn``) or a report (``ReportIn``) payload on its key, a sensor query
+(``SenseQuery``: key, payload and an opaque ticket the reply carries back). Time passing
+(``poll``): the machine reads the clock it was given (``clock``, seconds, monotonic) only there
+and in ``handle``, so a test drives it with a fake clock and never sleeps.
+
+Actions (returned by both): ``PublishClock`` and ``PublishResult`` (the payload for
+``gsl/world/clock`` and ``gsl/world/result``), ``Reply`` / ``Refuse`` (answer the query of a
+ticket with a payload or an error). Log lines go to the logger it was given.
+
+The driving loop (what the adapter does, and a test harness)::
+
+    actions = machine.start()
+    while machine.outcome is None:
+        carry out actions
+        if machine.wait_s is not None:            # wait up to wait_s for events, then every queued one
+            actions = [a for e in events for a in machine.handle(e)]; carry them out
+        actions = machine.poll(idle=no event is queued)
+
+``wait_s`` is None when the machine has more to do at once (it just handed out the clock, which
+must go out before it goes on); then ``poll`` is called again without waiting for events. ``idle``
+tells whether events are queued: the gas of the coming step is advanced (``prepare_step``) only
+while none is (docs/protocol.md §5 has the protocol).
+
+Lockstep: tick k → k+1 only once every live robot has sent its command for tick k (the live
+set comes from the robots' liveliness tokens), so a run is deterministic. Real time
+(``realtime_factor``): the world steps on the clock and applies each robot's latest command.
+Checkpoints (lockstep, ``checkpoint=FILE``) are written at the start of every tick by a
+:class:`~world.node.checkpoint.CheckpointWriter` the machine owns: that write is ordered against
+the clocks the machine hands out (the file is at most one tick behind the last clock), which is a
+rule of this state machine, and it is local file I/O in a thread of its own, not networking.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarm.wire import (WORLD_SENDER, ClockMessage, CommandMessage, ProtocolError, ReportMessage, SenseReply,
+                        SenseRequest, Wire, WorldResult)
+from world.node.checkpoint import CHECKPOINT_VERSION, CheckpointWriter, pack_checkpoint
+from world.simulation import World
+
+# lockstep: the gas of the next step is advanced once every live robot has queried its sensor in
+# this tick, or this long after the clock went out (a robot that does not query must not stall it)
+PREPARE_AFTER_S = 0.05
+
+
+@dataclass(frozen=True)
+class WorldTimeouts:
+    start_s: float = 180.0        # every robot to say hello
+    command_s: float = 60.0       # lockstep: a live robot silent this long is left behind
+    report_s: float = 15.0        # final reports after the mission ends
+    republish_s: float = 0.5      # the clock is re-sent this often while the world waits
+    resume_s: float = 10.0        # resuming: the checkpoint's live robots to show their tokens
+
+
+@dataclass
+class WorldOutcome:
+    result: WorldResult
+    reports: dict[int, ReportMessage]
+    wall_s: float                 # first tick to the end of the mission
+    ticks: int
+    malformed: int
+    left_behind: list[int] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------------ events
+@dataclass(frozen=True)
+class TokenChanged:
+    """The liveliness token on ``key`` (``gsl/alive/<id>``) appeared (``present``) or was withdrawn."""
+
+    key: str
+    present: bool
+
+
+@dataclass(frozen=True)
+class CommandIn:
+    """A payload on a robot's command key."""
+
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class ReportIn:
+    """A payload on a robot's report key."""
+
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class SenseQuery:
+    """A query on ``gsl/world/sense/<id>``; ``ticket`` is the adapter's handle, carried back by
+    the ``Reply`` or ``Refuse`` that answers it."""
+
+    key: str
+    payload: bytes | None
+    ticket: object = None
+
+
+Event = TokenChanged | CommandIn | ReportIn | SenseQuery
+
+
+# ----------------------------------------------------------------------------------- actions
+@dataclass(frozen=True)
+class PublishClock:
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class PublishResult:
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class Reply:
+    """Answer the query of ``ticket`` (on ``key``) with ``payload``."""
+
+    ticket: object
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class Refuse:
+    """Answer the query of ``ticket`` with an error."""
+
+    ticket: object
+    reason: bytes
+
+
+Action = PublishClock | PublishResult | Reply | Refuse
+
+
+class WorldMachine:
+    """Runs ``world`` for a team of ``robots`` robots: the hello phase (or the resume from a
+    checkpoint), the lockstep or real-time ticks, the final reports and the result."""
+
+    def __init__(self, world: World, wire: Wire, robots: int, control_period_s: float, max_steps: int,
+                 realtime_factor: float | None = None, timeouts: WorldTimeouts = WorldTimeouts(),
+                 log: logging.Logger | None = None, checkpoint: str | Path | None = None,
+                 mission: dict | None = None, resume: dict | None = None,
+                 clock: Callable[[], float] = time.monotonic):
+        if realtime_factor is not None and not realtime_factor > 0:
+            raise ValueError(f"realtime factor must be > 0, got {realtime_factor}")
+        if realtime_factor is not None and (checkpoint is not None or resume is not None):
+            raise ValueError("checkpoints are for lockstep runs only")
+        self.world, self.wire, self.keys = world, wire, wire.keys
+        self.team = tuple(range(robots))
+        self.period_s = control_period_s
+        self.max_steps = max_steps
+        self.realtime = realtime_factor
+        self.timeouts = timeouts
+        self.log = log or logging.getLogger("gsl.world")
+        self.mission = dict(mission or {})      # what a checkpoint must match to be resumed
+        self.resume = resume                    # the node state of read_checkpoint(), world restored
+        self._clock = clock
+        self._writer = None if checkpoint is None else CheckpointWriter(checkpoint, self.log)
+        # what the robots see and what the result counts
+        self.tick = -1
+        self.live: set[int] = set()
+        self.hello: set[int] = set()
+        self.reports: dict[int, ReportMessage] = {}
+        self.malformed = 0
+        self.queries = 0
+        self.outcome: WorldOutcome | None = None
+        self._seq = 0
+        self._over = False                      # the result went out: robots leave
+        self._resuming = False                  # no sensor query before the tick's readings are taken
+        # the mission
+        self._trajectory: list[np.ndarray] = []
+        self._expect: dict[int, tuple[int, ...]] = {}   # lockstep: the clock's expect (previous tick's sent)
+        self._left_behind: set[int] = set()
+        self._cmds: dict[int, CommandMessage] = {}      # lockstep: this tick's commands
+        self._latest: dict[int, CommandMessage] = {}    # real time: each robot's latest command
+        self._readings: dict[int, SenseReply] = {}      # lockstep: this tick's readings, by robot
+        self._sensed: set[int] = set()          # robots that have their sensor reading for this tick
+        self._in_tick = False                   # lockstep: this tick's readings are taken, its commands awaited
+        self._republish = False                 # re-send the clock now (a joiner's reading was added)
+        self._prepared = False                  # the gas of the coming step is advanced
+        self._last_pub = self._last_progress = 0.0
+        self._cmds_before = 0                   # commands in before the wait for events
+        self._deadline = 0.0                    # of the phase's wait (hello, resume, reports, real-time tick)
+        self._t0 = self._clock()                # the mission's first tick
+        self._rt_t0 = 0.0                       # real time: the clock of tick 0
+        self._wall_before = 0.0                 # loop wall time of the run(s) before a resume
+        self._result: WorldResult | None = None
+        self._result_payload = b""
+        self._wall = 0.0
+        self._next: Callable[[bool], list[Action]] | None = None   # the state: what poll() does next
+        self.wait_s: float | None = None
+
+    # ---------------------------------------------------------------------------- interface
+    def start(self) -> list[Action]:
+        """Begin: the hello phase, or (resuming) the wait for the checkpoint's live robots."""
+        if self.resume is None:
+            self.log.info("waiting for %d robots to say hello (up to %.0f s)", len(self.team), self.timeouts.start_s)
+            self._deadline = self._clock() + self.timeouts.start_s
+            self._go(self._hello_phase)
+        else:
+            self._start_resume()
+        return []
+
+    def poll(self, idle: bool = True) -> list[Action]:
+        """Time passed (the wait of ``wait_s`` ended, or it was None): go on. ``idle``: no event
+        is queued. Raises TimeoutError if the team did not say hello in time."""
+        if self._next is None:
+            return []
+        return self._next(idle)
+
+    def handle(self, event: Event) -> list[Action]:
+        """One event from the network; returns the answer to a query, if any."""
+        if isinstance(event, TokenChanged):
+            self._on_token(event)
+        elif isinstance(event, CommandIn):
+            self._on_command(event)
+        elif isinstance(event, ReportIn):
+            msg = self._decode(event.key, event.payload)
+            if msg is not None and msg.sender in self.team and msg.sender not in self.reports:
+                self.reports[msg.sender] = msg
+        elif isinstance(event, SenseQuery):
+            return [self._answer(event)]
+        return []
+
+    def close(self) -> None:
+        """Finish and stop the checkpoint writer (call it however the run ends)."""
+        if self._writer is not None:
+            self._writer.close()
+
+    def _go(self, state: Callable[[bool], list[Action]], wait_s: float | None = None) -> None:
+        self._next, self.wait_s = state, wait_s
+
+    # ------------------------------------------------------------------------------ events
+    def _on_token(self, event: TokenChanged) -> None:
+        rid = self.keys.robot_id(event.key)
+        if rid is None:
+            return
+        if event.present:
+            self.live.add(rid)
+            self.log.info("robot %d is alive", rid)
+            self._read_for_joiner(rid)
+        elif rid in self.live:
+            self.live.discard(rid)
+            if self._over:
+                self.log.info("robot %d left", rid)
+            else:
+                self.log.warning("robot %d is gone (liveliness token withdrawn); lockstep goes on without it", rid)
+
+    def _on_command(self, event: CommandIn) -> None:
+        msg = self._decode(event.key, event.payload)
+        if msg is None:
+            return
+        if msg.sender not in self.team:
+            self.malformed += 1
+            self.log.warning("command from robot %d, not in the team %s: dropped", msg.sender, self.team)
+        elif msg.tick == -1:
+            if msg.sender not in self.hello:
+                self.hello.add(msg.sender)
+                self.log.info("robot %d is ready (%d of %d)", msg.sender, len(self.hello), len(self.team))
+        elif msg.tick == self.tick or (self.realtime and msg.tick <= self.tick):
+            self._cmds[msg.sender] = msg
+            prev = self._latest.get(msg.sender)
+            if prev is None or msg.tick >= prev.tick:
+                self._latest[msg.sender] = msg
+
+    def _read_for_joiner(self, rid: int) -> None:
+        """A robot that appears during a lockstep tick (restarted, or its link back) was not in
+        the tick's readings: take its reading now and re-send the clock with it at once, so it
+        needs no sensor query round trip (docs/protocol.md §5)."""
+        if not self._in_tick or rid not in self.team or rid in self._readings:
+            return
+        self._readings[rid] = self._reply(rid, self.world.sense(rid), seq=0)
+        self._sensed.add(rid)
+        self._republish = True
+        self.log.info("robot %d appeared during tick %d: its reading goes out with the clock", rid, self.tick)
+
+    def _decode(self, key: str, payload: bytes):
+        try:
+            return self.wire.decode(key, payload)
+        except ProtocolError as exc:
+            self.malformed += 1
+            self.log.warning("dropped malformed message: %s", exc)
+            return None
+
+    def _answer(self, query: SenseQuery) -> Action:
+        key = query.key
+        try:
+            rid = self.keys.robot_id(key)
+            request = self.wire.decode(key, query.payload if query.payload is not None else b"")
+            if not isinstance(request, SenseRequest) or rid not in self.team:
+                raise ProtocolError(key, rid, "not a sensor request of a robot of this team")
+        except ProtocolError as exc:
+            self.malformed += 1
+            self.log.warning("refused a sensor query: %s", exc)
+            return Refuse(query.ticket, str(exc).encode())
+        if self._resuming:
+            return Refuse(query.ticket, b"the world is resuming from a checkpoint; ask again")
+        self.queries += 1
+        reply = self._readings.get(rid)
+        if reply is None:
+            reply = self._reply(rid, self.world.sense(rid))
+            if not self.realtime:
+                self._readings[rid] = reply     # a second query in this tick gets the same samples
+        elif reply.seq == 0:
+            reply = replace(reply, seq=self._next_seq())     # it went out in the clock; this reply is a message
+        self._sensed.add(rid)
+        return Reply(query.ticket, key, self.wire.encode(reply))
+
+    # ---------------------------------------------------------------- before the first tick
+    def _hello_phase(self, idle: bool) -> list[Action]:
+        if set(self.team) <= self.hello:
+            self.log.info("all %d robots ready; mission starts (%s)", len(self.team),
+                          f"real time ×{self.realtime:g}" if self.realtime else "lockstep")
+            self._trajectory = [self.world.poses]
+            return self._begin_mission(0, over=False)
+        left = self._deadline - self._clock()
+        if left <= 0:
+            raise TimeoutError(f"robots {sorted(set(self.team) - self.hello)} did not say hello within "
+                               f"{self.timeouts.start_s:.0f} s")
+        self._go(self._hello_phase, min(left, 1.0))
+        return []
+
+    def _start_resume(self) -> None:
+        """Resuming from a checkpoint: no hello phase (the robots are mid-mission); wait until the
+        robots that were live at the checkpoint show their tokens again (the clock's live set
+        must be the same for the run to be the same), then go on at the checkpoint's tick."""
+        r = self.resume
+        self.hello = set(self.team)
+        self._resuming = True
+        self.log.info("resuming the mission at tick %d (t_sim %.1f s) from checkpoint %s; waiting up to %.0f s for "
+                      "robots %s", r["tick"], self.world.t_s, r["path"], self.timeouts.resume_s, sorted(r["live"]))
+        self._deadline = self._clock() + self.timeouts.resume_s
+        self._go(self._resume_phase)
+
+    def _resume_phase(self, idle: bool) -> list[Action]:
+        r = self.resume
+        want = set(r["live"])
+        if not want <= self.live:
+            left = self._deadline - self._clock()
+            if left > 0:
+                self._go(self._resume_phase, min(left, 0.5))
+                return []
+            self.log.warning("robots %s did not come back within %.0f s; resuming without them",
+                             sorted(want - self.live), self.timeouts.resume_s)
+        self._resuming = False
+        self._seq = max(self._seq, r["seq"])
+        self.malformed += r["malformed"]
+        self.queries += r["queries"]
+        self._wall_before = r["loop_wall_s"]
+        self.log.info("mission resumes at tick %d with robots %s (lockstep)", r["tick"], sorted(self.live))
+        self._trajectory = list(r["trajectory"])
+        self._expect, self._left_behind = r["expect"], set(r["left_behind"])
+        return self._begin_mission(r["tick"], r["over"])
+
+    def _begin_mission(self, start: int, over: bool) -> list[Action]:
+        self._t0 = self._clock()
+        if self.realtime:
+            return self._start_realtime_tick(0) if self.max_steps > 0 else self._end_mission()
+        if over:                                # the checkpoint was written after the last tick
+            self.tick = start
+            return self._end_mission()
+        return self._start_tick(start) if start < self.max_steps else self._end_mission()
+
+    # ----------------------------------------------------------------------------- lockstep
+    def _start_tick(self, tick: int) -> list[Action]:
+        """Checkpoint, take every live robot's reading, hand out the clock; go on once it is out."""
+        self.tick = tick
+        self._cmds = {}
+        self._write_checkpoint()
+        self._take_readings()
+        self._in_tick = True
+        self._go(self._clock_is_out)
+        return [self._clock_action(self._expect)]
+
+    def _clock_is_out(self, idle: bool) -> list[Action]:
+        self._last_pub = self._last_progress = self._clock()
+        self._prepared = False
+        return self._await_commands(idle)
+
+    def _await_commands(self, idle: bool) -> list[Action]:
+        """Until every live robot's command is in (or the silent ones are left behind): advance
+        the gas of the coming step once nothing is queued, then wait for events."""
+        while True:
+            waiting = [r for r in self.team if r in self.live and r not in self._cmds and r not in self._left_behind]
+            if not waiting:
+                return self._end_tick()
+            now = self._clock()
+            if now - self._last_progress > self.timeouts.command_s:
+                self.log.error("tick %d: robots %s sent no command for %.0f s; going on without them",
+                               self.tick, waiting, self.timeouts.command_s)
+                self._left_behind.update(waiting)
+                return self._end_tick()
+            if not self._prepared and idle and (
+                    self._sensed >= {r for r in self.team if r in self.live} or now - self._last_pub > PREPARE_AFTER_S):
+                # every robot has its reading and thinks about tick k: advance the gas of the
+                # coming step meanwhile (before that, a query would wait for the gas)
+                self.world.prepare_step(self.period_s)
+                self._prepared = True
+                continue
+            self._cmds_before = len(self._cmds)
+            self._go(self._after_wait, min(self.timeouts.republish_s,
+                                           self._last_pub + self.timeouts.republish_s - now))
+            return []
+
+    def _after_wait(self, idle: bool) -> list[Action]:
+        if len(self._cmds) > self._cmds_before:
+            self._last_progress = self._clock()
+        if self._republish or self._clock() - self._last_pub >= self.timeouts.republish_s:
+            self._republish = False         # a robot that missed the clock (or a joiner) gets it again
+            self._go(self._clock_is_resent)
+            return [self._clock_action(self._expect)]
+        return self._await_commands(idle)
+
+    def _clock_is_resent(self, idle: bool) -> list[Action]:
+        self._last_pub = self._clock()
+        return self._await_commands(idle)
+
+    def _end_tick(self) -> list[Action]:
+        self._in_tick = False
+        if self._all_declared(self._cmds):
+            self._write_checkpoint(over=True)
+            return self._end_mission()
+        self._step(self._cmds)
+        self._expect = {r: c.sent for r, c in self._cmds.items()}
+        if self.tick % 500 == 0 and self.tick:
+            self.log.info("tick %d, t_sim %.0f s", self.tick, self.world.t_s)
+        return self._start_tick(self.tick + 1) if self.tick + 1 < self.max_steps else self._end_mission()
+
+    def _take_readings(self) -> None:
+        """Lockstep: read every live robot's sensor for this tick now, to push with the clock (it
+        saves each robot a query round trip); a query for this tick gets the same reading."""
+        self._readings = {}
+        for rid in sorted(self.live & set(self.team)):
+            # a reading inside the clock takes the clock's number; only a query reply gets its own
+            self._readings[rid] = self._reply(rid, self.world.sense(rid), seq=0)
+        self._sensed = set(self._readings)
+
+    def _write_checkpoint(self, over: bool = False) -> None:
+        """The state at the start of this tick, copied here and written by the writer's thread.
+        The previous write is finished first, so when the clock of tick k goes out the file holds
+        tick k or k−1 — never older — and robots keep their commands of both (docs/protocol.md §5)."""
+        if self._writer is None:
+            return
+        waited = self._writer.flush()
+        t = self._clock()
+        meta = {"version": CHECKPOINT_VERSION, "mission": self.mission, "tick": self.tick, "over": over,
+                "expect": {str(r): list(v) for r, v in self._expect.items()},
+                "live": sorted(self.live & set(self.team)), "left_behind": sorted(self._left_behind),
+                "seq": self._seq, "malformed": self.malformed, "queries": self.queries,
+                "loop_wall_s": self._clock() - self._t0 + self._wall_before}
+        arrays = pack_checkpoint(meta, self.world.snapshot(), self._trajectory)
+        self._writer.submit(arrays, waited, self._clock() - t)
+
+    # ---------------------------------------------------------------------------- real time
+    def _start_realtime_tick(self, tick: int) -> list[Action]:
+        if tick == 0:
+            self._rt_t0 = self._clock()
+        self.tick = tick
+        self._deadline = self._rt_t0 + (tick + 1) * (self.period_s / self.realtime)
+        self._go(self._realtime_tick)
+        return [self._clock_action({})]
+
+    def _realtime_tick(self, idle: bool) -> list[Action]:
+        left = self._deadline - self._clock()
+        if left > 0:
+            self._go(self._realtime_tick, left)
+            return []
+        if self._all_declared(self._latest):
+            return self._end_mission()
+        self._step(self._latest)
+        return self._start_realtime_tick(self.tick + 1) if self.tick + 1 < self.max_steps else self._end_mission()
+
+    # ------------------------------------------------------------------------------ the end
+    def _end_mission(self) -> list[Action]:
+        """The ticks are over: the result is made; announce the end and gather the reports."""
+        self._wall = self._clock() - self._t0 + self._wall_before
+        if self._writer is not None:
+            self._writer.flush()
+            self._writer.log_summary()
+        self._result = WorldResult(WORLD_SENDER, self._next_seq(), self.world.t_s, self.tick, self.world.source_xy,
+                                   self.world.path_length_m, self.world.collisions, np.array(self._trajectory))
+        self._deadline = self._clock() + self.timeouts.report_s
+        return self._collect_reports(True)
+
+    def _collect_reports(self, idle: bool) -> list[Action]:
+        """``clock{done}`` until every live robot's report is in (or report_s passed)."""
+        actions: list[Action] = [self._clock_action({}, done=True)]
+        missing = [r for r in self.team if r in self.live and r not in self.reports]
+        if missing and self._clock() <= self._deadline:
+            self._go(self._collect_reports, self.timeouts.republish_s)
+            return actions
+        if missing:
+            self.log.warning("no final report from robots %s within %.0f s", missing, self.timeouts.report_s)
+        self._over = True
+        self._result_payload = self.wire.encode(self._result)
+        self._deadline = self._clock() + self.timeouts.report_s
+        return actions + self._announce_result(True)
+
+    def _announce_result(self, idle: bool) -> list[Action]:
+        """The result until the robots' tokens are gone (they leave once they have seen it)."""
+        actions: list[Action] = [PublishResult(self._result_payload)]
+        if self.live and self._clock() <= self._deadline:
+            self._go(self._announce_result, self.timeouts.republish_s)
+            return actions
+        self.log.info("mission over after %d ticks, t_sim %.1f s; %d sensor queries answered, %d malformed "
+                      "messages dropped", self.tick, self.world.t_s, self.queries, self.malformed)
+        left_behind = [] if self.realtime else sorted(self._left_behind)
+        self.outcome = WorldOutcome(self._result, dict(self.reports), self._wall, self.tick, self.malformed,
+                                    left_behind)
+        self._go(None)
+        return actions
+
+    # ------------------------------------------------------------------------------ helpers
+    def _clock_action(self, expect: dict, done: bool = False) -> PublishClock:
+        mode = "realtime" if self.realtime else "lockstep"
+        readings = {} if done else self._readings
+        return PublishClock(self.wire.encode(ClockMessage(WORLD_SENDER, self._next_seq(), self.world.t_s,
+                                                          max(self.tick, 0), mode, expect, done,
+                                                          tuple(sorted(self.live & set(self.team))), readings)))
+
+    def _reply(self, rid: int, s, seq: int | None = None) -> SenseReply:
+        return SenseReply(WORLD_SENDER, self._next_seq() if seq is None else seq, s.t_s, self.tick, rid, s.pose,
+                          s.sample_t_s, s.positions_m, s.concentration_ppm)
+
+    def _all_declared(self, cmds: dict[int, CommandMessage]) -> bool:
+        live = [r for r in self.team if r in self.live]
+        return bool(live) and all(r in cmds and cmds[r].status == "declared" for r in live)
+
+    def _step(self, cmds: dict[int, CommandMessage]) -> None:
+        commands = np.zeros((len(self.team), 2))
+        for r, c in cmds.items():
+            if r in self.live:
+                commands[r] = c.command
+        self.world.step(commands, self.period_s)
+        self._trajectory.append(self.world.poses)
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
