@@ -150,9 +150,8 @@ def rank_counts(x: np.ndarray, g: float = 1.0, mid: bool = False) -> np.ndarray:
     return (up + np.searchsorted(s * g, x, side="left")).astype(np.int64)
 
 
-# add_many re-ranks from scratch instead of updating when K > this × log2(N): at N_e = 6000,
-# N = 2000 (2 cores) K = 64 new samples took 0.11 s incrementally and 1.0 s re-sorted, K = 128 0.69 s
-# against 1.0 s
+# add_many re-ranks from scratch instead of updating when K > this × log2(N): past it a re-sort is
+# cheaper than K incremental insertions (measured in docs/benchmarks-estimator.md)
 _REBUILD_FACTOR = 8.0
 
 

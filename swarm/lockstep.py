@@ -23,10 +23,17 @@ class Reading(Protocol):
     """A sensing as either runtime has it: the world's ``Sensing`` (``t_s``) in memory, a
     ``SenseReply`` (``t_sim``) on the wire; both carry the pose and the samples."""
 
-    pose: np.ndarray
-    sample_t_s: np.ndarray
-    positions_m: np.ndarray
-    concentration_ppm: np.ndarray
+    @property
+    def pose(self) -> np.ndarray: ...
+
+    @property
+    def sample_t_s(self) -> np.ndarray: ...
+
+    @property
+    def positions_m(self) -> np.ndarray: ...
+
+    @property
+    def concentration_ppm(self) -> np.ndarray: ...
 
 
 def observation(reading: Reading, t_s: float) -> Observation:

@@ -18,6 +18,7 @@ from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
 from swarm.wire import (BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, MeasurementsMessage, Message,
                             ReportMessage, StateMessage, roundtrip_log_belief)
+from swarm.response import ResponseInverter, ResponseParams, SensorType
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 
 BELIEF_SHARING = "belief-sharing"
@@ -33,6 +34,7 @@ class RobotParams:
 
     method: str = BELIEF_SHARING
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    response: ResponseParams = field(default_factory=ResponseParams)
     allocation: AllocationParams = field(default_factory=AllocationParams)
     fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
     entropy_threshold_nats: float = 1.0
@@ -126,6 +128,10 @@ class Robot:
         self._rng = rng
         self._sensor = sensor_init(sensor, rng)
         self.estimator = RankEstimator(grid.n_candidates, params.estimator)
+        # the inversion knows the sensor's type and board, never its unit's R0 (swarm/response.py)
+        self._response = ResponseInverter(params.response if not sensor.calibrated else ResponseParams(),
+                                          SensorType(sensor.tau_rise_s, sensor.tau_decay_s, sensor.load_ohm,
+                                                     sensor.supply_v))
         self._inflated = inflate(occupancy, params.radius_m + params.inflation_margin_m)
         self._controller = WaypointController()
         self.phase = WAITING
@@ -168,6 +174,7 @@ class Robot:
             if k and not self.sensor_failed and not self.sensor_params.calibrated and len(self.readings) >= k and \
                     len({r[3] for r in self.readings[-k:]}) == 1:
                 self.sensor_failed = True
+            value = self._response.feature(float(t_s), float(value))
             if self.phase != MOVING and not self.params.sense_while_waiting:
                 continue  # a robot waiting at its goal re-samples one point of the plume model
             if self.params.method == MEASUREMENT_AGGREGATION and self.phase == WAITING:

@@ -10,9 +10,9 @@
    the modules they import at import time, so a core can be imported (and tested) without zenoh.
    A deferred import of an adapter (inside a function body) is allowed: it is how a package
    offers its adapter lazily (``swarm/node/__init__.py``'s ``RobotNode``). A node adapter is
-   ``swarm/transport.py`` (or a ``transport`` package), a module whose name ends in ``_node``
-   (``swarm/robot_node.py``, ``world/world_node.py``), or a module of a ``node/`` package named
-   ``adapter`` (``swarm/node/adapter.py``, ``world/node/adapter.py``). The world and robot cores
+   ``swarm/transport.py`` (or a ``transport`` package), a module of a ``node/`` package named
+   ``adapter`` (``swarm/node/adapter.py``, ``world/node/adapter.py``), or a module whose name
+   ends in ``_node`` (``tools/record_node.py``, ``tools/linkloss_node.py``, ...). The world and robot cores
    importing each other is ruled out by 1 and 2.
 4. Only node adapters import ``zenoh`` directly; in ``tools/`` those are the ``*_node.py`` tools
    and ``tools/swarm_cli.py``. Tools may import everything else (node modules included), so
@@ -120,6 +120,33 @@ def _walk(tree: ast.AST):
         stack.extend((child, inside) for child in ast.iter_child_nodes(node))
 
 
+def _imports_of(node: ast.AST, module: str, is_package: bool) -> tuple[list[tuple[str, tuple[str, ...]]], str | None]:
+    """What one AST node imports: [(target, names)] and a problem, if any."""
+    if isinstance(node, ast.Import):
+        return [(alias.name, ()) for alias in node.names], None
+    if isinstance(node, ast.ImportFrom):
+        target = node.module
+        if node.level:
+            target = _resolve_relative(module, is_package, node.level, node.module)
+            if target is None:
+                return [], f"relative import beyond the top-level package (line {node.lineno})"
+        return [(target, tuple(a.name for a in node.names))], None
+    if isinstance(node, ast.Call):
+        dynamic, arg, pkg = _dynamic_import(node)
+        if not dynamic:
+            return [], None
+        target = _literal(arg)
+        if target is not None and target.startswith("."):
+            anchor = _literal(pkg)
+            level = len(target) - len(target.lstrip("."))
+            target = None if anchor is None else _resolve_relative(anchor, True, level, target.lstrip(".") or None)
+        if target is None:
+            return [], (f"dynamic import with a name that is not a literal string (line {node.lineno}): "
+                        "its layering cannot be checked")
+        return [(target, ())], None
+    return [], None
+
+
 def scan(root: Path) -> dict[str, Module]:
     """Every module of the project packages with the names it imports directly."""
     found: dict[str, tuple[Path, bool]] = {}
@@ -132,40 +159,16 @@ def scan(root: Path) -> dict[str, Module]:
     for name, (rel, is_package) in found.items():
         mod = Module(name, rel)
         tree = ast.parse((root / rel).read_text(), filename=str(rel))
-
-        def add(target: str, names: tuple[str, ...] = ()) -> None:
-            # `from a.b import c`: a.b.c when that is a module, else a name of a.b
-            targets = set(_prefixes(target)) | {f"{target}.{n}" for n in names if f"{target}.{n}" in found}
-            mod.imports.update(targets)
-            if not deferred:
-                mod.eager.update(targets)
-
         for node, deferred in _walk(tree):
-            if isinstance(node, ast.Import):
-                for alias in node.names:
-                    add(alias.name)
-            elif isinstance(node, ast.ImportFrom):
-                target = node.module
-                if node.level:
-                    target = _resolve_relative(name, is_package, node.level, node.module)
-                    if target is None:
-                        mod.problems.append(f"relative import beyond the top-level package (line {node.lineno})")
-                        continue
-                add(target, tuple(a.name for a in node.names))
-            elif isinstance(node, ast.Call):
-                dynamic, arg, pkg = _dynamic_import(node)
-                if not dynamic:
-                    continue
-                target = _literal(arg)
-                if target is not None and target.startswith("."):
-                    anchor = _literal(pkg)
-                    level = len(target) - len(target.lstrip("."))
-                    target = None if anchor is None else _resolve_relative(anchor, True, level, target.lstrip(".") or None)
-                if target is None:
-                    mod.problems.append(f"dynamic import with a name that is not a literal string (line {node.lineno}): "
-                                        "its layering cannot be checked")
-                else:
-                    add(target)
+            imports, problem = _imports_of(node, name, is_package)
+            if problem:
+                mod.problems.append(problem)
+            for target, names in imports:
+                # `from a.b import c`: a.b.c when that is a module, else a name of a.b
+                targets = set(_prefixes(target)) | {f"{target}.{n}" for n in names if f"{target}.{n}" in found}
+                mod.imports.update(targets)
+                if not deferred:
+                    mod.eager.update(targets)
         parent = name.rpartition(".")[0]
         if parent in found:             # whoever imports this module runs its package's __init__ first
             mod.imports.add(parent)
@@ -202,6 +205,34 @@ def _allowed_for_world(name: str) -> bool:
     return any(name == ok or name.startswith(ok + ".") for ok in WORLD_MAY_IMPORT)
 
 
+def _via(chains: dict[str, list[str]], target: str) -> str:
+    chain = chains[target]
+    return f" (via {' -> '.join(chain[1:-1])})" if len(chain) > 2 else ""
+
+
+def _listed(chains: dict[str, list[str]], bad: list[str]) -> str:
+    """The forbidden names of ``bad`` worth naming: the first forbidden module of each chain (what
+    it imports in turn is its own affair), and a.b rather than a (importing a.b imports a)."""
+    first = [t for t in bad if not set(chains[t][1:-1]) & set(bad)]
+    return "; ".join(f"{t}{_via(chains, t)}" for t in first if not any(o.startswith(t + ".") for o in first))
+
+
+def _forbidden(package: str, name: str) -> bool:
+    """Whether a module of ``package`` may not depend on ``name`` (rules 1, 2 and 5)."""
+    top = name.split(".")[0]
+    if package == "swarm":
+        return top in ("world", "tools")
+    if package == "world":
+        return not _allowed_for_world(name)
+    if package == "configs":
+        return top in CODE
+    return False
+
+
+RULE = {"swarm": "swarm/ imports {}", "world": "world/ imports {} (only swarm.wire and swarm.errors and configs "
+        "are allowed)", "configs": "configs/ (data) imports {}"}
+
+
 def violations(root: Path) -> list[str]:
     modules = scan(root)
     found = []
@@ -210,35 +241,16 @@ def violations(root: Path) -> list[str]:
         rel = mod.rel.as_posix()
         found += [f"{rel}: {problem}" for problem in mod.problems]
         chains = reach(modules, name)
-        at_import = reach(modules, name, eager=True)
-
-        def via(target: str, chains: dict = chains) -> str:
-            chain = chains[target]
-            return f" (via {' -> '.join(chain[1:-1])})" if len(chain) > 2 else ""
-
-        def listed(bad: list[str]) -> str:
-            # name the first forbidden module of each chain (what it imports in turn is its own
-            # affair), and a.b rather than a (importing a.b imports a)
-            first = [t for t in bad if not set(chains[t][1:-1]) & set(bad)]
-            return "; ".join(f"{t}{via(t)}" for t in first if not any(o.startswith(t + ".") for o in first))
-
-        if mod.package == "swarm":
-            if bad := [t for t in sorted(chains) if t.split(".")[0] in ("world", "tools")]:
-                found.append(f"{rel}: swarm/ imports {listed(bad)}")
-        elif mod.package == "world":
-            if bad := [t for t in sorted(chains) if not _allowed_for_world(t)]:
-                found.append(f"{rel}: world/ imports {listed(bad)} (only {' and '.join(WORLD_MAY_IMPORT)} "
-                             "and configs are allowed)")
-        elif mod.package == "configs":
-            if bad := [t for t in sorted(chains) if t.split(".")[0] in CODE]:
-                found.append(f"{rel}: configs/ (data) imports {listed(bad)}")
+        if bad := [t for t in sorted(chains) if _forbidden(mod.package, t)]:
+            found.append(f"{rel}: " + RULE[mod.package].format(_listed(chains, bad)))
         if mod.is_adapter:
             continue
         if mod.package in ("swarm", "world", "configs"):
             # a core imports no zenoh itself (not even in a function) and nothing that imports it
             # when imported; a deferred import of an adapter is how a package offers it lazily
+            at_import = reach(modules, name, eager=True)
             if "zenoh" in mod.imports or "zenoh" in at_import:
-                how = "" if "zenoh" in mod.imports else via("zenoh", at_import)
+                how = "" if "zenoh" in mod.imports else _via(at_import, "zenoh")
                 found.append(f"{rel}: imports zenoh{how} outside a node adapter/transport module "
                              "(a world or robot core module)")
         elif "zenoh" in mod.imports:
@@ -288,13 +300,16 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
     ({"world/node/checkpoint.py": "import zenoh\n"}, "world/node/checkpoint.py: imports zenoh"),
     # imports inside a function are imports
     ({"swarm/bad.py": "def f():\n    from world import maps\n"}, "swarm/bad.py: swarm/ imports world"),
-    ({"swarm/robot.py": "class R:\n    def run(self):\n        import zenoh\n"}, "swarm/robot.py: imports zenoh outside"),
+    ({"swarm/robot.py": "class R:\n    def run(self):\n        import zenoh\n"},
+     "swarm/robot.py: imports zenoh outside"),
     # relative imports
-    ({"swarm/sub/__init__.py": "", "swarm/sub/bad.py": "from .. import transport\n", "swarm/transport.py": "import zenoh\n"},
+    ({"swarm/sub/__init__.py": "", "swarm/sub/bad.py": "from .. import transport\n",
+      "swarm/transport.py": "import zenoh\n"},
      "swarm/sub/bad.py: imports zenoh (via swarm.transport) outside"),
     ({"world/bad.py": "from ..swarm import estimator\n"}, "beyond the top-level package"),
     # dynamic imports with a literal name, and without one
-    ({"swarm/bad.py": "import importlib\nimportlib.import_module('world.maps')\n"}, "swarm/bad.py: swarm/ imports world"),
+    ({"swarm/bad.py": "import importlib\nimportlib.import_module('world.maps')\n"},
+     "swarm/bad.py: swarm/ imports world"),
     ({"swarm/bad.py": "from importlib import import_module\nimport_module('tools.batch')\n"}, "swarm/ imports tools"),
     ({"swarm/bad.py": "import importlib\nimportlib.import_module('.maps', 'world')\n"}, "swarm/ imports world.maps"),
     ({"swarm/robot.py": "__import__('zenoh')\n"}, "swarm/robot.py: imports zenoh outside"),
@@ -311,10 +326,12 @@ def test_layering_check_catches_violations(tmp_path, files, expected):
     ({"swarm/a.py": "import swarm.b\n", "swarm/b.py": "from world.maps import MapSpec\n"},
      "swarm/a.py", "swarm/ imports world.maps (via swarm.b)"),
     # swarm -> tools -> world, through a relative import
-    ({"swarm/a.py": "from . import b\n", "swarm/b.py": "from tools import batch\n", "tools/batch.py": "import world.maps\n"},
+    ({"swarm/a.py": "from . import b\n", "swarm/b.py": "from tools import batch\n",
+      "tools/batch.py": "import world.maps\n"},
      "swarm/a.py", "swarm/ imports tools.batch (via swarm.b)"),
     # swarm/sub/a.py -> (relative) swarm.helper -> world
-    ({"swarm/sub/__init__.py": "", "swarm/sub/a.py": "from ..helper import f\n", "swarm/helper.py": "import world.maps\n"},
+    ({"swarm/sub/__init__.py": "", "swarm/sub/a.py": "from ..helper import f\n",
+      "swarm/helper.py": "import world.maps\n"},
      "swarm/sub/a.py", "swarm/ imports world.maps (via swarm.helper)"),
     # world -> swarm.wire -> swarm.grids: the wire may not pull in the rest of swarm for world
     ({"world/a.py": "from swarm.wire import Wire\n", "swarm/wire/__init__.py": "from swarm.grids import BeliefGrid\n"},
@@ -338,7 +355,8 @@ def test_layering_check_follows_imports_transitively(tmp_path, files, culprit, e
 
 def test_layering_allows_the_permitted_imports(tmp_path):
     root = _tree(tmp_path, {
-        "world/ok.py": "from swarm.wire import encode\nfrom swarm.errors import MapError\nimport numpy\nimport configs\n",
+        "world/ok.py": "from swarm.wire import encode\nfrom swarm.errors import MapError\nimport numpy\n"
+                       "import configs\n",
         "configs/__init__.py": "from importlib import resources\n",
         "swarm/sensor.py": "import configs\n",
         "world/rel.py": "from . import ok\nfrom .ok import encode\n",
@@ -356,9 +374,11 @@ def test_layering_allows_the_permitted_imports(tmp_path):
         "world/node/machine.py": "from world.simulation import World\nfrom world.node.checkpoint import read\n",
         "world/node/checkpoint.py": "import numpy\n",
         "world/world_node.py": "import zenoh\n",
-        "tools/ok.py": "import world.maps\nimport swarm.fusion\nimport importlib\nimportlib.import_module('world.maps')\n",
+        "tools/ok.py": "import world.maps\nimport swarm.fusion\nimport importlib\n"
+                       "importlib.import_module('world.maps')\n",
         # tools may import node modules, so they reach zenoh through them
-        "tools/swarm_cli.py": "import zenoh\nfrom swarm.node.adapter import RobotNode\nfrom world.world_node import x\n",
+        "tools/swarm_cli.py": "import zenoh\nfrom swarm.node.adapter import RobotNode\n"
+                              "from world.node.adapter import WorldNode\n",
         "tools/record_node.py": "import zenoh\n",
         "tools/launcher.py": "from tools.swarm_cli import main\nfrom world.node.adapter import WorldNode\n",
     })

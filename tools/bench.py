@@ -58,6 +58,16 @@ class RunSpec:
 # ---------------------------------------------------------------------------------------------- parsing
 
 
+# the evaluation protocol (docs/results/README.md): choices are tuned on the dev seeds only; the
+# test seeds are reported and never tuned on
+SEED_SETS = {"dev": "0-9", "test": "100-129"}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds``: a named set (dev, test) or ranges and lists as parse_int_list takes them."""
+    return parse_int_list(SEED_SETS.get(text.strip(), text), "--seeds")
+
+
 def parse_int_list(text: str, key: str = "--seeds") -> list[int]:
     """``"0-4,7"`` → ``[0, 1, 2, 3, 4, 7]``; order kept, duplicates dropped."""
     out: list[int] = []
@@ -308,7 +318,9 @@ def _terminated(signum, frame) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="gsl-bench", description=__doc__)
     parser.add_argument("--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)")
-    parser.add_argument("--seeds", default="0-29", help="seeds: ranges and lists, e.g. 0-4,7 (default 0-29)")
+    parser.add_argument("--seeds", default="0-29",
+                        help="seeds: 'dev' (0-9, the only ones tuned on), 'test' (100-129, reported, never tuned "
+                             "on), or ranges and lists, e.g. 0-4,7 (default 0-29)")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list from {', '.join(METHODS)}")
     parser.add_argument("--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}")
     parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5 (default 3)")
@@ -328,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("<command line>", "--maps", "empty list")
         for name in maps:
             resolve_map(name)
-        seeds = parse_int_list(args.seeds, "--seeds")
+        seeds = parse_seeds(args.seeds)
         robots = parse_int_list(args.robots, "--robots")
         methods = parse_name_list(args.methods, METHODS, "--methods")
         sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")

@@ -157,7 +157,7 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
     """Who starts with which flags: every child reads the mission from ``out/mission.json``."""
     result_path, traj_path = out / "result.json", out / "trajectory.npz"
     result_path.unlink(missing_ok=True)
-    checkpoint = None     # checkpointing costs the world ~0.3 ms per tick and a writer thread: only when asked
+    checkpoint = None     # a checkpoint costs the world a copy per tick and a writer thread: only when asked
     if not args.realtime and (args.checkpoint or args.world_restarts):
         checkpoint = Path(args.checkpoint).resolve() if args.checkpoint else (out / "world.ckpt").resolve()
         checkpoint.unlink(missing_ok=True)        # a stale one of an earlier run must not be resumed

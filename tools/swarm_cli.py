@@ -45,8 +45,7 @@ def bad_input(prog: str, exc: Exception) -> int:
 def world_main(argv: list[str] | None = None) -> int:
     """swarm-world: the simulator; serves sensor queries, takes commands, is the clock."""
     from swarm import lockstep
-    from world.node import WorldTimeouts, checkpoint_mission, read_checkpoint
-    from world.node.adapter import WorldNode
+    from world.node import WorldNode, WorldTimeouts, checkpoint_mission, read_checkpoint
 
     parser = argparse.ArgumentParser(prog="swarm-world", description=world_main.__doc__)
     add_role_arguments(parser)

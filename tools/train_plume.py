@@ -169,6 +169,64 @@ def widen_state(state: dict, old: DDPMConfig, new: DDPMConfig) -> dict:
     return out
 
 
+def _initialise(net, samples: _Samples, train_idx: np.ndarray, config: DDPMConfig, init: Checkpoint | None) -> None:
+    """Load ``init``'s weights (widened to ``config`` if need be), or start the output at the mean target."""
+    import torch
+
+    if init is not None:
+        state = init.state
+        if init.config != config:
+            try:
+                state = widen_state(init.state, init.config, config)
+            except ValueError:
+                raise ValueError(f"{init.path}: its config differs from the one being trained") from None
+        net.load_state_dict(state)
+    else:
+        with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
+            mask = samples.fluid[samples.layout_of[train_idx]]
+            last = [m for m in net.modules() if isinstance(m, torch.nn.ConvTranspose2d)][-1]
+            last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
+
+
+def _train_epoch(net, opt, sched, samples: _Samples, train_idx: np.ndarray, shuffle, params: TrainParams, bar,
+                 epoch: int) -> tuple[float, int]:
+    """One pass over the training sources in a seeded order; the summed batch loss and the batch count."""
+    import torch
+
+    net.train()
+    order = train_idx[torch.randperm(len(train_idx), generator=shuffle).numpy()]
+    n_batches = math.ceil(len(order) / params.batch)
+    running = 0.0
+    for bi in range(n_batches):
+        idx = order[bi * params.batch:(bi + 1) * params.batch]
+        x, t, m = samples.batch(idx)
+        y = samples.crop(net(x)[:, 0])
+        loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight, samples.source(x), params.near_weight))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        running += loss.item()
+        if bar:
+            bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
+    return running, n_batches
+
+
+def _training_record(params: TrainParams, history: list, best: tuple, train_idx, val_idx, dataset: Dataset, net,
+                     init: Checkpoint | None, t0: float) -> dict:
+    """What a checkpoint says of its training (every stage of a schedule, the epochs' losses)."""
+    training = {"params": asdict(params), "history": history, "best_epoch": best[1], "best_val_mse": best[0],
+                "train_sources": int(len(train_idx)), "val_sources": int(len(val_idx)),
+                "dataset": dataset.params, "wall_s": round(time.perf_counter() - t0, 1),
+                "n_parameters": int(sum(p.numel() for p in net.parameters())),
+                "stages": [*(init.training.get("stages", [init.training]) if init is not None else []),
+                           {"params": asdict(params), "best_epoch": best[1], "best_val_mse": best[0],
+                            "wall_s": round(time.perf_counter() - t0, 1)}]}
+    if init is not None:
+        training["history"] = [*init.training.get("history", []), *history]
+    return training
+
+
 def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainParams = TrainParams(),
           progress: bool = True, init: Checkpoint | None = None, cache_dir=None) -> Checkpoint:
     """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources.
@@ -191,19 +249,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         train_idx, val_idx = samples.indices(TRAIN), samples.indices(VAL)
         if len(train_idx) == 0:
             raise ValueError("the dataset has no training sources")
-        if init is not None:
-            state = init.state
-            if init.config != config:
-                try:
-                    state = widen_state(init.state, init.config, config)
-                except ValueError:
-                    raise ValueError(f"{init.path}: its config differs from the one being trained") from None
-            net.load_state_dict(state)
-        else:
-            with torch.no_grad():  # start the output at the mean target instead of 0 (t is ≈ −3 on average)
-                mask = samples.fluid[samples.layout_of[train_idx]]
-                last = [m for m in net.modules() if isinstance(m, torch.nn.ConvTranspose2d)][-1]
-                last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
+        _initialise(net, samples, train_idx, config, init)
         opt = torch.optim.AdamW(net.parameters(), lr=params.lr, weight_decay=params.weight_decay)
         steps_per_epoch = math.ceil(len(samples.indices(TRAIN)) / params.batch)
         total_steps = steps_per_epoch * params.max_epochs
@@ -219,22 +265,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         t0 = time.perf_counter()
         bar = LineProgress(total_steps, "steps", every=100) if progress else None
         for epoch in range(params.max_epochs):
-            net.train()
-            order = train_idx[torch.randperm(len(train_idx), generator=shuffle).numpy()]
-            n_batches = math.ceil(len(order) / params.batch)
-            running = 0.0
-            for bi in range(n_batches):
-                idx = order[bi * params.batch:(bi + 1) * params.batch]
-                x, t, m = samples.batch(idx)
-                y = samples.crop(net(x)[:, 0])
-                loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight, samples.source(x), params.near_weight))
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                running += loss.item()
-                if bar:
-                    bar.update(f"epoch {epoch + 1} loss {running / (bi + 1):.4f}")
+            running, n_batches = _train_epoch(net, opt, sched, samples, train_idx, shuffle, params, bar, epoch)
             net.eval()
             val, val_plain = (evaluate(net, samples, val_idx, peak_weight=params.peak_weight,
                                        near_weight=params.near_weight) if len(val_idx) else (running / n_batches, None))
@@ -252,15 +283,7 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
                 break
         if bar:
             bar.close()
-        training = {"params": asdict(params), "history": history, "best_epoch": best[1], "best_val_mse": best[0],
-                    "train_sources": int(len(train_idx)), "val_sources": int(len(val_idx)),
-                    "dataset": dataset.params, "wall_s": round(time.perf_counter() - t0, 1),
-                    "n_parameters": int(sum(p.numel() for p in net.parameters())),
-                    "stages": [*(init.training.get("stages", [init.training]) if init is not None else []),
-                               {"params": asdict(params), "best_epoch": best[1], "best_val_mse": best[0],
-                                "wall_s": round(time.perf_counter() - t0, 1)}]}
-        if init is not None:
-            training["history"] = [*init.training.get("history", []), *history]
+        training = _training_record(params, history, best, train_idx, val_idx, dataset, net, init, t0)
         return Checkpoint(config=config, state=best[2], data_hash=dataset.data_hash, training=training)
     finally:
         torch.set_num_threads(saved_threads)

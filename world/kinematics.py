@@ -11,7 +11,7 @@ from world.maps import MapSpec
 
 
 @dataclass(frozen=True)
-class RobotParams:
+class BodyParams:
     """Body and limits of one robot. Khepera IV: 0.14 m diameter, top speed 0.27 m/s (paper)."""
 
     radius_m: float = 0.07
@@ -53,7 +53,7 @@ def _integrate(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
 
 
 def move_robots(spec: MapSpec, poses: np.ndarray, commands: np.ndarray, dt_s: float,
-                params: RobotParams = RobotParams()) -> MotionResult:
+                params: BodyParams = BodyParams()) -> MotionResult:
     """Apply (linear_mps, angular_radps) commands (M, 2) to poses (M, 3) for dt_s.
 
     Commands are clipped to the robot's limits. A robot whose body would touch a wall, an

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from world.kinematics import RobotParams, clearance_m
+from world.kinematics import BodyParams, clearance_m
 from world.maps import MapSpec
 
 MAX_DRAWS = 10_000
@@ -23,7 +23,7 @@ def draw_source(spec: MapSpec, rng: np.random.Generator, clearance: float = 0.05
 
 
 def draw_starts(spec: MapSpec, n_robots: int, rng: np.random.Generator,
-                params: RobotParams = RobotParams(), spacing_m: float = 0.1) -> np.ndarray:
+                params: BodyParams = BodyParams(), spacing_m: float = 0.1) -> np.ndarray:
     """Start poses (n_robots, 3): uniform in the start region, clear of walls and obstacles,
     bodies at least ``spacing_m`` apart, headings uniform."""
     reg = spec.start_region

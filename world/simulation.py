@@ -15,7 +15,7 @@ from world import filaments
 from world.filaments import FilamentParams, FilamentState
 from world.flow import WindField
 from world.geometry import Grid, rasterize
-from world.kinematics import RobotParams, clearance_m, move_robots
+from world.kinematics import BodyParams, clearance_m, move_robots
 from world.maps import MapSpec
 
 
@@ -24,7 +24,7 @@ class WorldParams:
     """Everything the world needs besides the map, the wind and the trial's draws."""
 
     gas: FilamentParams = field(default_factory=FilamentParams)
-    robot: RobotParams = field(default_factory=RobotParams)
+    robot: BodyParams = field(default_factory=BodyParams)
     warm_up_s: float = 80.0
 
 

@@ -456,6 +456,41 @@ def vorticity_per_s(field: WindField) -> np.ndarray:
 # Shell: solve, report, cache
 
 
+def _relax(f: np.ndarray, g: np.ndarray, links: np.ndarray, solid: np.ndarray, omega0: float, cs2: float,
+           boundary: tuple, u_lb: float, params: WindParams, t_start: float) -> tuple[int, float, np.ndarray, np.ndarray]:
+    """Step the lattice until the velocity change per step falls below ``params.tolerance`` (or
+    ``max_steps``); returns the steps taken, the last residual and the momenta (ρu, ρv)."""
+    bnd_cells, bnd_kind, bnd_u = boundary
+    fluid = ~solid
+    chunk2 = max(1, params.check_every // 2)
+    per_check = 2 * chunk2
+    rho, mx, my = _moments(f, solid)
+    prev_u, prev_v = mx / rho, my / rho
+    steps = 0
+    residual = math.inf
+    checks = 0
+    while steps < params.max_steps:
+        _advance(f, g, links, solid, chunk2, omega0, cs2, bnd_cells, bnd_kind, bnd_u)
+        steps += per_check
+        checks += 1
+        rho, mx, my = _moments(f, solid)
+        ux, uy = mx / rho, my / rho
+        rho_f = rho[fluid]
+        if not np.all(np.isfinite(rho_f)) or rho_f.min() < 0.5 or rho_f.max() > 1.5:
+            raise WindSolveError(f"LBM diverged after {steps} steps (rho in [{np.nanmin(rho_f):.3g}, "
+                                 f"{np.nanmax(rho_f):.3g}]); raise eddy_viscosity_m2ps or lower "
+                                 "lattice_inlet_speed")
+        delta = np.maximum(np.abs(ux - prev_u), np.abs(uy - prev_v))[fluid].max()
+        residual = float(delta / (u_lb * per_check))
+        prev_u, prev_v = ux, uy
+        if checks % 10 == 0:
+            log.info("wind solve: step %d, residual %.3g, %.1f s", steps, residual,
+                     time.perf_counter() - t_start)
+        if residual < params.tolerance:
+            break
+    return steps, residual, mx, my
+
+
 def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[WindField, WindSolveReport]:
     """:func:`solve_wind` that also returns what the solve did."""
     t_start = time.perf_counter()
@@ -483,37 +518,12 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
     g = f.copy()
     omega0 = 1.0 / tau
     cs2 = params.smagorinsky_cs ** 2
-    fluid = ~solid
     log.info("wind solve: %dx%d cells, U_in %.3g m/s, nu_eff %.3g m2/s, Re_H %.0f (H = %.1f m), tau %.4f, "
              "U_lb %.3g, Cs %.3g", ny, nx, u_in, params.eddy_viscosity_m2ps, params.reynolds(u_in, ny * h), ny * h,
              tau, u_lb, params.smagorinsky_cs)
 
-    chunk2 = max(1, params.check_every // 2)
-    per_check = 2 * chunk2
-    rho, mx, my = _moments(f, solid)
-    prev_u, prev_v = mx / rho, my / rho
-    steps = 0
-    residual = math.inf
-    checks = 0
-    while steps < params.max_steps:
-        _advance(f, g, links, solid, chunk2, omega0, cs2, bnd_cells, bnd_kind, bnd_u)
-        steps += per_check
-        checks += 1
-        rho, mx, my = _moments(f, solid)
-        ux, uy = mx / rho, my / rho
-        rho_f = rho[fluid]
-        if not np.all(np.isfinite(rho_f)) or rho_f.min() < 0.5 or rho_f.max() > 1.5:
-            raise WindSolveError(f"LBM diverged after {steps} steps (rho in [{np.nanmin(rho_f):.3g}, "
-                                 f"{np.nanmax(rho_f):.3g}]); raise eddy_viscosity_m2ps or lower "
-                                 "lattice_inlet_speed")
-        delta = np.maximum(np.abs(ux - prev_u), np.abs(uy - prev_v))[fluid].max()
-        residual = float(delta / (u_lb * per_check))
-        prev_u, prev_v = ux, uy
-        if checks % 10 == 0:
-            log.info("wind solve: step %d, residual %.3g, %.1f s", steps, residual,
-                     time.perf_counter() - t_start)
-        if residual < params.tolerance:
-            break
+    steps, residual, mx, my = _relax(f, g, links, solid, omega0, cs2, (bnd_cells, bnd_kind, bnd_u), u_lb, params,
+                                     t_start)
     converged = residual < params.tolerance
     t_lbm = time.perf_counter()
     if converged:

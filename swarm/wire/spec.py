@@ -86,9 +86,11 @@ def put_fields(fields: tuple[Field, ...], msg: Any, wire: Any) -> dict:
 
 @dataclass(frozen=True)
 class MessageSpec:
-    """One message type (see the module docstring). ``key_robot`` is the attribute holding the
-    robot a per-robot key names (None for a shared key); ``needs_grid``: only a Wire with a
-    belief grid sends or reads it."""
+    """One message type (see the module docstring): ``tag`` is its ``type`` field, ``cls`` its
+    dataclass (sender, seq, t_sim, then one attribute per field ``attr``), ``key`` the key pattern
+    it travels on, ``sender`` who may send it. ``key_robot`` is the attribute holding the robot a
+    per-robot key names (None for a shared key); ``needs_grid``: only a Wire with a belief grid
+    sends or reads it."""
 
     tag: str
     cls: type

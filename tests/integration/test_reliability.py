@@ -85,8 +85,7 @@ def _checkpoint_of(tmp_path, cache_dir, seed=3):
 
     from swarm.lockstep import max_steps
     from swarm.wire import CommandMessage, Wire
-    from world.node import WorldMachine, checkpoint_mission
-    from world.node.machine import CommandIn
+    from world.node import CommandIn, WorldMachine, checkpoint_mission
 
     config = MissionConfig(map="office", seed=seed, max_time_s=40.0)
     spec, world = build_world(config, cache_dir)

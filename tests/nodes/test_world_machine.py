@@ -13,9 +13,8 @@ import pytest
 from swarm.wire import (ClockMessage, CommandMessage, ReportMessage, SenseReply, SenseRequest, Wire,
                         WorldResult)
 from tools.mission import MissionConfig, build_world
-from world.node import WorldMachine, WorldTimeouts, checkpoint_mission, read_checkpoint
-from world.node.machine import (CommandIn, PublishClock, PublishResult, Refuse, Reply, ReportIn, SenseQuery,
-                                TokenChanged)
+from world.node import (CommandIn, PublishClock, PublishResult, Refuse, Reply, ReportIn, SenseQuery, TokenChanged,
+                        WorldMachine, WorldTimeouts, checkpoint_mission, read_checkpoint)
 
 CONFIG = MissionConfig(map="office", robots=3, seed=2)
 TEAM = (0, 1, 2)
@@ -269,7 +268,7 @@ def test_malformed_payloads_are_counted_and_dropped(world):
     stranger = CommandMessage(7, 1, 0.0, 0, np.zeros(2), "searching", ())
     t.send(CommandIn(keys.cmd(0), b"\x00\xff garbage"), ReportIn(keys.report(1), b""),
            CommandIn(keys.cmd(7), wire.encode(stranger)),                       # not of this team
-           CommandIn(keys.cmd(1), wire.encode(CommandMessage(2, 1, 0.0, 0, np.zeros(2), "searching"))),   # another's key
+           CommandIn(keys.cmd(1), wire.encode(CommandMessage(2, 1, 0.0, 0, np.zeros(2), "searching"))),  # not its key
            SenseQuery(keys.sense(0), b"\x92" * 10, "bad"), SenseQuery(keys.sense(9), None, "stranger"),
            TokenChanged("gsl/alive/x", True))
     assert t.m.malformed == 6

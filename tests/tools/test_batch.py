@@ -49,7 +49,7 @@ def test_four_configurations_of_a_trial_share_source_and_starts(wind_cache_dir, 
         for sensors in ("uncalibrated", "calibrated"):
             rec, mission = run_mission(MissionConfig(map="office", seed=5, method=method, sensors=sensors,
                                                      max_time_s=30.0), cache_dir=wind_cache_dir)
-            records.append((rec["true_source_xy_m"], mission.trajectories[0][0].tolist()))
+            records.append((rec["true_source_xy_m"], [t[0].tolist() for t in mission.trajectories]))
     assert all(r == records[0] for r in records)
 
 

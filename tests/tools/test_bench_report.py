@@ -73,6 +73,10 @@ def test_seed_and_map_lists():
     assert bench.parse_int_list("0-4,7") == [0, 1, 2, 3, 4, 7]
     assert bench.parse_int_list("3") == [3]
     assert bench.parse_int_list("2,3,5,3") == [2, 3, 5]
+    # the evaluation protocol's named sets: tuned on dev, reported on test, and they never overlap
+    assert bench.parse_seeds("dev") == list(range(10))
+    assert bench.parse_seeds("test") == list(range(100, 130))
+    assert bench.parse_seeds("1-2") == [1, 2]
     for bad in ("", "a", "4-2", "1-x"):
         with pytest.raises(ConfigError, match="--seeds"):
             bench.parse_int_list(bad)

@@ -16,12 +16,8 @@ from hypothesis import strategies as st
 import swarm.wire.codecs as codecs
 from swarm.wire import (BELIEF_CODECS, KL_MAX_DEPTH_NATS, KL_STEP_CAP_NATS, LOGU8_CLIP_NATS, BeliefMessage,
                         ProtocolError, Wire, decode_log_belief, encode_log_belief, roundtrip_log_belief)
-from wire_helpers import (CELL_M, FREE, FUZZ, N_CAND, assert_same, kl, make_wire, messages, smooth_log_belief,
-                          unpack)
-
-# docs/protocol.md §4 promises every logkl-zstd message KL(b ‖ b̂) ≤ 8·10⁻⁷ nats: the bound itself,
-# not the implementation's constant (test_protocol_doc checks that the document still says so)
-DOCUMENTED_LOGKL_KL = 8e-7
+from wire_helpers import (CELL_M, DOCUMENTED_LOGKL_KL, FREE, FUZZ, N_CAND, assert_same, kl, make_wire, messages,
+                          smooth_log_belief, unpack)
 
 @pytest.mark.parametrize("codec", BELIEF_CODECS)
 def test_belief_round_trips_within_the_codec_bound(codec):

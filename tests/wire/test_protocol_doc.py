@@ -8,8 +8,9 @@ import re
 import numpy as np
 import pytest
 
-from swarm.wire import BELIEF_CODECS, BeliefMessage, Keys, SenseRequest, Wire
-from wire_helpers import CELL_M, ROOT, smooth_log_belief
+import swarm.wire.codecs as codecs
+from swarm.wire import BELIEF_CODECS, KL_LADDER, BeliefMessage, Keys, SenseRequest, Wire
+from wire_helpers import CELL_M, DOCUMENTED_LOGKL_KL, ROOT, smooth_log_belief
 
 
 def documented_decoder() -> dict:
@@ -64,3 +65,35 @@ def test_documented_byte_dump_is_what_we_send():
     assert documented == Wire().encode(SenseRequest(2, 16, 13.4, 67), stamp_ns=1_700_000_000_123_456_789)
     assert len(documented) == 71
 
+
+
+def protocol_text() -> str:
+    return (ROOT / "docs" / "protocol.md").read_text()
+
+
+def test_the_documented_kl_bound_is_the_tested_one():
+    """§4 promises KL ≤ 8·10⁻⁷ per logkl message (in its steps and its guarantees): the number
+    the codec tests assert, and no looser than the implementation's target."""
+    text = protocol_text()
+    assert text.count("KL(b ‖ b̂) ≤ 8·10⁻⁷") == 2 and "KL 8·10⁻⁷" in text
+    assert DOCUMENTED_LOGKL_KL == 8e-7 and codecs.KL_TARGET <= DOCUMENTED_LOGKL_KL
+
+
+def test_the_documented_logkl_formulas_are_the_code():
+    """§4 writes d(q) with log1p (bit-exact) and says the literal ln(1 − x) is not; §7's
+    ``logkl_depths`` is bit-identical to the decoder on every step of the ladder, levels up to
+    2^22; d_s with numpy's log equals the decoder's (math.log) on every step."""
+    text = protocol_text()
+    assert "`d(q) = −K·log1p(−min(q, u_s)·s0/K)`" in text and "`u(d) = (K/s0)·(−expm1(−d/K))`" in text
+    assert "log1p form is the normative one" in text
+    depths = documented_decoder()["logkl_depths"]
+    q = np.unique(np.r_[np.arange(0, 5000), np.geomspace(1, 1 << 22, 4000).round()]).astype(np.float64)
+    literal_differs = False
+    for j in range(KL_LADDER[0], KL_LADDER[1] + 1):
+        s0 = 2.0 ** (-j / 8)
+        assert np.array_equal(depths(q, s0), codecs._kl_depths(q, s0)), j
+        _, u_s = codecs._kl_breaks(s0)
+        x = np.minimum(q, u_s) * s0 / 2.0
+        literal_differs |= not np.array_equal(np.where(q <= u_s, -2.0 * np.log(1 - x), 0.0),
+                                              np.where(q <= u_s, codecs._kl_depths(q, s0), 0.0))
+    assert literal_differs

@@ -53,7 +53,8 @@ BEACON = MessageSpec("beacon", BeaconMessage, KeyPattern("beacon", "world/beacon
 
 
 def ping_wire(prefix: str = "") -> Wire:
-    return Wire(FREE, 0.2, keys=Keys(prefix), clock=lambda: STAMP_NS, registry=DEFAULT_REGISTRY.with_specs(PING, BEACON))
+    registry = DEFAULT_REGISTRY.with_specs(PING, BEACON)       # the protocol's types and two more
+    return Wire(FREE, 0.2, keys=Keys(prefix), clock=lambda: STAMP_NS, registry=registry)
 
 
 def ping(sender: int = 3, **change) -> PingMessage:

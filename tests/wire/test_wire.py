@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 import tracemalloc
 
+import msgpack
 import numpy as np
 import pytest
 import zstandard
@@ -331,10 +332,37 @@ def test_a_zstd_bomb_without_a_declared_size_stops_at_the_grid_size(codec):
     assert seconds < 0.5 and peak < 8 << 20
 
 
-def test_two_frames_are_not_one_belief():
-    one = zstandard.ZstdCompressor().compress(np.zeros(60, "<u2").tobytes())
-    with pytest.raises(ProtocolError):
-        make_wire().decode("gsl/belief/2", pack(belief_fields(data=one + one)))
+@pytest.mark.parametrize("declared", [True, False])
+def test_two_frames_are_not_one_belief(declared):
+    """Each half of the belief in its own frame: only the first frame is read, and it is short."""
+    raw = zstandard.ZstdDecompressor().decompress(belief_fields()["data"])
+    assert len(raw) == 2 * FREE.size
+    zc = zstandard.ZstdCompressor(write_content_size=declared)
+    with pytest.raises(ProtocolError, match="declares 60|to 60 bytes"):
+        make_wire().decode("gsl/belief/2", pack(belief_fields(data=zc.compress(raw[:60]) + zc.compress(raw[60:]))))
+
+
+@pytest.mark.parametrize("codec", ["logkl-zstd", "logu16-zstd", "logu8-clip"])
+def test_bytes_after_the_zstd_frame_are_not_read(codec):
+    """docs/protocol.md §4: the decoder reads the first zstd frame and ignores what follows it."""
+    d = unpack(make_wire(codec).encode(messages()["belief"]))
+    want = make_wire(codec).decode("gsl/belief/2", pack(d))
+    for tail in (b"garbage", d["data"], b"\0" * 64):
+        back = make_wire(codec).decode("gsl/belief/2", pack({**d, "data": d["data"] + tail}))
+        assert np.array_equal(back.log_belief, want.log_belief)
+
+
+def test_float32_fields_are_accepted_and_widened_exactly():
+    """docs/protocol.md §2: a msgpack float 32 (0xca) where a float is expected is read exactly."""
+    wire = make_wire()
+    msg = messages()["state"]
+    d = unpack(wire.encode(msg))
+    payload = msgpack.packb(d, use_bin_type=True, use_single_float=True)
+    assert b"\xca" in payload and b"\xcb" not in payload
+    back = wire.decode(wire.key_for(msg), payload)
+    assert back.t_sim == float(np.float32(msg.t_sim))
+    assert np.array_equal(back.pose, msg.pose.astype(np.float32).astype(np.float64))
+    assert not np.array_equal(back.pose, msg.pose)          # 0.1 is not a float32
 
 
 # ---------------------------------------------------------------------- malformed payloads

@@ -25,6 +25,9 @@ FREE[0, 0] = False
 N_CAND = int(FREE.sum())
 CELL_M = 0.2
 STAMP_NS = 1_700_000_000_123_456_789
+# docs/protocol.md §4 promises every logkl-zstd message KL(b ‖ b̂) ≤ 8·10⁻⁷ nats: tests assert the
+# bound itself, not the implementation's KL_TARGET (test_protocol_doc checks the document says so)
+DOCUMENTED_LOGKL_KL = 8e-7
 
 TYPES_ON = {"belief": (BeliefMessage,), "meas": (MeasurementsMessage,), "state": (StateMessage,),
             "cmd": (CommandMessage,), "clock": (ClockMessage,), "sense": (SenseRequest, SenseReply),

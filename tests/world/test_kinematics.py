@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world.kinematics import RobotParams, clearance_m, move_robots
+from world.kinematics import BodyParams, clearance_m, move_robots
 from world.maps import resolve_map
 
 SPEC = resolve_map("wind_tunnel")
-PARAMS = RobotParams()
+PARAMS = BodyParams()
 
 
 def test_straight_line_at_the_speed_limit():

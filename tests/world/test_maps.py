@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import tomllib
 
-import numpy as np
 import pytest
 
 from world.geometry import INLET, OUTLET, WALL, rasterize
@@ -185,4 +184,5 @@ def test_is_free_respects_clearance():
     assert not spec.is_free(4.0, 3.0)  # inside the north wall
     assert not spec.is_free(3.70, 3.0, 0.07)  # 5 cm from it
     assert not spec.is_free(0.03, 1.0, 0.07)  # too close to the west boundary
-    assert np.isfinite(spec.width_m)
+    # the same points are free with a smaller clearance (or none): the clearance decides
+    assert spec.is_free(3.70, 3.0, 0.04) and spec.is_free(3.70, 3.0) and spec.is_free(0.03, 1.0)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from world.kinematics import RobotParams, clearance_m
+from world.kinematics import BodyParams, clearance_m
 from world.maps import builtin_map_names, resolve_map
 from world.scenario import draw_source, draw_starts
 
@@ -22,9 +22,9 @@ def test_draws_lie_in_their_regions(name):
         starts = draw_starts(spec, 5, rng)
         for m, p in enumerate(starts):
             assert spec.start_region.contains(p[0], p[1])
-            assert clearance_m(spec, p[0], p[1]) >= RobotParams().radius_m
+            assert clearance_m(spec, p[0], p[1]) >= BodyParams().radius_m
             for q in starts[m + 1:]:
-                assert math.hypot(*(p[:2] - q[:2])) >= 2 * RobotParams().radius_m
+                assert math.hypot(*(p[:2] - q[:2])) >= 2 * BodyParams().radius_m
 
 
 def test_same_seed_same_draws():

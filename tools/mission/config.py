@@ -56,35 +56,33 @@ class MissionConfig:
             raise bad("robots", f"must be >= 1, got {self.robots}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
+        parsed = {}
         for key, parse in (("link_links", parse_links), ("link_partition", parse_partitions),
-                           ("link_burst", parse_burst)):
+                           ("link_burst", parse_burst), ("faults", parse_faults)):
             try:
-                parse(getattr(self, key))
+                parsed[key] = parse(getattr(self, key))
             except ValueError as exc:
                 raise bad(key, str(exc)) from None
         if not self.control_period_s > 0 or not self.max_time_s > 0:
             raise bad("control_period_s", "control_period_s and max_time_s must be positive")
+        if any(not 0 <= r < self.robots for r in parsed["faults"]):
+            raise bad("faults", f"robot ids must be in [0, {self.robots - 1}], got {sorted(parsed['faults'])}")
+        # the specifications are strings in the config (and the record); parsed once, here
+        object.__setattr__(self, "_faults", parsed["faults"])
         try:
-            faults = self.fault_map()
+            link_spec = LinkLossSpec(self.link_loss, parsed["link_links"], parsed["link_partition"],
+                                     parsed["link_burst"])
         except ValueError as exc:
-            raise bad("faults", str(exc)) from None
-        if any(not 0 <= r < self.robots for r in faults):
-            raise bad("faults", f"robot ids must be in [0, {self.robots - 1}], got {sorted(faults)}")
+            raise bad("link_links", str(exc)) from None
+        object.__setattr__(self, "_link_spec", link_spec)
 
     def fault_map(self) -> dict[int, str]:
         """{robot id: fault} from ``faults``; faults are stuck, reversed (sensor) and poison (belief)."""
-        out = {}
-        for item in filter(None, (t.strip() for t in self.faults.split(","))):
-            rid, _, kind = item.partition(":")
-            if not rid.isdigit() or kind not in FAULT_KINDS:
-                raise ValueError(f"fault {item!r} must look like 1:stuck (kinds: {', '.join(FAULT_KINDS)})")
-            out[int(rid)] = kind
-        return out
+        return dict(self._faults)
 
     def link_spec(self) -> LinkLossSpec:
         """The loss every receiver applies (swarm.linkloss)."""
-        return LinkLossSpec(self.link_loss, parse_links(self.link_links), parse_partitions(self.link_partition),
-                            parse_burst(self.link_burst))
+        return self._link_spec
 
     def to_dict(self) -> dict:
         """The whole mission as plain JSON values, with the schema version (``from_dict`` inverts it)."""
@@ -98,6 +96,18 @@ class MissionConfig:
         if version != MISSION_SCHEMA_VERSION:
             raise ConfigError(source, "schema_version", f"is {version!r}; this build reads {MISSION_SCHEMA_VERSION}")
         return apply_overrides(MissionConfig(), _flatten(data), source=source, axes_allowed=True)
+
+
+def parse_faults(text: str) -> dict[int, str]:
+    """``"1:stuck,0:poison"`` → ``{1: "stuck", 0: "poison"}``; stuck and reversed are sensor faults,
+    poison a belief fault (docs/reliability.md)."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        rid, _, kind = item.partition(":")
+        if not rid.isdigit() or kind not in FAULT_KINDS:
+            raise ValueError(f"fault {item!r} must look like 1:stuck (kinds: {', '.join(FAULT_KINDS)})")
+        out[int(rid)] = kind
+    return out
 
 
 # ------------------------------------------------------------------------------------- overrides

@@ -1,15 +1,23 @@
-"""The world node: its state machine without I/O (``machine``: ``WorldMachine``), its checkpoints
-(``checkpoint``) and the thin Zenoh adapter that runs the machine on a session (``adapter``:
-``WorldNode``).
+"""The world node: its state machine without I/O (``machine``: ``WorldMachine``, its events and
+actions), its checkpoints (``checkpoint``) and the thin Zenoh adapter that runs the machine on a
+session (``adapter``: ``WorldNode``).
 
-``WorldNode`` is imported from ``world.node.adapter``, not from here: this ``__init__`` runs
-whenever any module of the package is imported, so if it imported the adapter the state machine
-could not be imported without zenoh (tests/test_layering.py, rule 3)."""
+The adapter, and with it zenoh, is imported on first use of ``WorldNode``, so that the machine
+and the checkpoint reader can be used (and tested) without zenoh (docs/architecture.md, rule 3)."""
 
 from __future__ import annotations
 
 from world.node.checkpoint import CheckpointError, checkpoint_mission, read_checkpoint
-from world.node.machine import WorldMachine, WorldOutcome, WorldTimeouts
+from world.node.machine import (Action, CommandIn, Event, PublishClock, PublishResult, Refuse, Reply, ReportIn,
+                                SenseQuery, TokenChanged, WorldMachine, WorldOutcome, WorldTimeouts)
 
-__all__ = ["CheckpointError", "WorldMachine", "WorldOutcome", "WorldTimeouts", "checkpoint_mission",
-           "read_checkpoint"]
+__all__ = ["Action", "CheckpointError", "CommandIn", "Event", "PublishClock", "PublishResult", "Refuse", "Reply",
+           "ReportIn", "SenseQuery", "TokenChanged", "WorldMachine", "WorldNode", "WorldOutcome", "WorldTimeouts",
+           "checkpoint_mission", "read_checkpoint"]
+
+
+def __getattr__(name: str):
+    if name == "WorldNode":
+        from world.node.adapter import WorldNode
+        return WorldNode
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

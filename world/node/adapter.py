@@ -55,7 +55,8 @@ class WorldNode:
     # -------------------------------------------------------------------------------- run
     def run(self) -> WorldOutcome:
         s, k, m = self.session, self.keys, self.machine
-        entities = [s.declare_subscriber(k.cmd("*"), self._on_cmd), s.declare_subscriber(k.report("*"), self._on_report),
+        entities = [s.declare_subscriber(k.cmd("*"), self._on_cmd),
+                    s.declare_subscriber(k.report("*"), self._on_report),
                     s.declare_queryable(k.sense("*"), self._on_query),
                     s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
         self._clock_pub = s.declare_publisher(k.clock, congestion_control=zenoh.CongestionControl.BLOCK, express=True)

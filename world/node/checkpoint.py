@@ -24,6 +24,7 @@ import threading
 import time
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -149,7 +150,8 @@ def read_checkpoint(path: str | Path, mission: dict, world: World) -> dict:
             arrays = {k: z[k] for k in z.files}
         meta = json.loads(arrays.pop("meta").tobytes().decode())
         trajectory = arrays.pop("trajectory")
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, UnicodeDecodeError, io.UnsupportedOperation) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, UnicodeDecodeError,
+            io.UnsupportedOperation) as exc:
         raise CheckpointError(path, f"not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(path, f"version {meta.get('version') if isinstance(meta, dict) else None!r}, "
@@ -162,6 +164,7 @@ def read_checkpoint(path: str | Path, mission: dict, world: World) -> dict:
     try:
         snapshot = {"meta": meta["world"], "arrays": {k[len("world/"):]: v for k, v in arrays.items()
                                                       if k.startswith("world/")}}
+        state: dict[str, Any]
         state = {"path": str(path), "tick": int(meta["tick"]), "over": bool(meta["over"]),
                  "expect": {int(r): tuple(int(s) for s in v) for r, v in meta["expect"].items()},
                  "live": [int(r) for r in meta["live"]], "left_behind": [int(r) for r in meta["left_behind"]],

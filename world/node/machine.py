@@ -4,27 +4,29 @@ lockstep and real-time state, takes events and returns actions. No Zenoh here; t
 
 Events (``handle``): a robot's liveliness token appeared or was withdrawn (``TokenChanged``), a
 command (``CommandIn``) or a report (``ReportIn``) payload on its key, a sensor query
-(``SenseQuery``: key, payload and an opaque ticket the reply carries back). Time passing
-(``poll``): the machine reads the clock it was given (``clock``, seconds, monotonic) only there
-and in ``handle``, so a test drives it with a fake clock and never sleeps.
+(``SenseQuery``: key, payload and an opaque ticket the answer carries back). Time passing
+(``poll``: a wait ran out, or events were handled): the machine reads the clock it was given
+(``clock``, seconds, monotonic) only in ``start`` and ``poll``, so a test drives it with a fake
+clock and never sleeps.
 
-Actions (returned by both): ``PublishClock`` and ``PublishResult`` (the payload for
-``gsl/world/clock`` and ``gsl/world/result``), ``Reply`` / ``Refuse`` (answer the query of a
-ticket with a payload or an error). Log lines go to the logger it was given.
+Actions (returned by ``handle`` and ``poll``): ``PublishClock`` and ``PublishResult`` (the
+payload for ``gsl/world/clock`` and ``gsl/world/result``), ``Reply`` / ``Refuse`` (answer the
+query of a ticket with a payload or an error). Log lines go to the logger it was given.
 
-The driving loop (what the adapter does, and a test harness)::
+The driving loop (the adapter's, and the tests' fake transport's)::
 
-    actions = machine.start()
+    carry out machine.start()
     while machine.outcome is None:
-        carry out actions
-        if machine.wait_s is not None:            # wait up to wait_s for events, then every queued one
-            actions = [a for e in events for a in machine.handle(e)]; carry them out
-        actions = machine.poll(idle=no event is queued)
+        if machine.wait_s is not None:
+            wait up to wait_s for an event; hand it and every other queued one to handle(),
+            carrying out what each returns
+        carry out machine.poll(idle=<no event is queued>)
 
-``wait_s`` is None when the machine has more to do at once (it just handed out the clock, which
-must go out before it goes on); then ``poll`` is called again without waiting for events. ``idle``
-tells whether events are queued: the gas of the coming step is advanced (``prepare_step``) only
-while none is (docs/protocol.md §5 has the protocol).
+``wait_s`` is None when the machine has more to do at once: it just handed out a clock, which
+must go out before it goes on; then ``poll`` is called again without waiting for events. Events
+are handed over only while the machine waits (``wait_s`` not None). ``idle`` says whether no
+event is queued: the gas of the coming step is advanced (``World.prepare_step``, tens of ms) only
+then, so it never delays an answer (docs/protocol.md §5 has the protocol).
 
 Lockstep: tick k → k+1 only once every live robot has sent its command for tick k (the live
 set comes from the robots' liveliness tokens), so a run is deterministic. Real time
@@ -238,7 +240,7 @@ class WorldMachine:
         if self._writer is not None:
             self._writer.close()
 
-    def _go(self, state: Callable[[bool], list[Action]], wait_s: float | None = None) -> None:
+    def _go(self, state: Callable[[bool], list[Action]] | None, wait_s: float | None = None) -> None:
         self._next, self.wait_s = state, wait_s
 
     # ------------------------------------------------------------------------------ events
@@ -336,6 +338,7 @@ class WorldMachine:
         robots that were live at the checkpoint show their tokens again (the clock's live set
         must be the same for the run to be the same), then go on at the checkpoint's tick."""
         r = self.resume
+        assert r is not None
         self.hello = set(self.team)
         self._resuming = True
         self.log.info("resuming the mission at tick %d (t_sim %.1f s) from checkpoint %s; waiting up to %.0f s for "
@@ -345,6 +348,7 @@ class WorldMachine:
 
     def _resume_phase(self, idle: bool) -> list[Action]:
         r = self.resume
+        assert r is not None
         want = set(r["live"])
         if not want <= self.live:
             left = self._deadline - self._clock()
@@ -464,6 +468,7 @@ class WorldMachine:
 
     # ---------------------------------------------------------------------------- real time
     def _start_realtime_tick(self, tick: int) -> list[Action]:
+        assert self.realtime is not None
         if tick == 0:
             self._rt_t0 = self._clock()
         self.tick = tick
@@ -516,6 +521,7 @@ class WorldMachine:
         self.log.info("mission over after %d ticks, t_sim %.1f s; %d sensor queries answered, %d malformed "
                       "messages dropped", self.tick, self.world.t_s, self.queries, self.malformed)
         left_behind = [] if self.realtime else sorted(self._left_behind)
+        assert self._result is not None
         self.outcome = WorldOutcome(self._result, dict(self.reports), self._wall, self.tick, self.malformed,
                                     left_behind)
         self._go(None)
