@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
-from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, Wire  # noqa: E402
+from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, Wire, peek_fields  # noqa: E402
 from tools.mission import MissionConfig  # noqa: E402
 from tools.batch import build_mission, run_mission  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402
@@ -159,7 +159,7 @@ def measure(shared: list[Shared]) -> list[dict]:
             t1 = time.perf_counter_ns()
             decoded = wire.decode(wire.keys.belief(s.robot), payload).log_belief
             t2 = time.perf_counter_ns()
-            header = len(payload) - len(msgpack.unpackb(payload, raw=False)["data"])
+            header = len(payload) - len(peek_fields(payload)["data"])
             rows.append({**base, "codec": codec, "bytes": len(payload), "header_bytes": header,
                          "kl": kl(s.log_belief, decoded),
                          "max_err": float(np.max(np.abs(decoded[finite] - s.log_belief[finite]))),

@@ -41,7 +41,7 @@ def swarm_up(args: list[str]) -> tuple[dict, float, float]:
     """(record, launcher wall s, CPU s of every process) of one swarm-up run."""
     with tempfile.TemporaryDirectory() as out:
         cpu0, t0 = children_cpu_s(), time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "up", "--json", "--quiet", "--out", out, *args],
+        proc = subprocess.run([sys.executable, "-m", "tools.launcher", "--json", "--quiet", "--out", out, *args],
                               capture_output=True, text=True, timeout=900, env=dict(os.environ))
         wall, cpu = time.perf_counter() - t0, children_cpu_s() - cpu0
     if proc.returncode != 0:

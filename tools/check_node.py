@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = settings_from_args(args)
         keys = Keys(args.prefix)
-    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
+    except GslError as exc:
         print(f"swarm check: {exc}", file=sys.stderr)
         return 2
     team = set(range(args.robots))

@@ -45,7 +45,7 @@ def linkloss_main(argv: list[str] | None = None) -> int:
         spec = spec_from_args(args)
         settings = settings_from_args(args)
         keys = Keys(args.prefix)
-    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
+    except GslError as exc:
         print(f"swarm-linkloss: {exc}", file=sys.stderr)
         return 2
     exit_on_sigterm()

@@ -380,7 +380,7 @@ def record_main(argv: list[str] | None = None) -> int:
         keys = Keys(args.prefix)
         spec = resolve_map(config.map)
         grid = belief_grid(spec, config.belief_cell_m)
-    except (GslError, ValueError) as exc:       # ValueError: a bad --prefix (swarm.wire.Keys)
+    except GslError as exc:
         print(f"swarm-record: {exc}", file=sys.stderr)
         return 2
     wire = mission_wire(config, grid, keys)

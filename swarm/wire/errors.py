@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from swarm.errors import GslError
 
-class ProtocolError(ValueError):
+
+class ProtocolError(GslError, ValueError):
     """A message that cannot be decoded; names the key and the sender it came from."""
 
     def __init__(self, key: str, sender: object, problem: str):

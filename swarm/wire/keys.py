@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from swarm.errors import ConfigError
+
 ID_SLOT = "<id>"        # where a per-robot pattern names its robot
 
 
@@ -80,8 +82,8 @@ class Keys:
 
     def __post_init__(self):
         if any(c in self.prefix for c in "*$?#") or self.prefix.startswith("/") or self.prefix.endswith("/"):
-            raise ValueError(f"run prefix {self.prefix!r} must be a plain key path (no wildcards, no leading "
-                             "or trailing '/')")
+            raise ConfigError("--prefix", "prefix", f"run prefix {self.prefix!r} must be a plain key path (no "
+                                                    "wildcards, no leading or trailing '/')")
 
     def _k(self, *parts: object) -> str:
         head = [self.prefix] if self.prefix else []

@@ -151,7 +151,7 @@ def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
     env = dict(os.environ, GSL_SWARM_CACHE=str(cache), PYTHONUNBUFFERED="1")
     mcap = out / "run.mcap"
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "up", "--json", "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "tools.launcher", "--json", "--out", str(out),
                              "--record", str(mcap), *MISSION, *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:

@@ -12,6 +12,7 @@ from pathlib import Path
 from swarm.errors import ConfigError
 from swarm.linkloss import parse_burst, parse_links, parse_partitions
 from swarm.robot import METHODS, RobotParams
+from swarm.sensor import builtin_sensor_file
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, LinkLossSpec
 from world.maps import builtin_map_names
 from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
@@ -19,7 +20,7 @@ from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 SENSOR_SETTINGS = ("uncalibrated", "calibrated")
 FAULT_KINDS = ("stuck", "reversed", "poison")
 MISSION_SCHEMA_VERSION = 1
-DEFAULT_SENSOR_FILE = Path(__file__).resolve().parents[2] / "configs" / "sensors" / "tgs2620.toml"
+DEFAULT_SENSOR_FILE = builtin_sensor_file()
 
 
 @dataclass(frozen=True)
