@@ -91,7 +91,8 @@ def _robot_disks(shape: tuple[int, int], h: float, blocked_xy: np.ndarray, radiu
 
 
 # ---------------------------------------------------------------------------------------- paths
-def segment_is_free(blocked: np.ndarray, cell_size_m: float, a_xy: Sequence[float], b_xy: Sequence[float]) -> bool:
+def segment_is_free(blocked: np.ndarray, cell_size_m: float, a_xy: Sequence[float] | np.ndarray,
+                    b_xy: Sequence[float] | np.ndarray) -> bool:
     """True when the segment a–b (m) crosses only free cells of ``blocked`` (ny, nx).
 
     Exact: the segment is cut where it crosses cell edges and the cell of every piece is
@@ -188,7 +189,7 @@ def _shortcut(blocked: np.ndarray, h: float, points: np.ndarray) -> np.ndarray:
     return points[kept]
 
 
-def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float], goal_xy: Sequence[float],
+def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float] | np.ndarray, goal_xy: Sequence[float] | np.ndarray,
               blocked_xy: Sequence[Sequence[float]] | np.ndarray = (),
               blocked_radius_m: float = 2 * ROBOT_RADIUS_M + INFLATION_MARGIN_M) -> np.ndarray | None:
     """A collision-free path from start to goal, or None when none exists.
@@ -222,7 +223,7 @@ def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float], goal_xy: Seque
 
     ends = []
     for p in (start, goal):
-        c = cell_of(p)
+        c: tuple[int, int] | None = cell_of(p)
         exact = bool(free[c])
         if not exact:
             c = _nearest_free(free, h, p)
@@ -282,7 +283,8 @@ class WaypointController:
     def __init__(self, params: ControllerParams = ControllerParams()):
         self.params = params
 
-    def command(self, pose: Sequence[float], path: np.ndarray, index: int) -> tuple[float, float, int, bool]:
+    def command(self, pose: Sequence[float] | np.ndarray, path: np.ndarray,
+                index: int) -> tuple[float, float, int, bool]:
         """pose: (x_m, y_m, heading_rad); path: (K, 2) waypoints in m; index: the waypoint being
         driven to. Returns (linear_mps, angular_radps, new_index, arrived); at arrival the command
         is (0, 0)."""
@@ -366,7 +368,7 @@ def _retreat_target(free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np
     from the robot's cell; failing that, the reachable cell farthest from away_xy if it is at
     least a cell farther than the robot is now. None when backing away is impossible."""
     ny, nx = free.shape
-    s = (min(int(start_xy[1] // h), ny - 1), min(int(start_xy[0] // h), nx - 1))
+    s: tuple[int, int] | None = (min(int(start_xy[1] // h), ny - 1), min(int(start_xy[0] // h), nx - 1))
     if not free[s]:
         s = _nearest_free(free, h, start_xy)
         if s is None:
@@ -398,8 +400,8 @@ def _retreat_target(free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np
     return reach[k]
 
 
-def plan_among_robots(inflated: OccupancyGrid, robot_id: int, start_xy: Sequence[float],
-                      goal_xy: Sequence[float], other_ids: Sequence[int],
+def plan_among_robots(inflated: OccupancyGrid, robot_id: int, start_xy: Sequence[float] | np.ndarray,
+                      goal_xy: Sequence[float] | np.ndarray, other_ids: Sequence[int],
                       other_xy: Sequence[Sequence[float]] | np.ndarray,
                       other_goals_xy: Sequence[Sequence[float]] | np.ndarray | None = None,
                       params: TrafficParams = TrafficParams()) -> TrafficPlan:

@@ -259,6 +259,7 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
         t, c = float(times[k]), float(conc[k])
         dt = 0.0 if math.isnan(last_t) else t - last_t
         if not params.calibrated and dt > 0.0:
+            assert eps is not None              # drawn whenever the sensor is not calibrated
             noisy = max(0.0, c * (1.0 + params.noise_relative * eps[k, 0])
                         + params.noise_background_ppm * eps[k, 1])
             target = (1.0 + noisy / params.curve_scale_ppm) ** (-params.curve_exponent)
@@ -272,6 +273,7 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
             if params.calibrated:
                 value = c
             else:
+                assert eps is not None
                 rs_ohm = params.baseline_ohm * (1.0 + drift) * ratio
                 value = (params.supply_v * params.load_ohm / (params.load_ohm + rs_ohm)
                          + params.noise_output_v * eps[k, 3])

@@ -360,71 +360,22 @@ def _color(r: int, alpha: float = 1.0):
 # ---------------------------------------------------------------------------------- process
 def record_main(argv: list[str] | None = None) -> int:
     """swarm-record: subscribe to gsl/** and write every message, plus Foxglove views, into one MCAP file."""
-    from tools.mission import add_role_arguments, belief_grid, mission_from_args, mission_wire
-    from world.maps import resolve_map
+    from tools.mission import mission_wire
 
-    parser = argparse.ArgumentParser(prog="swarm-record", description=record_main.__doc__)
-    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
-    parser.add_argument("--live", action="store_true", help="also serve a live Foxglove view (WebSocket)")
-    parser.add_argument("--port", type=int, default=8765, help="port of the live view (127.0.0.1)")
-    parser.add_argument("--chunk-kib", type=int, default=1024, help="MCAP chunk size (zstd-compressed)")
-    add_role_arguments(parser)
-    add_zenoh_arguments(parser)
-    parser.add_argument("--log-name", default="record", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    args = _record_parser().parse_args(argv)
     global log
     log = setup_logging(args.log_name, args.log_level)
     try:
-        config = mission_from_args(args)
-        settings = settings_from_args(args)
-        keys = Keys(args.prefix)
-        spec = resolve_map(config.map)
-        grid = belief_grid(spec, config.belief_cell_m)
+        config, settings, keys, grid = _mission_of(args)
     except GslError as exc:
         print(f"swarm-record: {exc}", file=sys.stderr)
         return 2
     wire = mission_wire(config, grid, keys)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    for s in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(s, on_signal)
-
-    events: queue.Queue = queue.Queue(maxsize=QUEUE_LIMIT)
-    overflow = [0]
-
-    def put(item) -> None:
-        try:
-            events.put_nowait(item)
-        except queue.Full:
-            overflow[0] += 1
-
-    def on_sample(sample) -> None:
-        put(("sample", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-
-    def on_alive(sample) -> None:
-        put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.time_ns()))
-
-    start_ns = time.time_ns()
-    metadata = {
-        "mission": json.dumps(asdict(config), default=str),
-        "map": config.map, "robots": str(config.robots), "method": config.method, "sensors": config.sensors,
-        "seed": str(config.seed), "max_time_s": repr(config.max_time_s), "belief_codec": config.belief_codec,
-        "belief_shape": json.dumps(list(grid.shape)), "belief_cell_m": repr(grid.cell_size_m),
-        "prefix": args.prefix, "subscribed": keys.everything,
-        "start_time_ns": str(start_ns),
-        "start_time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_ns / 1e9)),
-        "gsl_swarm_version": _version("gsl-swarm"), "zenoh_version": _version("eclipse-zenoh"),
-        "mcap_version": _version("mcap"), "foxglove_sdk_version": _version("foxglove-sdk"),
-        "python_version": platform.python_version(), "host": platform.node(),
-        "zenoh_mode": str(settings.mode), "zenoh_connect": ",".join(settings.connect),
-        "zenoh_listen": ",".join(settings.listen),
-    }
+    stop = _stop_on_signals()
+    inbox = _Inbox()
+    metadata = _run_metadata(config, grid, args.prefix, keys, settings, time.time_ns())
     live = None
     if args.live:
         try:
@@ -433,7 +384,6 @@ def record_main(argv: list[str] | None = None) -> int:
             log.error("cannot serve the live Foxglove view on 127.0.0.1:%d: %s", args.port, exc)
             return 1
         log.info("live Foxglove view on ws://127.0.0.1:%d", live.port)
-    failed = None
     with open(out, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=args.chunk_kib * 1024)
         writer.start(profile="", library=LIBRARY)
@@ -442,36 +392,10 @@ def record_main(argv: list[str] | None = None) -> int:
             regions = config.method == "belief-sharing"    # the robots' allocation, redone here
             rec = Recorder(writer, wire, grid.shape, grid.cell_size_m, config.robots, live, grid=grid,
                            allocation=config.robot.allocation if regions else None)
-            try:
-                session = open_session(settings, what="swarm-record")
-            except ConnectionError as exc:
-                failed = exc
-                stop.set()
-                session = contextlib.nullcontext()
-            with session:
-                subs = [] if failed else [
-                    session.declare_subscriber(keys.everything, on_sample),
-                    session.liveliness().declare_subscriber(keys.alive("*"), on_alive, history=True)]
-                if not failed:
-                    log.info("recording %s into %s (map %s, %d robots, seed %d): ready", keys.everything, out,
-                             config.map, config.robots, config.seed)
-                try:
-                    while not stop.is_set():
-                        try:
-                            item = events.get(timeout=0.2)
-                        except queue.Empty:
-                            continue
-                        _handle(rec, item)
-                finally:
-                    for sub in subs:
-                        sub.undeclare()
-            while True:                          # what the callbacks queued before the close
-                try:
-                    _handle(rec, events.get_nowait())
-                except queue.Empty:
-                    break
+            failed = _record_until_stopped(rec, inbox, stop, settings, keys, config, out)
+            _drain(rec, inbox)                   # what the callbacks queued before the close
             summary = rec.summary()
-            summary["queue_overflows"] = overflow[0]
+            summary["queue_overflows"] = inbox.overflows
             summary["stop_time_ns"] = time.time_ns()
             writer.add_metadata("summary", {k: v if isinstance(v, str) else json.dumps(v) for k, v in summary.items()})
         finally:
@@ -481,12 +405,131 @@ def record_main(argv: list[str] | None = None) -> int:
     if failed is not None:
         log.error("%s", failed)
         return 1
-    if overflow[0]:
-        log.warning("%d samples lost: the recorder's queue (%d) was full", overflow[0], QUEUE_LIMIT)
+    if inbox.overflows:
+        log.warning("%d samples lost: the recorder's queue (%d) was full", inbox.overflows, QUEUE_LIMIT)
     per_key = ", ".join(f"{k}={n}" for k, n in summary["per_key"].items())
     log.info("wrote %d messages (%d payload bytes, %d malformed) to %s (%d bytes): %s", summary["messages"],
              summary["bytes"], sum(summary["malformed"].values()), out, out.stat().st_size, per_key or "nothing")
     return 0
+
+
+def _record_parser() -> argparse.ArgumentParser:
+    """The command line of swarm-record: the file, the live view, the mission and Zenoh flags."""
+    from tools.mission import add_role_arguments
+
+    parser = argparse.ArgumentParser(prog="swarm-record", description=record_main.__doc__)
+    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument("--live", action="store_true", help="also serve a live Foxglove view (WebSocket)")
+    parser.add_argument("--port", type=int, default=8765, help="port of the live view (127.0.0.1)")
+    parser.add_argument("--chunk-kib", type=int, default=1024, help="MCAP chunk size (zstd-compressed)")
+    add_role_arguments(parser)
+    add_zenoh_arguments(parser)
+    parser.add_argument("--log-name", default="record", help=argparse.SUPPRESS)
+    return parser
+
+
+def _mission_of(args: argparse.Namespace):
+    """(mission config, Zenoh settings, keys, belief grid) from the flags; raises GslError."""
+    from tools.mission import belief_grid, mission_from_args
+    from world.maps import resolve_map
+
+    config = mission_from_args(args)
+    settings = settings_from_args(args)
+    keys = Keys(args.prefix)
+    spec = resolve_map(config.map)
+    grid = belief_grid(spec, config.belief_cell_m)
+    return config, settings, keys, grid
+
+
+def _stop_on_signals() -> threading.Event:
+    """An event that SIGTERM and SIGINT set."""
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    for s in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(s, on_signal)
+    return stop
+
+
+def _run_metadata(config, grid: BeliefGrid, prefix: str, keys: Keys, settings, start_ns: int) -> dict[str, str]:
+    """The ``run`` metadata record: mission, versions, start time, Zenoh settings."""
+    return {
+        "mission": json.dumps(asdict(config), default=str),
+        "map": config.map, "robots": str(config.robots), "method": config.method, "sensors": config.sensors,
+        "seed": str(config.seed), "max_time_s": repr(config.max_time_s), "belief_codec": config.belief_codec,
+        "belief_shape": json.dumps(list(grid.shape)), "belief_cell_m": repr(grid.cell_size_m),
+        "prefix": prefix, "subscribed": keys.everything,
+        "start_time_ns": str(start_ns),
+        "start_time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_ns / 1e9)),
+        "gsl_swarm_version": _version("gsl-swarm"), "zenoh_version": _version("eclipse-zenoh"),
+        "mcap_version": _version("mcap"), "foxglove_sdk_version": _version("foxglove-sdk"),
+        "python_version": platform.python_version(), "host": platform.node(),
+        "zenoh_mode": str(settings.mode), "zenoh_connect": ",".join(settings.connect),
+        "zenoh_listen": ",".join(settings.listen),
+    }
+
+
+class _Inbox:
+    """The bounded queue between the Zenoh callbacks (which only put on it) and the main loop;
+    a sample that finds it full is counted in ``overflows``."""
+
+    def __init__(self):
+        self.events: queue.Queue = queue.Queue(maxsize=QUEUE_LIMIT)
+        self.overflows = 0
+
+    def put(self, item) -> None:
+        try:
+            self.events.put_nowait(item)
+        except queue.Full:
+            self.overflows += 1
+
+    def on_sample(self, sample) -> None:
+        self.put(("sample", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def on_alive(self, sample) -> None:
+        self.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.time_ns()))
+
+
+def _record_until_stopped(rec: Recorder, inbox: _Inbox, stop: threading.Event, settings, keys: Keys, config,
+                          out: Path) -> ConnectionError | None:
+    """Open the session, subscribe, and hand every queued event to ``rec`` until ``stop`` is set.
+    Returns the error when the session could not be opened (then nothing is subscribed)."""
+    failed = None
+    try:
+        session = open_session(settings, what="swarm-record")
+    except ConnectionError as exc:
+        failed = exc
+        stop.set()
+        session = contextlib.nullcontext()
+    with session:
+        subs = [] if failed else [
+            session.declare_subscriber(keys.everything, inbox.on_sample),
+            session.liveliness().declare_subscriber(keys.alive("*"), inbox.on_alive, history=True)]
+        if not failed:
+            log.info("recording %s into %s (map %s, %d robots, seed %d): ready", keys.everything, out,
+                     config.map, config.robots, config.seed)
+        try:
+            while not stop.is_set():
+                try:
+                    item = inbox.events.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                _handle(rec, item)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+    return failed
+
+
+def _drain(rec: Recorder, inbox: _Inbox) -> None:
+    """Hand ``rec`` whatever is still queued."""
+    while True:
+        try:
+            _handle(rec, inbox.events.get_nowait())
+        except queue.Empty:
+            break
 
 
 def _handle(rec: Recorder, item) -> None:

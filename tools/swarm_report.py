@@ -112,11 +112,29 @@ def analyse(rec: Recording) -> dict:
     run = rec.metadata.get("run", {})
     rows = rec.rows
     belief_rows = [r for r in rows if r.kind == "belief"]
-    robots_seen = sorted({r.robot for r in rows if r.robot is not None})
     m = int(run["robots"]) if run.get("robots", "").isdigit() else len({r.robot for r in belief_rows})
     shape = json.loads(run["belief_shape"]) if "belief_shape" in run else None
     cells = int(np.prod(shape)) if shape else None
+    per_iteration = _per_iteration(rows)
+    return {"file": _file_stats(rec),
+            "run": {k: v for k, v in run.items() if k != "mission"},
+            "per_key": _per_key(rows), "per_robot": _per_robot(rows),
+            "per_iteration": per_iteration, "latency_ms": _latency(rows), "sequence_gaps": _sequence_gaps(rows),
+            "paper_4_3": _paper_4_3(rec, belief_rows, per_iteration, m, cells),
+            "reports_cross_check": _reports_cross_check(rows, m)}
 
+
+def _file_stats(rec: Recording) -> dict:
+    """Size, raw message count and duration of the file, and the derived channels' counts."""
+    rows = rec.rows
+    t = [r.log_time for r in rows]
+    return {"bytes": rec.file_bytes, "raw_messages": len(rows), "raw_payload_bytes": sum(r.size for r in rows),
+            "duration_s": (max(t) - min(t)) / 1e9 if t else 0.0,
+            "derived": {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(rec.derived.items())}}
+
+
+def _per_key(rows: list[Row]) -> dict[str, dict]:
+    """Messages, bytes and mean size per Zenoh key, in key order."""
     per_key: dict[str, dict] = {}
     for r in rows:
         e = per_key.setdefault(r.key, {"kind": r.kind, "messages": 0, "bytes": 0})
@@ -124,7 +142,11 @@ def analyse(rec: Recording) -> dict:
         e["bytes"] += r.size
     for e in per_key.values():
         e["mean_bytes"] = e["bytes"] / e["messages"]
+    return dict(sorted(per_key.items()))
 
+
+def _per_robot(rows: list[Row]) -> dict[int, dict]:
+    """Messages and bytes per robot, in total and per key kind, in robot order."""
     per_robot: dict[int, dict] = {}
     for r in rows:
         if r.robot is None:
@@ -136,8 +158,11 @@ def analyse(rec: Recording) -> dict:
         e["by_kind"][r.kind][1] += r.size
     for e in per_robot.values():
         e["by_kind"] = {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(e["by_kind"].items())}
+    return dict(sorted(per_robot.items()))
 
-    # per iteration: the robot-to-robot messages (reports repeat the last iteration: left out)
+
+def _per_iteration(rows: list[Row]) -> dict[int, dict]:
+    """Per iteration: the robot-to-robot messages (reports repeat the last iteration: left out)."""
     per_iter: dict[int, dict] = defaultdict(lambda: {k: {"messages": 0, "bytes": 0, "robots": set()}
                                                      for k in ITERATION_KINDS})
     for r in rows:
@@ -147,16 +172,21 @@ def analyse(rec: Recording) -> dict:
             e["messages"] += 1
             e["bytes"] += r.size
             e["robots"].add(r.robot)
-    per_iteration = {it: {k: {"messages": v["messages"], "bytes": v["bytes"], "robots": sorted(v["robots"])}
-                          for k, v in kinds.items()} for it, kinds in sorted(per_iter.items())}
+    return {it: {k: {"messages": v["messages"], "bytes": v["bytes"], "robots": sorted(v["robots"])}
+                 for k, v in kinds.items()} for it, kinds in sorted(per_iter.items())}
 
+
+def _latency(rows: list[Row]) -> dict[str, dict]:
+    """Receive time − sender stamp (ms) per key kind: n, p50, p99, max."""
     latency: dict[str, list[float]] = defaultdict(list)
     for r in rows:
         if _int(r.fields, "stamp_ns") is not None:
             latency[r.kind].append((r.log_time - r.publish_time) / 1e6)
-    latency_stats = {k: _pct(v) for k, v in sorted(latency.items())}
+    return {k: _pct(v) for k, v in sorted(latency.items())}
 
-    # sequence gaps per sender and counter
+
+def _sequence_gaps(rows: list[Row]) -> dict[str, dict]:
+    """Sequence gaps per sender and counter (a robot's core, its node's commands, the world)."""
     streams: dict[tuple[str, int], list[int]] = defaultdict(list)
     for r in rows:
         seq, sender = _int(r.fields, "seq"), _int(r.fields, "sender")
@@ -168,9 +198,12 @@ def analyse(rec: Recording) -> dict:
             streams[("cmd", sender)].append(seq)
         elif r.kind in ("clock", "result"):
             streams[("world", sender)].append(seq)
-    gaps = {f"{name} {sender}": _gaps(seqs) for (name, sender), seqs in sorted(streams.items())}
+    return {f"{name} {sender}": _gaps(seqs) for (name, sender), seqs in sorted(streams.items())}
 
-    # §4.3: belief bytes per iteration, full mesh of M robots
+
+def _paper_4_3(rec: Recording, belief_rows: list[Row], per_iteration: dict[int, dict], m: int,
+               cells: int | None) -> dict:
+    """§4.3: belief bytes per iteration, full mesh of M robots, measured against the analysis."""
     sizes = np.array([r.size for r in belief_rows], dtype=float)
     mean_s = float(sizes.mean()) if sizes.size else 0.0
     header_b = _belief_header_bytes(rec)
@@ -187,15 +220,19 @@ def analyse(rec: Recording) -> dict:
     measured_total = sum(i["measured"] for i in iters)
     analysis_total = len(iters) * mesh * mean_s
     complete = [i for i in iters if i["complete"]]
-    paper = {"robots": m, "cells": cells, "belief_messages": int(sizes.size), "mean_belief_bytes": mean_s,
-             "belief_header_bytes": header_b, "raw_f32_belief_bytes": raw_s, "iterations": len(iters),
-             "complete_iterations": len(complete), "per_iteration": iters,
-             "measured_total": measured_total, "analysis_total": analysis_total,
-             "ratio": measured_total / analysis_total if analysis_total else None,
-             "analysis_raw_f32_total": len(iters) * mesh * raw_s if raw_s else None,
-             "compression_vs_raw_f32": raw_s / mean_s if raw_s and mean_s else None}
+    return {"robots": m, "cells": cells, "belief_messages": int(sizes.size), "mean_belief_bytes": mean_s,
+            "belief_header_bytes": header_b, "raw_f32_belief_bytes": raw_s, "iterations": len(iters),
+            "complete_iterations": len(complete), "per_iteration": iters,
+            "measured_total": measured_total, "analysis_total": analysis_total,
+            "ratio": measured_total / analysis_total if analysis_total else None,
+            "analysis_raw_f32_total": len(iters) * mesh * raw_s if raw_s else None,
+            "compression_vs_raw_f32": raw_s / mean_s if raw_s and mean_s else None}
 
-    # cross-check: the robots' own count of bytes sent to peers (last report of each robot)
+
+def _reports_cross_check(rows: list[Row], m: int) -> dict[str, dict]:
+    """The robots' own count of bytes sent to peers (last report of each robot) next to the
+    recorded robot-to-robot bytes × (M−1)."""
+    robots_seen = sorted({r.robot for r in rows if r.robot is not None})
     reports = {}
     for r in rows:
         if r.kind == "report" and _int(r.fields, "bytes_sent") is not None:
@@ -203,17 +240,8 @@ def analyse(rec: Recording) -> dict:
     p2p = {}
     for rid in robots_seen:
         p2p[rid] = sum(r.size for r in rows if r.robot == rid and r.kind in ITERATION_KINDS) * (m - 1)
-    cross = {str(rid): {"report_bytes_sent": int(rep["bytes_sent"]), "recorded_x_receivers": p2p.get(rid, 0)}
-             for rid, rep in sorted(reports.items())}
-
-    t = [r.log_time for r in rows]
-    return {"file": {"bytes": rec.file_bytes, "raw_messages": len(rows), "raw_payload_bytes": sum(r.size for r in rows),
-                     "duration_s": (max(t) - min(t)) / 1e9 if t else 0.0,
-                     "derived": {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(rec.derived.items())}},
-            "run": {k: v for k, v in run.items() if k != "mission"},
-            "per_key": dict(sorted(per_key.items())), "per_robot": dict(sorted(per_robot.items())),
-            "per_iteration": per_iteration, "latency_ms": latency_stats, "sequence_gaps": gaps,
-            "paper_4_3": paper, "reports_cross_check": cross}
+    return {str(rid): {"report_bytes_sent": int(rep["bytes_sent"]), "recorded_x_receivers": p2p.get(rid, 0)}
+            for rid, rep in sorted(reports.items())}
 
 
 def _belief_header_bytes(rec: Recording) -> int:

@@ -165,8 +165,39 @@ def parse_map(data: dict, path: str | Path = "<map>") -> MapSpec:
         raise r.fail("schema_version", f"unsupported version {version!r} (this build reads {SCHEMA_VERSION})")
     name = r.string(data, "name", "")
     description = r.string(data, "description", "") if "description" in data else ""
+    area = _read_area(r, data["area"])
+    obstacles = _read_obstacles(r, data.get("obstacles", []), area)
+    openings = _read_openings(r, data, obstacles, area)
+    regions = _read_regions(r, data, obstacles, area)
+    return MapSpec(
+        name=name,
+        description=description,
+        width_m=area.width_m,
+        height_m=area.height_m,
+        cell_size_m=area.cell_size_m,
+        obstacles=tuple(obstacles),
+        inlets=openings["inlets"],
+        outlets=openings["outlets"],
+        source_region=regions["source_region"],
+        start_region=regions["start_region"],
+    )
 
-    area = r.table(data["area"], "area", _AREA_KEYS)
+
+@dataclass(frozen=True)
+class _Area:
+    """The validated ``[area]`` table, which the other sections are checked against."""
+
+    width_m: float
+    height_m: float
+    cell_size_m: float
+
+    def wall_length(self, wall: str) -> float:
+        return self.height_m if wall in ("east", "west") else self.width_m
+
+
+def _read_area(r: _Reader, raw: Any) -> _Area:
+    """``[area]``: positive sizes, the width and height whole multiples of the cell size."""
+    area = r.table(raw, "area", _AREA_KEYS)
     width = r.number(area, "width_m", "area")
     height = r.number(area, "height_m", "area")
     cell = r.number(area, "cell_size_m", "area")
@@ -176,61 +207,72 @@ def parse_map(data: dict, path: str | Path = "<map>") -> MapSpec:
     for key, value in (("width_m", width), ("height_m", height)):
         if not _on_grid(value, cell):
             raise r.fail(f"area.{key}", f"{value} is not a multiple of area.cell_size_m = {cell}")
+    return _Area(width_m=width, height_m=height, cell_size_m=cell)
 
-    def rect(raw: Any, key: str) -> Rect:
-        t = r.table(raw, key, _RECT_KEYS)
-        vals = {k: r.number(t, k, key) for k in _RECT_KEYS}
-        for k in ("x_min_m", "x_max_m"):
-            if not (-_EPS <= vals[k] <= width + _EPS):
-                raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {width}]")
-        for k in ("y_min_m", "y_max_m"):
-            if not (-_EPS <= vals[k] <= height + _EPS):
-                raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {height}]")
-        if vals["x_max_m"] <= vals["x_min_m"]:
-            raise r.fail(f"{key}.x_max_m", f"must exceed x_min_m ({vals['x_min_m']}), got {vals['x_max_m']}")
-        if vals["y_max_m"] <= vals["y_min_m"]:
-            raise r.fail(f"{key}.y_max_m", f"must exceed y_min_m ({vals['y_min_m']}), got {vals['y_max_m']}")
-        return Rect(**vals)
 
-    raw_obstacles = data.get("obstacles", [])
+def _read_rect(r: _Reader, raw: Any, key: str, area: _Area) -> Rect:
+    """A rectangle table inside the area, with positive extent."""
+    width, height = area.width_m, area.height_m
+    t = r.table(raw, key, _RECT_KEYS)
+    vals = {k: r.number(t, k, key) for k in _RECT_KEYS}
+    for k in ("x_min_m", "x_max_m"):
+        if not (-_EPS <= vals[k] <= width + _EPS):
+            raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {width}]")
+    for k in ("y_min_m", "y_max_m"):
+        if not (-_EPS <= vals[k] <= height + _EPS):
+            raise r.fail(f"{key}.{k}", f"{vals[k]} is outside the area [0, {height}]")
+    if vals["x_max_m"] <= vals["x_min_m"]:
+        raise r.fail(f"{key}.x_max_m", f"must exceed x_min_m ({vals['x_min_m']}), got {vals['x_max_m']}")
+    if vals["y_max_m"] <= vals["y_min_m"]:
+        raise r.fail(f"{key}.y_max_m", f"must exceed y_min_m ({vals['y_min_m']}), got {vals['y_max_m']}")
+    return Rect(**vals)
+
+
+def _read_obstacles(r: _Reader, raw_obstacles: Any, area: _Area) -> list[Rect]:
+    """``[[obstacles]]`` (optional): rectangles on the cell grid."""
     if not isinstance(raw_obstacles, list):
         raise r.fail("obstacles", "expected an array of tables ([[obstacles]])")
+    cell = area.cell_size_m
     obstacles = []
     for i, raw in enumerate(raw_obstacles):
         key = f"obstacles[{i}]"
-        ob = rect(raw, key)
+        ob = _read_rect(r, raw, key, area)
         for k in _RECT_KEYS:
             if not _on_grid(getattr(ob, k), cell):
                 raise r.fail(f"{key}.{k}", f"{getattr(ob, k)} is not on the {cell} m cell grid")
         obstacles.append(ob)
+    return obstacles
 
-    def wall_length(wall: str) -> float:
-        return height if wall in ("east", "west") else width
 
-    def opening(raw: Any, key: str, inlet: bool) -> Opening:
-        t = r.table(raw, key, _INLET_KEYS if inlet else _OUTLET_KEYS)
-        wall = r.string(t, "wall", key)
-        if wall not in WALLS:
-            raise r.fail(f"{key}.wall", f"must be one of {', '.join(WALLS)}, got {wall!r}")
-        start = r.number(t, "start_m", key)
-        end = r.number(t, "end_m", key)
-        length = wall_length(wall)
-        if start < -_EPS:
-            raise r.fail(f"{key}.start_m", f"must be >= 0, got {start}")
-        if end > length + _EPS:
-            raise r.fail(f"{key}.end_m", f"{end} is beyond the {wall} wall's length {length}")
-        if end <= start:
-            raise r.fail(f"{key}.end_m", f"must exceed start_m ({start}), got {end}")
-        for k, v in (("start_m", start), ("end_m", end)):
-            if not _on_grid(v, cell):
-                raise r.fail(f"{key}.{k}", f"{v} is not on the {cell} m cell grid")
-        speed = 0.0
-        if inlet:
-            speed = r.number(t, "speed_mps", key)
-            if speed <= 0:
-                raise r.fail(f"{key}.speed_mps", f"must be positive, got {speed}")
-        return Opening(wall=wall, start_m=start, end_m=end, speed_mps=speed)
+def _read_opening(r: _Reader, raw: Any, key: str, inlet: bool, area: _Area) -> Opening:
+    """One inlet or outlet table: a segment of a wall on the cell grid (inlets: with a speed)."""
+    cell = area.cell_size_m
+    t = r.table(raw, key, _INLET_KEYS if inlet else _OUTLET_KEYS)
+    wall = r.string(t, "wall", key)
+    if wall not in WALLS:
+        raise r.fail(f"{key}.wall", f"must be one of {', '.join(WALLS)}, got {wall!r}")
+    start = r.number(t, "start_m", key)
+    end = r.number(t, "end_m", key)
+    length = area.wall_length(wall)
+    if start < -_EPS:
+        raise r.fail(f"{key}.start_m", f"must be >= 0, got {start}")
+    if end > length + _EPS:
+        raise r.fail(f"{key}.end_m", f"{end} is beyond the {wall} wall's length {length}")
+    if end <= start:
+        raise r.fail(f"{key}.end_m", f"must exceed start_m ({start}), got {end}")
+    for k, v in (("start_m", start), ("end_m", end)):
+        if not _on_grid(v, cell):
+            raise r.fail(f"{key}.{k}", f"{v} is not on the {cell} m cell grid")
+    speed = 0.0
+    if inlet:
+        speed = r.number(t, "speed_mps", key)
+        if speed <= 0:
+            raise r.fail(f"{key}.speed_mps", f"must be positive, got {speed}")
+    return Opening(wall=wall, start_m=start, end_m=end, speed_mps=speed)
 
+
+def _read_openings(r: _Reader, data: dict, obstacles: list[Rect], area: _Area) -> dict[str, tuple[Opening, ...]]:
+    """``[[inlets]]`` then ``[[outlets]]``: non-empty, no two overlapping, none blocked by an obstacle."""
     openings: list[tuple[str, Opening]] = []
     result: dict[str, tuple[Opening, ...]] = {}
     for group, inlet in (("inlets", True), ("outlets", False)):
@@ -240,37 +282,29 @@ def parse_map(data: dict, path: str | Path = "<map>") -> MapSpec:
         items = []
         for i, raw in enumerate(raw_list):
             key = f"{group}[{i}]"
-            op = opening(raw, key, inlet)
+            op = _read_opening(r, raw, key, inlet, area)
             for other_key, other in openings:
                 if other.wall == op.wall and op.start_m < other.end_m - _EPS and other.start_m < op.end_m - _EPS:
                     raise r.fail(key, f"overlaps {other_key} on the {op.wall} wall")
             for j, ob in enumerate(obstacles):
-                if _opening_blocked(op, ob, width, height):
+                if _opening_blocked(op, ob, area.width_m, area.height_m):
                     raise r.fail(key, f"overlaps obstacles[{j}], which touches the {op.wall} wall there")
             openings.append((key, op))
             items.append(op)
         result[group] = tuple(items)
+    return result
 
+
+def _read_regions(r: _Reader, data: dict, obstacles: list[Rect], area: _Area) -> dict[str, Rect]:
+    """``[source_region]`` and ``[start_region]``: rectangles in free space."""
     regions = {}
     for key in ("source_region", "start_region"):
-        reg = rect(data[key], key)
+        reg = _read_rect(r, data[key], key, area)
         for j, ob in enumerate(obstacles):
             if reg.overlaps(ob):
                 raise r.fail(key, f"overlaps obstacles[{j}]; a region must lie in free space")
         regions[key] = reg
-
-    return MapSpec(
-        name=name,
-        description=description,
-        width_m=width,
-        height_m=height,
-        cell_size_m=cell,
-        obstacles=tuple(obstacles),
-        inlets=result["inlets"],
-        outlets=result["outlets"],
-        source_region=regions["source_region"],
-        start_region=regions["start_region"],
-    )
+    return regions
 
 
 def _opening_blocked(op: Opening, ob: Rect, width: float, height: float) -> bool:
