@@ -246,7 +246,7 @@ def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, 
             p = np.float64(new[k, i])
             row_c[n] = new[k, i]
             pg = p * g
-            own = 1
+            own: int | np.signedinteger = 1      # adding the np.bool comparisons makes it a NumPy integer
             for t in range(n):
                 q = np.float64(row_c[t])
                 qg = q * g
@@ -343,6 +343,7 @@ class RankEstimator:
             for k in range(k_new):
                 state = lag_step(state, predictions[k], self.params)
                 new[k] = state
+            assert state is not None            # k_new >= 1: the loop ran
             self._lag_state[stream] = state
         else:
             new = np.ascontiguousarray(predictions, dtype=np.float32)

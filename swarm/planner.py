@@ -223,12 +223,13 @@ def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float] | np.ndarray, g
 
     ends = []
     for p in (start, goal):
-        c: tuple[int, int] | None = cell_of(p)
+        c = cell_of(p)
         exact = bool(free[c])
         if not exact:
-            c = _nearest_free(free, h, p)
-            if c is None:
+            nearest = _nearest_free(free, h, p)
+            if nearest is None:
                 return None
+            c = nearest
         ends.append((c, exact))
     (s_cell, s_exact), (g_cell, g_exact) = ends
     components, _ = ndimage.label(free)    # 4-connected = 8-connected without corner cutting
@@ -368,11 +369,12 @@ def _retreat_target(free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np
     from the robot's cell; failing that, the reachable cell farthest from away_xy if it is at
     least a cell farther than the robot is now. None when backing away is impossible."""
     ny, nx = free.shape
-    s: tuple[int, int] | None = (min(int(start_xy[1] // h), ny - 1), min(int(start_xy[0] // h), nx - 1))
+    s = (min(int(start_xy[1] // h), ny - 1), min(int(start_xy[0] // h), nx - 1))
     if not free[s]:
-        s = _nearest_free(free, h, start_xy)
-        if s is None:
+        nearest = _nearest_free(free, h, start_xy)
+        if nearest is None:
             return None
+        s = nearest
     ok = free.tolist()
     want = (wanted & free).tolist()
     seen = np.zeros(free.shape, dtype=bool).tolist()

@@ -200,8 +200,8 @@ class Robot:
                 if prev is None or msg.iteration >= prev.iteration:
                     self._latest[msg.sender] = msg
             elif isinstance(msg, StateMessage):
-                prev = self._peer_states.get(msg.sender)
-                if prev is None or msg.seq > prev.seq:
+                prev_state = self._peer_states.get(msg.sender)
+                if prev_state is None or msg.seq > prev_state.seq:
                     self._peer_states[msg.sender] = msg
             elif isinstance(msg, MeasurementsMessage) and self.params.method == MEASUREMENT_AGGREGATION:
                 preds = self.table.predict(msg.positions_m)
@@ -246,6 +246,7 @@ class Robot:
 
     def _decide(self, t_s: float) -> None:
         own = self._own_share
+        assert own is not None                  # the robot shared before it waits on the team
         shares = {self.id: own}
         for r, msg in self._latest.items():
             shares[r] = msg

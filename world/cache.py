@@ -49,7 +49,8 @@ def save_arrays(path: Path, key: str, arrays: dict[str, np.ndarray]) -> None:
     meta = json.dumps({"key": key, "digest": _digest(arrays)})
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as fh:
-        np.savez(fh, __meta__=np.frombuffer(meta.encode(), dtype=np.uint8), **arrays)
+        # numpy's stub: an **arrays name could be its allow_pickle flag
+        np.savez(fh, __meta__=np.frombuffer(meta.encode(), dtype=np.uint8), **arrays)  # type: ignore[arg-type]
     os.replace(tmp, path)
 
 

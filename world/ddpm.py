@@ -29,7 +29,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy import ndimage
@@ -154,13 +154,14 @@ def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig(), wind: WindFi
         raise ValueError(f"plume cell {h} m is not a whole multiple of the map cell {fine.cell_size_m} m")
     ny, nx = fine.ny // factor, fine.nx // factor
     # a plume cell is solid only if all its fine cells are (WindField.coarsen's rule)
-    solid = fine.solid.reshape(ny, factor, nx, factor).all(axis=(1, 3))
+    solid = cast(np.ndarray, fine.solid.reshape(ny, factor, nx, factor).all(axis=(1, 3)))   # (ny, nx), not a scalar
     labels = np.where(solid, SOLID, FLUID).astype(np.int8)
     speed = np.zeros((ny, nx))
     inflow = {w: getattr(fine, f"{w}_inflow_mps").reshape(-1, factor).max(axis=1)
               for w in ("west", "east", "south", "north")}
-    edges = {"west": (slice(None), 0), "east": (slice(None), nx - 1),
-             "south": (0, slice(None)), "north": (ny - 1, slice(None))}
+    edges: dict[str, tuple[slice | int, slice | int]] = {
+        "west": (slice(None), 0), "east": (slice(None), nx - 1),
+        "south": (0, slice(None)), "north": (ny - 1, slice(None))}
     for wall, idx in edges.items():
         kinds = _coarse_kinds(getattr(fine, f"{wall}_kind"), factor)
         edge = labels[idx]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numba
 import numpy as np
@@ -71,7 +72,8 @@ class WindField:
         if ny % factor or nx % factor:
             raise ValueError(f"grid {ny}x{nx} is not divisible by coarsening factor {factor}")
         cy, cx = ny // factor, nx // factor
-        solid = self.solid.reshape(cy, factor, cx, factor).all(axis=(1, 3))
+        # numpy's stubs type a reduction over some axes as a scalar or an array: it is an array here
+        solid = cast(np.ndarray, self.solid.reshape(cy, factor, cx, factor).all(axis=(1, 3)))
         u = self.u_face_mps[:, ::factor].reshape(cy, factor, cx + 1).sum(axis=1) / factor
         v = self.v_face_mps[::factor, :].reshape(cy + 1, cx, factor).sum(axis=2) / factor
         return WindField(cell_size_m=self.cell_size_m * factor, solid=solid, u_face_mps=u, v_face_mps=v)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -222,7 +223,7 @@ def _put_gas(gas: FilamentState, name: str, arrays: dict) -> dict:
 
 
 def _get_gas(scalars: dict, name: str, arrays: dict) -> FilamentState:
-    values = {f: np.array(arrays[f"{name}.{f}"]) for f in _GAS_ARRAYS}
+    values: dict[str, Any] = {f: np.array(arrays[f"{name}.{f}"]) for f in _GAS_ARRAYS}   # FilamentState's keywords
     values["positions_m"] = values["positions_m"].astype(float).reshape(-1, 2)
     values["ids"] = values["ids"].astype(np.int64)
     return FilamentState(**values, **scalars)

@@ -341,6 +341,7 @@ def _initial_faces(grid: Grid, cell_u: np.ndarray | None, cell_v: np.ndarray | N
     u = np.zeros((ny, nx + 1))
     v = np.zeros((ny + 1, nx))
     if cell_u is not None:
+        assert cell_v is not None               # the cell velocities come as a pair
         free_u = active[:, :-1] & active[:, 1:]
         free_v = active[:-1, :] & active[1:, :]
         u[:, 1:-1] = np.where(free_u, 0.5 * (cell_u[:, :-1] + cell_u[:, 1:]), 0.0)
@@ -427,13 +428,18 @@ def _project_outflow_only(grid: Grid, u_face: np.ndarray, v_face: np.ndarray, ac
         if n_back == 0:
             return u, v, closed
         closed += n_back
-        g = replace(g, **{f"{w}_kind": np.where(b, WALL, getattr(g, f"{w}_kind")).astype(np.int8)
-                          for w, b in back.items()})
+        g = replace(g, west_kind=_closed(g.west_kind, back["west"]), east_kind=_closed(g.east_kind, back["east"]),
+                    south_kind=_closed(g.south_kind, back["south"]), north_kind=_closed(g.north_kind, back["north"]))
         u0[:, 0][back["west"]] = 0.0
         u0[:, -1][back["east"]] = 0.0
         v0[0, :][back["south"]] = 0.0
         v0[-1, :][back["north"]] = 0.0
     raise WindSolveError(f"outlet backflow did not vanish after {max_rounds} projection rounds")
+
+
+def _closed(kind: np.ndarray, back: np.ndarray) -> np.ndarray:
+    """A wall's face kinds with the faces flagged in ``back`` turned into WALL (int8)."""
+    return np.where(back, WALL, kind).astype(np.int8)
 
 
 def potential_flow(grid: Grid) -> WindField:

@@ -109,7 +109,7 @@ class MessageSpec:
             raise ValueError(f"message type {self.tag!r}: check_order {self.check_order} is not an order of "
                              f"its fields {names}")
         attrs = {f.name for f in dataclass_fields(self.cls)} - {"sender", "seq", "t_sim"}
-        filled = {f.attr for f in self.fields} - {None}
+        filled = {f.attr for f in self.fields if f.attr is not None}
         if filled != attrs:
             raise ValueError(f"message type {self.tag!r}: its fields fill {sorted(filled)}, "
                              f"{self.cls.__name__} has {sorted(attrs)}")
