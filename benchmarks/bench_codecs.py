@@ -30,12 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables import emit  # noqa: E402
 
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, Wire, peek_fields  # noqa: E402
-from tools.mission import MissionConfig  # noqa: E402
 from tools.batch import build_mission, run_mission  # noqa: E402
+from tools.mission import MissionConfig  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402
 
 CELLS_M = (0.2, 0.1)
-EARLY_ITERATIONS = (1, 2, 3)     # iteration 0 is the uniform prior, reported on its own
+EARLY_ITERATIONS = (1, 2, 3)  # iteration 0 is the uniform prior, reported on its own
 LATE_SHARES = 3
 TARGET_RATIO = 5.0
 TARGET_KL = 1e-6
@@ -49,7 +49,7 @@ class Shared(NamedTuple):
     seed: int
     robot: int
     iteration: int
-    share_index: int           # 0, 1, 2, ... in the robot's own order
+    share_index: int  # 0, 1, 2, ... in the robot's own order
     shares_of_robot: int
     log_belief: np.ndarray
     free: np.ndarray
@@ -76,8 +76,11 @@ def collect(map_name: str, cell_m: float, seed: int) -> list[Shared]:
         robot._share = recording_share
     run_mission(config, mission=mission)
     free = mission.grid.free.copy()
-    return [Shared(map_name, cell_m, seed, rid, it, i, len(lst), lb, free)
-            for rid, lst in sorted(raw.items()) for i, (it, lb) in enumerate(lst)]
+    return [
+        Shared(map_name, cell_m, seed, rid, it, i, len(lst), lb, free)
+        for rid, lst in sorted(raw.items())
+        for i, (it, lb) in enumerate(lst)
+    ]
 
 
 def phase(s: Shared) -> str:
@@ -109,8 +112,10 @@ def spread(log_b: np.ndarray) -> dict:
     p /= p.sum()
     nz = p[p > 0]
     ordered = np.sort(p)[::-1]
-    return {"belief_entropy": float(-(nz * np.log(nz)).sum()),
-            "mass99": int(np.searchsorted(np.cumsum(ordered), 0.99) + 1)}
+    return {
+        "belief_entropy": float(-(nz * np.log(nz)).sum()),
+        "mass99": int(np.searchsorted(np.cumsum(ordered), 0.99) + 1),
+    }
 
 
 def differential_entropy_bits(x: np.ndarray, bin_nats: float = 0.05) -> float:
@@ -142,13 +147,19 @@ def measure(shared: list[Shared]) -> list[dict]:
     wires: dict[tuple, Wire] = {}
     for s in shared:
         ph = phase(s)
-        free_flat = s.free.reshape(-1)
         msg = BeliefMessage(s.robot, 1, 1.0, s.iteration, np.zeros(3), s.log_belief)
         finite = np.isfinite(s.log_belief)
-        base = {"map": s.map, "cell_m": s.cell_m, "phase": ph, "cells": s.free.size, "candidates": s.log_belief.size,
-                "range": float(np.ptp(s.log_belief[finite])),
-                "distinct": len(np.unique(s.log_belief)) / s.log_belief.size,
-                "entropy_bits": residual_entropy_bits(s.log_belief, s.free), **spread(s.log_belief)}
+        base = {
+            "map": s.map,
+            "cell_m": s.cell_m,
+            "phase": ph,
+            "cells": s.free.size,
+            "candidates": s.log_belief.size,
+            "range": float(np.ptp(s.log_belief[finite])),
+            "distinct": len(np.unique(s.log_belief)) / s.log_belief.size,
+            "entropy_bits": residual_entropy_bits(s.log_belief, s.free),
+            **spread(s.log_belief),
+        }
         for codec in BELIEF_CODECS:
             key = (s.map, s.cell_m, codec)
             if key not in wires:
@@ -160,10 +171,18 @@ def measure(shared: list[Shared]) -> list[dict]:
             decoded = wire.decode(wire.keys.belief(s.robot), payload).log_belief
             t2 = time.perf_counter_ns()
             header = len(payload) - len(peek_fields(payload)["data"])
-            rows.append({**base, "codec": codec, "bytes": len(payload), "header_bytes": header,
-                         "kl": kl(s.log_belief, decoded),
-                         "max_err": float(np.max(np.abs(decoded[finite] - s.log_belief[finite]))),
-                         "encode_us": (t1 - t0) / 1e3, "decode_us": (t2 - t1) / 1e3})
+            rows.append(
+                {
+                    **base,
+                    "codec": codec,
+                    "bytes": len(payload),
+                    "header_bytes": header,
+                    "kl": kl(s.log_belief, decoded),
+                    "max_err": float(np.max(np.abs(decoded[finite] - s.log_belief[finite]))),
+                    "encode_us": (t1 - t0) / 1e3,
+                    "decode_us": (t2 - t1) / 1e3,
+                }
+            )
     return rows
 
 
@@ -178,22 +197,26 @@ def detail_table(rows: list[dict]) -> list[str]:
         if r["phase"] in ("early", "late"):
             groups[(r["cell_m"], r["map"], r["phase"], r["codec"])].append(r)
     codecs = list(dict.fromkeys(r["codec"] for r in rows))
-    lines = ["| cell | map | phase | beliefs | log range (nats, median) | codec | bytes median | bytes max "
-             "| raw f32 / encoded (median) | KL median | KL max | max abs log error (nats) "
-             "| encode µs | decode µs |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| cell | map | phase | beliefs | log range (nats, median) | codec | bytes median | bytes max "
+        "| raw f32 / encoded (median) | KL median | KL max | max abs log error (nats) "
+        "| encode µs | decode µs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     keys = sorted(groups, key=lambda k: (-k[0], k[1], k[2] != "early", codecs.index(k[3])))
     for key in keys:
         g = groups[key]
         cell, name, ph, codec = key
         b = [r["bytes"] for r in g]
         ratio = g[0]["cells"] * 4 / statistics.median(b)
-        lines.append(f"| {cell:g} m | {name} | {ph} | {len(g)} | {statistics.median(r['range'] for r in g):.1f} "
-                     f"| {codec} | {statistics.median(b):.0f} | {max(b)} | **{ratio:.2f}×** "
-                     f"| {fmt_kl(statistics.median(r['kl'] for r in g))} | {fmt_kl(max(r['kl'] for r in g))} "
-                     f"| {max(r['max_err'] for r in g):.1e} "
-                     f"| {statistics.median(r['encode_us'] for r in g):.0f} "
-                     f"| {statistics.median(r['decode_us'] for r in g):.0f} |")
+        lines.append(
+            f"| {cell:g} m | {name} | {ph} | {len(g)} | {statistics.median(r['range'] for r in g):.1f} "
+            f"| {codec} | {statistics.median(b):.0f} | {max(b)} | **{ratio:.2f}×** "
+            f"| {fmt_kl(statistics.median(r['kl'] for r in g))} | {fmt_kl(max(r['kl'] for r in g))} "
+            f"| {max(r['max_err'] for r in g):.1e} "
+            f"| {statistics.median(r['encode_us'] for r in g):.0f} "
+            f"| {statistics.median(r['decode_us'] for r in g):.0f} |"
+        )
     return lines
 
 
@@ -204,23 +227,27 @@ def summary_table(rows: list[dict]) -> list[str]:
         if r["phase"] != "prior":
             groups[(r["cell_m"], r["codec"])].append(r)
     codecs = list(dict.fromkeys(r["codec"] for r in rows))
-    lines = ["| cell (grid cells, raw f32 bytes) | codec | whole missions: raw / encoded bytes "
-             "| per belief: median (worst) | KL: median (max) | beliefs meeting ≥ 5× and KL < 1e-6 |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| cell (grid cells, raw f32 bytes) | codec | whole missions: raw / encoded bytes "
+        "| per belief: median (worst) | KL: median (max) | beliefs meeting ≥ 5× and KL < 1e-6 |",
+        "|---|---|---|---|---|---|",
+    ]
     for key in sorted(groups, key=lambda k: (-k[0], codecs.index(k[1]))):
         g = groups[key]
         cells = g[0]["cells"]
         ratios = [r["cells"] * 4 / r["bytes"] for r in g]
         total = sum(r["cells"] * 4 for r in g) / sum(r["bytes"] for r in g)
         ok = sum(1 for r, x in zip(g, ratios) if x >= TARGET_RATIO and r["kl"] < TARGET_KL)
-        lines.append(f"| {key[0]:g} m ({cells}, {4 * cells} B) | {key[1]} | **{total:.2f}×** "
-                     f"| {statistics.median(ratios):.2f}× ({min(ratios):.2f}×) "
-                     f"| {fmt_kl(statistics.median(r['kl'] for r in g))} ({fmt_kl(max(r['kl'] for r in g))}) "
-                     f"| {ok}/{len(g)} |")
+        lines.append(
+            f"| {key[0]:g} m ({cells}, {4 * cells} B) | {key[1]} | **{total:.2f}×** "
+            f"| {statistics.median(ratios):.2f}× ({min(ratios):.2f}×) "
+            f"| {fmt_kl(statistics.median(r['kl'] for r in g))} ({fmt_kl(max(r['kl'] for r in g))}) "
+            f"| {ok}/{len(g)} |"
+        )
     return lines
 
 
-KL_STEP_NATS = math.sqrt(24 * TARGET_KL)   # uniform error in ±δ/2: KL ≈ Var/2 = δ²/24
+KL_STEP_NATS = math.sqrt(24 * TARGET_KL)  # uniform error in ±δ/2: KL ≈ Var/2 = δ²/24
 
 
 def ideal_bits(h_bits: float, step_nats: float) -> float:
@@ -233,12 +260,14 @@ def information_table(rows: list[dict]) -> list[str]:
     for r in rows:
         if r["codec"] == DEFAULT_BELIEF_CODEC and r["phase"] != "mid":
             groups[(r["cell_m"], r["map"], r["phase"])].append(r)
-    lines = ["| cell | map | phase | beliefs | log range (nats): min / median / max | entropy (nats, median) "
-             "| cells holding 99 % (median) | distinct values / candidates "
-             f"| {DEFAULT_BELIEF_CODEC} bytes (median) | h of best residual (bits + log2 nats, median) "
-             f"| bits / cell at KL 1e-6 (step {KL_STEP_NATS:.1e} nats) | best raw / encoded at KL 1e-6, ideal coder "
-             "| KL an ideal coder needs for 5× |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| cell | map | phase | beliefs | log range (nats): min / median / max | entropy (nats, median) "
+        "| cells holding 99 % (median) | distinct values / candidates "
+        f"| {DEFAULT_BELIEF_CODEC} bytes (median) | h of best residual (bits + log2 nats, median) "
+        f"| bits / cell at KL 1e-6 (step {KL_STEP_NATS:.1e} nats) | best raw / encoded at KL 1e-6, ideal coder "
+        "| KL an ideal coder needs for 5× |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     order = {"prior": 0, "early": 1, "late": 2}
     for key in sorted(groups, key=lambda k: (-k[0], k[1], order[k[2]])):
         g = groups[key]
@@ -249,18 +278,20 @@ def information_table(rows: list[dict]) -> list[str]:
         best = 4 * cells / (header + bits * cand / 8)
         budget_bits = (4 * cells / TARGET_RATIO - header) * 8 / cand
         kl5 = (2.0 ** (h - budget_bits)) ** 2 / 24 if math.isfinite(h) else 0.0
-        tail = (f"| {h:.2f} | {bits:.1f} | {best:.1f}× | {fmt_kl(kl5)} |" if math.isfinite(h)
-                else "| — | 0 | — | 0 |")
-        lines.append(f"| {key[0]:g} m | {key[1]} | {key[2]} | {len(g)} | {min(rng):.1f} / {statistics.median(rng):.1f} "
-                     f"/ {max(rng):.1f} | {statistics.median(r['belief_entropy'] for r in g):.2f} "
-                     f"| {statistics.median(r['mass99'] for r in g):.0f} "
-                     f"| {statistics.median(r['distinct'] for r in g):.2f} "
-                     f"| {statistics.median(r['bytes'] for r in g):.0f} " + tail)
+        tail = f"| {h:.2f} | {bits:.1f} | {best:.1f}× | {fmt_kl(kl5)} |" if math.isfinite(h) else "| — | 0 | — | 0 |"
+        lines.append(
+            f"| {key[0]:g} m | {key[1]} | {key[2]} | {len(g)} | {min(rng):.1f} / {statistics.median(rng):.1f} "
+            f"/ {max(rng):.1f} | {statistics.median(r['belief_entropy'] for r in g):.2f} "
+            f"| {statistics.median(r['mass99'] for r in g):.0f} "
+            f"| {statistics.median(r['distinct'] for r in g):.2f} "
+            f"| {statistics.median(r['bytes'] for r in g):.0f} " + tail
+        )
     return lines
 
 
 def findings(rows: list[dict]) -> list[str]:
     """The conclusions, with the numbers of this run."""
+
     def sel(codec, cell, phases=("early", "mid", "late")):
         return [r for r in rows if r["codec"] == codec and r["cell_m"] == cell and r["phase"] in phases]
 
@@ -275,11 +306,18 @@ def findings(rows: list[dict]) -> list[str]:
     worst = min(sel(d, 0.2), key=lambda r: r["cells"] * 4 / r["bytes"])
     kl_max = max(r["kl"] for r in rows if r["codec"] == d)
     err_max = max(r["max_err"] for r in rows if r["codec"] == d)
-    t = [statistics.median(r[k] for r in rows if r["codec"] == c and r["cell_m"] == 0.2)
-         for c in (d, u16) for k in ("encode_us", "decode_us")]
-    t01 = [statistics.median(r[k] for r in rows if r["codec"] == d and r["cell_m"] == 0.1) for k in ("encode_us", "decode_us")]
+    t = [
+        statistics.median(r[k] for r in rows if r["codec"] == c and r["cell_m"] == 0.2)
+        for c in (d, u16)
+        for k in ("encode_us", "decode_us")
+    ]
+    t01 = [
+        statistics.median(r[k] for r in rows if r["codec"] == d and r["cell_m"] == 0.1)
+        for k in ("encode_us", "decode_us")
+    ]
     return [
-        "## Findings", "",
+        "## Findings",
+        "",
         f"- **The default {d} meets the target at the default 0.2 m grid**: over whole missions it is "
         f"{total(d, 0.2):.2f}× smaller than raw float32 (every share after the prior, bytes summed; median belief "
         f"{med_ratio(d, 0.2, ('early', 'mid', 'late')):.2f}×), and every message's KL is below 1e-6 by "
@@ -305,7 +343,7 @@ def findings(rows: list[dict]) -> list[str]:
         "- **Effect on localization**: the robots fuse the decoded beliefs in both runtimes; the full experiment "
         "(docs/results/README.md) was rerun with this codec as the default.",
         "",
-        "The information estimate (\"h of best residual\") is the histogram entropy (0.05-nat bins) of the "
+        'The information estimate ("h of best residual") is the histogram entropy (0.05-nat bins) of the '
         "smallest of: log b, its left difference, its 2-D second difference; h − log2 δ is what an ideal entropy "
         "coder with that predictor needs per candidate at a *uniform* step δ, the bound that a logkl-style "
         "step growing away from the peak gets under.",
@@ -327,8 +365,11 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 got = collect(name, cell_m, seed)
                 shared += got
-                print(f"# {name} {cell_m:g} m seed {seed}: {len(got)} shared beliefs "
-                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+                print(
+                    f"# {name} {cell_m:g} m seed {seed}: {len(got)} shared beliefs ({time.perf_counter() - t0:.1f} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
     # warm the codecs (zstd contexts, numpy paths) outside the timings
     measure(shared[:3])
     rows = measure(shared)
@@ -336,10 +377,12 @@ def main(argv: list[str] | None = None) -> int:
 
     command = "benchmarks/bench_codecs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
-        "# Benchmark: belief codecs on real beliefs", "",
+        "# Benchmark: belief codecs on real beliefs",
+        "",
         f"Command: `.venv/bin/python {command.strip()}` (total {total_s:.0f} s on a 2-core machine; "
         f"numpy {np.__version__}, zstandard {zstandard.__version__}, msgpack "
-        f"{'.'.join(map(str, msgpack.version))}).", "",
+        f"{'.'.join(map(str, msgpack.version))}).",
+        "",
         f"Beliefs: every local belief the robots shared in batch missions (3 robots, belief sharing, "
         f"uncalibrated sensors, seeds 0–{args.seeds - 1}) on {', '.join(args.maps)}, recorded before the "
         f"wire quantizes them. **early**: iterations {EARLY_ITERATIONS[0]}–{EARLY_ITERATIONS[-1]}; **late**: "
@@ -349,13 +392,20 @@ def main(argv: list[str] | None = None) -> int:
         "KL(p‖q) in nats after decoding and renormalising; max abs log error is over the finite cells. "
         "Times are medians over the beliefs of one call of `Wire.encode` / `Wire.decode` (with all "
         "validation), single-threaded. The summary counts every share after the prior (early, middle "
-        "and late); the per-map table shows early and late.", "",
-        "## Summary: the target (≥ 5× smaller than raw float32 at KL < 1e-6)", "",
-        *summary_table(rows), "",
-        "## Per map, cell size and phase", "",
-        *detail_table(rows), "",
-        "## What the beliefs hold", "",
-        *information_table(rows), "",
+        "and late); the per-map table shows early and late.",
+        "",
+        "## Summary: the target (≥ 5× smaller than raw float32 at KL < 1e-6)",
+        "",
+        *summary_table(rows),
+        "",
+        "## Per map, cell size and phase",
+        "",
+        *detail_table(rows),
+        "",
+        "## What the beliefs hold",
+        "",
+        *information_table(rows),
+        "",
         *findings(rows),
     ]
     return emit(lines, args.out)

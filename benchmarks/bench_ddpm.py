@@ -13,7 +13,6 @@ import csv
 import sys
 import time
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 from scipy.stats import spearmanr
@@ -54,18 +53,29 @@ def field_errors(ckpt, net, layout, split: int) -> dict:
     xs = (np.arange(enc.shape[1]) + 0.5) * enc.cell_size_m
     ys = (np.arange(enc.shape[0]) + 0.5) * enc.cell_size_m
     src = layout.sources_xy[sel]
-    near = (np.hypot(xs[None, None, :] - src[:, 0, None, None], ys[None, :, None] - src[:, 1, None, None]) <= 1.0) & fluid
+    near = (
+        np.hypot(xs[None, None, :] - src[:, 0, None, None], ys[None, :, None] - src[:, 1, None, None]) <= 1.0
+    ) & fluid
     mae_near = float(np.abs(pred - true)[near].mean())
     above = true[:, fluid] > ckpt.config.log_floor + 1e-6
     # how well the table's exact zeros match: exact floored cells the DDPM also zeroes, and
     # exact positive cells it keeps
     rel = pred[:, fluid] - pred[:, fluid].max(axis=1, keepdims=True)
     zero = rel < ckpt.config.zero_below_log10
-    return {"n": len(sel), "mae": float(err.mean()), "mae_above_floor": float(err[above].mean()), "mae_near": mae_near,
-            "peak_offset": float(np.mean(peak_offset_m(pred, src, enc.cell_size_m))),
-            "peak_offset_exact": float(np.mean(peak_offset_m(true, src, enc.cell_size_m))),
-            "rho_median": float(np.median(rhos)), "rho_mean": float(np.mean(rhos)),
-            "zero_agree": float((zero == ~above).mean()), "pred": pred, "true": true, "sel": sel}
+    return {
+        "n": len(sel),
+        "mae": float(err.mean()),
+        "mae_above_floor": float(err[above].mean()),
+        "mae_near": mae_near,
+        "peak_offset": float(np.mean(peak_offset_m(pred, src, enc.cell_size_m))),
+        "peak_offset_exact": float(np.mean(peak_offset_m(true, src, enc.cell_size_m))),
+        "rho_median": float(np.median(rhos)),
+        "rho_mean": float(np.mean(rhos)),
+        "zero_agree": float((zero == ~above).mean()),
+        "pred": pred,
+        "true": true,
+        "sel": sel,
+    }
 
 
 def timing(ckpt, name: str) -> tuple[float, float, int]:
@@ -97,10 +107,20 @@ def figure(ckpt, ds, results: dict, path: str) -> None:
     for lay in ds.layouts:
         if lay.role == "builtin" or lay.role == "test":
             r = results[(lay.spec.name, VAL if lay.role == "builtin" else TEST)]
-            k = int(np.argsort([abs(x - r["rho_median"]) for x in
-                                [spearmanr(r["true"][i][~encode_layout(lay.spec).solid],
-                                           r["pred"][i][~encode_layout(lay.spec).solid]).statistic
-                                 for i in range(len(r["sel"]))]])[0])
+            k = int(
+                np.argsort(
+                    [
+                        abs(x - r["rho_median"])
+                        for x in [
+                            spearmanr(
+                                r["true"][i][~encode_layout(lay.spec).solid],
+                                r["pred"][i][~encode_layout(lay.spec).solid],
+                            ).statistic
+                            for i in range(len(r["sel"]))
+                        ]
+                    ]
+                )[0]
+            )
             rows.append((lay, r, k))
     fig, axes = plt.subplots(len(rows), 2, figsize=(11, 2.3 * len(rows)), squeeze=False)
     for (lay, r, k), ax in zip(rows, axes):
@@ -108,11 +128,19 @@ def figure(ckpt, ds, results: dict, path: str) -> None:
         src = lay.sources_xy[r["sel"][k]]
         for a, field, title in ((ax[0], r["true"][k], "exact"), (ax[1], r["pred"][k], "DDPM")):
             shown = np.ma.masked_array(field, enc.solid)
-            im = a.imshow(shown, origin="lower", extent=(0, lay.spec.width_m, 0, lay.spec.height_m),
-                          vmin=-6, vmax=0, cmap="viridis")
+            im = a.imshow(
+                shown,
+                origin="lower",
+                extent=(0, lay.spec.width_m, 0, lay.spec.height_m),
+                vmin=-6,
+                vmax=0,
+                cmap="viridis",
+            )
             a.plot(*src, "r+", ms=10, mew=2)
-            a.set_title(f"{lay.spec.name} ({'held-out layout' if lay.role == 'test' else 'held-out source'}): {title}",
-                        fontsize=9)
+            a.set_title(
+                f"{lay.spec.name} ({'held-out layout' if lay.role == 'test' else 'held-out source'}): {title}",
+                fontsize=9,
+            )
             a.set_xticks([])
             a.set_yticks([])
     fig.colorbar(im, ax=axes, shrink=0.6, label="log10 c / c_max")
@@ -124,20 +152,32 @@ def localization(path: str, exact_path: str | None) -> None:
     """Paired table from gsl-bench rows (belief sharing, uncalibrated, 3 robots); exact-model rows
     missing from ``path`` are taken from ``exact_path`` (the committed benchmark, bit-identical
     for the same code and seeds)."""
+
     def ok(r):
-        return (r["status"] == "ok" and r["method"] == "belief-sharing" and r["sensors"] == "uncalibrated"
-                and r["robots"] == "3" and not r.get("tag") and r.get("overrides", "{}") in ("", "{}"))
+        return (
+            r["status"] == "ok"
+            and r["method"] == "belief-sharing"
+            and r["sensors"] == "uncalibrated"
+            and r["robots"] == "3"
+            and not r.get("tag")
+            and r.get("overrides", "{}") in ("", "{}")
+        )
 
     rows = [r for r in csv.DictReader(open(path, newline="")) if ok(r)]
     if exact_path:
         rows = [r for r in csv.DictReader(open(exact_path, newline="")) if ok(r)] + rows
     cells: dict = defaultdict(dict)
     for r in rows:  # later rows (this run's) win
-        cells[(r["map"], r.get("plume") or "exact")][int(r["seed"])] = (r["success"] == "True", float(r["error_m"]),
-                                                                       float(r["t_sim_s"]))
+        cells[(r["map"], r.get("plume") or "exact")][int(r["seed"])] = (
+            r["success"] == "True",
+            float(r["error_m"]),
+            float(r["t_sim_s"]),
+        )
     maps = sorted({m for m, _ in cells})
-    print("\n| map | exact success | ddpm success | exact median error m | ddpm median error m | "
-          "seeds both succeed / only exact / only ddpm |")
+    print(
+        "\n| map | exact success | ddpm success | exact median error m | ddpm median error m | "
+        "seeds both succeed / only exact / only ddpm |"
+    )
     print("|---|---|---|---|---|---|")
     tot = defaultdict(int)
     for m in maps + ["all"]:
@@ -154,9 +194,11 @@ def localization(path: str, exact_path: str | None) -> None:
         es = sum(e[s][0] for s in seeds)
         ds_ = sum(d[s][0] for s in seeds)
         both = sum(e[s][0] and d[s][0] for s in seeds)
-        print(f"| {m} | {es}/{len(seeds)} ({100 * es / len(seeds):.0f} %) | {ds_}/{len(seeds)} "
-              f"({100 * ds_ / len(seeds):.0f} %) | {np.median([e[s][1] for s in seeds]):.2f} | "
-              f"{np.median([d[s][1] for s in seeds]):.2f} | {both} / {es - both} / {ds_ - both} |")
+        print(
+            f"| {m} | {es}/{len(seeds)} ({100 * es / len(seeds):.0f} %) | {ds_}/{len(seeds)} "
+            f"({100 * ds_ / len(seeds):.0f} %) | {np.median([e[s][1] for s in seeds]):.2f} | "
+            f"{np.median([d[s][1] for s in seeds]):.2f} | {both} / {es - both} / {ds_ - both} |"
+        )
         tot[m] = len(seeds)
 
 
@@ -165,8 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--figure", default=None)
     parser.add_argument("--results", default=None, help="gsl-bench CSV with rows of both plume models")
-    parser.add_argument("--exact-results", default="docs/results/results.csv",
-                        help="exact-model rows for seeds the --results file lacks ('' for none)")
+    parser.add_argument(
+        "--exact-results",
+        default="docs/results/results.csv",
+        help="exact-model rows for seeds the --results file lacks ('' for none)",
+    )
     parser.add_argument("--no-timing", action="store_true")
     args = parser.parse_args(argv)
     import torch
@@ -176,20 +221,26 @@ def main(argv: list[str] | None = None) -> int:
     net = ckpt.network()
     ds = build_dataset(progress=False)
     if ds.data_hash != ckpt.data_hash:
-        print(f"warning: checkpoint was trained on data {ckpt.data_hash[:16]}, dataset is {ds.data_hash[:16]}",
-              file=sys.stderr)
+        print(
+            f"warning: checkpoint was trained on data {ckpt.data_hash[:16]}, dataset is {ds.data_hash[:16]}",
+            file=sys.stderr,
+        )
     members = ckpt.training.get("members", [ckpt.training])
     print(f"checkpoint {args.checkpoint}: {len(members)} network(s)")
     for tr in members:
         stages = tr.get("stages", [tr])
         walls = ", ".join(f"{st['wall_s']:.0f}" for st in stages)
-        print(f"- {len(stages)} stages ({walls} s); last stage: "
-              f"best epoch {tr['best_epoch']}, val mse {tr['best_val_mse']:.4f} (its own loss), "
-              f"{sum(st['wall_s'] for st in stages):.0f} s in all, {tr['n_parameters']} parameters, "
-              f"{tr['train_sources']} train / {tr['val_sources']} val sources")
+        print(
+            f"- {len(stages)} stages ({walls} s); last stage: "
+            f"best epoch {tr['best_epoch']}, val mse {tr['best_val_mse']:.4f} (its own loss), "
+            f"{sum(st['wall_s'] for st in stages):.0f} s in all, {tr['n_parameters']} parameters, "
+            f"{tr['train_sources']} train / {tr['val_sources']} val sources"
+        )
     print()
-    print("| layout | role | sources | log10 MAE (fluid cells) | MAE where exact > floor | MAE within 1 m of the source | "
-          "Spearman ρ median (mean) | zero/non-zero agreement | field maximum to source, m (exact) |")
+    print(
+        "| layout | role | sources | log10 MAE (fluid cells) | MAE where exact > floor | MAE within 1 m of the source | "
+        "Spearman ρ median (mean) | zero/non-zero agreement | field maximum to source, m (exact) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     results = {}
     pooled = defaultdict(list)
@@ -197,20 +248,29 @@ def main(argv: list[str] | None = None) -> int:
         split = TEST if lay.role == "test" else VAL
         r = field_errors(ckpt, net, lay, split)
         results[(lay.spec.name, split)] = r
-        group = {"builtin": "built-in maps, held-out sources", "random": "random layouts, held-out sources",
-                 "test": "held-out layout"}[lay.role]
+        group = {
+            "builtin": "built-in maps, held-out sources",
+            "random": "random layouts, held-out sources",
+            "test": "held-out layout",
+        }[lay.role]
         pooled[group].append(r)
-        print(f"| {lay.spec.name} | {group} | {r['n']} | {r['mae']:.3f} | {r['mae_above_floor']:.3f} | {r['mae_near']:.3f} | "
-              f"{r['rho_median']:.3f} ({r['rho_mean']:.3f}) | {r['zero_agree']:.3f} | "
-              f"{r['peak_offset']:.2f} ({r['peak_offset_exact']:.2f}) |")
+        print(
+            f"| {lay.spec.name} | {group} | {r['n']} | {r['mae']:.3f} | {r['mae_above_floor']:.3f} | {r['mae_near']:.3f} | "
+            f"{r['rho_median']:.3f} ({r['rho_mean']:.3f}) | {r['zero_agree']:.3f} | "
+            f"{r['peak_offset']:.2f} ({r['peak_offset_exact']:.2f}) |"
+        )
     for group, rs in pooled.items():
         n = sum(r["n"] for r in rs)
         w = lambda key: sum(r[key] * r["n"] for r in rs) / n  # noqa: E731
-        print(f"| **all** | {group} | {n} | {w('mae'):.3f} | {w('mae_above_floor'):.3f} | {w('mae_near'):.3f} | "
-              f"– ({w('rho_mean'):.3f}) | {w('zero_agree'):.3f} | {w('peak_offset'):.2f} ({w('peak_offset_exact'):.2f}) |")
+        print(
+            f"| **all** | {group} | {n} | {w('mae'):.3f} | {w('mae_above_floor'):.3f} | {w('mae_near'):.3f} | "
+            f"– ({w('rho_mean'):.3f}) | {w('zero_agree'):.3f} | {w('peak_offset'):.2f} ({w('peak_offset_exact'):.2f}) |"
+        )
     train_r = field_errors(ckpt, net, ds.layouts[0], TRAIN)
-    print(f"\n(for comparison, training sources of {ds.layouts[0].spec.name}: MAE {train_r['mae']:.3f}, "
-          f"ρ median {train_r['rho_median']:.3f})")
+    print(
+        f"\n(for comparison, training sources of {ds.layouts[0].spec.name}: MAE {train_r['mae']:.3f}, "
+        f"ρ median {train_r['rho_median']:.3f})"
+    )
     if args.figure:
         figure(ckpt, ds, results, args.figure)
     if not args.no_timing:

@@ -69,7 +69,7 @@ def bench_one(n_e: int, n: int, repeat: int, rng: np.random.Generator) -> dict:
     z, predictions = history(n_e, n + repeat, rng)
     estimator = RankEstimator(n_e, params)
     t0 = time.perf_counter()
-    estimator.add_many(z[:n - 1], predictions[:n - 1])       # re-rank path (K ≫ log N)
+    estimator.add_many(z[: n - 1], predictions[: n - 1])  # re-rank path (K ≫ log N)
     rerank_s = time.perf_counter() - t0
     adds = []
     for k in range(repeat):
@@ -77,7 +77,8 @@ def bench_one(n_e: int, n: int, repeat: int, rng: np.random.Generator) -> dict:
         estimator.add(float(z[n - 1 + k]), predictions[n - 1 + k])
         adds.append(time.perf_counter() - t0)
     row = {
-        "n_e": n_e, "n": n,
+        "n_e": n_e,
+        "n": n,
         "add_s": statistics.median(adds),
         "add_min_s": min(adds),
         "floor_s": BYTES_PER_ENTRY * n * n_e / FLOOR_BYTES_PER_SEC,
@@ -99,13 +100,17 @@ def fmt_ms(seconds: float | None) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| N_e | N | incremental add (median) | best add | floor (12 B/entry at 10 GB/s) | add / floor "
-             "| full re-rank (numba) | full reference (numpy) | add speed-up vs re-rank |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| N_e | N | incremental add (median) | best add | floor (12 B/entry at 10 GB/s) | add / floor "
+        "| full re-rank (numba) | full reference (numpy) | add speed-up vs re-rank |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['n_e']} | {r['n']} | **{fmt_ms(r['add_s'])}** | {fmt_ms(r['add_min_s'])} | {fmt_ms(r['floor_s'])} "
-                     f"| {r['add_s'] / r['floor_s']:.2f} | {fmt_ms(r['rerank_s'])} | {fmt_ms(r['reference_s'])} "
-                     f"| {r['rerank_s'] / r['add_s']:.0f}× |")
+        lines.append(
+            f"| {r['n_e']} | {r['n']} | **{fmt_ms(r['add_s'])}** | {fmt_ms(r['add_min_s'])} | {fmt_ms(r['floor_s'])} "
+            f"| {r['add_s'] / r['floor_s']:.2f} | {fmt_ms(r['rerank_s'])} | {fmt_ms(r['reference_s'])} "
+            f"| {r['rerank_s'] / r['add_s']:.0f}× |"
+        )
     return "\n".join(lines)
 
 
@@ -132,25 +137,33 @@ def main(argv: list[str] | None = None) -> int:
     total_s = time.perf_counter() - started
 
     import numba
+
     command = "benchmarks/bench_estimator.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    header = (f"Machine: {cpu_name()}, {os.cpu_count()} CPUs, "
-              f"numba {numba.__version__} with {numba.get_num_threads()} threads, numpy {np.__version__}; "
-              f"measured copy bandwidth {copy_bandwidth_gbps():.1f} GB/s (read + write). "
-              f"Predictions uniform with 30 % exact zeros; median and best of {args.repeat} adds; "
-              f"total {total_s:.0f} s.")
-    report = "\n\n".join([
-        "# Benchmark: rank estimator",
-        f"Command: `.venv/bin/python {command.strip()}`",
-        header,
-        table(rows),
-        "Layout: ĉ (N_e, N_max) float32 and cnt (N_e, N_max) int32, candidate-major; one add reads ĉ "
-        "and reads + writes cnt once per (i, t), i.e. 12 B per entry. The re-rank column is "
-        "`RankEstimator.add_many` of N−1 samples into an empty estimator (argsort per candidate, "
-        "numba prange); the reference column is `full_log_likelihood` (numpy sort + searchsorted).",
-        "The floor assumes DRAM at 10 GB/s. A CPU with a large last-level cache holds the smaller "
-        "states (12 B · N_max · N_e is 98 MB at N_e = 6000, N_max = 2048) and beats it; on a shared "
-        "VM single adds vary by up to 3× between runs, so the best add is shown next to the median.",
-    ]) + "\n"
+    header = (
+        f"Machine: {cpu_name()}, {os.cpu_count()} CPUs, "
+        f"numba {numba.__version__} with {numba.get_num_threads()} threads, numpy {np.__version__}; "
+        f"measured copy bandwidth {copy_bandwidth_gbps():.1f} GB/s (read + write). "
+        f"Predictions uniform with 30 % exact zeros; median and best of {args.repeat} adds; "
+        f"total {total_s:.0f} s."
+    )
+    report = (
+        "\n\n".join(
+            [
+                "# Benchmark: rank estimator",
+                f"Command: `.venv/bin/python {command.strip()}`",
+                header,
+                table(rows),
+                "Layout: ĉ (N_e, N_max) float32 and cnt (N_e, N_max) int32, candidate-major; one add reads ĉ "
+                "and reads + writes cnt once per (i, t), i.e. 12 B per entry. The re-rank column is "
+                "`RankEstimator.add_many` of N−1 samples into an empty estimator (argsort per candidate, "
+                "numba prange); the reference column is `full_log_likelihood` (numpy sort + searchsorted).",
+                "The floor assumes DRAM at 10 GB/s. A CPU with a large last-level cache holds the smaller "
+                "states (12 B · N_max · N_e is 98 MB at N_e = 6000, N_max = 2048) and beats it; on a shared "
+                "VM single adds vary by up to 3× between runs, so the best add is shown next to the median.",
+            ]
+        )
+        + "\n"
+    )
     print(report)
     if args.out is not None:
         args.out.write_text(report)

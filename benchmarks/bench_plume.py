@@ -42,14 +42,16 @@ def get_wind(spec, mode: str):
     if mode in ("auto", "lbm"):
         try:
             from world.wind import load_wind
+
             t0 = time.perf_counter()
             wind = load_wind(spec)
             return wind, f"LBM (load_wind, {time.perf_counter() - t0:.1f} s)"
         except Exception as exc:  # noqa: BLE001 - a benchmark falls back and says so
             if mode == "lbm":
                 raise
-            print(f"# {spec.name}: load_wind unavailable ({type(exc).__name__}: {exc}); potential flow",
-                  file=sys.stderr)
+            print(
+                f"# {spec.name}: load_wind unavailable ({type(exc).__name__}: {exc}); potential flow", file=sys.stderr
+            )
     return potential_flow(rasterize(spec)), "potential flow"
 
 
@@ -79,8 +81,12 @@ def bench_map(name: str, wind_mode: str, repeat: int, params: PlumeParams) -> di
     fluid_cells = np.flatnonzero(model.unknown.ravel())
     picked = rng.choice(fluid_cells, N_POSITIONS, replace=True)
     ny, nx = model.shape
-    pos = np.column_stack([(picked % nx + rng.uniform(0.05, 0.95, N_POSITIONS)) * model.h,
-                           (picked // nx + rng.uniform(0.05, 0.95, N_POSITIONS)) * model.h])
+    pos = np.column_stack(
+        [
+            (picked % nx + rng.uniform(0.05, 0.95, N_POSITIONS)) * model.h,
+            (picked // nx + rng.uniform(0.05, 0.95, N_POSITIONS)) * model.h,
+        ]
+    )
     src = cands[len(cands) // 2]
     fwd1 = median_time(lambda: model.forward(src), max(repeat, 20))
     # the floor for adjoint rows needs the candidates' field maxima once (one batched forward pass)
@@ -100,11 +106,24 @@ def bench_map(name: str, wind_mode: str, repeat: int, params: PlumeParams) -> di
     rows_tab = model.predict(table, pos)
     agree = float(np.max(np.abs(rows_adj - rows_tab)) / max(float(rows_tab.max()), 1e-300))
     return {
-        "map": name, "wind": wind_desc, "grid": f"{ny}x{nx}", "n": model.n_unknowns, "nnz_lu": nnz_lu,
-        "n_e": len(cands), "assembly_ms": 1e3 * statistics.median(asm), "splu_ms": 1e3 * statistics.median(fac),
-        "fwd_ms": 1e3 * fwd1, "adj_ms": 1e3 * adj1, "table_s": table_s, "table_mb": table.nbytes / 2 ** 20,
-        "maxima_s": maxima_s, "adj_loop_s": adj_loop_s, "adj_batch_s": adj_batch_s, "lookup_ms": 1e3 * look_s,
-        "agree": agree, "zero_frac": float(np.mean(table[model.unknown.ravel()] == 0)),
+        "map": name,
+        "wind": wind_desc,
+        "grid": f"{ny}x{nx}",
+        "n": model.n_unknowns,
+        "nnz_lu": nnz_lu,
+        "n_e": len(cands),
+        "assembly_ms": 1e3 * statistics.median(asm),
+        "splu_ms": 1e3 * statistics.median(fac),
+        "fwd_ms": 1e3 * fwd1,
+        "adj_ms": 1e3 * adj1,
+        "table_s": table_s,
+        "table_mb": table.nbytes / 2**20,
+        "maxima_s": maxima_s,
+        "adj_loop_s": adj_loop_s,
+        "adj_batch_s": adj_batch_s,
+        "lookup_ms": 1e3 * look_s,
+        "agree": agree,
+        "zero_frac": float(np.mean(table[model.unknown.ravel()] == 0)),
     }
 
 
@@ -114,26 +133,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--maps", default=",".join(builtin_map_names()))
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--diffusivity", type=float, default=None, help="K in m²/s (default: PlumeParams)")
-    ap.add_argument("--batch-columns", type=int, default=PlumeParams().batch_columns,
-                    help="right-hand sides per SuperLU solve call (PlumeParams.batch_columns)")
+    ap.add_argument(
+        "--batch-columns",
+        type=int,
+        default=PlumeParams().batch_columns,
+        help="right-hand sides per SuperLU solve call (PlumeParams.batch_columns)",
+    )
     args = ap.parse_args(argv)
     base = PlumeParams(batch_columns=args.batch_columns)
     params = base if args.diffusivity is None else replace(base, diffusivity_m2ps=args.diffusivity)
     rows = [bench_map(name, args.wind, args.repeat, params) for name in args.maps.split(",")]
-    print(f"Plume model benchmark: {platform.processor() or platform.machine()}, Python "
-          f"{platform.python_version()}, numpy {np.__version__}; plume cell {params.cell_size_m} m, "
-          f"K = {params.diffusivity_m2ps:g} m²/s, floor {params.relative_floor:g}, "
-          f"batch_columns {params.batch_columns}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, "
-          f"{os.cpu_count()} CPUs; medians of {args.repeat}.\n")
-    print("| map | wind | plume grid | unknowns | nnz(L+U) | N_e | assembly | splu | 1 forward | 1 adjoint "
-          "| table: N_e forward (batched) | table f32 | 1800 adjoint, one by one | 1800 adjoint, batched "
-          "| 1800 table look-ups | field maxima (floor, once) | adjoint vs table | zeros in table |")
+    print(
+        f"Plume model benchmark: {platform.processor() or platform.machine()}, Python "
+        f"{platform.python_version()}, numpy {np.__version__}; plume cell {params.cell_size_m} m, "
+        f"K = {params.diffusivity_m2ps:g} m²/s, floor {params.relative_floor:g}, "
+        f"batch_columns {params.batch_columns}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, "
+        f"{os.cpu_count()} CPUs; medians of {args.repeat}.\n"
+    )
+    print(
+        "| map | wind | plume grid | unknowns | nnz(L+U) | N_e | assembly | splu | 1 forward | 1 adjoint "
+        "| table: N_e forward (batched) | table f32 | 1800 adjoint, one by one | 1800 adjoint, batched "
+        "| 1800 table look-ups | field maxima (floor, once) | adjoint vs table | zeros in table |"
+    )
     print("|" + "---|" * 18)
     for r in rows:
-        print(f"| {r['map']} | {r['wind']} | {r['grid']} | {r['n']} | {r['nnz_lu'] / 1e3:.0f} k | {r['n_e']} "
-              f"| {r['assembly_ms']:.1f} ms | {r['splu_ms']:.1f} ms | {r['fwd_ms']:.2f} ms | {r['adj_ms']:.2f} ms "
-              f"| {r['table_s']:.3f} s | {r['table_mb']:.1f} MB | {r['adj_loop_s']:.2f} s | {r['adj_batch_s']:.2f} s "
-              f"| {r['lookup_ms']:.1f} ms | {r['maxima_s']:.3f} s | {r['agree']:.1e} | {100 * r['zero_frac']:.0f} % |")
+        print(
+            f"| {r['map']} | {r['wind']} | {r['grid']} | {r['n']} | {r['nnz_lu'] / 1e3:.0f} k | {r['n_e']} "
+            f"| {r['assembly_ms']:.1f} ms | {r['splu_ms']:.1f} ms | {r['fwd_ms']:.2f} ms | {r['adj_ms']:.2f} ms "
+            f"| {r['table_s']:.3f} s | {r['table_mb']:.1f} MB | {r['adj_loop_s']:.2f} s | {r['adj_batch_s']:.2f} s "
+            f"| {r['lookup_ms']:.1f} ms | {r['maxima_s']:.3f} s | {r['agree']:.1e} | {100 * r['zero_frac']:.0f} % |"
+        )
     return 0
 
 

@@ -64,15 +64,20 @@ def main(argv=None) -> int:
     variants = {"D+γ/2": None, "Taylor θ²T|u|²": "taylor"}
     for lm in (0.25, 0.5, 1.0):
         variants[f"capped, L={lm} m"] = lm
-    lines = ["# Plume model vs filament long-time mean", "",
-             f"Command: `.venv/bin/python benchmarks/bench_plume_match.py --average-s {args.average_s:g}"
-             f"{' --out ' + args.out if args.out else ''}`", "",
-             f"Filament mean over {args.average_s:g} s (1 Hz) after 80 s warm-up, at the 0.1 m plume-cell "
-             "centres. ρ: Spearman over all fluid cells; |log r|: median |log10(model/mean)| over cells where the "
-             "mean exceeds 1 % of its maximum. The meander term: 'Taylor' is θs²·T·|u|²; 'capped, L' is "
-             "θs²·|u|·min(|u|·T, L) (the meander's decorrelation length capped at a room mixing length L).", "",
-             "| map | source | meander in gas | " + " | ".join(f"{k}: ρ / \\|log r\\|" for k in variants) + " |",
-             "|---|---|---|" + "---|" * len(variants)]
+    lines = [
+        "# Plume model vs filament long-time mean",
+        "",
+        f"Command: `.venv/bin/python benchmarks/bench_plume_match.py --average-s {args.average_s:g}"
+        f"{' --out ' + args.out if args.out else ''}`",
+        "",
+        f"Filament mean over {args.average_s:g} s (1 Hz) after 80 s warm-up, at the 0.1 m plume-cell "
+        "centres. ρ: Spearman over all fluid cells; |log r|: median |log10(model/mean)| over cells where the "
+        "mean exceeds 1 % of its maximum. The meander term: 'Taylor' is θs²·T·|u|²; 'capped, L' is "
+        "θs²·|u|·min(|u|·T, L) (the meander's decorrelation length capped at a room mixing length L).",
+        "",
+        "| map | source | meander in gas | " + " | ".join(f"{k}: ρ / \\|log r\\|" for k in variants) + " |",
+        "|---|---|---|" + "---|" * len(variants),
+    ]
     for name in args.maps.split(","):
         spec = resolve_map(name)
         wind = load_wind(spec)
@@ -85,28 +90,39 @@ def main(argv=None) -> int:
         fluid = ~coarse.solid
         speed = np.linalg.norm(coarse.cell_velocity_mps(), axis=-1)
         reg = spec.source_region
-        sources = [((reg.x_min_m + reg.x_max_m) / 2, (reg.y_min_m + reg.y_max_m) / 2),
-                   (reg.x_min_m + 0.25 * (reg.x_max_m - reg.x_min_m), reg.y_min_m + 0.2 * (reg.y_max_m - reg.y_min_m))]
+        sources = [
+            ((reg.x_min_m + reg.x_max_m) / 2, (reg.y_min_m + reg.y_max_m) / 2),
+            (reg.x_min_m + 0.25 * (reg.x_max_m - reg.x_min_m), reg.y_min_m + 0.2 * (reg.y_max_m - reg.y_min_m)),
+        ]
         for si, src in enumerate(sources):
             for meander in (False, True):
                 t0 = time.perf_counter()
                 gas = replace(world_params(spec).gas, meander=meander)
                 mean = filament_mean(spec, wind, src, gas, 10 + si, args.average_s, pts)
                 cells = []
-                for label, v in variants.items():
-                    common = dict(meander_std_rad=gas.meander_std_rad, meander_time_s=gas.meander_time_s,
-                                  speed_mps=speed)
+                for v in variants.values():
+                    common = dict(
+                        meander_std_rad=gas.meander_std_rad, meander_time_s=gas.meander_time_s, speed_mps=speed
+                    )
                     if v is None:
                         k = np.full(coarse.shape, eddy_diffusivity_m2ps(gas.diffusivity_m2ps, gas.width_growth_m2ps))
                     else:
-                        k = eddy_diffusivity_m2ps(gas.diffusivity_m2ps, gas.width_growth_m2ps, include_meander=True,
-                                                  mixing_length_m=None if v == "taylor" else v, **common)
+                        k = eddy_diffusivity_m2ps(
+                            gas.diffusivity_m2ps,
+                            gas.width_growth_m2ps,
+                            include_meander=True,
+                            mixing_length_m=None if v == "taylor" else v,
+                            **common,
+                        )
                     model = PlumeModel(wind, PlumeParams(), diffusivity_m2ps=k)
                     field = model.forward(src, gas.release_ppm_m2ps)
                     rho, lr = compare(field, mean, fluid)
                     cells.append(f"{rho:.3f} / {lr:.2f}")
-                lines.append(f"| {name} | ({src[0]:.1f}, {src[1]:.1f}) | {'on' if meander else 'off'} | "
-                             + " | ".join(cells) + " |")
+                lines.append(
+                    f"| {name} | ({src[0]:.1f}, {src[1]:.1f}) | {'on' if meander else 'off'} | "
+                    + " | ".join(cells)
+                    + " |"
+                )
                 print(lines[-1], f"({time.perf_counter() - t0:.0f} s)", flush=True)
     return emit(lines, args.out)
 

@@ -33,7 +33,7 @@ from swarm.wire import BeliefMessage, Wire  # noqa: E402
 from tools.mission import belief_grid  # noqa: E402
 from world.maps import resolve_map  # noqa: E402
 
-CELLS = {1000: 0.2, 4000: 0.1, 16000: 0.05}    # N_e (grid cells of the 10 m × 4 m map) → cell size
+CELLS = {1000: 0.2, 4000: 0.1, 16000: 0.05}  # N_e (grid cells of the 10 m × 4 m map) → cell size
 
 
 def realistic_log_belief(grid, rng: np.random.Generator, span_nats: float = 30.0) -> np.ndarray:
@@ -68,9 +68,11 @@ def component_rows(teams: list[int], cells: list[int], repeat: int) -> tuple[lis
             alloc = median_time(lambda: allocate(p, grid, xy_all[:m]), max(3, repeat // 5))
             mesh = m * (m - 1) * size
             data[(n_cells, m)] = dict(size=size, mesh=mesh, fuse=fuse, alloc=alloc, enc=enc, dec=dec)
-            rows.append(f"| {n_cells} | {grid.n_candidates} | {m} | {size:.0f} | {4 * n_cells} | {mesh / 1e3:.1f} | "
-                        f"{1e3 * fuse:.2f} | {1e3 * alloc:.1f} | {1e6 * enc:.0f} / {1e6 * dec:.0f} | "
-                        f"{1e3 * ((m - 1) * dec + fuse + alloc + enc):.1f} |")
+            rows.append(
+                f"| {n_cells} | {grid.n_candidates} | {m} | {size:.0f} | {4 * n_cells} | {mesh / 1e3:.1f} | "
+                f"{1e3 * fuse:.2f} | {1e3 * alloc:.1f} | {1e6 * enc:.0f} / {1e6 * dec:.0f} | "
+                f"{1e3 * ((m - 1) * dec + fuse + alloc + enc):.1f} |"
+            )
             print(rows[-1], flush=True)
     return rows, data
 
@@ -85,12 +87,15 @@ def swarm_rows(teams: list[int], sim_s: float, map_name: str) -> tuple[list[str]
             its = max(record["iterations"], 1)
             loop_cpu = max(cpu - start_cpu, 0.0)
             belief_per_it = record["bytes_sent"]["total"] / its
-            data[(m, topology)] = dict(wall_it=record["loop_wall_s"] / its, cpu_it=loop_cpu / its,
-                                       bytes_it=belief_per_it, start=start_wall)
-            rows.append(f"| {m} | {topology} | {its} | {record['loop_wall_s']:.1f} | "
-                        f"{record['loop_wall_s'] / its:.2f} | {loop_cpu / its:.2f} | "
-                        f"{100 * loop_cpu / max(record['loop_wall_s'], 1e-9):.0f} | {belief_per_it / 1e3:.1f} | "
-                        f"{start_wall:.1f} |")
+            data[(m, topology)] = dict(
+                wall_it=record["loop_wall_s"] / its, cpu_it=loop_cpu / its, bytes_it=belief_per_it, start=start_wall
+            )
+            rows.append(
+                f"| {m} | {topology} | {its} | {record['loop_wall_s']:.1f} | "
+                f"{record['loop_wall_s'] / its:.2f} | {loop_cpu / its:.2f} | "
+                f"{100 * loop_cpu / max(record['loop_wall_s'], 1e-9):.0f} | {belief_per_it / 1e3:.1f} | "
+                f"{start_wall:.1f} |"
+            )
             print(rows[-1], flush=True)
     return rows, data
 
@@ -105,11 +110,11 @@ def plot(comp: dict, swarm: dict, teams: list[int], cells: list[int], path: str)
     ms = np.array(teams, dtype=float)
     for n_cells in cells:
         mesh = [comp[(n_cells, m)]["mesh"] / 1e3 for m in teams]
-        line, = axes[0].loglog(ms, mesh, "o", label=f"N_e = {n_cells} (measured sizes)")
+        (line,) = axes[0].loglog(ms, mesh, "o", label=f"N_e = {n_cells} (measured sizes)")
         s = comp[(n_cells, teams[0])]["size"]
         axes[0].loglog(ms, ms * (ms - 1) * s / 1e3, "-", color=line.get_color(), lw=0.8)
         fuse = [1e3 * comp[(n_cells, m)]["fuse"] for m in teams]
-        line, = axes[1].loglog(ms, fuse, "o", label=f"N_e = {n_cells}")
+        (line,) = axes[1].loglog(ms, fuse, "o", label=f"N_e = {n_cells}")
         k = fuse[-1] / (teams[-1] * n_cells)
         axes[1].loglog(ms, k * ms * n_cells, "-", color=line.get_color(), lw=0.8)
     axes[0].set(xlabel="robots M", ylabel="kB per iteration (full mesh)", title="M·(M−1)·S (lines) vs measured")
@@ -143,28 +148,39 @@ def main(argv=None) -> int:
     cells = [int(v) for v in args.cells.split(",")]
     swarm_teams = [int(v) for v in args.swarm_teams.split(",") if v]
     cmd = " ".join(["benchmarks/bench_scalability.py"] + (argv if argv is not None else sys.argv[1:]))
-    lines = ["# Scalability: robots M and belief cells N_e", "",
-             f"Command: `.venv/bin/python {cmd}` ({datetime.date.today()}, 2-core machine).", "",
-             "## Per-iteration work of one robot (one process)", "",
-             "Realistic log-beliefs (smooth, 30 nats of range) on the wind_tunnel map at 0.2 / 0.1 / 0.05 m "
-             "cells. *Mesh kB* is what a full mesh carries per iteration, M·(M−1) copies of one belief of S "
-             "bytes (paper §4.3: O(M²·N_e)). *Robot ms* is one robot's share of an iteration: decode M−1 "
-             "beliefs, fuse M, allocate, encode its own.", "",
-             f"| N_e (cells) | candidates | M | S (B, {Wire().belief_codec}) | raw f32 (B) | mesh kB per iteration | fusion (ms) "
-             "| allocation (ms) | encode / decode (µs) | robot ms per iteration |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Scalability: robots M and belief cells N_e",
+        "",
+        f"Command: `.venv/bin/python {cmd}` ({datetime.date.today()}, 2-core machine).",
+        "",
+        "## Per-iteration work of one robot (one process)",
+        "",
+        "Realistic log-beliefs (smooth, 30 nats of range) on the wind_tunnel map at 0.2 / 0.1 / 0.05 m "
+        "cells. *Mesh kB* is what a full mesh carries per iteration, M·(M−1) copies of one belief of S "
+        "bytes (paper §4.3: O(M²·N_e)). *Robot ms* is one robot's share of an iteration: decode M−1 "
+        "beliefs, fuse M, allocate, encode its own.",
+        "",
+        f"| N_e (cells) | candidates | M | S (B, {Wire().belief_codec}) | raw f32 (B) | mesh kB per iteration | fusion (ms) "
+        "| allocation (ms) | encode / decode (µs) | robot ms per iteration |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     rows, comp = component_rows(teams, cells, args.repeat)
     lines += rows
     swarm = {}
     if swarm_teams:
-        lines += ["", "## The swarm, one process per robot", "",
-                  f"{args.swarm_map}, seed 0, Belief Sharing, N_e = 1000, {args.swarm_sim_s:.0f} s of simulated time in "
-                  "lockstep. CPU summed over every process, start-up subtracted (the same run stopped after one "
-                  "tick). *kB per iteration* is the result record's bytes_sent (encoded bytes × peers, beliefs and "
-                  "states) divided by iterations.", "",
-                  "| M | topology | iterations | loop wall (s) | wall s per iteration | CPU s per iteration "
-                  "| CPU (% of one core) | kB per iteration | start-up wall (s) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## The swarm, one process per robot",
+            "",
+            f"{args.swarm_map}, seed 0, Belief Sharing, N_e = 1000, {args.swarm_sim_s:.0f} s of simulated time in "
+            "lockstep. CPU summed over every process, start-up subtracted (the same run stopped after one "
+            "tick). *kB per iteration* is the result record's bytes_sent (encoded bytes × peers, beliefs and "
+            "states) divided by iterations.",
+            "",
+            "| M | topology | iterations | loop wall (s) | wall s per iteration | CPU s per iteration "
+            "| CPU (% of one core) | kB per iteration | start-up wall (s) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         rows, swarm = swarm_rows(swarm_teams, args.swarm_sim_s, args.swarm_map)
         lines += rows
     if args.plot:

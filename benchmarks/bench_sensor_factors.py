@@ -24,9 +24,14 @@ from swarm.sensor import builtin_sensor_file  # noqa: E402
 from tools import bench  # noqa: E402
 
 # variant: (lag on, noise on, drift on)
-VARIANTS = {"static": (False, False, False), "+lag": (True, False, False), "+noise": (False, True, False),
-            "+drift": (False, False, True), "full": (True, True, True)}
-NO_LAG_S = 0.01     # a time constant far below the 0.1 s world step: the output follows its target
+VARIANTS = {
+    "static": (False, False, False),
+    "+lag": (True, False, False),
+    "+noise": (False, True, False),
+    "+drift": (False, False, True),
+    "full": (True, True, True),
+}
+NO_LAG_S = 0.01  # a time constant far below the 0.1 s world step: the output follows its target
 
 
 def variant_toml(base: dict, lag: bool, noise: bool, drift: bool) -> str:
@@ -40,8 +45,9 @@ def variant_toml(base: dict, lag: bool, noise: bool, drift: bool) -> str:
         d["noise"]["drift_relative"] = 0.0
     lines = [f"schema_version = {d['schema_version']}", f'name = "{d["name"]}"']
     for section in ("curve", "circuit", "dynamics", "noise", "readout"):
-        lines += ["", f"[{section}]"] + [f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}"
-                                         for k, v in d[section].items()]
+        lines += ["", f"[{section}]"] + [
+            f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}" for k, v in d[section].items()
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -65,8 +71,10 @@ def table(csv_path: Path, command: str) -> list[str]:
                 counts[(row["method"], variant, response)].append(row["success"] == "True")
     methods = sorted({k[0] for k in counts})
     responses = sorted({k[2] for k in counts})
-    lines = ["| sensor model | " + " | ".join(f"{m}, response {r}" for m in methods for r in responses) + " |",
-             "|---|" + "---|" * (len(methods) * len(responses))]
+    lines = [
+        "| sensor model | " + " | ".join(f"{m}, response {r}" for m in methods for r in responses) + " |",
+        "|---|" + "---|" * (len(methods) * len(responses)),
+    ]
     for variant in VARIANTS:
         cells = []
         for m in methods:
@@ -92,9 +100,22 @@ def main(argv: list[str] | None = None) -> int:
     files = write_variants(out.parent / "sensors", args.sensor)
     for name, path in files.items():
         for response in args.responses.split(","):
-            argv_ = ["--seeds", args.seeds, "--methods", args.methods, "--sensors", "uncalibrated", "--out", str(out),
-                     "--set", f"sensor_file={path}", "--set", f"robot.response.mode={response}",
-                     "--tag", f"{name}/{response}"]
+            argv_ = [
+                "--seeds",
+                args.seeds,
+                "--methods",
+                args.methods,
+                "--sensors",
+                "uncalibrated",
+                "--out",
+                str(out),
+                "--set",
+                f"sensor_file={path}",
+                "--set",
+                f"robot.response.mode={response}",
+                "--tag",
+                f"{name}/{response}",
+            ]
             argv_ += ["--maps", args.maps] if args.maps else []
             argv_ += ["--jobs", str(args.jobs)] if args.jobs else []
             print(f"sensor model {name}, response {response}", file=sys.stderr, flush=True)

@@ -39,17 +39,31 @@ def main() -> None:
                 load_wind(spec, params, cache_dir)
                 loads.append(time.perf_counter() - t0)
             inflow, outflow = field.boundary_fluxes_m2ps()
-            rows.append((name, grid.shape, rep, solve_s, statistics.median(loads), inflow, outflow,
-                         float(abs(field.divergence_per_s()).max())))
+            rows.append(
+                (
+                    name,
+                    grid.shape,
+                    rep,
+                    solve_s,
+                    statistics.median(loads),
+                    inflow,
+                    outflow,
+                    float(abs(field.divergence_per_s()).max()),
+                )
+            )
     print(f"params: {params}\n")
     print(f"numba warm-up (compile or load from numba cache, plus 250 steps): {warm:.2f} s\n")
-    print("| map | grid | Re_H | τ | steps | residual | converged | LBM s | projection s | solve s | "
-          "cache load ms | max|div| 1/s | in / out m²/s |")
+    print(
+        "| map | grid | Re_H | τ | steps | residual | converged | LBM s | projection s | solve s | "
+        "cache load ms | max|div| 1/s | in / out m²/s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, shape, rep, solve_s, load_s, inflow, outflow, div in rows:
-        print(f"| {name} | {shape[0]}×{shape[1]} | {rep.reynolds:.0f} | {rep.tau:.4f} | {rep.steps} | "
-              f"{rep.residual:.2e} | {rep.converged} | {rep.lbm_wall_s:.1f} | {rep.projection_wall_s:.2f} | "
-              f"{solve_s:.1f} | {1000 * load_s:.1f} | {div:.1e} | {inflow:.3f} / {outflow:.3f} |")
+        print(
+            f"| {name} | {shape[0]}×{shape[1]} | {rep.reynolds:.0f} | {rep.tau:.4f} | {rep.steps} | "
+            f"{rep.residual:.2e} | {rep.converged} | {rep.lbm_wall_s:.1f} | {rep.projection_wall_s:.2f} | "
+            f"{solve_s:.1f} | {1000 * load_s:.1f} | {div:.1e} | {inflow:.3f} / {outflow:.3f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -47,8 +47,13 @@ def trial(spec, wind, seed: int, duration_s: float) -> dict:
             for m in range(3):
                 n += len(world.sense(m).sample_t_s)
             live.append(world.gas.n_live)
-    return {"warm_s": t_warm, "trial_s": time.perf_counter() - t0, "samples": n,
-            "live": (min(live), int(np.mean(live)), max(live)), "path_m": float(world.path_length_m.sum())}
+    return {
+        "warm_s": t_warm,
+        "trial_s": time.perf_counter() - t0,
+        "samples": n,
+        "live": (min(live), int(np.mean(live)), max(live)),
+        "path_m": float(world.path_length_m.sum()),
+    }
 
 
 def main(argv=None) -> int:
@@ -57,15 +62,20 @@ def main(argv=None) -> int:
     ap.add_argument("--duration-s", type=float, default=600.0)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
-    lines = ["# World benchmark (600 s trials, 3 robots)", "",
-             f"Command: `.venv/bin/python benchmarks/bench_world.py{' --out ' + args.out if args.out else ''}`  ",
-             f"Machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
-             f"{datetime.date.today()}", "",
-             "Each trial: source and starts drawn from the seed, 80 s warm-up, then 6000 gas steps of 0.1 s "
-             "with the 3 robots driving and their true concentration sampled after every step (18 000 "
-             "samples), sensed in 1 s batches.", "",
-             "| map | wind from cache | plume model build + splu | warm-up | 600 s trial | per gas step | live filaments min–mean–max | samples |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# World benchmark (600 s trials, 3 robots)",
+        "",
+        f"Command: `.venv/bin/python benchmarks/bench_world.py{' --out ' + args.out if args.out else ''}`  ",
+        f"Machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
+        f"{datetime.date.today()}",
+        "",
+        "Each trial: source and starts drawn from the seed, 80 s warm-up, then 6000 gas steps of 0.1 s "
+        "with the 3 robots driving and their true concentration sampled after every step (18 000 "
+        "samples), sensed in 1 s batches.",
+        "",
+        "| map | wind from cache | plume model build + splu | warm-up | 600 s trial | per gas step | live filaments min–mean–max | samples |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name in builtin_map_names():
         spec = resolve_map(name)
         load_wind(spec)  # make sure it is cached
@@ -76,9 +86,11 @@ def main(argv=None) -> int:
         matched_plume_model(spec, wind)
         t_plume = time.perf_counter() - t0
         r = trial(spec, wind, args.seed, args.duration_s)
-        lines.append(f"| {name} | {t_wind:.3f} s | {t_plume * 1e3:.0f} ms | {r['warm_s']:.2f} s | "
-                     f"{r['trial_s']:.2f} s | {r['trial_s'] / (args.duration_s / 0.1) * 1e3:.2f} ms | "
-                     f"{r['live'][0]}–{r['live'][1]}–{r['live'][2]} | {r['samples']} |")
+        lines.append(
+            f"| {name} | {t_wind:.3f} s | {t_plume * 1e3:.0f} ms | {r['warm_s']:.2f} s | "
+            f"{r['trial_s']:.2f} s | {r['trial_s'] / (args.duration_s / 0.1) * 1e3:.2f} ms | "
+            f"{r['live'][0]}–{r['live'][1]}–{r['live'][2]} | {r['samples']} |"
+        )
         print(lines[-1], flush=True)
     return emit(lines, args.out)
 

@@ -109,8 +109,7 @@ def _match(robot_xy: np.ndarray, seed_xy: np.ndarray) -> np.ndarray:
     return seed_of
 
 
-def _grow(adjacency: list[list[int]], active: np.ndarray, seeds: np.ndarray,
-          cap: float) -> tuple[np.ndarray, bool]:
+def _grow(adjacency: list[list[int]], active: np.ndarray, seeds: np.ndarray, cap: float) -> tuple[np.ndarray, bool]:
     """Multi-seed BFS over active cells; region r starts at seeds[r].
 
     One cell is added per step, to the smallest region that can still grow (ties to the lower r),
@@ -133,7 +132,7 @@ def _grow(adjacency: list[list[int]], active: np.ndarray, seeds: np.ndarray,
             for c in adjacency[q[0]]:
                 if is_active[c] and owner[c] < 0:
                     return c
-            q.popleft()          # every neighbour taken: this cell is never useful again
+            q.popleft()  # every neighbour taken: this cell is never useful again
         return None
 
     relaxed = False
@@ -144,7 +143,7 @@ def _grow(adjacency: list[list[int]], active: np.ndarray, seeds: np.ndarray,
             _, r = heapq.heappop(heap)
             c = next_cell(r)
             if c is None:
-                continue                      # frontier exhausted: this region is done
+                continue  # frontier exhausted: this region is done
             owner[c] = r
             queues[r].append(c)
             sizes[r] += 1
@@ -156,8 +155,9 @@ def _grow(adjacency: list[list[int]], active: np.ndarray, seeds: np.ndarray,
     return np.asarray(owner, dtype=np.int64), relaxed
 
 
-def allocate(belief: np.ndarray, grid: BeliefGrid, robot_xy: np.ndarray,
-             params: AllocationParams = AllocationParams()) -> Allocation:
+def allocate(
+    belief: np.ndarray, grid: BeliefGrid, robot_xy: np.ndarray, params: AllocationParams = AllocationParams()
+) -> Allocation:
     """Allocate the active cells of ``belief`` to the robots (paper §3.3).
 
     belief: (N_e,) probabilities over the candidates of ``grid`` (the fused belief).
@@ -190,7 +190,7 @@ def allocate(belief: np.ndarray, grid: BeliefGrid, robot_xy: np.ndarray,
     pool = np.flatnonzero(active)
     if len(pool) < m:
         pool = np.arange(n_e)
-    ranked_seeds = _top_cells(b, pool, m)           # region r grows from the r-th best seed
+    ranked_seeds = _top_cells(b, pool, m)  # region r grows from the r-th best seed
     active[ranked_seeds] = True
     n_active = int(active.sum())
     cap = params.alpha * n_active / m

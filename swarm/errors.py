@@ -65,5 +65,5 @@ class UnknownNameError(GslError, KeyError):
         self.known = tuple(known)
         super().__init__(f"unknown {kind} {name!r} (known: {', '.join(self.known)})")
 
-    def __str__(self) -> str:     # KeyError would print the repr of the message
+    def __str__(self) -> str:  # KeyError would print the repr of the message
         return str(self.args[0])

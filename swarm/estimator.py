@@ -78,8 +78,10 @@ class EstimatorParams:
     @property
     def lag_gains(self) -> tuple[float, float]:
         """(rise, decay) gains 1 − exp(−Δt/τ) of the prediction lag."""
-        return (1.0 - math.exp(-self.sample_period_s / self.tau_rise_s),
-                1.0 - math.exp(-self.sample_period_s / self.tau_decay_s))
+        return (
+            1.0 - math.exp(-self.sample_period_s / self.tau_rise_s),
+            1.0 - math.exp(-self.sample_period_s / self.tau_decay_s),
+        )
 
 
 def lag_step(previous: np.ndarray | None, predictions: np.ndarray, params: EstimatorParams) -> np.ndarray:
@@ -96,8 +98,7 @@ def lag_step(previous: np.ndarray | None, predictions: np.ndarray, params: Estim
     return previous + (x - previous) * gain
 
 
-def lag_predictions(predictions: np.ndarray, params: EstimatorParams,
-                    streams: np.ndarray | None = None) -> np.ndarray:
+def lag_predictions(predictions: np.ndarray, params: EstimatorParams, streams: np.ndarray | None = None) -> np.ndarray:
     """Lagged predictions (N, N_e) float32 for predictions (N, N_e) along the paths; ``streams`` (N,)
     says which path (robot) each row belongs to, rows of one stream in time order."""
     predictions = np.asarray(predictions)
@@ -111,8 +112,9 @@ def lag_predictions(predictions: np.ndarray, params: EstimatorParams,
     return out
 
 
-def full_log_likelihood(z: np.ndarray, predictions: np.ndarray, params: EstimatorParams,
-                        streams: np.ndarray | None = None) -> np.ndarray:
+def full_log_likelihood(
+    z: np.ndarray, predictions: np.ndarray, params: EstimatorParams, streams: np.ndarray | None = None
+) -> np.ndarray:
     """Reference log-likelihood (N_e,) recomputed from scratch (eqs. 4–6).
 
     z: (N,) measurements; predictions: (N, N_e) ĉ_t(i) at the same positions (lagged first when
@@ -126,8 +128,7 @@ def full_log_likelihood(z: np.ndarray, predictions: np.ndarray, params: Estimato
     n = z.shape[0]
     if n == 0:
         return np.zeros(predictions.shape[1])
-    c_hat = lag_predictions(predictions, params, streams) if params.lag_aware \
-        else predictions.astype(np.float32)
+    c_hat = lag_predictions(predictions, params, streams) if params.lag_aware else predictions.astype(np.float32)
     z_rank = rank_counts(z, 1.0, params.rank_ties == "mid") / (params.rank_scale * n)
     g = 1.0 + params.rank_tolerance
     total = np.empty(c_hat.shape[1])
@@ -178,8 +179,9 @@ def _add_measurements(z: np.ndarray, m: np.ndarray, n0: int, k_new: int) -> None
 
 
 @numba.njit(parallel=True, cache=True)
-def _add_predictions(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray,
-                     new: np.ndarray, n0: int) -> None:
+def _add_predictions(
+    c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, new: np.ndarray, n0: int
+) -> None:
     # candidate-major rows: one pass over row i reads ĉ (4 B) and updates cnt (2 × 4 B) per sample;
     # a batch of K new samples re-walks the row while it is still in L1, so DRAM sees one pass
     k_new = new.shape[0]
@@ -233,8 +235,9 @@ def _add_measurements_general(z: np.ndarray, m: np.ndarray, n0: int, k_new: int,
 
 
 @numba.njit(parallel=True, cache=True)
-def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray,
-                             new: np.ndarray, n0: int, g: float, mid: bool) -> None:
+def _add_predictions_general(
+    c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, new: np.ndarray, n0: int, g: float, mid: bool
+) -> None:
     # as _add_predictions with the tolerant comparisons of rank_counts: x_j ≤ g·x_t (and g·x_j < x_t)
     k_new = new.shape[0]
     n_total = n0 + k_new
@@ -246,7 +249,7 @@ def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, 
             p = np.float64(new[k, i])
             row_c[n] = new[k, i]
             pg = p * g
-            own: int | np.signedinteger = 1      # adding the np.bool comparisons makes it a NumPy integer
+            own: int | np.signedinteger = 1  # adding the np.bool comparisons makes it a NumPy integer
             for t in range(n):
                 q = np.float64(row_c[t])
                 qg = q * g
@@ -260,8 +263,9 @@ def _add_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, 
 
 
 @numba.njit(parallel=True, cache=True)
-def _rank_predictions_general(c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, n: int,
-                              g: float, mid: bool) -> None:
+def _rank_predictions_general(
+    c_hat: np.ndarray, cnt: np.ndarray, m: np.ndarray, ssq: np.ndarray, n: int, g: float, mid: bool
+) -> None:
     for i in numba.prange(c_hat.shape[0]):
         row = c_hat[i, :n].astype(np.float64)
         srt = np.sort(row)
@@ -282,8 +286,13 @@ class RankEstimator:
     lag_aware each stream's samples must arrive in its own time order.
     """
 
-    def __init__(self, n_candidates: int, params: EstimatorParams = EstimatorParams(),
-                 log_prior: np.ndarray | None = None, capacity: int = 64):
+    def __init__(
+        self,
+        n_candidates: int,
+        params: EstimatorParams = EstimatorParams(),
+        log_prior: np.ndarray | None = None,
+        capacity: int = 64,
+    ):
         if n_candidates < 1:
             raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
         self.n_candidates = int(n_candidates)
@@ -313,16 +322,15 @@ class RankEstimator:
     @property
     def measurements(self) -> np.ndarray:
         """(N,) the measurements added so far, in order of arrival."""
-        return self._z[:self._n].copy()
+        return self._z[: self._n].copy()
 
     def ranked_predictions(self) -> np.ndarray:
         """(N, N_e) float32: the predictions as ranked (lagged when lag_aware)."""
-        return self._c_hat[:, :self._n].T.copy()
+        return self._c_hat[:, : self._n].T.copy()
 
     def add(self, z: float, predictions: np.ndarray, stream: int = 0) -> None:
         """Add one measurement z and the (N_e,) predictions ĉ(x | S = i) at its position."""
-        self.add_many(np.array([z], dtype=np.float64),
-                      np.asarray(predictions).reshape(1, -1), stream=stream)
+        self.add_many(np.array([z], dtype=np.float64), np.asarray(predictions).reshape(1, -1), stream=stream)
 
     def add_many(self, z: np.ndarray, predictions: np.ndarray, stream: int = 0) -> None:
         """Add K measurements (K,) with their predictions (K, N_e), in time order for ``stream``."""
@@ -343,7 +351,7 @@ class RankEstimator:
             for k in range(k_new):
                 state = lag_step(state, predictions[k], self.params)
                 new[k] = state
-            assert state is not None            # k_new >= 1: the loop ran
+            assert state is not None  # k_new >= 1: the loop ran
             self._lag_state[stream] = state
         else:
             new = np.ascontiguousarray(predictions, dtype=np.float32)
@@ -394,7 +402,7 @@ class RankEstimator:
         if self._n == 0:
             return np.zeros(self.n_candidates)
         scaled_n = float(self.params.rank_scale * self._n)
-        return -self._ssq.astype(np.float64) / (2.0 * self.params.variance * scaled_n ** 2)
+        return -self._ssq.astype(np.float64) / (2.0 * self.params.variance * scaled_n**2)
 
     def log_belief(self) -> np.ndarray:
         """(N_e,) normalized log b_i = ℓ_i + log P(S = i) − logsumexp (eq. 7)."""

@@ -95,8 +95,8 @@ class FusionParams:
     mode: str = "poe"
     floor_nats: float = 20.0
     reject_overlap: float = 0.05
-    reject_mass: float = 0.2        # robust: leave out an expert on its floor under this much of the others' mass
-    sticky: bool = True             # robust: an expert once left out stays out for the rest of the mission
+    reject_mass: float = 0.2  # robust: leave out an expert on its floor under this much of the others' mass
+    sticky: bool = True  # robust: an expert once left out stays out for the rest of the mission
 
     def __post_init__(self):
         if self.mode not in FUSION_MODES:
@@ -121,8 +121,9 @@ def overlap(log_p: np.ndarray, log_q: np.ndarray) -> float:
     return float(np.sum(np.exp(0.5 * (lp + lq))))
 
 
-def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams(),
-              distrusted: Sequence[int] = ()) -> tuple[np.ndarray, tuple[int, ...]]:
+def fuse_with(
+    log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams(), distrusted: Sequence[int] = ()
+) -> tuple[np.ndarray, tuple[int, ...]]:
     """(fused normalized log belief, indices of the experts used) under ``params``. ``robust``
     leaves the ``distrusted`` experts out first (a sticky rejection from earlier iterations), at
     most a minority in all."""
@@ -143,7 +144,7 @@ def fuse_with(log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionPa
             best = int(np.argmax(others))
             on_floor = experts[i] <= experts[i].max() - params.floor_nats + 1e-9
             vetoes = bool(on_floor[best])
-            if params.reject_mass < 1:      # ... or on a good part of their mass
+            if params.reject_mass < 1:  # ... or on a good part of their mass
                 vetoes = vetoes or float(np.exp(others[on_floor]).sum()) >= params.reject_mass
             score = overlap(experts[i], others)
             if vetoes or score < params.reject_overlap:

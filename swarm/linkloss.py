@@ -25,8 +25,16 @@ import numpy as np
 
 from swarm.wire import LinkBurst, LinkLossSpec, Partition
 
-__all__ = ["LinkBurst", "LinkLossSpec", "Partition", "ReceiverLinks", "parse_partitions", "parse_burst",
-           "parse_links", "receiver_rng"]
+__all__ = [
+    "LinkBurst",
+    "LinkLossSpec",
+    "Partition",
+    "ReceiverLinks",
+    "parse_partitions",
+    "parse_burst",
+    "parse_links",
+    "receiver_rng",
+]
 
 
 def receiver_rng(seed: int, receiver: int) -> np.random.Generator:
@@ -70,7 +78,7 @@ class ReceiverLinks:
         p = self.probability(sender)
         burst = self.spec.burst
         if burst is not None:
-            u_state, u_loss = self._rng.random(2)      # always two draws: the sequence stays aligned
+            u_state, u_loss = self._rng.random(2)  # always two draws: the sequence stays aligned
             bad = self._bad.get(sender, False)
             bad = (u_state >= burst.p_leave) if bad else (u_state < burst.p_enter)
             self._bad[sender] = bad

@@ -38,8 +38,13 @@ class Reading(Protocol):
 
 def observation(reading: Reading, t_s: float) -> Observation:
     """The robot's observation of one tick: the reading's pose and samples at time ``t_s``."""
-    return Observation(t_s=t_s, pose=reading.pose, sample_t_s=reading.sample_t_s,
-                       positions_m=reading.positions_m, concentration_ppm=reading.concentration_ppm)
+    return Observation(
+        t_s=t_s,
+        pose=reading.pose,
+        sample_t_s=reading.sample_t_s,
+        positions_m=reading.positions_m,
+        concentration_ppm=reading.concentration_ppm,
+    )
 
 
 def deliver(messages: Iterable[Message], links: ReceiverLinks | None) -> tuple[list[Message], int]:
@@ -62,7 +67,7 @@ def mesh_bytes(payload: bytes, team_size: int) -> int:
 
 def command_status(robot: Robot) -> str:
     """The status a robot's command (and the world's end-of-mission check) carries."""
-    return "declared" if robot.phase == DECLARED else "searching"    # wire STATUSES
+    return "declared" if robot.phase == DECLARED else "searching"  # wire STATUSES
 
 
 def max_steps(max_time_s: float, control_period_s: float) -> int:

@@ -37,8 +37,7 @@ def region_goal(belief: np.ndarray, labels: np.ndarray, m: int, grid: BeliefGrid
     b = np.asarray(belief, dtype=float)
     lab = np.asarray(labels)
     if b.shape != (grid.n_candidates,) or lab.shape != b.shape:
-        raise ValueError(f"region_goal: belief {b.shape} and labels {lab.shape} must both be "
-                         f"({grid.n_candidates},)")
+        raise ValueError(f"region_goal: belief {b.shape} and labels {lab.shape} must both be ({grid.n_candidates},)")
     members = np.flatnonzero(lab == m)
     if len(members) == 0:
         raise ValueError(f"region_goal: robot {m} has no region")
@@ -67,9 +66,9 @@ def inflate(occupancy: OccupancyGrid, radius_m: float = ROBOT_RADIUS_M + INFLATI
     d = np.arange(-k, k + 1)
     gap_x = np.maximum(np.abs(d)[None, :] - 0.5, 0.0) * h
     gap_y = np.maximum(np.abs(d)[:, None] - 0.5, 0.0) * h
-    structure = np.hypot(gap_x, gap_y) < radius_m      # centre-to-square distance of each offset
+    structure = np.hypot(gap_x, gap_y) < radius_m  # centre-to-square distance of each offset
     ny, nx = occupancy.shape
-    padded = np.ones((ny + 2 * k, nx + 2 * k), dtype=bool)   # the border counts as wall
+    padded = np.ones((ny + 2 * k, nx + 2 * k), dtype=bool)  # the border counts as wall
     padded[k:-k, k:-k] = occupancy.solid
     grown = ndimage.binary_dilation(padded, structure=structure)
     return OccupancyGrid(cell_size_m=h, solid=grown[k:-k, k:-k].copy())
@@ -91,8 +90,9 @@ def _robot_disks(shape: tuple[int, int], h: float, blocked_xy: np.ndarray, radiu
 
 
 # ---------------------------------------------------------------------------------------- paths
-def segment_is_free(blocked: np.ndarray, cell_size_m: float, a_xy: Sequence[float] | np.ndarray,
-                    b_xy: Sequence[float] | np.ndarray) -> bool:
+def segment_is_free(
+    blocked: np.ndarray, cell_size_m: float, a_xy: Sequence[float] | np.ndarray, b_xy: Sequence[float] | np.ndarray
+) -> bool:
     """True when the segment a–b (m) crosses only free cells of ``blocked`` (ny, nx).
 
     Exact: the segment is cut where it crosses cell edges and the cell of every piece is
@@ -189,9 +189,13 @@ def _shortcut(blocked: np.ndarray, h: float, points: np.ndarray) -> np.ndarray:
     return points[kept]
 
 
-def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float] | np.ndarray, goal_xy: Sequence[float] | np.ndarray,
-              blocked_xy: Sequence[Sequence[float]] | np.ndarray = (),
-              blocked_radius_m: float = 2 * ROBOT_RADIUS_M + INFLATION_MARGIN_M) -> np.ndarray | None:
+def plan_path(
+    inflated: OccupancyGrid,
+    start_xy: Sequence[float] | np.ndarray,
+    goal_xy: Sequence[float] | np.ndarray,
+    blocked_xy: Sequence[Sequence[float]] | np.ndarray = (),
+    blocked_radius_m: float = 2 * ROBOT_RADIUS_M + INFLATION_MARGIN_M,
+) -> np.ndarray | None:
     """A collision-free path from start to goal, or None when none exists.
 
     inflated: the map from :func:`inflate`. blocked_xy: (N, 2) other robots' positions in m;
@@ -232,7 +236,7 @@ def plan_path(inflated: OccupancyGrid, start_xy: Sequence[float] | np.ndarray, g
             c = nearest
         ends.append((c, exact))
     (s_cell, s_exact), (g_cell, g_exact) = ends
-    components, _ = ndimage.label(free)    # 4-connected = 8-connected without corner cutting
+    components, _ = ndimage.label(free)  # 4-connected = 8-connected without corner cutting
     if components[s_cell] != components[g_cell]:
         return None
     cells = _astar(free, s_cell, g_cell)
@@ -256,15 +260,22 @@ class ControllerParams:
     max_speed_mps: float = MAX_SPEED_MPS
     max_turn_rate_radps: float = 2.5
     heading_gain_per_s: float = 3.0
-    turn_in_place_rad: float = 0.5          # beyond this heading error the robot only turns
-    waypoint_tolerance_m: float = 0.05      # an intermediate waypoint counts as passed this close
+    turn_in_place_rad: float = 0.5  # beyond this heading error the robot only turns
+    waypoint_tolerance_m: float = 0.05  # an intermediate waypoint counts as passed this close
     goal_tolerance_m: float = 0.05
-    slowdown_distance_m: float = 0.3        # speed falls linearly to the goal from this distance
-    min_speed_mps: float = 0.03             # so the slow-down never stalls short of the goal
+    slowdown_distance_m: float = 0.3  # speed falls linearly to the goal from this distance
+    min_speed_mps: float = 0.03  # so the slow-down never stalls short of the goal
 
     def __post_init__(self):
-        for name in ("max_speed_mps", "max_turn_rate_radps", "heading_gain_per_s", "turn_in_place_rad",
-                     "waypoint_tolerance_m", "goal_tolerance_m", "slowdown_distance_m"):
+        for name in (
+            "max_speed_mps",
+            "max_turn_rate_radps",
+            "heading_gain_per_s",
+            "turn_in_place_rad",
+            "waypoint_tolerance_m",
+            "goal_tolerance_m",
+            "slowdown_distance_m",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerParams.{name} must be positive, got {getattr(self, name)}")
         if not 0 <= self.min_speed_mps <= self.max_speed_mps:
@@ -284,8 +295,9 @@ class WaypointController:
     def __init__(self, params: ControllerParams = ControllerParams()):
         self.params = params
 
-    def command(self, pose: Sequence[float] | np.ndarray, path: np.ndarray,
-                index: int) -> tuple[float, float, int, bool]:
+    def command(
+        self, pose: Sequence[float] | np.ndarray, path: np.ndarray, index: int
+    ) -> tuple[float, float, int, bool]:
         """pose: (x_m, y_m, heading_rad); path: (K, 2) waypoints in m; index: the waypoint being
         driven to. Returns (linear_mps, angular_radps, new_index, arrived); at arrival the command
         is (0, 0)."""
@@ -336,9 +348,9 @@ class TrafficParams:
 
 
 class Manoeuvre(enum.Enum):
-    GO = "go"              # follow the path to the goal
-    WAIT = "wait"          # hold position: the path is blocked and the blocker gives way
-    RETREAT = "retreat"    # follow the path away from the robot this one yields to
+    GO = "go"  # follow the path to the goal
+    WAIT = "wait"  # hold position: the path is blocked and the blocker gives way
+    RETREAT = "retreat"  # follow the path away from the robot this one yields to
 
 
 @dataclass(frozen=True, eq=False)
@@ -363,8 +375,9 @@ def _distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     return np.min(np.hypot(*(pts[:, None, :] - closest).transpose(2, 0, 1)), axis=1)
 
 
-def _retreat_target(free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np.ndarray,
-                    away_xy: np.ndarray) -> np.ndarray | None:
+def _retreat_target(
+    free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np.ndarray, away_xy: np.ndarray
+) -> np.ndarray | None:
     """The first ``wanted`` free cell in breadth-first order (8-connected, no corner cutting)
     from the robot's cell; failing that, the reachable cell farthest from away_xy if it is at
     least a cell farther than the robot is now. None when backing away is impossible."""
@@ -402,11 +415,16 @@ def _retreat_target(free: np.ndarray, h: float, start_xy: np.ndarray, wanted: np
     return reach[k]
 
 
-def plan_among_robots(inflated: OccupancyGrid, robot_id: int, start_xy: Sequence[float] | np.ndarray,
-                      goal_xy: Sequence[float] | np.ndarray, other_ids: Sequence[int],
-                      other_xy: Sequence[Sequence[float]] | np.ndarray,
-                      other_goals_xy: Sequence[Sequence[float]] | np.ndarray | None = None,
-                      params: TrafficParams = TrafficParams()) -> TrafficPlan:
+def plan_among_robots(
+    inflated: OccupancyGrid,
+    robot_id: int,
+    start_xy: Sequence[float] | np.ndarray,
+    goal_xy: Sequence[float] | np.ndarray,
+    other_ids: Sequence[int],
+    other_xy: Sequence[Sequence[float]] | np.ndarray,
+    other_goals_xy: Sequence[Sequence[float]] | np.ndarray | None = None,
+    params: TrafficParams = TrafficParams(),
+) -> TrafficPlan:
     """Plan to the goal around the other robots, with the yield rule that prevents deadlock.
 
     other_ids: (N,) ids of the other robots; other_xy: (N, 2) their positions in m;
@@ -453,9 +471,12 @@ def plan_among_robots(inflated: OccupancyGrid, robot_id: int, start_xy: Sequence
     if parked and goals is not None and path is not None:
         # a robot at its goal steps off the way of any nearby robot still travelling
         travelling = [k for k in near if float(np.hypot(*(xy[k] - goals[k]))) >= params.parked_distance_m]
-        in_way_of = [k for k in travelling
-                     if (way := plan_path(inflated, xy[k], goals[k])) is not None
-                     and _distance_to_polyline(start[None], way)[0] < _clearance_m(params, inflated)]
+        in_way_of = [
+            k
+            for k in travelling
+            if (way := plan_path(inflated, xy[k], goals[k])) is not None
+            and _distance_to_polyline(start[None], way)[0] < _clearance_m(params, inflated)
+        ]
         if in_way_of:
             k = min(in_way_of, key=lambda k: (float(np.hypot(*(xy[k] - start))), ids[k]))
             return _retreat(inflated, start, near_xy, k, ids, xy, goals, params)
@@ -480,8 +501,16 @@ def _clearance_m(params: TrafficParams, inflated: OccupancyGrid) -> float:
     return params.blocked_radius_m + 2 * inflated.cell_size_m
 
 
-def _retreat(inflated: OccupancyGrid, start: np.ndarray, near_xy: np.ndarray, yield_to: int,
-             ids: list[int], xy: np.ndarray, goals: np.ndarray | None, params: TrafficParams) -> TrafficPlan:
+def _retreat(
+    inflated: OccupancyGrid,
+    start: np.ndarray,
+    near_xy: np.ndarray,
+    yield_to: int,
+    ids: list[int],
+    xy: np.ndarray,
+    goals: np.ndarray | None,
+    params: TrafficParams,
+) -> TrafficPlan:
     """RETREAT off the way of robot ``yield_to`` (an index into ids/xy/goals), or WAIT if impossible."""
     radius = params.blocked_radius_m
     away = xy[yield_to]

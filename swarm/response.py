@@ -81,7 +81,7 @@ class ResponseInverter:
         t0, rs0 = self._past[0] if self._past else (t_s, rs)
         self._past.append((t_s, rs))
         if not full or t_s <= t0:
-            return -rs      # no window yet: the lagged resistance itself
+            return -rs  # no window yet: the lagged resistance itself
         tau = self.sensor.tau_rise_s if rs < rs0 else self.sensor.tau_decay_s
         a = math.exp(-(t_s - t0) / tau)
         return -(rs - a * rs0) / (1.0 - a)

@@ -16,10 +16,18 @@ from swarm.allocation import Allocation, AllocationParams, allocate
 from swarm.estimator import EstimatorParams, RankEstimator
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path, region_goal
-from swarm.wire import (BELIEF_CODECS, DEFAULT_BELIEF_CODEC, BeliefMessage, MeasurementsMessage, Message,
-                            ReportMessage, StateMessage, roundtrip_log_belief)
 from swarm.response import ResponseInverter, ResponseParams, SensorType
 from swarm.sensor import SensorParams, sensor_init, sensor_update
+from swarm.wire import (
+    BELIEF_CODECS,
+    DEFAULT_BELIEF_CODEC,
+    BeliefMessage,
+    MeasurementsMessage,
+    Message,
+    ReportMessage,
+    StateMessage,
+    roundtrip_log_belief,
+)
 
 BELIEF_SHARING = "belief-sharing"
 MEASUREMENT_AGGREGATION = "measurement-aggregation"
@@ -39,7 +47,9 @@ class RobotParams:
     fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
     entropy_threshold_nats: float = 1.0
     min_iterations: int = 5
-    max_iterations: int = 50   # docs/architecture.md, defaults: 30–50; 50 measured with the §3b ranks (docs/sensor-estimator.md)
+    max_iterations: int = (
+        50  # docs/architecture.md, defaults: 30–50; 50 measured with the §3b ranks (docs/sensor-estimator.md)
+    )
     sense_while_waiting: bool = True
     # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
     # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate
@@ -70,8 +80,10 @@ class RobotParams:
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.share_timeout_s <= self.goal_timeout_s:
-            raise ValueError("share_timeout_s must exceed goal_timeout_s, or a waiting robot gives up on a peer "
-                             "that is still legitimately on its way")
+            raise ValueError(
+                "share_timeout_s must exceed goal_timeout_s, or a waiting robot gives up on a peer "
+                "that is still legitimately on its way"
+            )
         if not 0 <= self.min_iterations <= self.max_iterations:
             raise ValueError(f"min_iterations must be in [0, max_iterations], got {self.min_iterations}")
 
@@ -91,7 +103,7 @@ class Observation:
 
 @dataclass(frozen=True)
 class StepOutput:
-    command: np.ndarray          # (2,) linear m/s, angular rad/s
+    command: np.ndarray  # (2,) linear m/s, angular rad/s
     outbox: list[Message]
 
 
@@ -111,13 +123,23 @@ class IterationRecord:
 class Robot:
     """One member of the team. ``team`` lists every robot id, this one included."""
 
-    def __init__(self, robot_id: int, team: tuple[int, ...], params: RobotParams, grid: BeliefGrid,
-                 occupancy: OccupancyGrid, table: PredictionTable, sensor: SensorParams,
-                 rng: np.random.Generator):
+    def __init__(
+        self,
+        robot_id: int,
+        team: tuple[int, ...],
+        params: RobotParams,
+        grid: BeliefGrid,
+        occupancy: OccupancyGrid,
+        table: PredictionTable,
+        sensor: SensorParams,
+        rng: np.random.Generator,
+    ):
         if robot_id not in team:
             raise ValueError(f"robot {robot_id} is not in its team {team}")
         if table.values.shape[1] != grid.n_candidates:
-            raise ValueError(f"prediction table has {table.values.shape[1]} candidates, belief grid {grid.n_candidates}")
+            raise ValueError(
+                f"prediction table has {table.values.shape[1]} candidates, belief grid {grid.n_candidates}"
+            )
         self.id = robot_id
         self.team = tuple(sorted(team))
         self.params = params
@@ -129,9 +151,10 @@ class Robot:
         self._sensor = sensor_init(sensor, rng)
         self.estimator = RankEstimator(grid.n_candidates, params.estimator)
         # the inversion knows the sensor's type and board, never its unit's R0 (swarm/response.py)
-        self._response = ResponseInverter(params.response if not sensor.calibrated else ResponseParams(),
-                                          SensorType(sensor.tau_rise_s, sensor.tau_decay_s, sensor.load_ohm,
-                                                     sensor.supply_v))
+        self._response = ResponseInverter(
+            params.response if not sensor.calibrated else ResponseParams(),
+            SensorType(sensor.tau_rise_s, sensor.tau_decay_s, sensor.load_ohm, sensor.supply_v),
+        )
         self._inflated = inflate(occupancy, params.radius_m + params.inflation_margin_m)
         self._controller = WaypointController()
         self.phase = WAITING
@@ -139,40 +162,46 @@ class Robot:
         self._phase_start_s = 0.0
         self._seq = 0
         self._latest: dict[int, BeliefMessage] = {}
-        self._alive: frozenset[int] | None = None   # None: every robot of the team is alive
+        self._alive: frozenset[int] | None = None  # None: every robot of the team is alive
         self._own_share: BeliefMessage | None = None
         self._path: np.ndarray | None = None
         self._path_index = 0
-        self._held_readings: list[tuple[np.ndarray, float]] = []   # MA: readings taken while waiting
-        self._unshared: list[tuple[np.ndarray, float]] = []        # MA: own readings not yet sent
+        self._held_readings: list[tuple[np.ndarray, float]] = []  # MA: readings taken while waiting
+        self._unshared: list[tuple[np.ndarray, float]] = []  # MA: own readings not yet sent
         self._started = False
         self._peer_states: dict[int, StateMessage] = {}
         self._next_state_s = 0.0
         self._next_traffic_s = 0.0
-        self._goal: np.ndarray | None = None       # where the robot is heading (or parked)
-        self._holding = False                      # the traffic rule says wait
-        self._diverted = False                     # following a retreat or detour path
+        self._goal: np.ndarray | None = None  # where the robot is heading (or parked)
+        self._holding = False  # the traffic rule says wait
+        self._diverted = False  # following a retreat or detour path
         self.readings: list[tuple[float, float, float, float]] = []  # (t_s, x_m, y_m, value)
         self.history: list[IterationRecord] = []
         self.declared_xy: np.ndarray | None = None
         self.final_entropy_nats: float = math.log(grid.n_candidates)
         self.messages_malformed = 0
-        self.rejected: tuple[int, ...] = ()          # experts the last robust fusion left out
-        self._distrusted: set[int] = set()           # every expert robust fusion ever left out
-        self.sensor_failed = False                   # the health check found the sensor stuck
+        self.rejected: tuple[int, ...] = ()  # experts the last robust fusion left out
+        self._distrusted: set[int] = set()  # every expert robust fusion ever left out
+        self.sensor_failed = False  # the health check found the sensor stuck
 
     # ----------------------------------------------------------------- sensing
     def _sense(self, obs: Observation) -> None:
         if len(obs.sample_t_s) == 0:
             return
-        self._sensor, readings = sensor_update(self._sensor, obs.sample_t_s, obs.concentration_ppm,
-                                               self.sensor_params, self._rng)
+        self._sensor, readings = sensor_update(
+            self._sensor, obs.sample_t_s, obs.concentration_ppm, self.sensor_params, self._rng
+        )
         for t_s, value, index in zip(readings.times_s, readings.values, readings.sample_index):
             pos = obs.positions_m[index]
             self.readings.append((float(t_s), float(pos[0]), float(pos[1]), float(value)))
             k = self.params.stuck_readings
-            if k and not self.sensor_failed and not self.sensor_params.calibrated and len(self.readings) >= k and \
-                    len({r[3] for r in self.readings[-k:]}) == 1:
+            if (
+                k
+                and not self.sensor_failed
+                and not self.sensor_params.calibrated
+                and len(self.readings) >= k
+                and len({r[3] for r in self.readings[-k:]}) == 1
+            ):
                 self.sensor_failed = True
             value = self._response.feature(float(t_s), float(value))
             if self.phase != MOVING and not self.params.sense_while_waiting:
@@ -217,13 +246,21 @@ class Robot:
             self._unshared = []
         log_b = self.estimator.log_belief() if not self.sensor_failed else self.estimator.log_prior()
         if self.params.poison_xy is not None:
-            near = np.hypot(*(self.grid.centers_m() - np.asarray(self.params.poison_xy)).T) <= self.params.poison_radius_m
+            near = (
+                np.hypot(*(self.grid.centers_m() - np.asarray(self.params.poison_xy)).T) <= self.params.poison_radius_m
+            )
             if not near.all():
                 log_b = np.where(near, -np.inf, log_b)
         # peers get the wire's decoding of log_b; the robot fuses exactly that version of its own
         # (quantizing the quantized belief again is not the identity for every codec)
-        belief = BeliefMessage(self.id, self._next_seq(), t_s, self.iteration, np.asarray(pose, dtype=float).copy(),
-                               np.asarray(log_b, dtype=float).copy())
+        belief = BeliefMessage(
+            self.id,
+            self._next_seq(),
+            t_s,
+            self.iteration,
+            np.asarray(pose, dtype=float).copy(),
+            np.asarray(log_b, dtype=float).copy(),
+        )
         self._own_share = replace(belief, log_belief=roundtrip_log_belief(log_b, self.params.belief_codec))
         out.append(belief)
         return out
@@ -246,7 +283,7 @@ class Robot:
 
     def _decide(self, t_s: float) -> None:
         own = self._own_share
-        assert own is not None                  # the robot shared before it waits on the team
+        assert own is not None  # the robot shared before it waits on the team
         shares = {self.id: own}
         for r, msg in self._latest.items():
             shares[r] = msg
@@ -299,8 +336,9 @@ class Robot:
     def _state(self, obs: Observation) -> StateMessage:
         goal = np.full(2, np.nan) if self._goal is None else self._goal.copy()
         status = "declared" if self.phase == DECLARED else "searching"
-        return StateMessage(self.id, self._next_seq(), obs.t_s, self.iteration, np.asarray(obs.pose, float).copy(),
-                            goal, status)
+        return StateMessage(
+            self.id, self._next_seq(), obs.t_s, self.iteration, np.asarray(obs.pose, float).copy(), goal, status
+        )
 
     def _traffic(self, obs: Observation) -> None:
         """Every traffic period: plan around robots within reach, with the planner's yield rule
@@ -309,8 +347,11 @@ class Robot:
         if self._goal is None or obs.t_s < self._next_traffic_s:
             return
         self._next_traffic_s = obs.t_s + self.params.traffic_period_s
-        near = [st for r, st in sorted(self._peer_states.items())
-                if st.status != "declared" and math.hypot(*(st.pose[:2] - obs.pose[:2])) < self.params.traffic_distance_m]
+        near = [
+            st
+            for r, st in sorted(self._peer_states.items())
+            if st.status != "declared" and math.hypot(*(st.pose[:2] - obs.pose[:2])) < self.params.traffic_distance_m
+        ]
         if not near:
             if self._holding or self._diverted:
                 path = plan_path(self._inflated, obs.pose[:2], self._goal)
@@ -319,8 +360,15 @@ class Robot:
                 self._holding = self._diverted = False
             return
         goals = np.array([st.goal_xy if np.all(np.isfinite(st.goal_xy)) else st.pose[:2] for st in near])
-        plan = plan_among_robots(self._inflated, self.id, obs.pose[:2], self._goal, [st.sender for st in near],
-                                 np.array([st.pose[:2] for st in near]), goals)
+        plan = plan_among_robots(
+            self._inflated,
+            self.id,
+            obs.pose[:2],
+            self._goal,
+            [st.sender for st in near],
+            np.array([st.pose[:2] for st in near]),
+            goals,
+        )
         self._holding = plan.manoeuvre == Manoeuvre.WAIT
         self._diverted = plan.manoeuvre == Manoeuvre.RETREAT or self._holding
         if plan.path is not None:
@@ -349,9 +397,19 @@ class Robot:
     def report(self, t_s: float, bytes_sent: int, messages_dropped: int) -> ReportMessage:
         """The robot's end-of-mission account; the runtime supplies its traffic counters."""
         xy, declared = self.estimate()
-        return ReportMessage(self.id, self._next_seq(), t_s, self.iteration, declared, xy,
-                             float(self.final_entropy_nats), len(self.readings), int(bytes_sent),
-                             int(messages_dropped), int(self.messages_malformed))
+        return ReportMessage(
+            self.id,
+            self._next_seq(),
+            t_s,
+            self.iteration,
+            declared,
+            xy,
+            float(self.final_entropy_nats),
+            len(self.readings),
+            int(bytes_sent),
+            int(messages_dropped),
+            int(self.messages_malformed),
+        )
 
     # -------------------------------------------------------------------- step
     def step(self, obs: Observation, inbox: list[Message], alive: frozenset[int] | None = None) -> StepOutput:
@@ -362,12 +420,12 @@ class Robot:
         outbox: list[Message] = []
         if alive is not None:
             alive = frozenset(alive)
-            if self._alive is not None and self._own_share is not None:
-                if (alive - self._alive) - {self.id}:
-                    # a peer (re)joined: it lost what we shared, so share our latest belief again
-                    own = self._own_share
-                    outbox.append(BeliefMessage(self.id, self._next_seq(), obs.t_s, own.iteration, own.pose,
-                                                own.log_belief))
+            if self._alive is not None and self._own_share is not None and (alive - self._alive) - {self.id}:
+                # a peer (re)joined: it lost what we shared, so share our latest belief again
+                own = self._own_share
+                outbox.append(
+                    BeliefMessage(self.id, self._next_seq(), obs.t_s, own.iteration, own.pose, own.log_belief)
+                )
             self._alive = alive
         if not self._started:
             # iteration 0: share the prior and the start pose so the team can allocate
@@ -397,7 +455,7 @@ class Robot:
             outbox += self._share(obs.t_s, obs.pose)
             self.phase = WAITING
             self._phase_start_s = obs.t_s
-            self._goal = np.asarray(obs.pose[:2], dtype=float).copy()   # parked here until the team decides
+            self._goal = np.asarray(obs.pose[:2], dtype=float).copy()  # parked here until the team decides
             self._path = None
             self._holding = self._diverted = False
             command = stop

@@ -54,17 +54,18 @@ class SensorParams:
 
     def __post_init__(self):
         if self.fault not in SENSOR_FAULTS:
-            raise ConfigError("<SensorParams>", "fault", f"must be one of {', '.join(SENSOR_FAULTS)}, got {self.fault!r}")
+            raise ConfigError(
+                "<SensorParams>", "fault", f"must be one of {', '.join(SENSOR_FAULTS)}, got {self.fault!r}"
+            )
         for spec in _SPECS:
             value = getattr(self, spec.field)
             problem = spec.check(value)
             if problem:
                 raise ConfigError("<SensorParams>", spec.key, problem)
 
-    def without_noise(self) -> "SensorParams":
+    def without_noise(self) -> SensorParams:
         """The same sensor with every noise and drift source switched off (lag and curve kept)."""
-        return replace(self, noise_background_ppm=0.0, noise_relative=0.0, drift_relative=0.0,
-                       noise_output_v=0.0)
+        return replace(self, noise_background_ppm=0.0, noise_relative=0.0, drift_relative=0.0, noise_output_v=0.0)
 
     def clean_air_v(self) -> float:
         """Output voltage in clean air, settled, without drift or noise."""
@@ -73,9 +74,9 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class _Spec:
-    key: str            # dotted TOML key
-    field: str          # SensorParams field
-    kind: str           # "positive" | "nonnegative" | "bool"
+    key: str  # dotted TOML key
+    field: str  # SensorParams field
+    kind: str  # "positive" | "nonnegative" | "bool"
 
     def check(self, value: Any) -> str | None:
         if self.kind == "bool":
@@ -154,13 +155,13 @@ def load_sensor_params(path: str | Path, baseline_ohm: float | None = None) -> S
     for section in _SECTIONS:
         table = data.get(section)
         if not isinstance(table, dict):
-            raise ConfigError(path, section, "missing table" if table is None else
-                              f"expected a table, got {type(table).__name__}")
+            raise ConfigError(
+                path, section, "missing table" if table is None else f"expected a table, got {type(table).__name__}"
+            )
         allowed = {spec.key.split(".", 1)[1] for spec in _SPECS if spec.key.startswith(section + ".")}
         for key in table:
             if key not in allowed:
-                raise ConfigError(path, f"{section}.{key}",
-                                  f"unknown key (allowed: {', '.join(sorted(allowed))})")
+                raise ConfigError(path, f"{section}.{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
     for spec in _SPECS:
         section, key = spec.key.split(".", 1)
         if key not in data[section]:
@@ -221,8 +222,13 @@ def output_v(ratio: np.ndarray | float, drift: np.ndarray | float, params: Senso
     return params.supply_v * params.load_ohm / (params.load_ohm + rs_ohm)
 
 
-def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm: np.ndarray,
-                  params: SensorParams, rng: np.random.Generator) -> tuple[SensorState, SensorReadings]:
+def sensor_update(
+    state: SensorState,
+    sample_t_s: np.ndarray,
+    concentration_ppm: np.ndarray,
+    params: SensorParams,
+    rng: np.random.Generator,
+) -> tuple[SensorState, SensorReadings]:
     """Advance the sensor over K world samples and emit the readings that fall due.
 
     sample_t_s: (K,) strictly increasing times in s; concentration_ppm: (K,) true concentration at
@@ -259,9 +265,8 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
         t, c = float(times[k]), float(conc[k])
         dt = 0.0 if math.isnan(last_t) else t - last_t
         if not params.calibrated and dt > 0.0:
-            assert eps is not None              # drawn whenever the sensor is not calibrated
-            noisy = max(0.0, c * (1.0 + params.noise_relative * eps[k, 0])
-                        + params.noise_background_ppm * eps[k, 1])
+            assert eps is not None  # drawn whenever the sensor is not calibrated
+            noisy = max(0.0, c * (1.0 + params.noise_relative * eps[k, 0]) + params.noise_background_ppm * eps[k, 1])
             target = (1.0 + noisy / params.curve_scale_ppm) ** (-params.curve_exponent)
             # exact solution of the first-order lag for a target held over the interval
             tau_s = params.tau_rise_s if target < ratio else params.tau_decay_s
@@ -275,8 +280,9 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
             else:
                 assert eps is not None
                 rs_ohm = params.baseline_ohm * (1.0 + drift) * ratio
-                value = (params.supply_v * params.load_ohm / (params.load_ohm + rs_ohm)
-                         + params.noise_output_v * eps[k, 3])
+                value = (
+                    params.supply_v * params.load_ohm / (params.load_ohm + rs_ohm) + params.noise_output_v * eps[k, 3]
+                )
             if params.fault == "stuck":
                 value = params.supply_v * params.load_ohm / (params.load_ohm + params.baseline_ohm)
             elif params.fault == "reversed":
@@ -287,9 +293,12 @@ def sensor_update(state: SensorState, sample_t_s: np.ndarray, concentration_ppm:
             next_readout = (math.floor((t + tol) / period) + 1) * period
 
     new_state = SensorState(ratio=ratio, drift=drift, time_s=last_t, next_readout_s=next_readout)
-    readings = SensorReadings(times_s=np.array(out_t, dtype=float), values=np.array(out_v, dtype=float),
-                              sample_index=np.array(out_k, dtype=np.int64),
-                              unit="ppm" if params.calibrated else "V")
+    readings = SensorReadings(
+        times_s=np.array(out_t, dtype=float),
+        values=np.array(out_v, dtype=float),
+        sample_index=np.array(out_k, dtype=np.int64),
+        unit="ppm" if params.calibrated else "V",
+    )
     return new_state, readings
 
 
@@ -304,4 +313,3 @@ class MoxSensor:
     def feed(self, sample_t_s: np.ndarray, concentration_ppm: np.ndarray) -> SensorReadings:
         self.state, readings = sensor_update(self.state, sample_t_s, concentration_ppm, self.params, self.rng)
         return readings
-

@@ -51,9 +51,9 @@ class ZenohSettings:
             try:
                 cfg = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # zenoh raises ZError for parse errors
-                detail = " ".join(str(exc).split())      # zenoh's message spans lines
+                detail = " ".join(str(exc).split())  # zenoh's message spans lines
                 raise ConfigError(self.config_file, "zenoh-config", f"not a valid Zenoh config: {detail}") from None
-            if json.loads(cfg.get_json("scouting/multicast/enabled")) is None:   # unset: zenoh would turn it on
+            if json.loads(cfg.get_json("scouting/multicast/enabled")) is None:  # unset: zenoh would turn it on
                 cfg.insert_json5("scouting/multicast/enabled", "false")
         else:
             cfg = zenoh.Config()
@@ -75,10 +75,20 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str | Non
     """The standard flags every role takes."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--mode", choices=MODES, default=default_mode, help="Zenoh mode (default: the file's, else peer)")
-    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable, or comma separated)")
-    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to (repeatable, or comma separated)")
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable, or comma separated)",
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to (repeatable, or comma separated)",
+    )
     g.add_argument("--zenoh-config", default=None, metavar="FILE", help="a Zenoh JSON5 config (configs/zenoh/)")
     g.add_argument("--lease-ms", type=int, default=None, help="transport lease: how fast a hung peer is noticed")
 
@@ -87,8 +97,13 @@ def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
     def split(values):
         return tuple(e.strip() for v in values for e in v.split(",") if e.strip())
 
-    return ZenohSettings(mode=args.mode, listen=split(args.listen), connect=split(args.connect),
-                         config_file=args.zenoh_config, lease_ms=args.lease_ms)
+    return ZenohSettings(
+        mode=args.mode,
+        listen=split(args.listen),
+        connect=split(args.connect),
+        config_file=args.zenoh_config,
+        lease_ms=args.lease_ms,
+    )
 
 
 def open_session(settings: ZenohSettings, deadline_s: float = 30.0, what: str = "node") -> zenoh.Session:
@@ -102,15 +117,18 @@ def open_session(settings: ZenohSettings, deadline_s: float = 30.0, what: str = 
             raise
         except Exception as exc:  # ZError: cannot connect (client with its router down)
             if time.monotonic() + delay > t_end:
-                raise ConnectionError(f"{what}: cannot open a Zenoh session with connect="
-                                      f"{list(settings.connect)} mode={settings.mode}: {exc}") from None
-            time.sleep(delay)   # retry back-off while the router comes up, not a synchronisation sleep
+                raise ConnectionError(
+                    f"{what}: cannot open a Zenoh session with connect="
+                    f"{list(settings.connect)} mode={settings.mode}: {exc}"
+                ) from None
+            time.sleep(delay)  # retry back-off while the router comes up, not a synchronisation sleep
             delay = min(delay * 2, 0.5)
 
 
 def exit_on_sigterm() -> None:
     """SIGTERM becomes SystemExit, so ``with`` blocks close the session (an open callback
     subscriber would otherwise hang the interpreter at exit)."""
+
     def handler(signum, frame):
         raise SystemExit(128 + signum)
 
@@ -134,8 +152,12 @@ def free_tcp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
 
 def setup_logging(name: str, level: str = "INFO") -> logging.Logger:
     who = f" {name}" if name else ""
-    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr,
-                        format=f"%(asctime)s.%(msecs)03d{who} %(levelname)s %(message)s", datefmt="%H:%M:%S")
+    logging.basicConfig(
+        level=getattr(logging, level.upper(), logging.INFO),
+        stream=sys.stderr,
+        format=f"%(asctime)s.%(msecs)03d{who} %(levelname)s %(message)s",
+        datefmt="%H:%M:%S",
+    )
     zenoh.init_log_from_env_or("error")
     return logging.getLogger(f"gsl.{name}")
 
@@ -143,15 +165,25 @@ def setup_logging(name: str, level: str = "INFO") -> logging.Logger:
 def run_router(settings: ZenohSettings, log: logging.Logger) -> int:
     """A Zenoh router in this process (no zenohd is installable here): routes every client's
     traffic until SIGTERM or Ctrl-C."""
-    settings = ZenohSettings(mode="router", listen=settings.listen, connect=settings.connect,
-                             config_file=settings.config_file, lease_ms=settings.lease_ms, extra=settings.extra)
+    settings = ZenohSettings(
+        mode="router",
+        listen=settings.listen,
+        connect=settings.connect,
+        config_file=settings.config_file,
+        lease_ms=settings.lease_ms,
+        extra=settings.extra,
+    )
     with zenoh.open(settings.config()) as session:
-        log.info("router %s listening on %s, linked to %s", session.zid(), list(settings.listen) or "(config)",
-                 list(settings.connect) or "nothing")
+        log.info(
+            "router %s listening on %s, linked to %s",
+            session.zid(),
+            list(settings.listen) or "(config)",
+            list(settings.connect) or "nothing",
+        )
         log.info("ready")
         try:
             while True:
-                signal.pause()      # SIGTERM raises SystemExit (exit_on_sigterm), Ctrl-C KeyboardInterrupt
+                signal.pause()  # SIGTERM raises SystemExit (exit_on_sigterm), Ctrl-C KeyboardInterrupt
         except KeyboardInterrupt:
             pass
     return 0

@@ -13,8 +13,15 @@ import threading
 import time
 from pathlib import Path
 
-VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported", "belief_latency_ms",
-            "messages_late")
+VOLATILE = (
+    "wall_s",
+    "loop_wall_s",
+    "launcher_wall_s",
+    "runtime",
+    "robots_reported",
+    "belief_latency_ms",
+    "messages_late",
+)
 
 
 class SwarmUp:
@@ -23,8 +30,13 @@ class SwarmUp:
     def __init__(self, *args: str, cache_dir: Path, out: Path):
         self.out = out
         env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         self.lines: list[str] = []
         self.stdout: list[str] = []
         self._cv = threading.Condition()
@@ -49,7 +61,9 @@ class SwarmUp:
                         return m
                 left = deadline - time.monotonic()
                 if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
-                    raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n" + "\n".join(self.lines[-40:]))
+                    raise AssertionError(
+                        f"no line matching {pattern!r} within {timeout_s} s:\n" + "\n".join(self.lines[-40:])
+                    )
                 self._cv.wait(timeout=min(left, 1.0))
 
     def child_pids(self) -> dict[str, int]:
@@ -93,8 +107,8 @@ def wait_gone(pids, timeout_s: float = 20.0) -> list[int]:
     while left and time.monotonic() < deadline:
         left = [p for p in left if not _gone(p)]
         if left:
-            time.sleep(0.05)   # polling process state, with a deadline
-    for p in left:             # never leave anything behind, even when the test fails
+            time.sleep(0.05)  # polling process state, with a deadline
+    for p in left:  # never leave anything behind, even when the test fails
         try:
             os.kill(p, signal.SIGKILL)
         except ProcessLookupError:

@@ -27,7 +27,7 @@ def package_files(root: Path) -> dict[str, Path]:
 
 def long_functions(root: Path, limit: int = MAX_FUNCTION_LINES) -> list[str]:
     found = []
-    for name, path in package_files(root).items():
+    for path in package_files(root).values():
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 lines = node.end_lineno - node.lineno + 1
@@ -51,10 +51,11 @@ def import_graph(root: Path) -> dict[str, set[str]]:
                 base = node.module or ""
                 if node.level:
                     anchor = name.split(".") if is_package else name.split(".")[:-1]
-                    anchor = anchor[:len(anchor) - (node.level - 1)]
+                    anchor = anchor[: len(anchor) - (node.level - 1)]
                     base = ".".join(anchor + ([base] if base else []))
-                targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
-                           for alias in node.names]
+                targets = [
+                    f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names
+                ]
             else:
                 continue
             for target in targets:
@@ -128,10 +129,13 @@ def test_the_length_check_catches_a_long_function(tmp_path):
     assert [line.split(" ")[1] for line in long_functions(root)] == ["f"]
 
 
-@pytest.mark.parametrize("files", [
-    {"tools/a.py": "from tools.b import x\n", "tools/b.py": "def h():\n    from tools import a\n"},
-    {"tools/a.py": "import tools.b\n", "tools/b.py": "import tools.c\n", "tools/c.py": "from . import a\n"},
-])
+@pytest.mark.parametrize(
+    "files",
+    [
+        {"tools/a.py": "from tools.b import x\n", "tools/b.py": "def h():\n    from tools import a\n"},
+        {"tools/a.py": "import tools.b\n", "tools/b.py": "import tools.c\n", "tools/c.py": "from . import a\n"},
+    ],
+)
 def test_the_cycle_check_catches_a_cycle_lazy_or_relative(tmp_path, files):
     assert import_cycles(import_graph(_tree(tmp_path, files)))
 

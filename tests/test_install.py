@@ -20,20 +20,32 @@ import sysconfig
 from pathlib import Path
 
 import pytest
-
 from swarm_helpers import wait_gone
 
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 # what a source tree needs to build; the rest of the checkout stays behind
-IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "__pycache__", ".pytest_cache",
-                                ".hypothesis", "docs", "benchmarks", "tests")
+IGNORE = shutil.ignore_patterns(
+    ".git",
+    ".venv",
+    "out",
+    "build",
+    "*.egg-info",
+    "__pycache__",
+    ".pytest_cache",
+    ".hypothesis",
+    "docs",
+    "benchmarks",
+    "tests",
+)
 
 
 def _run(argv: list[str], timeout_s: float, **kwargs) -> subprocess.CompletedProcess:
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s, **kwargs)
-    assert proc.returncode == 0, f"{' '.join(map(str, argv))} -> {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert proc.returncode == 0, (
+        f"{' '.join(map(str, argv))} -> {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    )
     return proc
 
 
@@ -55,20 +67,37 @@ def installed(tmp_path_factory, wind_cache_dir) -> Installed:
     src = tmp / "src"
     shutil.copytree(ROOT, src, ignore=IGNORE)
     wheels = tmp / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "--quiet",
-          "-w", str(wheels), str(src)], 300, cwd=tmp)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--quiet",
+            "-w",
+            str(wheels),
+            str(src),
+        ],
+        300,
+        cwd=tmp,
+    )
     (wheel,) = wheels.glob("gsl_swarm-*.whl")
 
     venv = tmp / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], 120)
     py = venv / "bin" / "python"
-    _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index", "--quiet", str(wheel)],
-         300)
+    _run(
+        [sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index", "--quiet", str(wheel)],
+        300,
+    )
     site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], 60).stdout.strip())
     ours = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
     (site / "_gsl_test_dependencies.pth").write_text("".join(f"{p}\n" for p in ours))
 
-    work = tmp / "work"          # not the repository: the checkout must not be importable from here
+    work = tmp / "work"  # not the repository: the checkout must not be importable from here
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
     env.update(GSL_SWARM_CACHE=str(wind_cache_dir), PYTHONUNBUFFERED="1", PATH=f"{venv / 'bin'}:{env.get('PATH', '')}")
@@ -76,13 +105,15 @@ def installed(tmp_path_factory, wind_cache_dir) -> Installed:
 
 
 def test_the_installed_package_is_the_wheel_with_its_data(installed):
-    probe = ("import json, configs, swarm, tools, world\n"
-             "from world.maps import builtin_map_names\n"
-             "from swarm.sensor import builtin_sensor_file\n"
-             "from tools.zenoh_acl import builtin_zenoh_config_names\n"
-             "print(json.dumps({'files': [m.__file__ for m in (configs, swarm, tools, world)],\n"
-             "                  'maps': builtin_map_names(), 'sensor': str(builtin_sensor_file()),\n"
-             "                  'zenoh': builtin_zenoh_config_names()}))\n")
+    probe = (
+        "import json, configs, swarm, tools, world\n"
+        "from world.maps import builtin_map_names\n"
+        "from swarm.sensor import builtin_sensor_file\n"
+        "from tools.zenoh_acl import builtin_zenoh_config_names\n"
+        "print(json.dumps({'files': [m.__file__ for m in (configs, swarm, tools, world)],\n"
+        "                  'maps': builtin_map_names(), 'sensor': str(builtin_sensor_file()),\n"
+        "                  'zenoh': builtin_zenoh_config_names()}))\n"
+    )
     out = json.loads(installed.run("python", "-c", probe, timeout_s=60).stdout)
     site = str(installed.venv)
     assert all(f.startswith(site) for f in out["files"]), out["files"]
@@ -105,9 +136,26 @@ def test_swarm_up_flies_a_mission_installed(installed):
     out = installed.cwd / "swarm"
     stderr_path = installed.cwd / "swarm-up.err"
     with open(stderr_path, "w") as err:
-        proc = subprocess.Popen([str(installed.bin / "swarm-up"), "--robots", "2", "--map", "office", "--max-time-s", "20",
-                                 "--json", "--quiet", "--out", str(out)],
-                                cwd=installed.cwd, env=installed.env, stdout=subprocess.PIPE, stderr=err, text=True)
+        proc = subprocess.Popen(
+            [
+                str(installed.bin / "swarm-up"),
+                "--robots",
+                "2",
+                "--map",
+                "office",
+                "--max-time-s",
+                "20",
+                "--json",
+                "--quiet",
+                "--out",
+                str(out),
+            ],
+            cwd=installed.cwd,
+            env=installed.env,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
         children: list[int] = []
         try:
             stdout, _ = proc.communicate(timeout=400)
@@ -115,7 +163,7 @@ def test_swarm_up_flies_a_mission_installed(installed):
             log = stderr_path.read_text()
             for m in re.finditer(r"swarm-up: started (.*)", log):
                 children += [int(pid) for pid in re.findall(r"\(pid (\d+)\)", m.group(1))]
-            if proc.poll() is None:         # past the deadline: end swarm-up by its PID, then its children
+            if proc.poll() is None:  # past the deadline: end swarm-up by its PID, then its children
                 proc.terminate()
                 try:
                     proc.wait(timeout=30)
@@ -128,4 +176,3 @@ def test_swarm_up_flies_a_mission_installed(installed):
     record = json.loads(stdout.strip().splitlines()[-1])
     assert record["map"] == "office" and record["robots"] == 2
     assert (out / "result.json").is_file()
-

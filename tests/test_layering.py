@@ -40,18 +40,18 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("swarm", "world", "tools", "configs")
-CODE = ("swarm", "world", "tools")   # configs/ is data
+CODE = ("swarm", "world", "tools")  # configs/ is data
 WORLD_MAY_IMPORT = ("swarm.wire", "swarm.errors")
-ZENOH_TOOLS = ("swarm_cli",)        # tools/ modules besides *_node.py that may import zenoh
+ZENOH_TOOLS = ("swarm_cli",)  # tools/ modules besides *_node.py that may import zenoh
 
 
 @dataclass
 class Module:
-    name: str                       # dotted name, "swarm.wire" for swarm/wire/__init__.py
-    rel: Path                       # path relative to the root
-    imports: set[str] = field(default_factory=set)      # dotted names imported directly, anywhere
-    eager: set[str] = field(default_factory=set)        # those imported at import time (not in a function)
-    problems: list[str] = field(default_factory=list)   # unresolvable or dynamic imports
+    name: str  # dotted name, "swarm.wire" for swarm/wire/__init__.py
+    rel: Path  # path relative to the root
+    imports: set[str] = field(default_factory=set)  # dotted names imported directly, anywhere
+    eager: set[str] = field(default_factory=set)  # those imported at import time (not in a function)
+    problems: list[str] = field(default_factory=list)  # unresolvable or dynamic imports
 
     @property
     def package(self) -> str:
@@ -88,7 +88,7 @@ def _resolve_relative(module: str, is_package: bool, level: int, target: str | N
     base = module.split(".") if is_package else module.split(".")[:-1]
     if level - 1 > len(base) - 1:
         return None
-    base = base[:len(base) - (level - 1)]
+    base = base[: len(base) - (level - 1)]
     return ".".join([*base, *([target] if target else [])])
 
 
@@ -104,8 +104,13 @@ def _dynamic_import(call: ast.Call) -> tuple[bool, ast.AST | None, ast.AST | Non
     if name not in ("import_module", "__import__"):
         return False, None, None
     arg = call.args[0] if call.args else next((k.value for k in call.keywords if k.arg == "name"), None)
-    pkg = call.args[1] if name == "import_module" and len(call.args) > 1 else \
-        next((k.value for k in call.keywords if k.arg == "package"), None) if name == "import_module" else None
+    pkg = (
+        call.args[1]
+        if name == "import_module" and len(call.args) > 1
+        else next((k.value for k in call.keywords if k.arg == "package"), None)
+        if name == "import_module"
+        else None
+    )
     return True, arg, pkg
 
 
@@ -141,8 +146,10 @@ def _imports_of(node: ast.AST, module: str, is_package: bool) -> tuple[list[tupl
             level = len(target) - len(target.lstrip("."))
             target = None if anchor is None else _resolve_relative(anchor, True, level, target.lstrip(".") or None)
         if target is None:
-            return [], (f"dynamic import with a name that is not a literal string (line {node.lineno}): "
-                        "its layering cannot be checked")
+            return [], (
+                f"dynamic import with a name that is not a literal string (line {node.lineno}): "
+                "its layering cannot be checked"
+            )
         return [(target, ())], None
     return [], None
 
@@ -170,7 +177,7 @@ def scan(root: Path) -> dict[str, Module]:
                 if not deferred:
                     mod.eager.update(targets)
         parent = name.rpartition(".")[0]
-        if parent in found:             # whoever imports this module runs its package's __init__ first
+        if parent in found:  # whoever imports this module runs its package's __init__ first
             mod.imports.add(parent)
             mod.eager.add(parent)
         mod.imports.discard(name)
@@ -200,7 +207,7 @@ def _allowed_for_world(name: str) -> bool:
     top = name.split(".")[0]
     if top in ("world", "configs") or top not in PACKAGES:
         return True
-    if name == "swarm":              # the package's __init__; what it imports is checked in turn
+    if name == "swarm":  # the package's __init__; what it imports is checked in turn
         return True
     return any(name == ok or name.startswith(ok + ".") for ok in WORLD_MAY_IMPORT)
 
@@ -229,8 +236,11 @@ def _forbidden(package: str, name: str) -> bool:
     return False
 
 
-RULE = {"swarm": "swarm/ imports {}", "world": "world/ imports {} (only swarm.wire and swarm.errors and configs "
-        "are allowed)", "configs": "configs/ (data) imports {}"}
+RULE = {
+    "swarm": "swarm/ imports {}",
+    "world": "world/ imports {} (only swarm.wire and swarm.errors and configs are allowed)",
+    "configs": "configs/ (data) imports {}",
+}
 
 
 def violations(root: Path) -> list[str]:
@@ -251,8 +261,9 @@ def violations(root: Path) -> list[str]:
             at_import = reach(modules, name, eager=True)
             if "zenoh" in mod.imports or "zenoh" in at_import:
                 how = "" if "zenoh" in mod.imports else _via(at_import, "zenoh")
-                found.append(f"{rel}: imports zenoh{how} outside a node adapter/transport module "
-                             "(a world or robot core module)")
+                found.append(
+                    f"{rel}: imports zenoh{how} outside a node adapter/transport module (a world or robot core module)"
+                )
         elif "zenoh" in mod.imports:
             found.append(f"{rel}: imports zenoh outside a node adapter/transport module")
     return found
@@ -266,9 +277,9 @@ def test_the_project_checker_sees_the_real_graph():
     """Guards against a checker that passes because it reads nothing: today's tree has these edges."""
     modules = scan(ROOT)
     zenoh_users = {n for n, m in modules.items() if "zenoh" in m.imports}
-    assert {n.split(".")[0] for n in zenoh_users} == set(CODE), zenoh_users    # the node adapters
+    assert {n.split(".")[0] for n in zenoh_users} == set(CODE), zenoh_users  # the node adapters
     assert all(modules[n].is_adapter for n in zenoh_users)
-    assert any("swarm.wire" in reach(modules, n) for n in modules if n.startswith("world."))   # the world node
+    assert any("swarm.wire" in reach(modules, n) for n in modules if n.startswith("world."))  # the world node
     assert {"world.simulation", "swarm.robot"} <= set(reach(modules, "tools.batch"))
     assert not modules["swarm.robot"].is_adapter and not modules["world.simulation"].is_adapter
 
@@ -284,69 +295,131 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
     return tmp_path
 
 
-@pytest.mark.parametrize("files, expected", [
-    # direct imports
-    ({"swarm/bad.py": "import world.maps\n"}, "swarm/bad.py: swarm/ imports world"),
-    ({"swarm/bad.py": "from world import plume\n"}, "swarm/bad.py: swarm/ imports world"),
-    ({"swarm/bad.py": "from tools.batch import build_world\n"}, "swarm/bad.py: swarm/ imports tools"),
-    ({"world/bad.py": "from swarm.estimator import rank\n"}, "only swarm.wire and swarm.errors"),
-    ({"world/bad.py": "import tools.batch\n"}, "world/bad.py: world/ imports tools"),
-    ({"configs/__init__.py": "from world.maps import MapSpec\n"}, "configs/__init__.py: configs/ (data) imports world"),
-    ({"configs/__init__.py": "import zenoh\n"}, "configs/__init__.py: imports zenoh outside"),
-    ({"world/bad.py": "import zenoh\n"}, "world/bad.py: imports zenoh outside a node adapter"),
-    ({"swarm/robot.py": "import zenoh.handlers\n"}, "swarm/robot.py: imports zenoh outside a node adapter"),
-    ({"tools/bad.py": "import zenoh\n"}, "tools/bad.py: imports zenoh outside a node adapter"),
-    ({"swarm/node/machine.py": "from zenoh import Session\n"}, "swarm/node/machine.py: imports zenoh"),
-    ({"world/node/checkpoint.py": "import zenoh\n"}, "world/node/checkpoint.py: imports zenoh"),
-    # imports inside a function are imports
-    ({"swarm/bad.py": "def f():\n    from world import maps\n"}, "swarm/bad.py: swarm/ imports world"),
-    ({"swarm/robot.py": "class R:\n    def run(self):\n        import zenoh\n"},
-     "swarm/robot.py: imports zenoh outside"),
-    # relative imports
-    ({"swarm/sub/__init__.py": "", "swarm/sub/bad.py": "from .. import transport\n",
-      "swarm/transport.py": "import zenoh\n"},
-     "swarm/sub/bad.py: imports zenoh (via swarm.transport) outside"),
-    ({"world/bad.py": "from ..swarm import estimator\n"}, "beyond the top-level package"),
-    # dynamic imports with a literal name, and without one
-    ({"swarm/bad.py": "import importlib\nimportlib.import_module('world.maps')\n"},
-     "swarm/bad.py: swarm/ imports world"),
-    ({"swarm/bad.py": "from importlib import import_module\nimport_module('tools.batch')\n"}, "swarm/ imports tools"),
-    ({"swarm/bad.py": "import importlib\nimportlib.import_module('.maps', 'world')\n"}, "swarm/ imports world.maps"),
-    ({"swarm/robot.py": "__import__('zenoh')\n"}, "swarm/robot.py: imports zenoh outside"),
-    ({"world/bad.py": "import importlib\nname = 'swarm.robot'\nimportlib.import_module(name)\n"}, "not a literal"),
-    ({"swarm/bad.py": "__import__(''.join(['ze', 'noh']))\n"}, "not a literal"),
-])
+@pytest.mark.parametrize(
+    "files, expected",
+    [
+        # direct imports
+        ({"swarm/bad.py": "import world.maps\n"}, "swarm/bad.py: swarm/ imports world"),
+        ({"swarm/bad.py": "from world import plume\n"}, "swarm/bad.py: swarm/ imports world"),
+        ({"swarm/bad.py": "from tools.batch import build_world\n"}, "swarm/bad.py: swarm/ imports tools"),
+        ({"world/bad.py": "from swarm.estimator import rank\n"}, "only swarm.wire and swarm.errors"),
+        ({"world/bad.py": "import tools.batch\n"}, "world/bad.py: world/ imports tools"),
+        (
+            {"configs/__init__.py": "from world.maps import MapSpec\n"},
+            "configs/__init__.py: configs/ (data) imports world",
+        ),
+        ({"configs/__init__.py": "import zenoh\n"}, "configs/__init__.py: imports zenoh outside"),
+        ({"world/bad.py": "import zenoh\n"}, "world/bad.py: imports zenoh outside a node adapter"),
+        ({"swarm/robot.py": "import zenoh.handlers\n"}, "swarm/robot.py: imports zenoh outside a node adapter"),
+        ({"tools/bad.py": "import zenoh\n"}, "tools/bad.py: imports zenoh outside a node adapter"),
+        ({"swarm/node/machine.py": "from zenoh import Session\n"}, "swarm/node/machine.py: imports zenoh"),
+        ({"world/node/checkpoint.py": "import zenoh\n"}, "world/node/checkpoint.py: imports zenoh"),
+        # imports inside a function are imports
+        ({"swarm/bad.py": "def f():\n    from world import maps\n"}, "swarm/bad.py: swarm/ imports world"),
+        (
+            {"swarm/robot.py": "class R:\n    def run(self):\n        import zenoh\n"},
+            "swarm/robot.py: imports zenoh outside",
+        ),
+        # relative imports
+        (
+            {
+                "swarm/sub/__init__.py": "",
+                "swarm/sub/bad.py": "from .. import transport\n",
+                "swarm/transport.py": "import zenoh\n",
+            },
+            "swarm/sub/bad.py: imports zenoh (via swarm.transport) outside",
+        ),
+        ({"world/bad.py": "from ..swarm import estimator\n"}, "beyond the top-level package"),
+        # dynamic imports with a literal name, and without one
+        (
+            {"swarm/bad.py": "import importlib\nimportlib.import_module('world.maps')\n"},
+            "swarm/bad.py: swarm/ imports world",
+        ),
+        (
+            {"swarm/bad.py": "from importlib import import_module\nimport_module('tools.batch')\n"},
+            "swarm/ imports tools",
+        ),
+        (
+            {"swarm/bad.py": "import importlib\nimportlib.import_module('.maps', 'world')\n"},
+            "swarm/ imports world.maps",
+        ),
+        ({"swarm/robot.py": "__import__('zenoh')\n"}, "swarm/robot.py: imports zenoh outside"),
+        ({"world/bad.py": "import importlib\nname = 'swarm.robot'\nimportlib.import_module(name)\n"}, "not a literal"),
+        ({"swarm/bad.py": "__import__(''.join(['ze', 'noh']))\n"}, "not a literal"),
+    ],
+)
 def test_layering_check_catches_violations(tmp_path, files, expected):
     found = violations(_tree(tmp_path, files))
     assert len(found) == 1 and expected in found[0], found
 
 
-@pytest.mark.parametrize("files, culprit, expected", [
-    # swarm -> swarm -> world: the swarm module that reaches world through another is flagged too
-    ({"swarm/a.py": "import swarm.b\n", "swarm/b.py": "from world.maps import MapSpec\n"},
-     "swarm/a.py", "swarm/ imports world.maps (via swarm.b)"),
-    # swarm -> tools -> world, through a relative import
-    ({"swarm/a.py": "from . import b\n", "swarm/b.py": "from tools import batch\n",
-      "tools/batch.py": "import world.maps\n"},
-     "swarm/a.py", "swarm/ imports tools.batch (via swarm.b)"),
-    # swarm/sub/a.py -> (relative) swarm.helper -> world
-    ({"swarm/sub/__init__.py": "", "swarm/sub/a.py": "from ..helper import f\n",
-      "swarm/helper.py": "import world.maps\n"},
-     "swarm/sub/a.py", "swarm/ imports world.maps (via swarm.helper)"),
-    # world -> swarm.wire -> swarm.grids: the wire may not pull in the rest of swarm for world
-    ({"world/a.py": "from swarm.wire import Wire\n", "swarm/wire/__init__.py": "from swarm.grids import BeliefGrid\n"},
-     "world/a.py", "world/ imports swarm.grids (via swarm.wire)"),
-    # world -> swarm/__init__ -> swarm.robot
-    ({"world/a.py": "import swarm.errors\n", "swarm/__init__.py": "from swarm import robot\n", "swarm/robot.py": ""},
-     "world/a.py", "world/ imports swarm.robot (via swarm)"),
-    # a core module that imports an adapter reaches zenoh through it
-    ({"swarm/robot.py": "from swarm.transport import open_session\n", "swarm/transport.py": "import zenoh\n"},
-     "swarm/robot.py", "imports zenoh (via swarm.transport)"),
-    # a state machine whose package __init__ imports the adapter cannot be imported without zenoh
-    ({"world/node/__init__.py": "from .adapter import WorldNode\n", "world/node/adapter.py": "import zenoh\n",
-      "world/node/machine.py": "import numpy\n", "world/a.py": "from world.node import machine\n"},
-     "world/node/machine.py", "imports zenoh (via world.node -> world.node.adapter)"),
-])
+@pytest.mark.parametrize(
+    "files, culprit, expected",
+    [
+        # swarm -> swarm -> world: the swarm module that reaches world through another is flagged too
+        (
+            {"swarm/a.py": "import swarm.b\n", "swarm/b.py": "from world.maps import MapSpec\n"},
+            "swarm/a.py",
+            "swarm/ imports world.maps (via swarm.b)",
+        ),
+        # swarm -> tools -> world, through a relative import
+        (
+            {
+                "swarm/a.py": "from . import b\n",
+                "swarm/b.py": "from tools import batch\n",
+                "tools/batch.py": "import world.maps\n",
+            },
+            "swarm/a.py",
+            "swarm/ imports tools.batch (via swarm.b)",
+        ),
+        # swarm/sub/a.py -> (relative) swarm.helper -> world
+        (
+            {
+                "swarm/sub/__init__.py": "",
+                "swarm/sub/a.py": "from ..helper import f\n",
+                "swarm/helper.py": "import world.maps\n",
+            },
+            "swarm/sub/a.py",
+            "swarm/ imports world.maps (via swarm.helper)",
+        ),
+        # world -> swarm.wire -> swarm.grids: the wire may not pull in the rest of swarm for world
+        (
+            {
+                "world/a.py": "from swarm.wire import Wire\n",
+                "swarm/wire/__init__.py": "from swarm.grids import BeliefGrid\n",
+            },
+            "world/a.py",
+            "world/ imports swarm.grids (via swarm.wire)",
+        ),
+        # world -> swarm/__init__ -> swarm.robot
+        (
+            {
+                "world/a.py": "import swarm.errors\n",
+                "swarm/__init__.py": "from swarm import robot\n",
+                "swarm/robot.py": "",
+            },
+            "world/a.py",
+            "world/ imports swarm.robot (via swarm)",
+        ),
+        # a core module that imports an adapter reaches zenoh through it
+        (
+            {"swarm/robot.py": "from swarm.transport import open_session\n", "swarm/transport.py": "import zenoh\n"},
+            "swarm/robot.py",
+            "imports zenoh (via swarm.transport)",
+        ),
+        # a state machine whose package __init__ imports the adapter cannot be imported without zenoh
+        (
+            {
+                "world/node/__init__.py": "from .adapter import WorldNode\n",
+                "world/node/adapter.py": "import zenoh\n",
+                "world/node/machine.py": "import numpy\n",
+                "world/a.py": "from world.node import machine\n",
+            },
+            "world/node/machine.py",
+            "imports zenoh (via world.node -> world.node.adapter)",
+        ),
+    ],
+)
 def test_layering_check_follows_imports_transitively(tmp_path, files, culprit, expected):
     found = violations(_tree(tmp_path, files))
     mine = [v for v in found if v.startswith(culprit + ":")]
@@ -354,39 +427,48 @@ def test_layering_check_follows_imports_transitively(tmp_path, files, culprit, e
 
 
 def test_layering_allows_the_permitted_imports(tmp_path):
-    root = _tree(tmp_path, {
-        "world/ok.py": "from swarm.wire import encode\nfrom swarm.errors import MapError\nimport numpy\n"
-                       "import configs\n",
-        "configs/__init__.py": "from importlib import resources\n",
-        "swarm/sensor.py": "import configs\n",
-        "world/rel.py": "from . import ok\nfrom .ok import encode\n",
-        "swarm/errors.py": "from pathlib import Path\n",
-        "swarm/wire/__init__.py": "from .codecs import encode\nfrom swarm.errors import GslError\nimport msgpack\n",
-        "swarm/wire/codecs.py": "import zstandard\n",
-        "swarm/robot_node.py": "import zenoh\nfrom swarm.transport import open_session\n",
-        "swarm/transport.py": "import zenoh\n",
-        "swarm/node/adapter.py": "import zenoh\nfrom swarm.node.machine import RobotMachine\n",
-        # the package offers its adapter lazily (PEP 562): importing the machine imports no zenoh
-        "swarm/node/__init__.py": "from swarm.node.machine import RobotMachine\n\n\ndef __getattr__(name):\n"
-                                  "    from swarm.node.adapter import RobotNode\n    return RobotNode\n",
-        "swarm/node/machine.py": "from swarm.robot import Robot\n",
-        "world/node/adapter.py": "import zenoh\nfrom .machine import WorldMachine\n",
-        "world/node/machine.py": "from world.simulation import World\nfrom world.node.checkpoint import read\n",
-        "world/node/checkpoint.py": "import numpy\n",
-        "world/world_node.py": "import zenoh\n",
-        "tools/ok.py": "import world.maps\nimport swarm.fusion\nimport importlib\n"
-                       "importlib.import_module('world.maps')\n",
-        # tools may import node modules, so they reach zenoh through them
-        "tools/swarm_cli.py": "import zenoh\nfrom swarm.node.adapter import RobotNode\n"
-                              "from world.node.adapter import WorldNode\n",
-        "tools/record_node.py": "import zenoh\n",
-        "tools/launcher.py": "from tools.swarm_cli import main\nfrom world.node.adapter import WorldNode\n",
-    })
+    root = _tree(
+        tmp_path,
+        {
+            "world/ok.py": "from swarm.wire import encode\nfrom swarm.errors import MapError\nimport numpy\n"
+            "import configs\n",
+            "configs/__init__.py": "from importlib import resources\n",
+            "swarm/sensor.py": "import configs\n",
+            "world/rel.py": "from . import ok\nfrom .ok import encode\n",
+            "swarm/errors.py": "from pathlib import Path\n",
+            "swarm/wire/__init__.py": "from .codecs import encode\nfrom swarm.errors import GslError\nimport msgpack\n",
+            "swarm/wire/codecs.py": "import zstandard\n",
+            "swarm/robot_node.py": "import zenoh\nfrom swarm.transport import open_session\n",
+            "swarm/transport.py": "import zenoh\n",
+            "swarm/node/adapter.py": "import zenoh\nfrom swarm.node.machine import RobotMachine\n",
+            # the package offers its adapter lazily (PEP 562): importing the machine imports no zenoh
+            "swarm/node/__init__.py": "from swarm.node.machine import RobotMachine\n\n\ndef __getattr__(name):\n"
+            "    from swarm.node.adapter import RobotNode\n    return RobotNode\n",
+            "swarm/node/machine.py": "from swarm.robot import Robot\n",
+            "world/node/adapter.py": "import zenoh\nfrom .machine import WorldMachine\n",
+            "world/node/machine.py": "from world.simulation import World\nfrom world.node.checkpoint import read\n",
+            "world/node/checkpoint.py": "import numpy\n",
+            "world/world_node.py": "import zenoh\n",
+            "tools/ok.py": "import world.maps\nimport swarm.fusion\nimport importlib\n"
+            "importlib.import_module('world.maps')\n",
+            # tools may import node modules, so they reach zenoh through them
+            "tools/swarm_cli.py": "import zenoh\nfrom swarm.node.adapter import RobotNode\n"
+            "from world.node.adapter import WorldNode\n",
+            "tools/record_node.py": "import zenoh\n",
+            "tools/launcher.py": "from tools.swarm_cli import main\nfrom world.node.adapter import WorldNode\n",
+        },
+    )
     assert violations(root) == []
 
 
 def test_a_module_in_a_node_package_is_an_adapter_only_by_its_name(tmp_path):
-    root = _tree(tmp_path, {"swarm/node/adapter.py": "import zenoh\n", "swarm/node/helpers.py": "import zenoh\n",
-                            "world/adapter.py": "import zenoh\n"})
+    root = _tree(
+        tmp_path,
+        {
+            "swarm/node/adapter.py": "import zenoh\n",
+            "swarm/node/helpers.py": "import zenoh\n",
+            "world/adapter.py": "import zenoh\n",
+        },
+    )
     found = violations(root)
     assert [v.split(":")[0] for v in found] == ["swarm/node/helpers.py", "world/adapter.py"], found

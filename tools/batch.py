@@ -56,12 +56,22 @@ def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) ->
     spec, world = build_world(config, cache_dir)
     knowledge = build_knowledge(config, cache_dir)
     robots = [build_robot(config, m, knowledge) for m in range(config.robots)]
-    return Mission(config, spec, world, robots, knowledge.grid, knowledge.table, world.source_xy.copy(),
-                   [r.sensor_params for r in robots], link=LinkModel(config.robots, config.link_spec(), config.seed))
+    return Mission(
+        config,
+        spec,
+        world,
+        robots,
+        knowledge.grid,
+        knowledge.table,
+        world.source_xy.copy(),
+        [r.sensor_params for r in robots],
+        link=LinkModel(config.robots, config.link_spec(), config.seed),
+    )
 
 
-def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
-                mission: Mission | None = None) -> tuple[dict, Mission]:
+def run_mission(
+    config: MissionConfig, cache_dir: str | Path | None = None, mission: Mission | None = None
+) -> tuple[dict, Mission]:
     """Fly one mission to its declaration (or ``max_time_s``); returns the result record
     (docs/architecture.md, the result record) and the mission with its recordings.
 
@@ -114,5 +124,13 @@ def run_mission(config: MissionConfig, cache_dir: str | Path | None = None,
 def result_record(mission: Mission, wall_s: float) -> dict:
     """The mission's result record (tools.mission.record), from the batch runtime's account."""
     reports = [r.report(mission.world.t_s, int(b), 0) for r, b in zip(mission.robots, mission.bytes_sent)]
-    return compose_record(mission.config, mission.source_xy, reports, mission.world.path_length_m,
-                          mission.world.t_s, mission.messages_dropped, wall_s, runtime="batch")
+    return compose_record(
+        mission.config,
+        mission.source_xy,
+        reports,
+        mission.world.path_length_m,
+        mission.world.t_s,
+        mission.messages_dropped,
+        wall_s,
+        runtime="batch",
+    )

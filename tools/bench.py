@@ -17,19 +17,44 @@ from typing import TextIO
 
 from swarm.errors import ConfigError, GslError
 from swarm.robot import METHODS
-from tools.mission import SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set
 from tools.batch import build_mission, run_mission
+from tools.mission import SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set
 from tools.progress import LineProgress
-from world.maps import MapError, builtin_map_names, resolve_map
+from world.maps import builtin_map_names, resolve_map
 from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume")
-COLUMNS = ("status", "tag", "map", "seed", "method", "sensors", "robots", "link_loss",
-           "true_x_m", "true_y_m", "declared_x_m", "declared_y_m", "error_m", "success", "declared",
-           "team_path_m", "iterations", "t_sim_s", "wall_s", "final_entropy", "bytes_sent_total",
-           "bytes_sent_per_robot", "messages_dropped", "measurements_total", "overrides", "failure", "plume")
+COLUMNS = (
+    "status",
+    "tag",
+    "map",
+    "seed",
+    "method",
+    "sensors",
+    "robots",
+    "link_loss",
+    "true_x_m",
+    "true_y_m",
+    "declared_x_m",
+    "declared_y_m",
+    "error_m",
+    "success",
+    "declared",
+    "team_path_m",
+    "iterations",
+    "t_sim_s",
+    "wall_s",
+    "final_entropy",
+    "bytes_sent_total",
+    "bytes_sent_per_robot",
+    "messages_dropped",
+    "measurements_total",
+    "overrides",
+    "failure",
+    "plume",
+)
 
 
 @dataclass(frozen=True)
@@ -51,8 +76,10 @@ class RunSpec:
     def label(self) -> str:
         tag = f" tag={self.tag}" if self.tag else ""
         plume = f" plume={self.plume}" if self.plume != DEFAULT_PLUME_MODEL else ""
-        return (f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} "
-                f"robots={self.robots}{tag}{plume}")
+        return (
+            f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} "
+            f"robots={self.robots}{tag}{plume}"
+        )
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -104,19 +131,34 @@ def parse_name_list(text: str, allowed: list[str] | tuple[str, ...], key: str) -
 
 
 def mission_config(spec: RunSpec) -> MissionConfig:
-    base = MissionConfig(map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed,
-                         plume=spec.plume)
+    base = MissionConfig(
+        map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed, plume=spec.plume
+    )
     return apply_overrides(base, spec.overrides)
 
 
-def design(maps: list[str], seeds: list[int], methods: list[str], sensors: list[str], robots: list[int],
-           tag: str, overrides: dict[str, object], plumes: list[str] = (DEFAULT_PLUME_MODEL,)) -> list[RunSpec]:
+def design(
+    maps: list[str],
+    seeds: list[int],
+    methods: list[str],
+    sensors: list[str],
+    robots: list[int],
+    tag: str,
+    overrides: dict[str, object],
+    plumes: list[str] = (DEFAULT_PLUME_MODEL,),
+) -> list[RunSpec]:
     """Every run, ordered so the configurations of one trial (same map, seed, team size) are adjacent:
     a paired comparison is usable as soon as its trial is done, even if the sweep is cut short."""
     frozen = tuple(sorted(overrides.items()))
-    return [RunSpec(m, seed, method, sensor, n, tag, frozen, plume)
-            for m in maps for seed in seeds for n in robots for plume in plumes for method in methods
-            for sensor in sensors]
+    return [
+        RunSpec(m, seed, method, sensor, n, tag, frozen, plume)
+        for m in maps
+        for seed in seeds
+        for n in robots
+        for plume in plumes
+        for method in methods
+        for sensor in sensors
+    ]
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -144,27 +186,52 @@ def row_from_record(spec: RunSpec, record: dict) -> dict:
     true_xy = record["true_source_xy_m"]
     declared_xy = record["declared_xy_m"]
     return {
-        "status": "ok", "tag": spec.tag, "map": record["map"], "seed": record["seed"], "method": record["method"],
-        "sensors": record["sensors"], "robots": record["robots"], "link_loss": record.get("link_loss", ""),
-        "true_x_m": true_xy[0], "true_y_m": true_xy[1], "declared_x_m": declared_xy[0],
-        "declared_y_m": declared_xy[1], "error_m": record["error_m"], "success": record["success"],
-        "declared": record.get("declared", ""), "team_path_m": record["team_path_m"],
-        "iterations": record["iterations"], "t_sim_s": record["t_sim_s"], "wall_s": record["wall_s"],
-        "final_entropy": record["final_entropy"], "bytes_sent_total": record["bytes_sent"]["total"],
+        "status": "ok",
+        "tag": spec.tag,
+        "map": record["map"],
+        "seed": record["seed"],
+        "method": record["method"],
+        "sensors": record["sensors"],
+        "robots": record["robots"],
+        "link_loss": record.get("link_loss", ""),
+        "true_x_m": true_xy[0],
+        "true_y_m": true_xy[1],
+        "declared_x_m": declared_xy[0],
+        "declared_y_m": declared_xy[1],
+        "error_m": record["error_m"],
+        "success": record["success"],
+        "declared": record.get("declared", ""),
+        "team_path_m": record["team_path_m"],
+        "iterations": record["iterations"],
+        "t_sim_s": record["t_sim_s"],
+        "wall_s": record["wall_s"],
+        "final_entropy": record["final_entropy"],
+        "bytes_sent_total": record["bytes_sent"]["total"],
         "bytes_sent_per_robot": json.dumps(record["bytes_sent"]["per_robot"]),
         "messages_dropped": record["messages_dropped"],
         "measurements_total": sum(record.get("measurements", [])),
-        "overrides": json.dumps(dict(spec.overrides), sort_keys=True), "failure": "",
+        "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
+        "failure": "",
         "plume": record.get("plume", spec.plume),
     }
 
 
 def failed_row(spec: RunSpec, message: str) -> dict:
     row = {name: "" for name in COLUMNS}
-    row.update({"status": "failed", "tag": spec.tag, "map": spec.map, "seed": spec.seed, "method": spec.method,
-                "sensors": spec.sensors, "robots": spec.robots,
-                "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
-                "failure": " ".join(message.split())[:500], "plume": spec.plume})
+    row.update(
+        {
+            "status": "failed",
+            "tag": spec.tag,
+            "map": spec.map,
+            "seed": spec.seed,
+            "method": spec.method,
+            "sensors": spec.sensors,
+            "robots": spec.robots,
+            "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
+            "failure": " ".join(message.split())[:500],
+            "plume": spec.plume,
+        }
+    )
     return row
 
 
@@ -189,8 +256,12 @@ def completed_keys(path: Path, retry_failed: bool) -> set[tuple[str, ...]]:
         if retry_failed and row.get("status", "ok") != "ok":
             continue
         # files written before the plume axis existed hold exact-model rows
-        done.add(tuple((row.get(name, "") or "") if name != "plume" else (row.get("plume") or DEFAULT_PLUME_MODEL)
-                       for name in IDENTITY))
+        done.add(
+            tuple(
+                (row.get(name, "") or "") if name != "plume" else (row.get("plume") or DEFAULT_PLUME_MODEL)
+                for name in IDENTITY
+            )
+        )
     return done
 
 
@@ -249,8 +320,7 @@ def run_serial(specs: list[RunSpec], cache_dir: str | None, writer: RowWriter, p
         progress.update(row)
 
 
-def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer: RowWriter,
-                 progress: Progress) -> None:
+def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer: RowWriter, progress: Progress) -> None:
     saved = {name: os.environ.get(name) for name in THREAD_ENV}
     # spawned children import numpy/numba afresh, so the parent's environment is where the limit must be
     for name in THREAD_ENV:
@@ -275,8 +345,14 @@ def run_parallel(specs: list[RunSpec], jobs: int, cache_dir: str | None, writer:
                 os.environ[name] = value
 
 
-def _drive(pool: ProcessPoolExecutor, specs: list[RunSpec], jobs: int, cache_dir: str | None, writer: RowWriter,
-           progress: Progress) -> None:
+def _drive(
+    pool: ProcessPoolExecutor,
+    specs: list[RunSpec],
+    jobs: int,
+    cache_dir: str | None,
+    writer: RowWriter,
+    progress: Progress,
+) -> None:
     warm: dict[tuple[str, str], RunSpec] = {}
     for spec in specs:
         warm.setdefault((spec.map, spec.plume), spec)  # each plume model has its own table
@@ -317,20 +393,40 @@ def _terminated(signum, frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="gsl-bench", description=__doc__)
-    parser.add_argument("--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)")
-    parser.add_argument("--seeds", default="0-29",
-                        help="seeds: 'dev' (0-9, the only ones tuned on), 'test' (100-129, reported, never tuned "
-                             "on), or ranges and lists, e.g. 0-4,7 (default 0-29)")
+    parser.add_argument(
+        "--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)"
+    )
+    parser.add_argument(
+        "--seeds",
+        default="0-29",
+        help="seeds: 'dev' (0-9, the only ones tuned on), 'test' (100-129, reported, never tuned "
+        "on), or ranges and lists, e.g. 0-4,7 (default 0-29)",
+    )
     parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list from {', '.join(METHODS)}")
-    parser.add_argument("--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}")
+    parser.add_argument(
+        "--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}"
+    )
     parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5 (default 3)")
-    parser.add_argument("--plume", default=DEFAULT_PLUME_MODEL,
-                        help=f"comma list of plume models from {', '.join(PLUME_MODELS)} (default {DEFAULT_PLUME_MODEL})")
+    parser.add_argument(
+        "--plume",
+        default=DEFAULT_PLUME_MODEL,
+        help=f"comma list of plume models from {', '.join(PLUME_MODELS)} (default {DEFAULT_PLUME_MODEL})",
+    )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})")
-    parser.add_argument("--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a config key by dotted path, e.g. robot.estimator.lag_aware=true (repeatable)")
+    parser.add_argument(
+        "--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})"
+    )
+    parser.add_argument(
+        "--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key by dotted path, e.g. robot.estimator.lag_aware=true (repeatable)",
+    )
     parser.add_argument("--tag", default="", help="label written into every row; part of a row's identity (ablations)")
     parser.add_argument("--retry-failed", action="store_true", help="re-run rows whose status is not ok")
     args = parser.parse_args(argv)
@@ -354,14 +450,19 @@ def main(argv: list[str] | None = None) -> int:
             for method in methods:
                 for sensor in sensors:
                     for plume in plumes:
-                        mission_config(RunSpec(maps[0], seeds[0], method, sensor, n, args.tag,
-                                               tuple(overrides.items()), plume))
+                        mission_config(
+                            RunSpec(maps[0], seeds[0], method, sensor, n, args.tag, tuple(overrides.items()), plume)
+                        )
         out = Path(args.out)
         if plumes != [DEFAULT_PLUME_MODEL] and out.exists() and out.stat().st_size:
             with out.open(newline="") as fh:
                 if "plume" not in next(csv.reader(fh), []):
-                    raise ConfigError("--out", str(out), "was written without a plume column; its rows would "
-                                      "not say which plume model made them (write to a new file)")
+                    raise ConfigError(
+                        "--out",
+                        str(out),
+                        "was written without a plume column; its rows would "
+                        "not say which plume model made them (write to a new file)",
+                    )
     except GslError as exc:
         print(f"gsl-bench: {exc}", file=sys.stderr)
         return 2
@@ -373,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gsl-bench: {skipped} of {len(specs)} runs already in {out}; running {len(todo)}", file=sys.stderr)
     writer = RowWriter(out)
     progress = Progress(len(todo))
-    previous = signal.signal(signal.SIGTERM, _terminated)    # SIGTERM ends the sweep as Ctrl-C does
+    previous = signal.signal(signal.SIGTERM, _terminated)  # SIGTERM ends the sweep as Ctrl-C does
     try:
         if todo:
             if args.jobs == 1:

@@ -18,13 +18,13 @@ import time
 import zenoh
 
 from swarm.errors import GslError
-from swarm.wire import Keys
 from swarm.transport import (
     add_zenoh_arguments,
     open_session,
     settings_from_args,
     setup_logging,
 )
+from swarm.wire import Keys
 
 
 def alive_robots(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> set[int]:
@@ -59,10 +59,12 @@ def main(argv: list[str] | None = None) -> int:
             alive = alive_robots(session, keys)
             if team <= alive or time.monotonic() > deadline:
                 break
-            time.sleep(0.2)   # re-ask until the deadline
+            time.sleep(0.2)  # re-ask until the deadline
         info = session.info
-        print(f"session {session.zid()}: routers {[str(z) for z in info.routers_zid()]}, "
-              f"peers {[str(z) for z in info.peers_zid()]}")
+        print(
+            f"session {session.zid()}: routers {[str(z) for z in info.routers_zid()]}, "
+            f"peers {[str(z) for z in info.peers_zid()]}"
+        )
         for rid in sorted(team | alive):
             state = "alive" if rid in alive else "MISSING"
             extra = "" if rid in team else " (not in the team)"

@@ -14,8 +14,16 @@ def _draw_map(ax, spec):
     from matplotlib.patches import Rectangle
 
     for ob in spec.obstacles:
-        ax.add_patch(Rectangle((ob.x_min_m, ob.y_min_m), ob.x_max_m - ob.x_min_m, ob.y_max_m - ob.y_min_m,
-                               facecolor="0.3", edgecolor="k", zorder=4))
+        ax.add_patch(
+            Rectangle(
+                (ob.x_min_m, ob.y_min_m),
+                ob.x_max_m - ob.x_min_m,
+                ob.y_max_m - ob.y_min_m,
+                facecolor="0.3",
+                edgecolor="k",
+                zorder=4,
+            )
+        )
     ax.set_xlim(0, spec.width_m)
     ax.set_ylim(0, spec.height_m)
     ax.set_aspect("equal")
@@ -24,8 +32,14 @@ def _draw_map(ax, spec):
 
 def _belief_image(ax, grid, spec, log_belief, cmap="Blues"):
     img = grid.to_image(fusion.probabilities(log_belief))
-    return ax.imshow(img, origin="lower", extent=(0, spec.width_m, 0, spec.height_m), cmap=cmap,
-                     vmin=0, vmax=max(float(np.nanmax(img)), 1e-12))
+    return ax.imshow(
+        img,
+        origin="lower",
+        extent=(0, spec.width_m, 0, spec.height_m),
+        cmap=cmap,
+        vmin=0,
+        vmax=max(float(np.nanmax(img)), 1e-12),
+    )
 
 
 def _marks(ax, mission, record):
@@ -56,8 +70,9 @@ def mission_figure(mission, record: dict, path: str | Path) -> Path:
             fig.colorbar(sc, ax=ax, shrink=0.7, label=f"sensor output ({unit})")
         _marks(ax, mission, record)
         kind = "calibrated" if mission.sensors[m].calibrated else f"R0 = {mission.sensors[m].baseline_ohm:g} Ω"
-        ax.set_title(f"robot {m} ({kind}): local belief, {len(robot.readings)} readings, {len(shares)} iterations",
-                     fontsize=8)
+        ax.set_title(
+            f"robot {m} ({kind}): local belief, {len(robot.readings)} readings, {len(shares)} iterations", fontsize=8
+        )
     for ax in axes[0, n:]:
         ax.axis("off")
 
@@ -79,19 +94,24 @@ def mission_figure(mission, record: dict, path: str | Path) -> Path:
     if last is not None:
         labels = grid.to_image(last.allocation.labels.astype(float), fill=np.nan)
         labels[labels < 0] = np.nan
-        ax.imshow(labels, origin="lower", extent=(0, spec.width_m, 0, spec.height_m), cmap="tab10",
-                  vmin=0, vmax=9, alpha=0.6)
+        ax.imshow(
+            labels, origin="lower", extent=(0, spec.width_m, 0, spec.height_m), cmap="tab10", vmin=0, vmax=9, alpha=0.6
+        )
         for robot in mission.robots:
-            rec = next((h for h in reversed(robot.history) if h.iteration == last.iteration and h.goal_xy is not None),
-                       None)
+            rec = next(
+                (h for h in reversed(robot.history) if h.iteration == last.iteration and h.goal_xy is not None), None
+            )
             if rec is not None:
                 ax.plot(*rec.goal_xy, marker="D", ms=7, color="k", mfc="w", zorder=8)
         ax.set_title(f"allocation of iteration {last.iteration} (regions and goals ◇)", fontsize=8)
     _marks(ax, mission, record)
     for ax in axes[1, 2:]:
         ax.axis("off")
-    fig.suptitle(f"{record['map']} · {record['method']} · {record['sensors']} · seed {record['seed']} · "
-                 f"{record['iterations']} iterations · {record['t_sim_s']:.0f} s", fontsize=10)
+    fig.suptitle(
+        f"{record['map']} · {record['method']} · {record['sensors']} · seed {record['seed']} · "
+        f"{record['iterations']} iterations · {record['t_sim_s']:.0f} s",
+        fontsize=10,
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -115,8 +135,11 @@ def swarm_figure(spec, poses: np.ndarray, record: dict, path: str | Path) -> Pat
         ax.plot(poses[0, m, 0], poses[0, m, 1], "o", color=colors(m % 10), mec="k", ms=6)
     ax.plot(*record["true_source_xy_m"], marker="*", ms=14, color="gold", mec="k", zorder=8, label="true source")
     ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label="declared")
-    ax.set_title(f"{record['map']} seed {record['seed']}: {record['method']}, {record['sensors']} — error "
-                 f"{record['error_m']:.2f} m, {record['iterations']} iterations, {record['t_sim_s']:.0f} s", fontsize=9)
+    ax.set_title(
+        f"{record['map']} seed {record['seed']}: {record['method']}, {record['sensors']} — error "
+        f"{record['error_m']:.2f} m, {record['iterations']} iterations, {record['t_sim_s']:.0f} s",
+        fontsize=9,
+    )
     ax.legend(fontsize=7, loc="upper left", ncol=2)
     fig.tight_layout()
     path = Path(path)

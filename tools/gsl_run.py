@@ -11,9 +11,25 @@ from swarm.errors import GslError
 from tools.batch import run_mission
 from tools.mission import add_mission_arguments, mission_from_args
 
-SUMMARY_KEYS = ("map", "seed", "method", "sensors", "robots", "true_source_xy_m", "declared_xy_m", "error_m",
-                "success", "declared", "iterations", "team_path_m", "t_sim_s", "wall_s", "final_entropy",
-                "bytes_sent", "messages_dropped")
+SUMMARY_KEYS = (
+    "map",
+    "seed",
+    "method",
+    "sensors",
+    "robots",
+    "true_source_xy_m",
+    "declared_xy_m",
+    "error_m",
+    "success",
+    "declared",
+    "iterations",
+    "team_path_m",
+    "t_sim_s",
+    "wall_s",
+    "final_entropy",
+    "bytes_sent",
+    "messages_dropped",
+)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,10 +38,19 @@ class Child:
         self.ready = threading.Event()
         self._on_line = on_line
         self._wake = wake
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
-                                     env=env, preexec_fn=_die_with_parent)
-        self._threads = [threading.Thread(target=self._pump, args=(self.proc.stdout, False), daemon=True),
-                         threading.Thread(target=self._pump, args=(self.proc.stderr, True), daemon=True)]
+        self.proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            env=env,
+            preexec_fn=_die_with_parent,
+        )
+        self._threads = [
+            threading.Thread(target=self._pump, args=(self.proc.stdout, False), daemon=True),
+            threading.Thread(target=self._pump, args=(self.proc.stderr, True), daemon=True),
+        ]
         for t in self._threads:
             t.start()
 
@@ -94,10 +103,14 @@ def up_main(argv: list[str] | None = None) -> int:
         _check_up_arguments(args)
         # solve (or load) the wind and the plume table once here, so the N + 1 children only read the cache
         t_prep = time.perf_counter()
-        load_sensor_params(config.sensor_file)        # a bad sensor file fails here, not in N robots
+        load_sensor_params(config.sensor_file)  # a bad sensor file fails here, not in N robots
         build_knowledge(config, args.cache_dir)
-        print(f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
-              "(cached on disk)", file=sys.stderr, flush=True)
+        print(
+            f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
+            "(cached on disk)",
+            file=sys.stderr,
+            flush=True,
+        )
     except GslError as exc:
         return bad_input("swarm-up", exc)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="swarm-up-"))
@@ -108,27 +121,51 @@ def up_main(argv: list[str] | None = None) -> int:
 def _up_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-up", description=up_main.__doc__)
     add_role_arguments(parser)
-    parser.add_argument("--topology", choices=TOPOLOGIES, default="peer",
-                        help="peer: every process listens and connects to the ones started before it; "
-                             "router: a swarm-router and clients")
-    parser.add_argument("--realtime", type=float, default=None, metavar="FACTOR",
-                        help="the world steps on the wall clock (default: lockstep)")
+    parser.add_argument(
+        "--topology",
+        choices=TOPOLOGIES,
+        default="peer",
+        help="peer: every process listens and connects to the ones started before it; "
+        "router: a swarm-router and clients",
+    )
+    parser.add_argument(
+        "--realtime",
+        type=float,
+        default=None,
+        metavar="FACTOR",
+        help="the world steps on the wall clock (default: lockstep)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
-    parser.add_argument("--out", default=None,
-                        help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)")
+    parser.add_argument(
+        "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
+    )
     parser.add_argument("--start-timeout-s", type=float, default=180.0)
     parser.add_argument("--quiet", action="store_true", help="do not stream the children's logs")
-    parser.add_argument("--record", default=None, metavar="FILE.mcap",
-                        help="also run swarm-record: every message on gsl/** and Foxglove views into this MCAP file")
-    parser.add_argument("--live", action="store_true", help="with --record: serve a live Foxglove view on "
-                                                            "ws://127.0.0.1:8765")
-    parser.add_argument("--checkpoint", default=None, metavar="FILE",
-                        help="lockstep: the world checkpoints its state here every tick (default: none, or "
-                             "OUT/world.ckpt with --world-restarts; '' for none)")
-    parser.add_argument("--world-restarts", type=int, default=0, metavar="N",
-                        help="lockstep: restart a world that crashes or is killed from its checkpoint, up to N "
-                             "times; the robots wait for it and the mission goes on unchanged (default 0: a dead "
-                             "world ends the run)")
+    parser.add_argument(
+        "--record",
+        default=None,
+        metavar="FILE.mcap",
+        help="also run swarm-record: every message on gsl/** and Foxglove views into this MCAP file",
+    )
+    parser.add_argument(
+        "--live", action="store_true", help="with --record: serve a live Foxglove view on ws://127.0.0.1:8765"
+    )
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        metavar="FILE",
+        help="lockstep: the world checkpoints its state here every tick (default: none, or "
+        "OUT/world.ckpt with --world-restarts; '' for none)",
+    )
+    parser.add_argument(
+        "--world-restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="lockstep: restart a world that crashes or is killed from its checkpoint, up to N "
+        "times; the robots wait for it and the mission goes on unchanged (default 0: a dead "
+        "world ends the run)",
+    )
     return parser
 
 
@@ -138,8 +175,9 @@ def _check_up_arguments(args: argparse.Namespace) -> None:
     if args.world_restarts < 0:
         raise ConfigError("--world-restarts", "N", f"must be >= 0, got {args.world_restarts}")
     if args.world_restarts and (args.realtime or args.checkpoint == ""):
-        raise ConfigError("--world-restarts", "N", "needs a lockstep run with a checkpoint "
-                                                   "(no --realtime, no --checkpoint '')")
+        raise ConfigError(
+            "--world-restarts", "N", "needs a lockstep run with a checkpoint (no --realtime, no --checkpoint '')"
+        )
 
 
 @dataclass
@@ -157,10 +195,10 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
     """Who starts with which flags: every child reads the mission from ``out/mission.json``."""
     result_path, traj_path = out / "result.json", out / "trajectory.npz"
     result_path.unlink(missing_ok=True)
-    checkpoint = None     # a checkpoint costs the world a copy per tick and a writer thread: only when asked
+    checkpoint = None  # a checkpoint costs the world a copy per tick and a writer thread: only when asked
     if not args.realtime and (args.checkpoint or args.world_restarts):
         checkpoint = Path(args.checkpoint).resolve() if args.checkpoint else (out / "world.ckpt").resolve()
-        checkpoint.unlink(missing_ok=True)        # a stale one of an earlier run must not be resumed
+        checkpoint.unlink(missing_ok=True)  # a stale one of an earlier run must not be resumed
     n = config.robots
     ep = [f"tcp/127.0.0.1:{p}" for p in free_tcp_ports(n + 2)]
     py = [sys.executable, "-m", "tools.swarm_cli"]
@@ -175,22 +213,47 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
         # the recorder (if any) listens on the spare port and everybody connects to it as well
         extra = [ep[-1]] if args.record else []
         world_net = ["--mode", "peer", "--listen", ep[0]] + (["--connect", ",".join(extra)] if extra else [])
-        robot_net = [["--mode", "peer", "--listen", ep[1 + i], "--connect", ",".join(ep[:1 + i] + extra)]
-                     for i in range(n)]
+        robot_net = [
+            ["--mode", "peer", "--listen", ep[1 + i], "--connect", ",".join(ep[: 1 + i] + extra)] for i in range(n)
+        ]
         record_net = ["--mode", "peer", "--listen", ep[-1]]
     if args.record:
-        record_argv = py + ["record", "--out", str(Path(args.record).resolve())] + common + record_net + ["--log-name", ""]
+        record_argv = (
+            py + ["record", "--out", str(Path(args.record).resolve())] + common + record_net + ["--log-name", ""]
+        )
         processes.append(("recorder", record_argv + (["--live"] if args.live else [])))
-    world_argv = py + ["world"] + common + world_net + ["--result", str(result_path), "--trajectory", str(traj_path),
-                                                       "--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]
+    world_argv = (
+        py
+        + ["world"]
+        + common
+        + world_net
+        + [
+            "--result",
+            str(result_path),
+            "--trajectory",
+            str(traj_path),
+            "--start-timeout-s",
+            str(args.start_timeout_s),
+            "--log-name",
+            "",
+        ]
+    )
     if args.realtime:
         world_argv += ["--realtime", repr(args.realtime)]
     if checkpoint is not None:
         world_argv += ["--checkpoint", str(checkpoint)]
     processes.append(("world", world_argv))
     for i in range(n):
-        processes.append((f"robot {i}", py + ["robot", "--id", str(i)] + common + robot_net[i]
-                          + ["--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]))
+        processes.append(
+            (
+                f"robot {i}",
+                py
+                + ["robot", "--id", str(i)]
+                + common
+                + robot_net[i]
+                + ["--start-timeout-s", str(args.start_timeout_s), "--log-name", ""],
+            )
+        )
     return Plan(processes, world_argv, result_path, traj_path, checkpoint)
 
 
@@ -201,7 +264,7 @@ class Launch:
     def __init__(self, args: argparse.Namespace, config: MissionConfig, plan: Plan):
         self.args, self.config, self.plan = args, config, plan
         self.env = dict(os.environ)
-        self.env.setdefault("NUMBA_NUM_THREADS", "1")   # N+1 processes share the cores; one thread each
+        self.env.setdefault("NUMBA_NUM_THREADS", "1")  # N+1 processes share the cores; one thread each
         self.env["PYTHONUNBUFFERED"] = "1"
         self.lock = threading.Lock()
         self.wake = threading.Event()
@@ -240,32 +303,49 @@ class Launch:
     def _start(self) -> None:
         args, config = self.args, self.config
         mode = f"real time ×{args.realtime:g}" if args.realtime else "lockstep"
-        print(f"swarm-up: {config.robots} robots on {config.map}, {config.method}, {config.sensors}, seed "
-              f"{config.seed}, {args.topology} topology on loopback, {mode}", file=sys.stderr, flush=True)
+        print(
+            f"swarm-up: {config.robots} robots on {config.map}, {config.method}, {config.sensors}, seed "
+            f"{config.seed}, {args.topology} topology on loopback, {mode}",
+            file=sys.stderr,
+            flush=True,
+        )
         for name, child_argv_ in self.plan.processes:
             child = Child(name, child_argv_, self.env, self.on_line, self.wake)
             self.children.append(child)
             if name in ("router", "recorder"):
                 self._wait_ready(child)
-        print("swarm-up: started " + ", ".join(f"{c.name} (pid {c.pid})" for c in self.children), file=sys.stderr,
-              flush=True)
+        print(
+            "swarm-up: started " + ", ".join(f"{c.name} (pid {c.pid})" for c in self.children),
+            file=sys.stderr,
+            flush=True,
+        )
         listens = {name: argv[argv.index("--listen") + 1] for name, argv in self.plan.processes if "--listen" in argv}
-        print("swarm-up: endpoints " + ", ".join(f"{name}={ep_}" for name, ep_ in listens.items()),
-              file=sys.stderr, flush=True)
+        print(
+            "swarm-up: endpoints " + ", ".join(f"{name}={ep_}" for name, ep_ in listens.items()),
+            file=sys.stderr,
+            flush=True,
+        )
         if self.plan.checkpoint is not None:
-            print(f"swarm-up: world checkpoint {self.plan.checkpoint} (every tick); the world is restarted from it "
-                  + (f"up to {args.world_restarts} times" if args.world_restarts else "never (--world-restarts 0)"),
-                  file=sys.stderr, flush=True)
+            print(
+                f"swarm-up: world checkpoint {self.plan.checkpoint} (every tick); the world is restarted from it "
+                + (f"up to {args.world_restarts} times" if args.world_restarts else "never (--world-restarts 0)"),
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _wait_ready(self, child: Child) -> None:
         ready_by = time.monotonic() + self.args.start_timeout_s
         while not child.ready.wait(timeout=0.5):
             if child.poll() is not None:
-                raise RuntimeError(f"{child.name} (pid {child.pid}) exited with code {child.poll()} before it was "
-                                   f"ready; last lines: {list(child.tail)[-5:]}")
+                raise RuntimeError(
+                    f"{child.name} (pid {child.pid}) exited with code {child.poll()} before it was "
+                    f"ready; last lines: {list(child.tail)[-5:]}"
+                )
             if time.monotonic() > ready_by:
-                raise RuntimeError(f"{child.name} (pid {child.pid}) did not get ready within "
-                                   f"{self.args.start_timeout_s:.0f} s; last lines: {list(child.tail)[-5:]}")
+                raise RuntimeError(
+                    f"{child.name} (pid {child.pid}) did not get ready within "
+                    f"{self.args.start_timeout_s:.0f} s; last lines: {list(child.tail)[-5:]}"
+                )
 
     def _watch(self) -> int:
         """Until the world exits: report dead children, restart the world if allowed; the exit code."""
@@ -282,8 +362,12 @@ class Launch:
                 return 128 + self.signal
             if self.ready and not announced:
                 announced = True
-                print(f"swarm-up: all {self.config.robots} robots ready after {time.perf_counter() - self.t0:.1f} s; "
-                      "mission running", file=sys.stderr, flush=True)
+                print(
+                    f"swarm-up: all {self.config.robots} robots ready after {time.perf_counter() - self.t0:.1f} s; "
+                    "mission running",
+                    file=sys.stderr,
+                    flush=True,
+                )
             if not self.ready and time.monotonic() > deadline:
                 print(f"swarm-up: the mission did not start within {self.args.start_timeout_s:.0f} s", file=sys.stderr)
                 return 1
@@ -306,17 +390,33 @@ class Launch:
         if code != 0:
             self.reported.add(self.world.pid)
             _report_death(self.world, code)
-            if (code != 2 and self.restarts < self.args.world_restarts and self.ready
-                    and plan.checkpoint is not None and plan.checkpoint.is_file()):
+            if (
+                code != 2
+                and self.restarts < self.args.world_restarts
+                and self.ready
+                and plan.checkpoint is not None
+                and plan.checkpoint.is_file()
+            ):
                 self.restarts += 1
-                self.world = _restart_world(plan.world_argv, plan.checkpoint, plan.processes, self.args.topology,
-                                            self.env, self.on_line, self.wake)
+                self.world = _restart_world(
+                    plan.world_argv,
+                    plan.checkpoint,
+                    plan.processes,
+                    self.args.topology,
+                    self.env,
+                    self.on_line,
+                    self.wake,
+                )
                 self.children.append(self.world)
-                print(f"swarm-up: restarting the world from {plan.checkpoint} (restart {self.restarts} of "
-                      f"{self.args.world_restarts}): world (pid {self.world.pid})", file=sys.stderr, flush=True)
+                print(
+                    f"swarm-up: restarting the world from {plan.checkpoint} (restart {self.restarts} of "
+                    f"{self.args.world_restarts}): world (pid {self.world.pid})",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 return None
             return code if code == 2 else 1
-        for c in self.children:          # robots leave once the world has acknowledged their report
+        for c in self.children:  # robots leave once the world has acknowledged their report
             if c.name.startswith("robot "):
                 try:
                     c.proc.wait(timeout=15.0)
@@ -325,8 +425,9 @@ class Launch:
         return _print_result(plan.result_path, plan.traj_path, self.args.json, time.perf_counter() - self.t0)
 
 
-def _restart_world(world_argv: list[str], checkpoint: Path, plan: list, topology: str, env: dict, on_line,
-                   wake: threading.Event) -> Child:
+def _restart_world(
+    world_argv: list[str], checkpoint: Path, plan: list, topology: str, env: dict, on_line, wake: threading.Event
+) -> Child:
     """A new world that resumes from ``checkpoint``. Peer topology: it listens on a fresh port
     (the dead world's may still be held by the kernel) and connects to every robot (and the
     recorder) itself, so nobody has to find it; router topology: it connects to the router."""
@@ -357,30 +458,50 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
     x, y = record["declared_xy_m"]
     tx, ty = record["true_source_xy_m"]
     verdict = "within" if record["success"] else "NOT within"
-    print(f"swarm-up: source {'declared' if record['declared'] else 'estimated'} at ({x:.2f}, {y:.2f}) m; "
-          f"true source ({tx:.2f}, {ty:.2f}) m; error {record['error_m']:.2f} m ({verdict} 0.5 m); "
-          f"{record['iterations']} iterations, {record['t_sim_s']:.0f} s simulated, {wall_s:.1f} s wall",
-          file=sys.stderr, flush=True)
+    print(
+        f"swarm-up: source {'declared' if record['declared'] else 'estimated'} at ({x:.2f}, {y:.2f}) m; "
+        f"true source ({tx:.2f}, {ty:.2f}) m; error {record['error_m']:.2f} m ({verdict} 0.5 m); "
+        f"{record['iterations']} iterations, {record['t_sim_s']:.0f} s simulated, {wall_s:.1f} s wall",
+        file=sys.stderr,
+        flush=True,
+    )
     if as_json:
         print(json.dumps(record), flush=True)
     else:
-        for key in ("map", "seed", "method", "sensors", "robots", "true_source_xy_m", "declared_xy_m", "error_m",
-                    "success", "declared", "iterations", "team_path_m", "t_sim_s", "wall_s", "loop_wall_s",
-                    "final_entropy", "bytes_sent", "messages_dropped", "messages_malformed"):
+        for key in (
+            "map",
+            "seed",
+            "method",
+            "sensors",
+            "robots",
+            "true_source_xy_m",
+            "declared_xy_m",
+            "error_m",
+            "success",
+            "declared",
+            "iterations",
+            "team_path_m",
+            "t_sim_s",
+            "wall_s",
+            "loop_wall_s",
+            "final_entropy",
+            "bytes_sent",
+            "messages_dropped",
+            "messages_malformed",
+        ):
             print(f"{key:18s} {record.get(key)}", flush=True)
         print(f"{'trajectory':18s} {traj_path}", flush=True)
     try:
         from tools.figures import swarm_figure
         from world.maps import resolve_map
 
-        figure = swarm_figure(resolve_map(record["map"]), np.load(traj_path)["poses"], record,
-                              result_path.parent / "mission.png")
+        figure = swarm_figure(
+            resolve_map(record["map"]), np.load(traj_path)["poses"], record, result_path.parent / "mission.png"
+        )
         print(f"swarm-up: figure of the trajectories in {figure}", file=sys.stderr, flush=True)
     except (OSError, KeyError, ValueError) as exc:
         print(f"swarm-up: no figure ({exc})", file=sys.stderr)
     return 0
-
-
 
 
 if __name__ == "__main__":

@@ -15,23 +15,31 @@ import zenoh
 
 from swarm.errors import ConfigError, GslError
 from swarm.linkloss import parse_burst, parse_links, parse_partitions
-from swarm.wire import TOOL_SENDER, Keys, LinkLossMessage, LinkLossSpec, Wire
 from swarm.transport import add_zenoh_arguments, exit_on_sigterm, open_session, settings_from_args, setup_logging
+from swarm.wire import TOOL_SENDER, Keys, LinkLossMessage, LinkLossSpec, Wire
 
 
 def spec_from_args(args: argparse.Namespace) -> LinkLossSpec:
     try:
-        return LinkLossSpec(args.default, parse_links(args.links), parse_partitions(args.partition), parse_burst(args.burst))
+        return LinkLossSpec(
+            args.default, parse_links(args.links), parse_partitions(args.partition), parse_burst(args.burst)
+        )
     except ValueError as exc:
         raise ConfigError("swarm-linkloss", "--default/--links/--partition/--burst", str(exc)) from None
 
 
 def linkloss_main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="swarm-linkloss", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="swarm-linkloss", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--default", type=float, default=0.0, help="loss probability of every directed link")
-    parser.add_argument("--links", action="append", default=[], metavar="I->J=P",
-                        help="per-link loss (repeatable or comma separated; ids or *)")
+    parser.add_argument(
+        "--links",
+        action="append",
+        default=[],
+        metavar="I->J=P",
+        help="per-link loss (repeatable or comma separated; ids or *)",
+    )
     parser.add_argument("--partition", default="", help="robots cut off, e.g. '1@60-120' (simulated seconds)")
     parser.add_argument("--burst", default="", help="Gilbert–Elliott bursts 'p_enter,p_leave[,loss_bad]'")
     parser.add_argument("--prefix", default="")

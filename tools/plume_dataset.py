@@ -67,8 +67,13 @@ def random_layout_dict(rng: np.random.Generator, name: str) -> dict:
         else:
             y0 = grid(rng.uniform(0.3, height - 0.3 - h))
         box = {"x_min_m": x0, "y_min_m": grid(y0), "x_max_m": grid(x0 + w), "y_max_m": grid(y0 + h)}
-        if any(box["x_min_m"] < o["x_max_m"] + gap and o["x_min_m"] < box["x_max_m"] + gap
-               and box["y_min_m"] < o["y_max_m"] + gap and o["y_min_m"] < box["y_max_m"] + gap for o in obstacles):
+        if any(
+            box["x_min_m"] < o["x_max_m"] + gap
+            and o["x_min_m"] < box["x_max_m"] + gap
+            and box["y_min_m"] < o["y_max_m"] + gap
+            and o["y_min_m"] < box["y_max_m"] + gap
+            for o in obstacles
+        ):
             continue
         obstacles.append(box)
 
@@ -82,7 +87,9 @@ def random_layout_dict(rng: np.random.Generator, name: str) -> dict:
 
     speed = round(float(rng.uniform(0.4, 1.0)), 2)
     return {
-        "schema_version": 1, "name": name, "description": "random layout for DDPM training (tools/plume_dataset.py)",
+        "schema_version": 1,
+        "name": name,
+        "description": "random layout for DDPM training (tools/plume_dataset.py)",
         "area": {"width_m": width, "height_m": height, "cell_size_m": cell},
         "obstacles": obstacles,
         "inlets": [opening("east", speed)],
@@ -100,7 +107,7 @@ class DatasetParams:
     """What a dataset is made of (all of it goes into the dataset's cache key)."""
 
     builtin_maps: tuple[str, ...] = tuple(builtin_map_names())
-    random_layouts: int = 7            # the last one is the held-out test layout
+    random_layouts: int = 7  # the last one is the held-out test layout
     sources_per_random_layout: int = 100
     val_fraction: float = 0.1
     seed: int = 0
@@ -109,7 +116,9 @@ class DatasetParams:
         if self.random_layouts < 0:
             raise ConfigError("<dataset>", "random_layouts", f"must be >= 0, got {self.random_layouts}")
         if self.sources_per_random_layout < 1:
-            raise ConfigError("<dataset>", "sources_per_random_layout", f"must be >= 1, got {self.sources_per_random_layout}")
+            raise ConfigError(
+                "<dataset>", "sources_per_random_layout", f"must be >= 1, got {self.sources_per_random_layout}"
+            )
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError("<dataset>", "val_fraction", f"must be in [0, 1), got {self.val_fraction}")
 
@@ -120,7 +129,7 @@ class Layout:
 
     spec: MapSpec
     map_data: dict
-    role: str                  # "builtin" | "random" | "test"
+    role: str  # "builtin" | "random" | "test"
     sources_xy: np.ndarray
     targets: np.ndarray
     split: np.ndarray
@@ -151,8 +160,9 @@ def layout_specs(params: DatasetParams, max_draws: int = 50) -> list[tuple[MapSp
     return out
 
 
-def _layout_data(spec: MapSpec, role: str, params: DatasetParams, rng: np.random.Generator,
-                 config: DDPMConfig, cache_dir) -> dict[str, np.ndarray]:
+def _layout_data(
+    spec: MapSpec, role: str, params: DatasetParams, rng: np.random.Generator, config: DDPMConfig, cache_dir
+) -> dict[str, np.ndarray]:
     wind = load_wind(spec, cache_dir=cache_dir)
     cands = belief_grid(spec, BELIEF_CELL_M).centers_m()
     if role != "builtin" and len(cands) > params.sources_per_random_layout:
@@ -173,16 +183,25 @@ def dataset_key(params: DatasetParams, config: DDPMConfig) -> str:
     from dataclasses import asdict
 
     maps = [resolve_map(m).content_hash() for m in params.builtin_maps]
-    return content_key(DATASET_VERSION, DDPM_VERSION, PLUME_VERSION, SOLVER_VERSION, asdict(params), maps,
-                       config.cell_size_m, config.log_floor)
+    return content_key(
+        DATASET_VERSION,
+        DDPM_VERSION,
+        PLUME_VERSION,
+        SOLVER_VERSION,
+        asdict(params),
+        maps,
+        config.cell_size_m,
+        config.log_floor,
+    )
 
 
 def dataset_path(params: DatasetParams, config: DDPMConfig = DDPMConfig(), cache_dir=None) -> Path:
     return default_cache_dir(cache_dir) / "ddpm-data" / f"dataset-{dataset_key(params, config)[:16]}.npz"
 
 
-def build_dataset(params: DatasetParams = DatasetParams(), config: DDPMConfig = DDPMConfig(), cache_dir=None,
-                  progress: bool = True) -> Dataset:
+def build_dataset(
+    params: DatasetParams = DatasetParams(), config: DDPMConfig = DDPMConfig(), cache_dir=None, progress: bool = True
+) -> Dataset:
     """The dataset for ``params``: from the cache, or solved (wind + exact tables) and stored."""
     path = dataset_path(params, config, cache_dir)
     key = dataset_key(params, config)
@@ -217,9 +236,16 @@ def dataset_from_arrays(arrays: dict[str, np.ndarray], params: DatasetParams | N
     for lid in ids:
         data = json.loads(bytes(arrays[f"{lid}_map"]).decode())
         spec = resolve_map(data["builtin"]) if "builtin" in data else parse_map(data, f"<{data['name']}>")
-        layouts.append(Layout(spec=spec, map_data=data, role=bytes(arrays[f"{lid}_role"]).decode(),
-                              sources_xy=arrays[f"{lid}_sources_xy"], targets=arrays[f"{lid}_targets"],
-                              split=arrays[f"{lid}_split"]))
+        layouts.append(
+            Layout(
+                spec=spec,
+                map_data=data,
+                role=bytes(arrays[f"{lid}_role"]).decode(),
+                sources_xy=arrays[f"{lid}_sources_xy"],
+                targets=arrays[f"{lid}_targets"],
+                split=arrays[f"{lid}_split"],
+            )
+        )
     return Dataset(layouts=layouts, data_hash=_digest(arrays), params=asdict(params) if params else {}, path=path)
 
 
@@ -227,18 +253,30 @@ def add_dataset_arguments(parser: argparse.ArgumentParser, seed_flag: str) -> No
     """The dataset's command-line options (gsl-plume-dataset, gsl-train-plume); read back with
     :func:`dataset_params`. ``seed_flag`` names the dataset seed's option."""
     defaults = DatasetParams()
-    parser.add_argument("--random-layouts", type=int, default=defaults.random_layouts,
-                        help="random layouts after the built-in maps; the last is held out for testing")
+    parser.add_argument(
+        "--random-layouts",
+        type=int,
+        default=defaults.random_layouts,
+        help="random layouts after the built-in maps; the last is held out for testing",
+    )
     parser.add_argument("--sources-per-random-layout", type=int, default=defaults.sources_per_random_layout)
-    parser.add_argument("--val-fraction", type=float, default=defaults.val_fraction,
-                        help="share of each training layout's sources held out for validation")
+    parser.add_argument(
+        "--val-fraction",
+        type=float,
+        default=defaults.val_fraction,
+        help="share of each training layout's sources held out for validation",
+    )
     parser.add_argument(seed_flag, dest="data_seed", type=int, default=defaults.seed, help="dataset seed")
 
 
 def dataset_params(args: argparse.Namespace) -> DatasetParams:
     """DatasetParams from options added by :func:`add_dataset_arguments` (ConfigError on bad values)."""
-    return DatasetParams(random_layouts=args.random_layouts, sources_per_random_layout=args.sources_per_random_layout,
-                         val_fraction=args.val_fraction, seed=args.data_seed)
+    return DatasetParams(
+        random_layouts=args.random_layouts,
+        sources_per_random_layout=args.sources_per_random_layout,
+        val_fraction=args.val_fraction,
+        seed=args.data_seed,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -254,8 +292,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     ds = build_dataset(params, cache_dir=args.cache_dir)
-    print(f"gsl-plume-dataset: {len(ds.layouts)} layouts, {ds.count(TRAIN)} train / {ds.count(VAL)} validation / "
-          f"{ds.count(TEST)} test sources, data hash {ds.data_hash[:16]}, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    print(
+        f"gsl-plume-dataset: {len(ds.layouts)} layouts, {ds.count(TRAIN)} train / {ds.count(VAL)} validation / "
+        f"{ds.count(TEST)} test sources, data hash {ds.data_hash[:16]}, {time.perf_counter() - t0:.1f} s",
+        file=sys.stderr,
+    )
     print(ds.path)
     return 0
 

@@ -40,8 +40,12 @@ class LineProgress:
         filled = int(round(frac * self.width))
         elapsed = time.monotonic() - self.t0
         eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
-        parts = [f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total}", self.what,
-                 f"elapsed {duration(elapsed)} ETA {duration(eta)}", note]
+        parts = [
+            f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total}",
+            self.what,
+            f"elapsed {duration(elapsed)} ETA {duration(eta)}",
+            note,
+        ]
         line = " ".join(p for p in parts if p)
         self.stream.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
         self.stream.flush()

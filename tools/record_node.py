@@ -44,10 +44,30 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, Grid, LinePrimitive, LinePrimitiveLineType,
-                               Log, LogLevel, PackedElementField, PackedElementFieldNumericType, Point3, Pose,
-                               Quaternion, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType, SceneUpdate,
-                               SpherePrimitive, TextPrimitive, Timestamp, Vector2, Vector3)
+from foxglove.messages import (
+    ArrowPrimitive,
+    Color,
+    CylinderPrimitive,
+    Grid,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Timestamp,
+    Vector2,
+    Vector3,
+)
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -55,21 +75,30 @@ from swarm import fusion
 from swarm.allocation import AllocationParams, allocate
 from swarm.errors import GslError
 from swarm.grids import BeliefGrid
-from swarm.wire import (BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult,
-                        peek_fields)
 from swarm.transport import add_zenoh_arguments, open_session, settings_from_args, setup_logging
+from swarm.wire import BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult, peek_fields
 
 log = logging.getLogger("gsl.record")
 
 QUEUE_LIMIT = 65536
 FRAME = "map"
 LIBRARY = "gsl-swarm swarm-record"
-TRAIL_STEP_M = 0.05          # a trajectory point is added once a robot moved this far
+TRAIL_STEP_M = 0.05  # a trajectory point is added once a robot moved this far
 MAX_TRAIL_POINTS = 20000
 
 # colours of the robots (tab10)
-_PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
-            (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+_PALETTE = [
+    (0.12, 0.47, 0.71),
+    (1.0, 0.5, 0.05),
+    (0.17, 0.63, 0.17),
+    (0.84, 0.15, 0.16),
+    (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29),
+    (0.89, 0.47, 0.76),
+    (0.5, 0.5, 0.5),
+    (0.74, 0.74, 0.13),
+    (0.09, 0.75, 0.81),
+]
 
 
 def _version(dist: str) -> str:
@@ -101,16 +130,25 @@ def belief_probabilities(full_log_b: np.ndarray) -> np.ndarray:
 class Recorder:
     """Writes the raw and derived channels of one run into an open ``mcap`` Writer."""
 
-    def __init__(self, writer: Writer, wire: Wire, shape: tuple[int, int], cell_m: float, robots: int,
-                 live=None, grid: BeliefGrid | None = None, allocation: AllocationParams | None = None):
+    def __init__(
+        self,
+        writer: Writer,
+        wire: Wire,
+        shape: tuple[int, int],
+        cell_m: float,
+        robots: int,
+        live=None,
+        grid: BeliefGrid | None = None,
+        allocation: AllocationParams | None = None,
+    ):
         self.w = writer
         self.wire = wire
         self.keys = wire.keys
         self.shape = tuple(int(v) for v in shape)
         self.cell_m = float(cell_m)
         self.robots = robots
-        self.live = live                       # LiveView or None
-        self.belief_grid = grid                # with ``allocation``: draw the regions of each iteration
+        self.live = live  # LiveView or None
+        self.belief_grid = grid  # with ``allocation``: draw the regions of each iteration
         self.allocation = allocation
         self.latest_belief: dict[int, BeliefMessage] = {}
         self.regions_iteration = -1
@@ -119,12 +157,13 @@ class Recorder:
         self._schemas = {}
         for cls in (Grid, SceneUpdate, Log):
             s = cls.get_schema()
-            self._schemas[s.name] = writer.register_schema(name=s.name, encoding=SchemaEncoding.Protobuf,
-                                                           data=bytes(s.data))
+            self._schemas[s.name] = writer.register_schema(
+                name=s.name, encoding=SchemaEncoding.Protobuf, data=bytes(s.data)
+            )
         self.count: Counter = Counter()
         self.bytes: Counter = Counter()
         self.malformed: Counter = Counter()
-        self.errors = 0                        # samples a view failed on (a bug; logged)
+        self.errors = 0  # samples a view failed on (a bug; logged)
         self.derived_count: Counter = Counter()
         self.latest_log_b: dict[int, np.ndarray] = {}
         self.trails: dict[int, list[tuple[float, float]]] = defaultdict(list)
@@ -139,17 +178,21 @@ class Recorder:
         if cid is None:
             kind = self.keys.kind(key) or "unknown"
             rid = self.keys.robot_id(key)
-            cid = self.w.register_channel(topic=key, message_encoding=MessageEncoding.MessagePack, schema_id=0,
-                                          metadata={"zenoh_key": key, "kind": kind,
-                                                    "robot": "" if rid is None else str(rid)})
+            cid = self.w.register_channel(
+                topic=key,
+                message_encoding=MessageEncoding.MessagePack,
+                schema_id=0,
+                metadata={"zenoh_key": key, "kind": kind, "robot": "" if rid is None else str(rid)},
+            )
             self._raw[key] = cid
         return cid
 
     def _derived_channel(self, topic: str, schema: str) -> int:
         cid = self._derived.get(topic)
         if cid is None:
-            cid = self.w.register_channel(topic=topic, message_encoding=MessageEncoding.Protobuf,
-                                          schema_id=self._schemas[schema])
+            cid = self.w.register_channel(
+                topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[schema]
+            )
             self._derived[topic] = cid
         return cid
 
@@ -157,8 +200,9 @@ class Recorder:
         cid = self._derived_channel(topic, schema)
         seq = self.derived_count[topic]
         self.derived_count[topic] += 1
-        self.w.add_message(channel_id=cid, log_time=t_ns, publish_time=publish_ns or t_ns, data=msg.encode(),
-                           sequence=seq & 0xFFFFFFFF)
+        self.w.add_message(
+            channel_id=cid, log_time=t_ns, publish_time=publish_ns or t_ns, data=msg.encode(), sequence=seq & 0xFFFFFFFF
+        )
         if self.live is not None:
             self.live.log(topic, schema, msg, t_ns)
 
@@ -168,14 +212,18 @@ class Recorder:
         d = peek_header(payload)
         stamp = _int_field(d, "stamp_ns")
         seq = _int_field(d, "seq")
-        self.w.add_message(channel_id=self._raw_channel(key), log_time=recv_ns,
-                           publish_time=stamp if stamp is not None else recv_ns, data=payload,
-                           sequence=(seq or 0) & 0xFFFFFFFF)
+        self.w.add_message(
+            channel_id=self._raw_channel(key),
+            log_time=recv_ns,
+            publish_time=stamp if stamp is not None else recv_ns,
+            data=payload,
+            sequence=(seq or 0) & 0xFFFFFFFF,
+        )
         self.count[key] += 1
         self.bytes[key] += len(payload)
         kind = self.keys.kind(key)
         if kind is None:
-            return                              # a key outside the protocol: raw only
+            return  # a key outside the protocol: raw only
         try:
             msg = self.wire.decode(key, payload)
         except ProtocolError as exc:
@@ -192,9 +240,11 @@ class Recorder:
             self._result(msg, stamp, recv_ns)
         elif isinstance(msg, LinkLossMessage):
             sp = msg.spec
-            text = (f"link loss: default {sp.default:g}, links {sp.links or '{}'}, partitions "
-                    f"{[f'{list(p.robots)}@{p.start_s:g}-{p.end_s:g}' for p in sp.partitions]}, burst {sp.burst}")
-            if text != self._last_linkloss:     # the tool re-publishes it every few seconds
+            text = (
+                f"link loss: default {sp.default:g}, links {sp.links or '{}'}, partitions "
+                f"{[f'{list(p.robots)}@{p.start_s:g}-{p.end_s:g}' for p in sp.partitions]}, burst {sp.burst}"
+            )
+            if text != self._last_linkloss:  # the tool re-publishes it every few seconds
                 self._last_linkloss = text
                 log.info("%s", text)
                 self.log_line(recv_ns, text)
@@ -207,8 +257,17 @@ class Recorder:
         self.log_line(t_ns, f"robot {rid} {what} ({key})")
 
     def log_line(self, t_ns: int, text: str, warning: bool = False) -> None:
-        self._emit("/log", "foxglove.Log", Log(timestamp=_stamp(t_ns), level=LogLevel.Warning if warning else
-                                               LogLevel.Info, message=text, name="swarm-record"), t_ns)
+        self._emit(
+            "/log",
+            "foxglove.Log",
+            Log(
+                timestamp=_stamp(t_ns),
+                level=LogLevel.Warning if warning else LogLevel.Info,
+                message=text,
+                name="swarm-record",
+            ),
+            t_ns,
+        )
 
     # ------------------------------------------------------------------------------ views
     def _full(self, log_b: np.ndarray) -> np.ndarray:
@@ -218,20 +277,29 @@ class Recorder:
 
     def grid(self, p: np.ndarray, stamp_ns: int, field: str = "belief"):
         nx = self.shape[1]
-        return Grid(timestamp=_stamp(stamp_ns), frame_id=FRAME, pose=_pose(0.0, 0.0, 0.0), column_count=nx,
-                    cell_size=Vector2(x=self.cell_m, y=self.cell_m), row_stride=4 * nx, cell_stride=4,
-                    fields=[PackedElementField(name=field, offset=0, type=PackedElementFieldNumericType.Float32)],
-                    data=np.ascontiguousarray(p, dtype="<f4").tobytes())
+        return Grid(
+            timestamp=_stamp(stamp_ns),
+            frame_id=FRAME,
+            pose=_pose(0.0, 0.0, 0.0),
+            column_count=nx,
+            cell_size=Vector2(x=self.cell_m, y=self.cell_m),
+            row_stride=4 * nx,
+            cell_stride=4,
+            fields=[PackedElementField(name=field, offset=0, type=PackedElementFieldNumericType.Float32)],
+            data=np.ascontiguousarray(p, dtype="<f4").tobytes(),
+        )
 
     def _belief(self, msg: BeliefMessage, stamp_ns: int, recv_ns: int) -> None:
         full = self._full(msg.log_belief)
         self.latest_log_b[msg.sender] = full
-        self._emit(f"/belief/{msg.sender}", "foxglove.Grid", self.grid(belief_probabilities(full), stamp_ns),
-                   recv_ns, stamp_ns)
+        self._emit(
+            f"/belief/{msg.sender}", "foxglove.Grid", self.grid(belief_probabilities(full), stamp_ns), recv_ns, stamp_ns
+        )
         fused = np.sum([self.latest_log_b[r] for r in sorted(self.latest_log_b)], axis=0)
         if np.isfinite(fused).any():
-            self._emit("/belief/fused", "foxglove.Grid", self.grid(belief_probabilities(fused), stamp_ns),
-                       recv_ns, stamp_ns)
+            self._emit(
+                "/belief/fused", "foxglove.Grid", self.grid(belief_probabilities(fused), stamp_ns), recv_ns, stamp_ns
+            )
         self.latest_belief[msg.sender] = msg
         self._regions(stamp_ns, recv_ns)
 
@@ -247,8 +315,9 @@ class Recorder:
         self.regions_iteration = k
         try:
             fused = fusion.fuse([b.log_belief for b in shares])
-            alloc = allocate(fusion.probabilities(fused), self.belief_grid,
-                             np.array([b.pose[:2] for b in shares]), self.allocation)
+            alloc = allocate(
+                fusion.probabilities(fused), self.belief_grid, np.array([b.pose[:2] for b in shares]), self.allocation
+            )
         except ValueError as exc:
             log.warning("no regions for iteration %d: %s", k, exc)
             return
@@ -266,52 +335,126 @@ class Recorder:
         color = _color(r)
         ts = _stamp(stamp_ns)
         label = f"robot {r} · it {msg.iteration}" + (" · declared" if msg.status == "declared" else "")
-        entities = [SceneEntity(timestamp=ts, frame_id=FRAME, id=f"robot/{r}", arrows=[ArrowPrimitive(
-                        pose=_pose(x, y, th), shaft_length=0.25, shaft_diameter=0.08, head_length=0.12,
-                        head_diameter=0.18, color=color)],
-                        spheres=[SpherePrimitive(pose=_pose(x, y, 0.0), size=Vector3(x=0.25, y=0.25, z=0.25),
-                                                 color=color)],
-                        texts=[TextPrimitive(pose=_pose(x, y + 0.35, 0.0), billboard=True, font_size=14.0,
-                                             scale_invariant=True, color=color, text=label)]),
-                    SceneEntity(timestamp=ts, frame_id=FRAME, id=f"trajectory/{r}", lines=[LinePrimitive(
-                        type=LinePrimitiveLineType.LineStrip, pose=_pose(0.0, 0.0, 0.0), thickness=0.04,
-                        points=[Point3(x=px, y=py, z=0.0) for px, py in trail], color=color)])]
+        entities = [
+            SceneEntity(
+                timestamp=ts,
+                frame_id=FRAME,
+                id=f"robot/{r}",
+                arrows=[
+                    ArrowPrimitive(
+                        pose=_pose(x, y, th),
+                        shaft_length=0.25,
+                        shaft_diameter=0.08,
+                        head_length=0.12,
+                        head_diameter=0.18,
+                        color=color,
+                    )
+                ],
+                spheres=[SpherePrimitive(pose=_pose(x, y, 0.0), size=Vector3(x=0.25, y=0.25, z=0.25), color=color)],
+                texts=[
+                    TextPrimitive(
+                        pose=_pose(x, y + 0.35, 0.0),
+                        billboard=True,
+                        font_size=14.0,
+                        scale_invariant=True,
+                        color=color,
+                        text=label,
+                    )
+                ],
+            ),
+            SceneEntity(
+                timestamp=ts,
+                frame_id=FRAME,
+                id=f"trajectory/{r}",
+                lines=[
+                    LinePrimitive(
+                        type=LinePrimitiveLineType.LineStrip,
+                        pose=_pose(0.0, 0.0, 0.0),
+                        thickness=0.04,
+                        points=[Point3(x=px, y=py, z=0.0) for px, py in trail],
+                        color=color,
+                    )
+                ],
+            ),
+        ]
         gx, gy = (float(v) for v in msg.goal_xy[:2])
         deletions = []
         if math.isfinite(gx) and math.isfinite(gy):
-            entities.append(SceneEntity(timestamp=ts, frame_id=FRAME, id=f"goal/{r}", spheres=[SpherePrimitive(
-                pose=_pose(gx, gy, 0.0), size=Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.6))],
-                texts=[TextPrimitive(pose=_pose(gx, gy + 0.25, 0.0), billboard=True, font_size=11.0,
-                                     scale_invariant=True, color=color, text=f"goal {r}")]))
+            entities.append(
+                SceneEntity(
+                    timestamp=ts,
+                    frame_id=FRAME,
+                    id=f"goal/{r}",
+                    spheres=[
+                        SpherePrimitive(
+                            pose=_pose(gx, gy, 0.0), size=Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.6)
+                        )
+                    ],
+                    texts=[
+                        TextPrimitive(
+                            pose=_pose(gx, gy + 0.25, 0.0),
+                            billboard=True,
+                            font_size=11.0,
+                            scale_invariant=True,
+                            color=color,
+                            text=f"goal {r}",
+                        )
+                    ],
+                )
+            )
             self.goals_shown.add(r)
-        elif r in self.goals_shown:             # the robot has no goal any more: take its marker away
+        elif r in self.goals_shown:  # the robot has no goal any more: take its marker away
             self.goals_shown.discard(r)
-            deletions.append(SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.MatchingId,
-                                                 id=f"goal/{r}"))
-        self._emit("/scene", "foxglove.SceneUpdate", SceneUpdate(deletions=deletions, entities=entities), recv_ns,
-                   stamp_ns)
+            deletions.append(SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.MatchingId, id=f"goal/{r}"))
+        self._emit(
+            "/scene", "foxglove.SceneUpdate", SceneUpdate(deletions=deletions, entities=entities), recv_ns, stamp_ns
+        )
 
     def _result(self, msg: WorldResult, stamp_ns: int, recv_ns: int) -> None:
         first = self.source_xy is None
         self.source_xy = np.asarray(msg.source_xy, dtype=float)
         if not first:
-            return                              # the world re-sends its result until the robots leave
+            return  # the world re-sends its result until the robots leave
         sx, sy = (float(v) for v in self.source_xy)
         red = Color(r=0.9, g=0.1, b=0.1, a=1.0)
-        ent = SceneEntity(timestamp=_stamp(stamp_ns), frame_id=FRAME, id="source", cylinders=[CylinderPrimitive(
-            pose=_pose(sx, sy, 0.0), size=Vector3(x=0.3, y=0.3, z=0.6), bottom_scale=1.0, top_scale=0.0, color=red)],
-            texts=[TextPrimitive(pose=_pose(sx, sy + 0.45, 0.0), billboard=True, font_size=14.0, scale_invariant=True,
-                                 color=red, text=f"true source ({sx:.2f}, {sy:.2f})")])
+        ent = SceneEntity(
+            timestamp=_stamp(stamp_ns),
+            frame_id=FRAME,
+            id="source",
+            cylinders=[
+                CylinderPrimitive(
+                    pose=_pose(sx, sy, 0.0),
+                    size=Vector3(x=0.3, y=0.3, z=0.6),
+                    bottom_scale=1.0,
+                    top_scale=0.0,
+                    color=red,
+                )
+            ],
+            texts=[
+                TextPrimitive(
+                    pose=_pose(sx, sy + 0.45, 0.0),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=red,
+                    text=f"true source ({sx:.2f}, {sy:.2f})",
+                )
+            ],
+        )
         self._emit("/scene", "foxglove.SceneUpdate", SceneUpdate(entities=[ent]), recv_ns, stamp_ns)
         self.log_line(recv_ns, f"world result: {msg.ticks} ticks, true source at ({sx:.2f}, {sy:.2f}) m")
 
     def summary(self) -> dict:
-        return {"messages": sum(self.count.values()), "bytes": sum(self.bytes.values()),
-                "per_key": {k: self.count[k] for k in sorted(self.count)},
-                "bytes_per_key": {k: self.bytes[k] for k in sorted(self.bytes)},
-                "malformed": {k: self.malformed[k] for k in sorted(self.malformed)},
-                "derived": {k: self.derived_count[k] for k in sorted(self.derived_count)}, "errors": self.errors,
-                "membership": self.membership}
+        return {
+            "messages": sum(self.count.values()),
+            "bytes": sum(self.bytes.values()),
+            "per_key": {k: self.count[k] for k in sorted(self.count)},
+            "bytes_per_key": {k: self.bytes[k] for k in sorted(self.bytes)},
+            "malformed": {k: self.malformed[k] for k in sorted(self.malformed)},
+            "derived": {k: self.derived_count[k] for k in sorted(self.derived_count)},
+            "errors": self.errors,
+            "membership": self.membership,
+        }
 
 
 class LiveView:
@@ -334,8 +477,11 @@ class LiveView:
         if ch is None:
             from foxglove.channels import GridChannel, LogChannel, SceneUpdateChannel
 
-            cls = {"foxglove.Grid": GridChannel, "foxglove.SceneUpdate": SceneUpdateChannel,
-                   "foxglove.Log": LogChannel}[schema]
+            cls = {
+                "foxglove.Grid": GridChannel,
+                "foxglove.SceneUpdate": SceneUpdateChannel,
+                "foxglove.Log": LogChannel,
+            }[schema]
             ch = self.channels[topic] = cls(topic, context=self.ctx)
         ch.log(msg, log_time=t_ns)
 
@@ -348,8 +494,10 @@ def _stamp(t_ns: int):
 
 
 def _pose(x: float, y: float, theta: float):
-    return Pose(position=Vector3(x=x, y=y, z=0.0),
-                orientation=Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2)))
+    return Pose(
+        position=Vector3(x=x, y=y, z=0.0),
+        orientation=Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2)),
+    )
 
 
 def _color(r: int, alpha: float = 1.0):
@@ -389,11 +537,19 @@ def record_main(argv: list[str] | None = None) -> int:
         writer.start(profile="", library=LIBRARY)
         writer.add_metadata("run", metadata)
         try:
-            regions = config.method == "belief-sharing"    # the robots' allocation, redone here
-            rec = Recorder(writer, wire, grid.shape, grid.cell_size_m, config.robots, live, grid=grid,
-                           allocation=config.robot.allocation if regions else None)
+            regions = config.method == "belief-sharing"  # the robots' allocation, redone here
+            rec = Recorder(
+                writer,
+                wire,
+                grid.shape,
+                grid.cell_size_m,
+                config.robots,
+                live,
+                grid=grid,
+                allocation=config.robot.allocation if regions else None,
+            )
             failed = _record_until_stopped(rec, inbox, stop, settings, keys, config, out)
-            _drain(rec, inbox)                   # what the callbacks queued before the close
+            _drain(rec, inbox)  # what the callbacks queued before the close
             summary = rec.summary()
             summary["queue_overflows"] = inbox.overflows
             summary["stop_time_ns"] = time.time_ns()
@@ -408,8 +564,15 @@ def record_main(argv: list[str] | None = None) -> int:
     if inbox.overflows:
         log.warning("%d samples lost: the recorder's queue (%d) was full", inbox.overflows, QUEUE_LIMIT)
     per_key = ", ".join(f"{k}={n}" for k, n in summary["per_key"].items())
-    log.info("wrote %d messages (%d payload bytes, %d malformed) to %s (%d bytes): %s", summary["messages"],
-             summary["bytes"], sum(summary["malformed"].values()), out, out.stat().st_size, per_key or "nothing")
+    log.info(
+        "wrote %d messages (%d payload bytes, %d malformed) to %s (%d bytes): %s",
+        summary["messages"],
+        summary["bytes"],
+        sum(summary["malformed"].values()),
+        out,
+        out.stat().st_size,
+        per_key or "nothing",
+    )
     return 0
 
 
@@ -457,16 +620,27 @@ def _run_metadata(config, grid: BeliefGrid, prefix: str, keys: Keys, settings, s
     """The ``run`` metadata record: mission, versions, start time, Zenoh settings."""
     return {
         "mission": json.dumps(asdict(config), default=str),
-        "map": config.map, "robots": str(config.robots), "method": config.method, "sensors": config.sensors,
-        "seed": str(config.seed), "max_time_s": repr(config.max_time_s), "belief_codec": config.belief_codec,
-        "belief_shape": json.dumps(list(grid.shape)), "belief_cell_m": repr(grid.cell_size_m),
-        "prefix": prefix, "subscribed": keys.everything,
+        "map": config.map,
+        "robots": str(config.robots),
+        "method": config.method,
+        "sensors": config.sensors,
+        "seed": str(config.seed),
+        "max_time_s": repr(config.max_time_s),
+        "belief_codec": config.belief_codec,
+        "belief_shape": json.dumps(list(grid.shape)),
+        "belief_cell_m": repr(grid.cell_size_m),
+        "prefix": prefix,
+        "subscribed": keys.everything,
         "start_time_ns": str(start_ns),
         "start_time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start_ns / 1e9)),
-        "gsl_swarm_version": _version("gsl-swarm"), "zenoh_version": _version("eclipse-zenoh"),
-        "mcap_version": _version("mcap"), "foxglove_sdk_version": _version("foxglove-sdk"),
-        "python_version": platform.python_version(), "host": platform.node(),
-        "zenoh_mode": str(settings.mode), "zenoh_connect": ",".join(settings.connect),
+        "gsl_swarm_version": _version("gsl-swarm"),
+        "zenoh_version": _version("eclipse-zenoh"),
+        "mcap_version": _version("mcap"),
+        "foxglove_sdk_version": _version("foxglove-sdk"),
+        "python_version": platform.python_version(),
+        "host": platform.node(),
+        "zenoh_mode": str(settings.mode),
+        "zenoh_connect": ",".join(settings.connect),
         "zenoh_listen": ",".join(settings.listen),
     }
 
@@ -492,8 +666,9 @@ class _Inbox:
         self.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.time_ns()))
 
 
-def _record_until_stopped(rec: Recorder, inbox: _Inbox, stop: threading.Event, settings, keys: Keys, config,
-                          out: Path) -> ConnectionError | None:
+def _record_until_stopped(
+    rec: Recorder, inbox: _Inbox, stop: threading.Event, settings, keys: Keys, config, out: Path
+) -> ConnectionError | None:
     """Open the session, subscribe, and hand every queued event to ``rec`` until ``stop`` is set.
     Returns the error when the session could not be opened (then nothing is subscribed)."""
     failed = None
@@ -504,12 +679,23 @@ def _record_until_stopped(rec: Recorder, inbox: _Inbox, stop: threading.Event, s
         stop.set()
         session = contextlib.nullcontext()
     with session:
-        subs = [] if failed else [
-            session.declare_subscriber(keys.everything, inbox.on_sample),
-            session.liveliness().declare_subscriber(keys.alive("*"), inbox.on_alive, history=True)]
+        subs = (
+            []
+            if failed
+            else [
+                session.declare_subscriber(keys.everything, inbox.on_sample),
+                session.liveliness().declare_subscriber(keys.alive("*"), inbox.on_alive, history=True),
+            ]
+        )
         if not failed:
-            log.info("recording %s into %s (map %s, %d robots, seed %d): ready", keys.everything, out,
-                     config.map, config.robots, config.seed)
+            log.info(
+                "recording %s into %s (map %s, %d robots, seed %d): ready",
+                keys.everything,
+                out,
+                config.map,
+                config.robots,
+                config.seed,
+            )
         try:
             while not stop.is_set():
                 try:

@@ -38,23 +38,57 @@ def _axes(spec: MapSpec, title: str):
 
     def draw_geometry():
         for ob in spec.obstacles:
-            ax.add_patch(Rectangle((ob.x_min_m, ob.y_min_m), ob.x_max_m - ob.x_min_m,
-                                   ob.y_max_m - ob.y_min_m, facecolor="0.25", edgecolor="k", zorder=5))
+            ax.add_patch(
+                Rectangle(
+                    (ob.x_min_m, ob.y_min_m),
+                    ob.x_max_m - ob.x_min_m,
+                    ob.y_max_m - ob.y_min_m,
+                    facecolor="0.25",
+                    edgecolor="k",
+                    zorder=5,
+                )
+            )
         for ops, colour, label in ((spec.inlets, "tab:blue", "inlet"), (spec.outlets, "tab:red", "outlet")):
             for n, op in enumerate(ops):
                 if op.wall in ("east", "west"):
                     x = spec.width_m if op.wall == "east" else 0.0
-                    ax.plot([x, x], [op.start_m, op.end_m], color=colour, lw=6, zorder=6,
-                            label=label if n == 0 else None, clip_on=False)
+                    ax.plot(
+                        [x, x],
+                        [op.start_m, op.end_m],
+                        color=colour,
+                        lw=6,
+                        zorder=6,
+                        label=label if n == 0 else None,
+                        clip_on=False,
+                    )
                 else:
                     y = spec.height_m if op.wall == "north" else 0.0
-                    ax.plot([op.start_m, op.end_m], [y, y], color=colour, lw=6, zorder=6,
-                            label=label if n == 0 else None, clip_on=False)
-        for reg, colour, label in ((spec.source_region, "tab:orange", "source region"),
-                                   (spec.start_region, "tab:green", "start region")):
-            ax.add_patch(Rectangle((reg.x_min_m, reg.y_min_m), reg.x_max_m - reg.x_min_m,
-                                   reg.y_max_m - reg.y_min_m, fill=False, ls="--", ec=colour, lw=1.2,
-                                   zorder=6, label=label))
+                    ax.plot(
+                        [op.start_m, op.end_m],
+                        [y, y],
+                        color=colour,
+                        lw=6,
+                        zorder=6,
+                        label=label if n == 0 else None,
+                        clip_on=False,
+                    )
+        for reg, colour, label in (
+            (spec.source_region, "tab:orange", "source region"),
+            (spec.start_region, "tab:green", "start region"),
+        ):
+            ax.add_patch(
+                Rectangle(
+                    (reg.x_min_m, reg.y_min_m),
+                    reg.x_max_m - reg.x_min_m,
+                    reg.y_max_m - reg.y_min_m,
+                    fill=False,
+                    ls="--",
+                    ec=colour,
+                    lw=1.2,
+                    zorder=6,
+                    label=label,
+                )
+            )
 
     return fig, ax, draw_geometry
 
@@ -82,8 +116,13 @@ def _field_image(ax, spec, field, label, fig, vmin_frac=1e-3):
 
     top = float(np.nanmax(field)) if np.isfinite(np.nanmax(field)) and np.nanmax(field) > 0 else 1.0
     shown = np.ma.masked_where(~(field > top * vmin_frac), field)
-    im = ax.imshow(shown, origin="lower", extent=(0, spec.width_m, 0, spec.height_m), cmap="inferno",
-                   norm=LogNorm(vmin=top * vmin_frac, vmax=top))
+    im = ax.imshow(
+        shown,
+        origin="lower",
+        extent=(0, spec.width_m, 0, spec.height_m),
+        cmap="inferno",
+        norm=LogNorm(vmin=top * vmin_frac, vmax=top),
+    )
     fig.colorbar(im, ax=ax, label=label, shrink=0.85)
 
 
@@ -108,12 +147,20 @@ def render_gas(spec, wind, source_xy, seed: int, average_s: float, out: Path) ->
             state = filaments.step(state, wind, grid, source_xy, gas, rng)
         total += filaments.concentration(state, pts, gas)
     mean = (total / n_avg).reshape(len(ys), len(xs))
-    log.info("gas: %.0f s warm-up + %d s average in %.1f s wall (%d live filaments)",
-             params.warm_up_s, n_avg, time.perf_counter() - t0, state.n_live)
+    log.info(
+        "gas: %.0f s warm-up + %d s average in %.1f s wall (%d live filaments)",
+        params.warm_up_s,
+        n_avg,
+        time.perf_counter() - t0,
+        state.n_live,
+    )
 
     paths = []
-    fig, ax, draw = _axes(spec, f"{spec.name}: filaments after {params.warm_up_s:.0f} s "
-                                f"(instantaneous concentration, {snap_state.n_live} filaments)")
+    fig, ax, draw = _axes(
+        spec,
+        f"{spec.name}: filaments after {params.warm_up_s:.0f} s "
+        f"(instantaneous concentration, {snap_state.n_live} filaments)",
+    )
     _field_image(ax, spec, snapshot, "concentration (ppm)", fig)
     ax.scatter(snap_state.positions_m[:, 0], snap_state.positions_m[:, 1], s=1.0, c="c", alpha=0.35, lw=0)
     ax.plot(*source_xy, marker="*", color="lime", ms=14, mec="k", zorder=8)
@@ -144,15 +191,23 @@ def render_plume(spec, wind, source_xy, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="world-render", description=__doc__)
-    parser.add_argument("--map", default="wind_tunnel",
-                        help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path; 'all' for every built-in")
+    parser.add_argument(
+        "--map",
+        default="wind_tunnel",
+        help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path; 'all' for every built-in",
+    )
     parser.add_argument("--out", default="out/render", help="output folder (default: out/render)")
-    parser.add_argument("--source", default=None, help="source position 'x,y' in m (default: centre of the source region)")
+    parser.add_argument(
+        "--source", default=None, help="source position 'x,y' in m (default: centre of the source region)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the gas simulation")
     parser.add_argument("--average-s", type=float, default=300.0, help="length of the time average (s)")
-    parser.add_argument("--only", choices=("wind", "gas", "plume"), action="append",
-                        help="render only these figures (repeatable)")
-    parser.add_argument("--cache-dir", default=None, help="wind cache folder (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
+    parser.add_argument(
+        "--only", choices=("wind", "gas", "plume"), action="append", help="render only these figures (repeatable)"
+    )
+    parser.add_argument(
+        "--cache-dir", default=None, help="wind cache folder (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     names = builtin_map_names() if args.map == "all" else [args.map]
@@ -174,8 +229,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"world-render: --source: expected 'x,y' in m, got {args.source!r}", file=sys.stderr)
                 return 2
             if not spec.is_free(*source):
-                print(f"world-render: --source: {tuple(source)} is not in free space of map {spec.name!r}",
-                      file=sys.stderr)
+                print(
+                    f"world-render: --source: {tuple(source)} is not in free space of map {spec.name!r}",
+                    file=sys.stderr,
+                )
                 return 2
         else:
             r = spec.source_region

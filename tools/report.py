@@ -66,7 +66,7 @@ def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int
     """The ok rows of one CSV or several read in turn (the last row of each identity wins, so a
     retried run replaces its failure) and the number of failed runs left after that."""
     paths = [paths] if isinstance(paths, Path) else list(paths)
-    path = paths[0] if len(paths) == 1 else Path(" + ".join(str(p) for p in paths))   # for messages
+    path = paths[0] if len(paths) == 1 else Path(" + ".join(str(p) for p in paths))  # for messages
     rows = []
     for p in paths:
         with p.open(newline="") as fh:
@@ -74,7 +74,9 @@ def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int
     tags = sorted({row.get("tag", "") or "" for row in rows})
     if tag is None:
         if len(tags) > 1:
-            raise ReportError(path, f"rows carry several tags ({', '.join(repr(t) for t in tags)}); pick one with --tag")
+            raise ReportError(
+                path, f"rows carry several tags ({', '.join(repr(t) for t in tags)}); pick one with --tag"
+            )
     else:
         rows = [row for row in rows if (row.get("tag", "") or "") == tag]
     latest: dict[tuple, dict] = {}
@@ -88,11 +90,21 @@ def read_runs(paths: Path | list[Path], tag: str | None) -> tuple[list[Run], int
             failed += 1
             continue
         try:
-            runs.append(Run(map=row["map"], seed=int(row["seed"]), method=row["method"], sensors=row["sensors"],
-                            robots=int(row["robots"]), error_m=float(row["error_m"]),
-                            success=row["success"].strip().lower() in ("true", "1"),
-                            team_path_m=float(row["team_path_m"]), iterations=int(float(row["iterations"])),
-                            t_sim_s=float(row["t_sim_s"]), plume=row["plume"]))
+            runs.append(
+                Run(
+                    map=row["map"],
+                    seed=int(row["seed"]),
+                    method=row["method"],
+                    sensors=row["sensors"],
+                    robots=int(row["robots"]),
+                    error_m=float(row["error_m"]),
+                    success=row["success"].strip().lower() in ("true", "1"),
+                    team_path_m=float(row["team_path_m"]),
+                    iterations=int(float(row["iterations"])),
+                    t_sim_s=float(row["t_sim_s"]),
+                    plume=row["plume"],
+                )
+            )
         except (KeyError, ValueError) as exc:
             raise ReportError(path, f"bad row {key}: {exc}") from None
     return runs, failed
@@ -119,17 +131,24 @@ def group_summary(runs: list[Run]) -> dict:
     errors = np.array([r.error_m for r in runs])
     k = sum(r.success for r in runs)
     lo, hi = wilson_interval(k, n)
-    q1, q3 = (np.percentile(errors, [25, 75]) if n else (math.nan, math.nan))
+    q1, q3 = np.percentile(errors, [25, 75]) if n else (math.nan, math.nan)
     med = lambda xs: float(np.median(xs)) if len(xs) else math.nan  # noqa: E731
-    return {"n": n, "error_median_m": med(errors), "error_q1_m": float(q1), "error_q3_m": float(q3),
-            "successes": k, "success_rate": k / n if n else math.nan, "wilson_lo": lo, "wilson_hi": hi,
-            "path_median_m": med([r.team_path_m for r in runs]),
-            "iterations_median": med([r.iterations for r in runs]),
-            "t_sim_median_s": med([r.t_sim_s for r in runs])}
+    return {
+        "n": n,
+        "error_median_m": med(errors),
+        "error_q1_m": float(q1),
+        "error_q3_m": float(q3),
+        "successes": k,
+        "success_rate": k / n if n else math.nan,
+        "wilson_lo": lo,
+        "wilson_hi": hi,
+        "path_median_m": med([r.team_path_m for r in runs]),
+        "iterations_median": med([r.iterations for r in runs]),
+        "t_sim_median_s": med([r.t_sim_s for r in runs]),
+    }
 
 
-def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD_ORDER[1],
-                      by: str = "method") -> dict:
+def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD_ORDER[1], by: str = "method") -> dict:
     """a minus b over trials that both completed: ``by`` is the field they differ in (``method``,
     or ``plume``), every other field of the configuration (map, seed, sensors, robots, and the
     method or plume) is the same within a pair.
@@ -147,12 +166,21 @@ def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD
     diffs = np.array([x.error_m - y.error_m for x, y in pairs])
     a_only = sum(x.success and not y.success for x, y in pairs)
     b_only = sum(y.success and not x.success for x, y in pairs)
-    out = {"pairs": len(pairs), "error_diff_median_m": float(np.median(diffs)) if len(pairs) else math.nan,
-           "wilcoxon_p": math.nan, "sign_p": math.nan, "a_lower": int(np.sum(diffs < 0)),
-           "b_lower": int(np.sum(diffs > 0)), "success_a": sum(x.success for x, _ in pairs),
-           "success_b": sum(y.success for _, y in pairs), "a_only": a_only, "b_only": b_only,
-           "both": sum(x.success and y.success for x, y in pairs),
-           "neither": sum(not x.success and not y.success for x, y in pairs), "mcnemar_p": math.nan}
+    out = {
+        "pairs": len(pairs),
+        "error_diff_median_m": float(np.median(diffs)) if len(pairs) else math.nan,
+        "wilcoxon_p": math.nan,
+        "sign_p": math.nan,
+        "a_lower": int(np.sum(diffs < 0)),
+        "b_lower": int(np.sum(diffs > 0)),
+        "success_a": sum(x.success for x, _ in pairs),
+        "success_b": sum(y.success for _, y in pairs),
+        "a_only": a_only,
+        "b_only": b_only,
+        "both": sum(x.success and y.success for x, y in pairs),
+        "neither": sum(not x.success and not y.success for x, y in pairs),
+        "mcnemar_p": math.nan,
+    }
     nonzero = diffs[diffs != 0]
     if len(pairs) and not len(nonzero):
         out["wilcoxon_p"] = out["sign_p"] = 1.0
@@ -183,35 +211,47 @@ def _scopes(team: list[Run], maps: list[str]):
 
 
 def _tests_note(what: str) -> str:
-    return ("Wilcoxon signed-rank and sign-test p-values on Δ error (zero differences dropped); success counts are "
-            f"McNemar-style: discordant pairs where only one {what} succeeded, with the exact (binomial) McNemar "
-            "p-value.")
+    return (
+        "Wilcoxon signed-rank and sign-test p-values on Δ error (zero differences dropped); success counts are "
+        f"McNemar-style: discordant pairs where only one {what} succeeded, with the exact (binomial) McNemar "
+        "p-value."
+    )
 
 
 def _paired_row(label: str, cells: list[str], p: dict) -> str:
-    return (f"| {label} | " + "".join(f"{c} | " for c in cells) +
-            f"{p['pairs']} | {_fmt(p['error_diff_median_m'], 3)} | {p['a_lower']} / {p['b_lower']} | "
-            f"{_pvalue(p['wilcoxon_p'])} | {_pvalue(p['sign_p'])} | {p['success_a']} / {p['success_b']} | "
-            f"{p['a_only']} | {p['b_only']} | {p['both']} | {p['neither']} | {_pvalue(p['mcnemar_p'])} |")
+    return (
+        f"| {label} | "
+        + "".join(f"{c} | " for c in cells)
+        + f"{p['pairs']} | {_fmt(p['error_diff_median_m'], 3)} | {p['a_lower']} / {p['b_lower']} | "
+        f"{_pvalue(p['wilcoxon_p'])} | {_pvalue(p['sign_p'])} | {p['success_a']} / {p['success_b']} | "
+        f"{p['a_only']} | {p['b_only']} | {p['both']} | {p['neither']} | {_pvalue(p['mcnemar_p'])} |"
+    )
 
 
 def summary_markdown(runs: list[Run], failed: int, source: Path | list[Path], tag: str | None) -> str:
     maps, sensors, methods, robots, plumes = _groups(runs)
-    several = len(plumes) > 1       # a plume column, and a plume-vs-plume comparison
+    several = len(plumes) > 1  # a plume column, and a plume-vs-plume comparison
     sources = [source] if isinstance(source, Path) else list(source)
-    lines = [f"# Results: {' + '.join(p.name for p in sources)}" + (f" (tag {tag!r})" if tag else ""), "",
-             f"Generated by `gsl-report {' '.join(str(p) for p in sources)}` from the "
-             f"CSV{'s' if len(sources) > 1 else ''} alone; {len(runs)} completed runs"
-             + (f", {failed} failed runs excluded" if failed else "") + f". Success: error ≤ {SUCCESS_RADIUS_M} m; "
-             "intervals are 95 % Wilson score intervals."
-             + (f" Plume models: {', '.join(plumes)}." if several else ""), ""]
+    lines = [
+        f"# Results: {' + '.join(p.name for p in sources)}" + (f" (tag {tag!r})" if tag else ""),
+        "",
+        f"Generated by `gsl-report {' '.join(str(p) for p in sources)}` from the "
+        f"CSV{'s' if len(sources) > 1 else ''} alone; {len(runs)} completed runs"
+        + (f", {failed} failed runs excluded" if failed else "")
+        + f". Success: error ≤ {SUCCESS_RADIUS_M} m; "
+        "intervals are 95 % Wilson score intervals." + (f" Plume models: {', '.join(plumes)}." if several else ""),
+        "",
+    ]
     for n_robots in robots:
         team = [r for r in runs if r.robots == n_robots]
-        lines += [f"## Per configuration, {n_robots} robots", "",
-                  "| map | sensors | method | " + ("plume | " if several else "") + "n | median error (m) | "
-                  "IQR error (m) | success | success rate [95 % CI] | median team path (m) | median iterations | "
-                  "median t_sim (s) |",
-                  "|---|---|---|" + ("---|" if several else "") + "---:|---:|---:|---:|---|---:|---:|---:|"]
+        lines += [
+            f"## Per configuration, {n_robots} robots",
+            "",
+            "| map | sensors | method | " + ("plume | " if several else "") + "n | median error (m) | "
+            "IQR error (m) | success | success rate [95 % CI] | median team path (m) | median iterations | "
+            "median t_sim (s) |",
+            "|---|---|---|" + ("---|" if several else "") + "---:|---:|---:|---:|---|---:|---:|---:|",
+        ]
         for label, scope in _scopes(team, maps):
             for sensor in sensors:
                 for method in methods:
@@ -222,41 +262,65 @@ def summary_markdown(runs: list[Run], failed: int, source: Path | list[Path], ta
                         s = group_summary(group)
                         lines.append(
                             f"| {label} | {sensor} | {METHOD_LABEL.get(method, method)} | "
-                            + (f"{plume} | " if several else "") +
-                            f"{s['n']} | "
+                            + (f"{plume} | " if several else "")
+                            + f"{s['n']} | "
                             f"{_fmt(s['error_median_m'])} | {_fmt(s['error_q1_m'])}–{_fmt(s['error_q3_m'])} | "
                             f"{s['successes']}/{s['n']} | {_fmt(100 * s['success_rate'], 0)} % "
                             f"[{_fmt(100 * s['wilson_lo'], 0)}, {_fmt(100 * s['wilson_hi'], 0)}] | "
                             f"{_fmt(s['path_median_m'], 1)} | {_fmt(s['iterations_median'], 1)} | "
-                            f"{_fmt(s['t_sim_median_s'], 1)} |")
+                            f"{_fmt(s['t_sim_median_s'], 1)} |"
+                        )
         lines.append("")
         if all(m in methods for m in METHOD_ORDER):
             a, b = (METHOD_LABEL[m] for m in METHOD_ORDER)
             for plume in plumes:
-                rows = [_paired_row(label, [sensor], p) for label, scope in _scopes(team, maps) for sensor in sensors
-                        if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.plume == plume]))["pairs"]]
+                rows = [
+                    _paired_row(label, [sensor], p)
+                    for label, scope in _scopes(team, maps)
+                    for sensor in sensors
+                    if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.plume == plume]))["pairs"]
+                ]
                 if not rows:
                     continue
-                lines += [f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else ""), "",
-                          f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. {_tests_note('method')}", "",
-                          "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
-                          "success BS / MA | BS only | MA only | both | neither | McNemar p |",
-                          "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
+                lines += [
+                    f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else ""),
+                    "",
+                    f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. {_tests_note('method')}",
+                    "",
+                    "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
+                    "success BS / MA | BS only | MA only | both | neither | McNemar p |",
+                    "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+                    *rows,
+                    "",
+                ]
         for other in plumes[1:] if several else ():
             base = plumes[0]
-            rows = [_paired_row(label, [sensor, METHOD_LABEL.get(method, method)], p)
-                    for label, scope in _scopes(team, maps) for sensor in sensors for method in methods
-                    if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.method == method],
-                                               base, other, by="plume"))["pairs"]]
+            rows = [
+                _paired_row(label, [sensor, METHOD_LABEL.get(method, method)], p)
+                for label, scope in _scopes(team, maps)
+                for sensor in sensors
+                for method in methods
+                if (
+                    p := paired_statistics(
+                        [r for r in scope if r.sensors == sensor and r.method == method], base, other, by="plume"
+                    )
+                )["pairs"]
+            ]
             if not rows:
                 continue
-            lines += [f"## Paired: plume {base} − {other}, {n_robots} robots", "",
-                      f"Per trial (same map, seed, sensors and method), the plume model the robots predict with "
-                      f"being the only difference. Δ error < 0 favours {base}. {_tests_note('model')}", "",
-                      f"| map | sensors | method | pairs | median Δ error (m) | {base} lower / {other} lower | "
-                      f"Wilcoxon p | sign p | success {base} / {other} | {base} only | {other} only | both | "
-                      f"neither | McNemar p |",
-                      "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
+            lines += [
+                f"## Paired: plume {base} − {other}, {n_robots} robots",
+                "",
+                f"Per trial (same map, seed, sensors and method), the plume model the robots predict with "
+                f"being the only difference. Δ error < 0 favours {base}. {_tests_note('model')}",
+                "",
+                f"| map | sensors | method | pairs | median Δ error (m) | {base} lower / {other} lower | "
+                f"Wilcoxon p | sign p | success {base} / {other} | {base} only | {other} only | both | "
+                f"neither | McNemar p |",
+                "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+                *rows,
+                "",
+            ]
     return "\n".join(lines)
 
 
@@ -274,20 +338,31 @@ def boxplot(runs: list[Run], metric: str, ylabel: str, path: Path, success_line:
     name = lambda m, p: METHOD_LABEL.get(m, m) + (f" ({p})" if len(plumes) > 1 else "")  # noqa: E731
     panels = [(m, n) for n in robots for m in maps]
     colours = dict(zip(series, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4))
-    fig, axes = plt.subplots(1, len(panels), figsize=(max(3.6 * len(panels) + 0.8, 7.5), 3.8), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(max(3.6 * len(panels) + 0.8, 7.5), 3.8), squeeze=False, sharey=True
+    )
     width = 0.8 / max(len(series), 1)
     for ax, (map_name, n_robots) in zip(axes[0], panels):
         for j, (method, plume) in enumerate(series):
             data, positions = [], []
             for i, sensor in enumerate(sensors):
-                values = [getattr(r, metric) for r in runs
-                          if (r.map, r.robots, r.sensors, r.method, r.plume) == (map_name, n_robots, sensor, method, plume)]
+                values = [
+                    getattr(r, metric)
+                    for r in runs
+                    if (r.map, r.robots, r.sensors, r.method, r.plume) == (map_name, n_robots, sensor, method, plume)
+                ]
                 if values:
                     data.append(values)
                     positions.append(i + (j - (len(series) - 1) / 2) * width)
             if data:
-                parts = ax.boxplot(data, positions=positions, widths=width * 0.85, patch_artist=True,
-                                   showfliers=True, manage_ticks=False)
+                parts = ax.boxplot(
+                    data,
+                    positions=positions,
+                    widths=width * 0.85,
+                    patch_artist=True,
+                    showfliers=True,
+                    manage_ticks=False,
+                )
                 for box in parts["boxes"]:
                     box.set(facecolor=colours[(method, plume)], alpha=0.6)
                 for median in parts["medians"]:
@@ -303,8 +378,7 @@ def boxplot(runs: list[Run], metric: str, ylabel: str, path: Path, success_line:
     if success_line:
         handles.append(plt.Line2D([], [], color="tab:red", linestyle="--"))
         labels.append(f"success radius {SUCCESS_RADIUS_M} m")
-    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), frameon=False,
-               fontsize="small")
+    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), frameon=False, fontsize="small")
     fig.tight_layout(rect=(0, 0, 1, 0.9 if len(labels) <= 3 else 0.84))
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -312,8 +386,9 @@ def boxplot(runs: list[Run], metric: str, ylabel: str, path: Path, success_line:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="gsl-report", description=__doc__)
-    parser.add_argument("csv", nargs="+", help="results CSV(s) written by gsl-bench, read in turn (e.g. one per "
-                                               "plume model)")
+    parser.add_argument(
+        "csv", nargs="+", help="results CSV(s) written by gsl-bench, read in turn (e.g. one per plume model)"
+    )
     parser.add_argument("--out", default="docs/results", help="output folder (default docs/results)")
     parser.add_argument("--tag", default=None, help="report only rows with this tag ('' for untagged rows)")
     args = parser.parse_args(argv)
@@ -324,8 +399,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise ReportError(source, "no such file")
         runs, failed = read_runs(sources, args.tag)
         if not runs:
-            raise ReportError(" + ".join(args.csv), "no completed runs"
-                              + (f" with tag {args.tag!r}" if args.tag is not None else ""))
+            raise ReportError(
+                " + ".join(args.csv), "no completed runs" + (f" with tag {args.tag!r}" if args.tag is not None else "")
+            )
     except GslError as exc:
         print(f"gsl-report: {exc}", file=sys.stderr)
         return 2

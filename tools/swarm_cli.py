@@ -19,10 +19,24 @@ import numpy as np
 
 from swarm.errors import ConfigError, GslError
 from swarm.linkloss import ReceiverLinks, receiver_rng
-from swarm.transport import add_zenoh_arguments, exit_on_sigterm, open_session, run_router, settings_from_args, setup_logging
+from swarm.transport import (
+    add_zenoh_arguments,
+    exit_on_sigterm,
+    open_session,
+    run_router,
+    settings_from_args,
+    setup_logging,
+)
 from swarm.wire import Keys, Wire
-from tools.mission import (add_role_arguments, build_knowledge, build_robot, build_world, compose_record,
-                           mission_from_args, mission_wire)
+from tools.mission import (
+    add_role_arguments,
+    build_knowledge,
+    build_robot,
+    build_world,
+    compose_record,
+    mission_from_args,
+    mission_wire,
+)
 
 
 # ------------------------------------------------------------------------------- role flags
@@ -50,16 +64,29 @@ def world_main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="swarm-world", description=world_main.__doc__)
     add_role_arguments(parser)
     add_zenoh_arguments(parser)
-    parser.add_argument("--realtime", type=float, default=None, metavar="FACTOR",
-                        help="step on the wall clock, FACTOR × real time (default: lockstep)")
+    parser.add_argument(
+        "--realtime",
+        type=float,
+        default=None,
+        metavar="FACTOR",
+        help="step on the wall clock, FACTOR × real time (default: lockstep)",
+    )
     parser.add_argument("--result", default=None, help="write the result record (JSON) here")
     parser.add_argument("--trajectory", default=None, help="write every robot's pose per tick (npz) here")
     parser.add_argument("--start-timeout-s", type=float, default=WorldTimeouts.start_s)
-    parser.add_argument("--checkpoint", default=None, metavar="FILE",
-                        help="lockstep: write the world's state here at the start of every tick (atomically)")
-    parser.add_argument("--resume", default=None, metavar="FILE",
-                        help="lockstep: go on with the mission of this checkpoint (no hello phase); a missing, "
-                             "corrupt or other mission's checkpoint exits 2")
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        metavar="FILE",
+        help="lockstep: write the world's state here at the start of every tick (atomically)",
+    )
+    parser.add_argument(
+        "--resume",
+        default=None,
+        metavar="FILE",
+        help="lockstep: go on with the mission of this checkpoint (no hello phase); a missing, "
+        "corrupt or other mission's checkpoint exits 2",
+    )
     parser.add_argument("--log-name", default="world", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     log = setup_logging(args.log_name, args.log_level)
@@ -69,27 +96,49 @@ def world_main(argv: list[str] | None = None) -> int:
         if args.realtime is not None and not args.realtime > 0:
             raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
         if args.realtime is not None and (args.checkpoint or args.resume):
-            raise ConfigError("--checkpoint" if args.checkpoint else "--resume", "realtime",
-                              "checkpoints are for lockstep runs; drop --realtime")
+            raise ConfigError(
+                "--checkpoint" if args.checkpoint else "--resume",
+                "realtime",
+                "checkpoints are for lockstep runs; drop --realtime",
+            )
         config = mission_from_args(args)
         settings = settings_from_args(args)
-        settings.config()          # a bad Zenoh file fails here with exit code 2
+        settings.config()  # a bad Zenoh file fails here with exit code 2
         spec, world = build_world(config, args.cache_dir)
         max_steps = lockstep.max_steps(config.max_time_s, config.control_period_s)
-        mission = checkpoint_mission(spec.name, spec.content_hash(), config.seed, config.robots,
-                                     config.control_period_s, max_steps)
+        mission = checkpoint_mission(
+            spec.name, spec.content_hash(), config.seed, config.robots, config.control_period_s, max_steps
+        )
         if args.resume:
             resume = read_checkpoint(args.resume, mission, world)
     except GslError as exc:
         return bad_input("swarm-world", exc)
     exit_on_sigterm()
-    log.info("map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m", spec.name,
-             config.robots, config.method, config.sensors, config.seed, *world.source_xy)
-    wire = Wire(None, keys=Keys(args.prefix))     # the world never handles beliefs
+    log.info(
+        "map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m",
+        spec.name,
+        config.robots,
+        config.method,
+        config.sensors,
+        config.seed,
+        *world.source_xy,
+    )
+    wire = Wire(None, keys=Keys(args.prefix))  # the world never handles beliefs
     with open_session(settings, what="swarm-world") as session:
-        node = WorldNode(world, wire, session, config.robots, config.control_period_s, max_steps, args.realtime,
-                         replace(WorldTimeouts(), start_s=args.start_timeout_s), log,
-                         checkpoint=args.checkpoint or None, mission=mission, resume=resume)
+        node = WorldNode(
+            world,
+            wire,
+            session,
+            config.robots,
+            config.control_period_s,
+            max_steps,
+            args.realtime,
+            replace(WorldTimeouts(), start_s=args.start_timeout_s),
+            log,
+            checkpoint=args.checkpoint or None,
+            mission=mission,
+            resume=resume,
+        )
         outcome = node.run()
     missing = sorted(set(range(config.robots)) - set(outcome.reports))
     if missing:
@@ -99,16 +148,32 @@ def world_main(argv: list[str] | None = None) -> int:
         return 1
     reports = list(outcome.reports.values())
     dropped = sum(r.messages_dropped for r in reports)
-    record = compose_record(config, outcome.result.source_xy, reports, outcome.result.path_m, outcome.result.t_sim,
-                            dropped, time.perf_counter() - t_start, runtime="swarm")
+    record = compose_record(
+        config,
+        outcome.result.source_xy,
+        reports,
+        outcome.result.path_m,
+        outcome.result.t_sim,
+        dropped,
+        time.perf_counter() - t_start,
+        runtime="swarm",
+    )
     record["loop_wall_s"] = round(outcome.wall_s, 3)
     record["robots_reported"] = sorted(outcome.reports)
-    record["belief_latency_ms"] = {str(r.sender): list(r.latency_ms) for r in reports}   # p50, p99, max
+    record["belief_latency_ms"] = {str(r.sender): list(r.latency_ms) for r in reports}  # p50, p99, max
     record["messages_late"] = sum(r.messages_late for r in reports)
     record["messages_malformed"] += outcome.malformed
-    log.info("declared (%.2f, %.2f) m, true source (%.2f, %.2f) m: error %.2f m (%s) after %d iterations, "
-             "t_sim %.1f s, %.1f s wall", *record["declared_xy_m"], *record["true_source_xy_m"], record["error_m"],
-             "success" if record["success"] else "failure", record["iterations"], record["t_sim_s"], outcome.wall_s)
+    log.info(
+        "declared (%.2f, %.2f) m, true source (%.2f, %.2f) m: error %.2f m (%s) after %d iterations, "
+        "t_sim %.1f s, %.1f s wall",
+        *record["declared_xy_m"],
+        *record["true_source_xy_m"],
+        record["error_m"],
+        "success" if record["success"] else "failure",
+        record["iterations"],
+        record["t_sim_s"],
+        outcome.wall_s,
+    )
     if args.result:
         Path(args.result).write_text(json.dumps(record) + "\n")
     if args.trajectory:
@@ -134,21 +199,29 @@ def robot_main(argv: list[str] | None = None) -> int:
         if not 0 <= args.id < config.robots:
             raise ConfigError("--id", "id", f"must be in [0, {config.robots - 1}] for a team of {config.robots}")
         settings = settings_from_args(args)
-        settings.config()          # a bad Zenoh file fails here with exit code 2
+        settings.config()  # a bad Zenoh file fails here with exit code 2
         knowledge = build_knowledge(config, args.cache_dir)
         robot = build_robot(config, args.id, knowledge)
     except GslError as exc:
         return bad_input("swarm-robot", exc)
     exit_on_sigterm()
     wire = mission_wire(config, knowledge.grid, Keys(args.prefix))
-    log.info("robot %d of %d on %s: %s, sensor R0 = %.0f Ω%s, %d candidate cells", args.id, config.robots,
-             knowledge.spec.name, config.method, robot.sensor_params.baseline_ohm,
-             " (calibrated)" if robot.sensor_params.calibrated else "", knowledge.grid.n_candidates)
+    log.info(
+        "robot %d of %d on %s: %s, sensor R0 = %.0f Ω%s, %d candidate cells",
+        args.id,
+        config.robots,
+        knowledge.spec.name,
+        config.method,
+        robot.sensor_params.baseline_ohm,
+        " (calibrated)" if robot.sensor_params.calibrated else "",
+        knowledge.grid.n_candidates,
+    )
     with open_session(settings, what=f"swarm-robot {args.id}") as session:
         spec = config.link_spec()
         links = None if spec.lossless else ReceiverLinks(spec, args.id, receiver_rng(config.seed, args.id))
-        node = RobotNode(robot, wire, session, replace(NodeTimeouts(), start_s=args.start_timeout_s), links=links,
-                         log=log)
+        node = RobotNode(
+            robot, wire, session, replace(NodeTimeouts(), start_s=args.start_timeout_s), links=links, log=log
+        )
         node.seed = config.seed
         return node.run()
 
@@ -164,7 +237,7 @@ def router_main(argv: list[str] | None = None) -> int:
     log = setup_logging(args.log_name, args.log_level)
     try:
         settings = settings_from_args(args)
-        settings.config()          # a bad Zenoh file fails here with exit code 2
+        settings.config()  # a bad Zenoh file fails here with exit code 2
     except GslError as exc:
         return bad_input("swarm-router", exc)
     exit_on_sigterm()
@@ -174,6 +247,7 @@ def router_main(argv: list[str] | None = None) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``python -m tools.swarm_cli ROLE ...`` for the launcher's children."""
     argv = sys.argv[1:] if argv is None else argv
+
     def record_main(rest):
         from tools.record_node import record_main as run
 

@@ -34,8 +34,8 @@ from mcap.reader import make_reader
 
 from swarm.wire import Keys, belief_header_bytes, peek_fields
 
-ROBOT_STREAM = ("belief", "meas", "state", "report")     # one counter in the robot's core
-ITERATION_KINDS = ("belief", "meas", "state")             # robot-to-robot messages with an iteration
+ROBOT_STREAM = ("belief", "meas", "state", "report")  # one counter in the robot's core
+ITERATION_KINDS = ("belief", "meas", "state")  # robot-to-robot messages with an iteration
 
 
 @dataclass
@@ -47,13 +47,13 @@ class Row:
     log_time: int
     publish_time: int
     sequence: int
-    fields: dict | None          # the decoded msgpack map, without bulky bins
+    fields: dict | None  # the decoded msgpack map, without bulky bins
 
 
 @dataclass
 class Recording:
     rows: list[Row] = field(default_factory=list)
-    derived: dict[str, list[int]] = field(default_factory=lambda: defaultdict(lambda: [0, 0]))   # topic: [n, bytes]
+    derived: dict[str, list[int]] = field(default_factory=lambda: defaultdict(lambda: [0, 0]))  # topic: [n, bytes]
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     file_bytes: int = 0
 
@@ -75,11 +75,21 @@ def load(path: str | Path) -> Recording:
                 d[1] += len(msg.data)
                 continue
             key = channel.topic
-            fields = peek_fields(msg.data)     # None: a garbage payload (kept as raw bytes by the recorder)
+            fields = peek_fields(msg.data)  # None: a garbage payload (kept as raw bytes by the recorder)
             if fields is not None:
                 fields = {k: v for k, v in fields.items() if not isinstance(v, bytes)}
-            rec.rows.append(Row(key, keys.kind(key) or "other", keys.robot_id(key), len(msg.data), msg.log_time,
-                                msg.publish_time, msg.sequence, fields))
+            rec.rows.append(
+                Row(
+                    key,
+                    keys.kind(key) or "other",
+                    keys.robot_id(key),
+                    len(msg.data),
+                    msg.log_time,
+                    msg.publish_time,
+                    msg.sequence,
+                    fields,
+                )
+            )
     return rec
 
 
@@ -99,13 +109,19 @@ def _pct(values) -> dict:
 def _gaps(seqs: list[int], first: int = 1) -> dict:
     """Missing numbers in a counter that starts at ``first``; repeats are duplicates."""
     if not seqs:
-        return {"messages": 0, "unique": 0, "first": None, "last": None, "missing": 0, "duplicates": 0,
-                "reordered": 0}
+        return {"messages": 0, "unique": 0, "first": None, "last": None, "missing": 0, "duplicates": 0, "reordered": 0}
     uniq = sorted(set(seqs))
     lo = min(first, uniq[0])
     reordered = sum(1 for a, b in itertools.pairwise(seqs) if b < a)
-    return {"messages": len(seqs), "unique": len(uniq), "first": uniq[0], "last": uniq[-1],
-            "missing": (uniq[-1] - lo + 1) - len(uniq), "duplicates": len(seqs) - len(uniq), "reordered": reordered}
+    return {
+        "messages": len(seqs),
+        "unique": len(uniq),
+        "first": uniq[0],
+        "last": uniq[-1],
+        "missing": (uniq[-1] - lo + 1) - len(uniq),
+        "duplicates": len(seqs) - len(uniq),
+        "reordered": reordered,
+    }
 
 
 def analyse(rec: Recording) -> dict:
@@ -116,21 +132,30 @@ def analyse(rec: Recording) -> dict:
     shape = json.loads(run["belief_shape"]) if "belief_shape" in run else None
     cells = int(np.prod(shape)) if shape else None
     per_iteration = _per_iteration(rows)
-    return {"file": _file_stats(rec),
-            "run": {k: v for k, v in run.items() if k != "mission"},
-            "per_key": _per_key(rows), "per_robot": _per_robot(rows),
-            "per_iteration": per_iteration, "latency_ms": _latency(rows), "sequence_gaps": _sequence_gaps(rows),
-            "paper_4_3": _paper_4_3(rec, belief_rows, per_iteration, m, cells),
-            "reports_cross_check": _reports_cross_check(rows, m)}
+    return {
+        "file": _file_stats(rec),
+        "run": {k: v for k, v in run.items() if k != "mission"},
+        "per_key": _per_key(rows),
+        "per_robot": _per_robot(rows),
+        "per_iteration": per_iteration,
+        "latency_ms": _latency(rows),
+        "sequence_gaps": _sequence_gaps(rows),
+        "paper_4_3": _paper_4_3(rec, belief_rows, per_iteration, m, cells),
+        "reports_cross_check": _reports_cross_check(rows, m),
+    }
 
 
 def _file_stats(rec: Recording) -> dict:
     """Size, raw message count and duration of the file, and the derived channels' counts."""
     rows = rec.rows
     t = [r.log_time for r in rows]
-    return {"bytes": rec.file_bytes, "raw_messages": len(rows), "raw_payload_bytes": sum(r.size for r in rows),
-            "duration_s": (max(t) - min(t)) / 1e9 if t else 0.0,
-            "derived": {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(rec.derived.items())}}
+    return {
+        "bytes": rec.file_bytes,
+        "raw_messages": len(rows),
+        "raw_payload_bytes": sum(r.size for r in rows),
+        "duration_s": (max(t) - min(t)) / 1e9 if t else 0.0,
+        "derived": {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(rec.derived.items())},
+    }
 
 
 def _per_key(rows: list[Row]) -> dict[str, dict]:
@@ -163,8 +188,9 @@ def _per_robot(rows: list[Row]) -> dict[int, dict]:
 
 def _per_iteration(rows: list[Row]) -> dict[int, dict]:
     """Per iteration: the robot-to-robot messages (reports repeat the last iteration: left out)."""
-    per_iter: dict[int, dict] = defaultdict(lambda: {k: {"messages": 0, "bytes": 0, "robots": set()}
-                                                     for k in ITERATION_KINDS})
+    per_iter: dict[int, dict] = defaultdict(
+        lambda: {k: {"messages": 0, "bytes": 0, "robots": set()} for k in ITERATION_KINDS}
+    )
     for r in rows:
         it = _int(r.fields, "iteration")
         if r.kind in ITERATION_KINDS and it is not None:
@@ -172,8 +198,12 @@ def _per_iteration(rows: list[Row]) -> dict[int, dict]:
             e["messages"] += 1
             e["bytes"] += r.size
             e["robots"].add(r.robot)
-    return {it: {k: {"messages": v["messages"], "bytes": v["bytes"], "robots": sorted(v["robots"])}
-                 for k, v in kinds.items()} for it, kinds in sorted(per_iter.items())}
+    return {
+        it: {
+            k: {"messages": v["messages"], "bytes": v["bytes"], "robots": sorted(v["robots"])} for k, v in kinds.items()
+        }
+        for it, kinds in sorted(per_iter.items())
+    }
 
 
 def _latency(rows: list[Row]) -> dict[str, dict]:
@@ -201,8 +231,9 @@ def _sequence_gaps(rows: list[Row]) -> dict[str, dict]:
     return {f"{name} {sender}": _gaps(seqs) for (name, sender), seqs in sorted(streams.items())}
 
 
-def _paper_4_3(rec: Recording, belief_rows: list[Row], per_iteration: dict[int, dict], m: int,
-               cells: int | None) -> dict:
+def _paper_4_3(
+    rec: Recording, belief_rows: list[Row], per_iteration: dict[int, dict], m: int, cells: int | None
+) -> dict:
     """§4.3: belief bytes per iteration, full mesh of M robots, measured against the analysis."""
     sizes = np.array([r.size for r in belief_rows], dtype=float)
     mean_s = float(sizes.mean()) if sizes.size else 0.0
@@ -214,19 +245,35 @@ def _paper_4_3(rec: Recording, belief_rows: list[Row], per_iteration: dict[int, 
         b = kinds["belief"]
         if not b["messages"]:
             continue
-        iters.append({"iteration": it, "messages": b["messages"], "complete": b["messages"] == m,
-                      "measured": b["bytes"] * (m - 1), "analysis": mesh * mean_s,
-                      "analysis_raw_f32": mesh * raw_s if raw_s else None})
+        iters.append(
+            {
+                "iteration": it,
+                "messages": b["messages"],
+                "complete": b["messages"] == m,
+                "measured": b["bytes"] * (m - 1),
+                "analysis": mesh * mean_s,
+                "analysis_raw_f32": mesh * raw_s if raw_s else None,
+            }
+        )
     measured_total = sum(i["measured"] for i in iters)
     analysis_total = len(iters) * mesh * mean_s
     complete = [i for i in iters if i["complete"]]
-    return {"robots": m, "cells": cells, "belief_messages": int(sizes.size), "mean_belief_bytes": mean_s,
-            "belief_header_bytes": header_b, "raw_f32_belief_bytes": raw_s, "iterations": len(iters),
-            "complete_iterations": len(complete), "per_iteration": iters,
-            "measured_total": measured_total, "analysis_total": analysis_total,
-            "ratio": measured_total / analysis_total if analysis_total else None,
-            "analysis_raw_f32_total": len(iters) * mesh * raw_s if raw_s else None,
-            "compression_vs_raw_f32": raw_s / mean_s if raw_s and mean_s else None}
+    return {
+        "robots": m,
+        "cells": cells,
+        "belief_messages": int(sizes.size),
+        "mean_belief_bytes": mean_s,
+        "belief_header_bytes": header_b,
+        "raw_f32_belief_bytes": raw_s,
+        "iterations": len(iters),
+        "complete_iterations": len(complete),
+        "per_iteration": iters,
+        "measured_total": measured_total,
+        "analysis_total": analysis_total,
+        "ratio": measured_total / analysis_total if analysis_total else None,
+        "analysis_raw_f32_total": len(iters) * mesh * raw_s if raw_s else None,
+        "compression_vs_raw_f32": raw_s / mean_s if raw_s and mean_s else None,
+    }
 
 
 def _reports_cross_check(rows: list[Row], m: int) -> dict[str, dict]:
@@ -240,8 +287,10 @@ def _reports_cross_check(rows: list[Row], m: int) -> dict[str, dict]:
     p2p = {}
     for rid in robots_seen:
         p2p[rid] = sum(r.size for r in rows if r.robot == rid and r.kind in ITERATION_KINDS) * (m - 1)
-    return {str(rid): {"report_bytes_sent": int(rep["bytes_sent"]), "recorded_x_receivers": p2p.get(rid, 0)}
-            for rid, rep in sorted(reports.items())}
+    return {
+        str(rid): {"report_bytes_sent": int(rep["bytes_sent"]), "recorded_x_receivers": p2p.get(rid, 0)}
+        for rid, rep in sorted(reports.items())
+    }
 
 
 def _belief_header_bytes(rec: Recording) -> int:
@@ -259,14 +308,19 @@ def _f(v, fmt="{:.2f}") -> str:
 def markdown(a: dict, path: str) -> str:
     run, p = a["run"], a["paper_4_3"]
     out = [f"# Traffic report: {Path(path).name}", ""]
-    out.append(f"Map {run.get('map', '?')}, {run.get('robots', '?')} robots, {run.get('method', '?')}, "
-               f"{run.get('sensors', '?')} sensors, seed {run.get('seed', '?')}, codec {run.get('belief_codec', '?')}, "
-               f"recorded {run.get('start_time_utc', '?')} (gsl-swarm {run.get('gsl_swarm_version', '?')}, "
-               f"zenoh {run.get('zenoh_version', '?')}, Python {run.get('python_version', '?')}).")
+    out.append(
+        f"Map {run.get('map', '?')}, {run.get('robots', '?')} robots, {run.get('method', '?')}, "
+        f"{run.get('sensors', '?')} sensors, seed {run.get('seed', '?')}, codec {run.get('belief_codec', '?')}, "
+        f"recorded {run.get('start_time_utc', '?')} (gsl-swarm {run.get('gsl_swarm_version', '?')}, "
+        f"zenoh {run.get('zenoh_version', '?')}, Python {run.get('python_version', '?')})."
+    )
     f = a["file"]
-    out.append(f"File: {f['bytes']} bytes; {f['raw_messages']} raw messages, {f['raw_payload_bytes']} payload bytes "
-               f"over {f['duration_s']:.1f} s; derived: "
-               + ", ".join(f"{k} {v['messages']}" for k, v in f["derived"].items()) + ".")
+    out.append(
+        f"File: {f['bytes']} bytes; {f['raw_messages']} raw messages, {f['raw_payload_bytes']} payload bytes "
+        f"over {f['duration_s']:.1f} s; derived: "
+        + ", ".join(f"{k} {v['messages']}" for k, v in f["derived"].items())
+        + "."
+    )
     out += ["", "## Messages per key", "", "| key | kind | messages | bytes | mean bytes |", "|---|---|---:|---:|---:|"]
     for k, e in a["per_key"].items():
         out.append(f"| `{k}` | {e['kind']} | {e['messages']} | {e['bytes']} | {e['mean_bytes']:.0f} |")
@@ -274,48 +328,88 @@ def markdown(a: dict, path: str) -> str:
     for rid, e in a["per_robot"].items():
         kinds = ", ".join(f"{k} {v['messages']}/{v['bytes']}" for k, v in e["by_kind"].items())
         out.append(f"| {rid} | {e['messages']} | {e['bytes']} | {kinds} |")
-    out += ["", "## Per iteration (robot-to-robot messages)", "",
-            "| iteration | belief msgs | belief bytes | meas msgs | meas bytes | state msgs | state bytes |",
-            "|---:|---:|---:|---:|---:|---:|---:|"]
+    out += [
+        "",
+        "## Per iteration (robot-to-robot messages)",
+        "",
+        "| iteration | belief msgs | belief bytes | meas msgs | meas bytes | state msgs | state bytes |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for it, k in a["per_iteration"].items():
-        out.append(f"| {it} | {k['belief']['messages']} | {k['belief']['bytes']} | {k['meas']['messages']} | "
-                   f"{k['meas']['bytes']} | {k['state']['messages']} | {k['state']['bytes']} |")
-    out += ["", "## Latency (receive − sender stamp)", "", "| kind | n | p50 ms | p99 ms | max ms |",
-            "|---|---:|---:|---:|---:|"]
+        out.append(
+            f"| {it} | {k['belief']['messages']} | {k['belief']['bytes']} | {k['meas']['messages']} | "
+            f"{k['meas']['bytes']} | {k['state']['messages']} | {k['state']['bytes']} |"
+        )
+    out += [
+        "",
+        "## Latency (receive − sender stamp)",
+        "",
+        "| kind | n | p50 ms | p99 ms | max ms |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for k, s in a["latency_ms"].items():
         out.append(f"| {k} | {s['n']} | {_f(s['p50_ms'])} | {_f(s['p99_ms'])} | {_f(s['max_ms'])} |")
-    out += ["", "## Sequence numbers per sender", "",
-            ("`core r`: robot r's belief/meas/state/report counter (gaps are lost messages; duplicates are the "
-             "re-sent report). `cmd r`: the node's counter, shared with sensor queries a subscriber does not see "
-             "(gaps expected, about one per tick). `world -1`: clock and result, shared with sensor replies."), "",
-            "| stream | messages | unique | first | last | missing | duplicates | reordered |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    out += [
+        "",
+        "## Sequence numbers per sender",
+        "",
+        (
+            "`core r`: robot r's belief/meas/state/report counter (gaps are lost messages; duplicates are the "
+            "re-sent report). `cmd r`: the node's counter, shared with sensor queries a subscriber does not see "
+            "(gaps expected, about one per tick). `world -1`: clock and result, shared with sensor replies."
+        ),
+        "",
+        "| stream | messages | unique | first | last | missing | duplicates | reordered |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for name, g in a["sequence_gaps"].items():
-        out.append(f"| {name} | {g['messages']} | {g['unique']} | {g['first']} | {g['last']} | {g['missing']} | "
-                   f"{g['duplicates']} | {g['reordered']} |")
-    out += ["", "## Belief bytes per iteration vs the analysis (paper §4.3)", "",
-            (f"M = {p['robots']} robots, full mesh: M·(M−1) = {p['robots'] * (p['robots'] - 1)} copies of one "
-             f"belief per iteration. Mean belief message S = {p['mean_belief_bytes']:.1f} B over "
-             f"{p['belief_messages']} messages; raw float32 reference S = 4·{p['cells']} + "
-             f"{p['belief_header_bytes']} = {_f(p['raw_f32_belief_bytes'], '{:.0f}')} B "
-             f"(compression {_f(p['compression_vs_raw_f32'])}×)."), "",
-            ("| iteration | belief msgs | measured B (Σ size·(M−1)) | analysis B (M(M−1)·S) | measured / analysis | "
-             "raw f32 analysis B |"), "|---:|---:|---:|---:|---:|---:|"]
+        out.append(
+            f"| {name} | {g['messages']} | {g['unique']} | {g['first']} | {g['last']} | {g['missing']} | "
+            f"{g['duplicates']} | {g['reordered']} |"
+        )
+    out += [
+        "",
+        "## Belief bytes per iteration vs the analysis (paper §4.3)",
+        "",
+        (
+            f"M = {p['robots']} robots, full mesh: M·(M−1) = {p['robots'] * (p['robots'] - 1)} copies of one "
+            f"belief per iteration. Mean belief message S = {p['mean_belief_bytes']:.1f} B over "
+            f"{p['belief_messages']} messages; raw float32 reference S = 4·{p['cells']} + "
+            f"{p['belief_header_bytes']} = {_f(p['raw_f32_belief_bytes'], '{:.0f}')} B "
+            f"(compression {_f(p['compression_vs_raw_f32'])}×)."
+        ),
+        "",
+        (
+            "| iteration | belief msgs | measured B (Σ size·(M−1)) | analysis B (M(M−1)·S) | measured / analysis | "
+            "raw f32 analysis B |"
+        ),
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
     for i in p["per_iteration"]:
         ratio = i["measured"] / i["analysis"] if i["analysis"] else None
-        out.append(f"| {i['iteration']}{'' if i['complete'] else ' (partial)'} | {i['messages']} | {i['measured']} | "
-                   f"{i['analysis']:.0f} | {_f(ratio, '{:.3f}')} | {_f(i['analysis_raw_f32'], '{:.0f}')} |")
-    out.append(f"| **total** | {p['belief_messages']} | {p['measured_total']} | {p['analysis_total']:.0f} | "
-               f"{_f(p['ratio'], '{:.3f}')} | {_f(p['analysis_raw_f32_total'], '{:.0f}')} |")
-    note = (f"{p['complete_iterations']} of {p['iterations']} iterations have a belief from every robot")
+        out.append(
+            f"| {i['iteration']}{'' if i['complete'] else ' (partial)'} | {i['messages']} | {i['measured']} | "
+            f"{i['analysis']:.0f} | {_f(ratio, '{:.3f}')} | {_f(i['analysis_raw_f32'], '{:.0f}')} |"
+        )
+    out.append(
+        f"| **total** | {p['belief_messages']} | {p['measured_total']} | {p['analysis_total']:.0f} | "
+        f"{_f(p['ratio'], '{:.3f}')} | {_f(p['analysis_raw_f32_total'], '{:.0f}')} |"
+    )
+    note = f"{p['complete_iterations']} of {p['iterations']} iterations have a belief from every robot"
     if p["complete_iterations"] < p["iterations"]:
-        note += (" (a last partial iteration: the mission ended while some robots were still moving; elsewhere a "
-                 "missing belief is a lost message)")
+        note += (
+            " (a last partial iteration: the mission ended while some robots were still moving; elsewhere a "
+            "missing belief is a lost message)"
+        )
     out += ["", note + "."]
     if a["reports_cross_check"]:
-        out += ["", "## Cross-check with the robots' reports", "",
-                "| robot | bytes_sent (report) | recorded belief+meas+state bytes × (M−1) |",
-                "|---:|---:|---:|"]
+        out += [
+            "",
+            "## Cross-check with the robots' reports",
+            "",
+            "| robot | bytes_sent (report) | recorded belief+meas+state bytes × (M−1) |",
+            "|---:|---:|---:|",
+        ]
         for rid, c in a["reports_cross_check"].items():
             out.append(f"| {rid} | {c['report_bytes_sent']} | {c['recorded_x_receivers']} |")
     return "\n".join(out) + "\n"
@@ -338,8 +432,7 @@ def plots(rec: Recording, a: dict, out_dir: Path) -> list[Path]:
             bottom += vals
     p = a["paper_4_3"]
     if p["per_iteration"] and p["robots"] > 0:
-        ax.axhline(p["robots"] * p["mean_belief_bytes"], color="k", ls="--", lw=1,
-                   label="belief analysis / (M−1): M·S")
+        ax.axhline(p["robots"] * p["mean_belief_bytes"], color="k", ls="--", lw=1, label="belief analysis / (M−1): M·S")
     ax.set_xlabel("iteration")
     ax.set_ylabel("bytes published (one copy)")
     ax.set_title("Bytes per iteration per key type")

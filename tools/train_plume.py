@@ -20,8 +20,16 @@ import numpy as np
 from swarm.errors import ConfigError, GslError
 from tools.plume_dataset import TRAIN, VAL, Dataset, add_dataset_arguments, build_dataset, dataset_params
 from tools.progress import LineProgress
-from world.ddpm import (DEFAULT_CHECKPOINT, Checkpoint, DDPMConfig, encode_layout, ensemble, load_checkpoint,
-                        save_checkpoint, source_channel)
+from world.ddpm import (
+    DEFAULT_CHECKPOINT,
+    Checkpoint,
+    DDPMConfig,
+    encode_layout,
+    ensemble,
+    load_checkpoint,
+    save_checkpoint,
+    source_channel,
+)
 from world.wind import load_wind
 
 
@@ -96,8 +104,9 @@ class _Samples:
         import torch
 
         lay = self.layout_of[idx]
-        src = np.concatenate([source_channel(self.encodings[l], self.sources[i][None], self.config)
-                              for i, l in zip(idx, lay)])
+        src = np.concatenate(
+            [source_channel(self.encodings[j], self.sources[i][None], self.config) for i, j in zip(idx, lay)]
+        )
         x = torch.cat([self.static[lay], torch.from_numpy(src)[:, None]], dim=1)
         return x, self.targets[idx], self.fluid[lay]
 
@@ -108,7 +117,7 @@ class _Samples:
     def crop(self, y):
         j0, i0 = self.encodings[0].offset
         ny, nx = self.encodings[0].shape
-        return y[..., j0:j0 + ny, i0:i0 + nx]
+        return y[..., j0 : j0 + ny, i0 : i0 + nx]
 
 
 def cell_weights(target, mask, peak_weight: float, source=None, near_weight: float = 0.0):
@@ -126,8 +135,9 @@ def _weighted_mse(pred, target, weight):
     return (((pred - target) ** 2) * weight).sum() / weight.sum()
 
 
-def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0,
-             near_weight: float = 0.0) -> tuple[float, float]:
+def evaluate(
+    net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weight: float = 0.0, near_weight: float = 0.0
+) -> tuple[float, float]:
     """Mean squared log10 error over the fluid cells of the samples ``idx``: (cells weighted as in
     training, :func:`cell_weights`; every fluid cell alike), from one pass over the samples."""
     import torch
@@ -135,7 +145,7 @@ def evaluate(net, samples: _Samples, idx: np.ndarray, batch: int = 64, peak_weig
     total, weights, plain, cells = 0.0, 0.0, 0.0, 0.0
     with torch.no_grad():
         for s in range(0, len(idx), batch):
-            part = idx[s:s + batch]
+            part = idx[s : s + batch]
             x, t, m = samples.batch(part)
             sq = (samples.crop(net(x)[:, 0]) - t) ** 2
             w = cell_weights(t, m, peak_weight, samples.source(x), near_weight)
@@ -156,14 +166,15 @@ def widen_state(state: dict, old: DDPMConfig, new: DDPMConfig) -> dict:
     added = [f for f in ("wind_channels", "source_skip") if getattr(new, f) and not getattr(old, f)]
     removed = [f for f in ("wind_channels", "source_skip") if getattr(old, f) and not getattr(new, f)]
     if removed or not added or replace(old, wind_channels=new.wind_channels, source_skip=new.source_skip) != new:
-        raise ValueError("a checkpoint can only be widened to the same config with wind channels or "
-                         "the source skip added")
+        raise ValueError(
+            "a checkpoint can only be widened to the same config with wind channels or the source skip added"
+        )
     out = dict(state)
     if "wind_channels" in added:
         key = "encoders.0.0.weight"
         w = state[key]
         extra = torch.zeros((w.shape[0], new.in_channels - old.in_channels) + tuple(w.shape[2:]), dtype=w.dtype)
-        out[key] = torch.cat([w[:, :old.n_static], extra, w[:, old.n_static:]], dim=1)
+        out[key] = torch.cat([w[:, : old.n_static], extra, w[:, old.n_static :]], dim=1)
     if "source_skip" in added:
         out["skip_scale"] = torch.zeros(1)
     return out
@@ -188,8 +199,9 @@ def _initialise(net, samples: _Samples, train_idx: np.ndarray, config: DDPMConfi
             last.bias.fill_(float((samples.targets[train_idx] * mask).sum() / mask.sum()))
 
 
-def _train_epoch(net, opt, sched, samples: _Samples, train_idx: np.ndarray, shuffle, params: TrainParams, bar,
-                 epoch: int) -> tuple[float, int]:
+def _train_epoch(
+    net, opt, sched, samples: _Samples, train_idx: np.ndarray, shuffle, params: TrainParams, bar, epoch: int
+) -> tuple[float, int]:
     """One pass over the training sources in a seeded order; the summed batch loss and the batch count."""
     import torch
 
@@ -198,7 +210,7 @@ def _train_epoch(net, opt, sched, samples: _Samples, train_idx: np.ndarray, shuf
     n_batches = math.ceil(len(order) / params.batch)
     running = 0.0
     for bi in range(n_batches):
-        idx = order[bi * params.batch:(bi + 1) * params.batch]
+        idx = order[bi * params.batch : (bi + 1) * params.batch]
         x, t, m = samples.batch(idx)
         y = samples.crop(net(x)[:, 0])
         loss = _weighted_mse(y, t, cell_weights(t, m, params.peak_weight, samples.source(x), params.near_weight))
@@ -212,23 +224,51 @@ def _train_epoch(net, opt, sched, samples: _Samples, train_idx: np.ndarray, shuf
     return running, n_batches
 
 
-def _training_record(params: TrainParams, history: list, best: tuple, train_idx, val_idx, dataset: Dataset, net,
-                     init: Checkpoint | None, t0: float) -> dict:
+def _training_record(
+    params: TrainParams,
+    history: list,
+    best: tuple,
+    train_idx,
+    val_idx,
+    dataset: Dataset,
+    net,
+    init: Checkpoint | None,
+    t0: float,
+) -> dict:
     """What a checkpoint says of its training (every stage of a schedule, the epochs' losses)."""
-    training = {"params": asdict(params), "history": history, "best_epoch": best[1], "best_val_mse": best[0],
-                "train_sources": int(len(train_idx)), "val_sources": int(len(val_idx)),
-                "dataset": dataset.params, "wall_s": round(time.perf_counter() - t0, 1),
-                "n_parameters": int(sum(p.numel() for p in net.parameters())),
-                "stages": [*(init.training.get("stages", [init.training]) if init is not None else []),
-                           {"params": asdict(params), "best_epoch": best[1], "best_val_mse": best[0],
-                            "wall_s": round(time.perf_counter() - t0, 1)}]}
+    training = {
+        "params": asdict(params),
+        "history": history,
+        "best_epoch": best[1],
+        "best_val_mse": best[0],
+        "train_sources": int(len(train_idx)),
+        "val_sources": int(len(val_idx)),
+        "dataset": dataset.params,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "n_parameters": int(sum(p.numel() for p in net.parameters())),
+        "stages": [
+            *(init.training.get("stages", [init.training]) if init is not None else []),
+            {
+                "params": asdict(params),
+                "best_epoch": best[1],
+                "best_val_mse": best[0],
+                "wall_s": round(time.perf_counter() - t0, 1),
+            },
+        ],
+    }
     if init is not None:
         training["history"] = [*init.training.get("history", []), *history]
     return training
 
 
-def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainParams = TrainParams(),
-          progress: bool = True, init: Checkpoint | None = None, cache_dir=None) -> Checkpoint:
+def train(
+    dataset: Dataset,
+    config: DDPMConfig = DDPMConfig(),
+    params: TrainParams = TrainParams(),
+    progress: bool = True,
+    init: Checkpoint | None = None,
+    cache_dir=None,
+) -> Checkpoint:
     """Train a DDPM on the TRAIN sources of ``dataset`` with early stopping on its VAL sources.
 
     ``init``: start from these weights (a stage of a longer schedule; same config and data, or the
@@ -267,16 +307,25 @@ def train(dataset: Dataset, config: DDPMConfig = DDPMConfig(), params: TrainPara
         for epoch in range(params.max_epochs):
             running, n_batches = _train_epoch(net, opt, sched, samples, train_idx, shuffle, params, bar, epoch)
             net.eval()
-            val, val_plain = (evaluate(net, samples, val_idx, peak_weight=params.peak_weight,
-                                       near_weight=params.near_weight) if len(val_idx) else (running / n_batches, None))
-            entry = {"epoch": epoch + 1, "train_mse": round(running / n_batches, 6), "val_mse": round(val, 6),
-                     "wall_s": round(time.perf_counter() - t0, 1)}
+            val, val_plain = (
+                evaluate(net, samples, val_idx, peak_weight=params.peak_weight, near_weight=params.near_weight)
+                if len(val_idx)
+                else (running / n_batches, None)
+            )
+            entry = {
+                "epoch": epoch + 1,
+                "train_mse": round(running / n_batches, 6),
+                "val_mse": round(val, 6),
+                "wall_s": round(time.perf_counter() - t0, 1),
+            }
             if (params.peak_weight or params.near_weight) and val_plain is not None:
                 entry["val_mse_unweighted"] = round(val_plain, 6)
             history.append(entry)
             if bar:
                 extra = f"  (unweighted {entry['val_mse_unweighted']:.4f})" if "val_mse_unweighted" in entry else ""
-                bar.stream.write(f"\nepoch {epoch + 1}: train mse {running / n_batches:.4f}  val mse {val:.4f}{extra}\n")
+                bar.stream.write(
+                    f"\nepoch {epoch + 1}: train mse {running / n_batches:.4f}  val mse {val:.4f}{extra}\n"
+                )
             if val < best[0]:
                 best = (val, epoch + 1, {k: v.detach().clone() for k, v in net.state_dict().items()})
             elif epoch + 1 - best[1] >= params.patience:
@@ -304,37 +353,69 @@ def _write_ensemble(paths: list[str], out: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     t = TrainParams()
     parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default=str(DEFAULT_CHECKPOINT), help=f"checkpoint to write (default {DEFAULT_CHECKPOINT})")
+    parser.add_argument(
+        "--out", default=str(DEFAULT_CHECKPOINT), help=f"checkpoint to write (default {DEFAULT_CHECKPOINT})"
+    )
     parser.add_argument("--seed", type=int, default=t.seed, help="training seed (initialisation and shuffling)")
     parser.add_argument("--max-epochs", type=int, default=t.max_epochs)
     parser.add_argument("--patience", type=int, default=t.patience)
     parser.add_argument("--batch", type=int, default=t.batch)
     parser.add_argument("--lr", type=float, default=t.lr)
     parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (default 1; changes the weights)")
-    parser.add_argument("--peak-weight", type=float, default=t.peak_weight,
-                        help="extra loss weight of the plume's high-concentration cells (0: plain MSE; see TrainParams)")
-    parser.add_argument("--near-weight", type=float, default=t.near_weight,
-                        help="extra loss weight next to the source (times the source channel; see TrainParams)")
-    parser.add_argument("--source-skip", action="store_true",
-                        help="add the learned near-source cusp to the network (DDPMConfig.source_skip); with "
-                             "--init from a checkpoint without it, it starts at 0")
-    parser.add_argument("--wind", action="store_true",
-                        help="give the network the map's wind (u, v) as two more inputs; with --init from a "
-                             "checkpoint without them, its weights are widened with zeros")
+    parser.add_argument(
+        "--peak-weight",
+        type=float,
+        default=t.peak_weight,
+        help="extra loss weight of the plume's high-concentration cells (0: plain MSE; see TrainParams)",
+    )
+    parser.add_argument(
+        "--near-weight",
+        type=float,
+        default=t.near_weight,
+        help="extra loss weight next to the source (times the source channel; see TrainParams)",
+    )
+    parser.add_argument(
+        "--source-skip",
+        action="store_true",
+        help="add the learned near-source cusp to the network (DDPMConfig.source_skip); with "
+        "--init from a checkpoint without it, it starts at 0",
+    )
+    parser.add_argument(
+        "--wind",
+        action="store_true",
+        help="give the network the map's wind (u, v) as two more inputs; with --init from a "
+        "checkpoint without them, its weights are widened with zeros",
+    )
     add_dataset_arguments(parser, seed_flag="--data-seed")  # gsl-plume-dataset's options; its --seed is --data-seed
-    parser.add_argument("--init", default=None, metavar="CHECKPOINT",
-                        help="continue from this checkpoint's weights (the next stage of a longer schedule; "
-                             "it must be trained on the same dataset)")
-    parser.add_argument("--ensemble", nargs="+", default=None, metavar="CHECKPOINT",
-                        help="train nothing: write one checkpoint whose model is the mean of these "
-                             "checkpoints' predictions (same config and dataset)")
+    parser.add_argument(
+        "--init",
+        default=None,
+        metavar="CHECKPOINT",
+        help="continue from this checkpoint's weights (the next stage of a longer schedule; "
+        "it must be trained on the same dataset)",
+    )
+    parser.add_argument(
+        "--ensemble",
+        nargs="+",
+        default=None,
+        metavar="CHECKPOINT",
+        help="train nothing: write one checkpoint whose model is the mean of these "
+        "checkpoints' predictions (same config and dataset)",
+    )
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        params = TrainParams(seed=args.seed, max_epochs=args.max_epochs, patience=args.patience, batch=args.batch,
-                             lr=args.lr, threads=args.threads, peak_weight=args.peak_weight,
-                             near_weight=args.near_weight)
+        params = TrainParams(
+            seed=args.seed,
+            max_epochs=args.max_epochs,
+            patience=args.patience,
+            batch=args.batch,
+            lr=args.lr,
+            threads=args.threads,
+            peak_weight=args.peak_weight,
+            near_weight=args.near_weight,
+        )
         dparams = dataset_params(args)
     except GslError as exc:
         print(f"gsl-train-plume: {exc}", file=sys.stderr)
@@ -356,9 +437,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.source_skip:
         config = replace(config, source_skip=True)
     ckpt = train(dataset, config, params, init=init, cache_dir=args.cache_dir)
-    path = save_checkpoint(args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)}))
-    print(f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "
-          f"(log10²), {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    path = save_checkpoint(
+        args.out, replace(ckpt, training={**ckpt.training, "total_wall_s": round(time.perf_counter() - t0, 1)})
+    )
+    print(
+        f"gsl-train-plume: best epoch {ckpt.training['best_epoch']} val mse {ckpt.training['best_val_mse']:.4f} "
+        f"(log10²), {time.perf_counter() - t0:.0f} s",
+        file=sys.stderr,
+    )
     print(path)
     return 0
 

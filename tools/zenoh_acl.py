@@ -35,8 +35,17 @@ from pathlib import Path
 import configs
 from swarm.errors import ConfigError, GslError, UnknownNameError
 
-ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
+ALL_MESSAGES = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+)
 READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
 
 
@@ -51,50 +60,129 @@ def _subject(sid: str, name: str, by: str, interfaces: list[str] | None = None) 
     return s
 
 
-def access_control(robots: int, prefix: str = "", by: str = "username", router_users: list[str] | None = None,
-                   router_cns: list[str] | None = None, router_interfaces: list[str] | None = None,
-                   client_interfaces: list[str] | None = None) -> dict:
+def access_control(
+    robots: int,
+    prefix: str = "",
+    by: str = "username",
+    router_users: list[str] | None = None,
+    router_cns: list[str] | None = None,
+    router_interfaces: list[str] | None = None,
+    client_interfaces: list[str] | None = None,
+) -> dict:
     """The ``access_control`` section for robots 0 … robots−1 (see the module docstring)."""
     if robots < 1:
         raise ConfigError("<access_control>", "robots", f"must be >= 1, got {robots}")
     if by not in ("username", "cn"):
         raise ConfigError("<access_control>", "by", f"must be 'username' or 'cn', got {by!r}")
-    k = lambda rest: _key(prefix, rest)
+
+    def k(rest: str) -> str:
+        return _key(prefix, rest)
+
     everything = k("**")
     rules = [
-        {"id": "clients-read", "permission": "allow", "flows": ["ingress"], "messages": list(READ_MESSAGES),
-         "key_exprs": [everything]},
-        {"id": "clients-receive", "permission": "allow", "flows": ["egress"], "messages": list(ALL_MESSAGES),
-         "key_exprs": [everything]},
-        {"id": "world-publish", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
-         "key_exprs": [k("world/clock"), k("world/result")]},
-        {"id": "world-serve-sense", "permission": "allow", "flows": ["ingress"],
-         "messages": ["declare_queryable", "reply"], "key_exprs": [k("world/sense/**")]},
-        {"id": "tool-control", "permission": "allow", "flows": ["ingress"],
-         "messages": ["put", "declare_queryable", "reply"], "key_exprs": [k("ctl/**")]},
+        {
+            "id": "clients-read",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": list(READ_MESSAGES),
+            "key_exprs": [everything],
+        },
+        {
+            "id": "clients-receive",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": list(ALL_MESSAGES),
+            "key_exprs": [everything],
+        },
+        {
+            "id": "world-publish",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["put"],
+            "key_exprs": [k("world/clock"), k("world/result")],
+        },
+        {
+            "id": "world-serve-sense",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_queryable", "reply"],
+            "key_exprs": [k("world/sense/**")],
+        },
+        {
+            "id": "tool-control",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["put", "declare_queryable", "reply"],
+            "key_exprs": [k("ctl/**")],
+        },
         # explicit denies beat any allow: only the world serves sensor data, publishes the clock and result
-        {"id": "not-the-world", "permission": "deny", "flows": ["ingress"],
-         "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
-         "key_exprs": [k("world/**")]},
+        {
+            "id": "not-the-world",
+            "permission": "deny",
+            "flows": ["ingress"],
+            "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+            "key_exprs": [k("world/**")],
+        },
     ]
     subjects = [_subject("world", "world", by, client_interfaces), _subject("tool", "tool", by, client_interfaces)]
-    policies = [{"id": "world", "rules": ["clients-read", "clients-receive", "world-publish", "world-serve-sense"],
-                 "subjects": ["world"]},
-                {"id": "tool", "rules": ["clients-read", "clients-receive", "tool-control"], "subjects": ["tool"]}]
+    policies = [
+        {
+            "id": "world",
+            "rules": ["clients-read", "clients-receive", "world-publish", "world-serve-sense"],
+            "subjects": ["world"],
+        },
+        {"id": "tool", "rules": ["clients-read", "clients-receive", "tool-control"], "subjects": ["tool"]},
+    ]
     robot_subjects = []
     for rid in range(robots):
-        rules.append({"id": f"robot{rid}-own", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
-                      "key_exprs": [k(f"belief/{rid}"), k(f"state/{rid}"), k(f"meas/{rid}"), k(f"report/{rid}"),
-                                    k(f"robot/{rid}/cmd")]})
-        rules.append({"id": f"robot{rid}-alive", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["liveliness_token"], "key_exprs": [k(f"alive/{rid}")]})
-        rules.append({"id": f"robot{rid}-sense", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-                      "key_exprs": [k(f"world/sense/{rid}"), k("ctl/linkloss")]})
+        rules.append(
+            {
+                "id": f"robot{rid}-own",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": [
+                    k(f"belief/{rid}"),
+                    k(f"state/{rid}"),
+                    k(f"meas/{rid}"),
+                    k(f"report/{rid}"),
+                    k(f"robot/{rid}/cmd"),
+                ],
+            }
+        )
+        rules.append(
+            {
+                "id": f"robot{rid}-alive",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["liveliness_token"],
+                "key_exprs": [k(f"alive/{rid}")],
+            }
+        )
+        rules.append(
+            {
+                "id": f"robot{rid}-sense",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["query"],
+                "key_exprs": [k(f"world/sense/{rid}"), k("ctl/linkloss")],
+            }
+        )
         subjects.append(_subject(f"robot{rid}", f"robot{rid}", by, client_interfaces))
         robot_subjects.append(f"robot{rid}")
-        policies.append({"id": f"robot{rid}", "rules": ["clients-read", "clients-receive", f"robot{rid}-own",
-                                                        f"robot{rid}-alive", f"robot{rid}-sense"],
-                         "subjects": [f"robot{rid}"]})
+        policies.append(
+            {
+                "id": f"robot{rid}",
+                "rules": [
+                    "clients-read",
+                    "clients-receive",
+                    f"robot{rid}-own",
+                    f"robot{rid}-alive",
+                    f"robot{rid}-sense",
+                ],
+                "subjects": [f"robot{rid}"],
+            }
+        )
     policies.append({"id": "robots-are-not-the-world", "rules": ["not-the-world"], "subjects": robot_subjects})
     router_subjects = []
     if router_users is None and router_cns is None and router_interfaces is None:
@@ -106,10 +194,19 @@ def access_control(robots: int, prefix: str = "", by: str = "username", router_u
     if router_interfaces:
         router_subjects.append({"id": "router-links", "interfaces": list(router_interfaces)})
     if router_subjects:
-        rules.append({"id": "routers-everything", "permission": "allow", "flows": ["ingress", "egress"],
-                      "messages": list(ALL_MESSAGES), "key_exprs": ["**"]})
+        rules.append(
+            {
+                "id": "routers-everything",
+                "permission": "allow",
+                "flows": ["ingress", "egress"],
+                "messages": list(ALL_MESSAGES),
+                "key_exprs": ["**"],
+            }
+        )
         subjects += router_subjects
-        policies.append({"id": "routers", "rules": ["routers-everything"], "subjects": [s["id"] for s in router_subjects]})
+        policies.append(
+            {"id": "routers", "rules": ["routers-everything"], "subjects": [s["id"] for s in router_subjects]}
+        )
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
@@ -130,15 +227,31 @@ def _tls(cfg: dict, ca: str | None, cert: str | None, key: str | None, mtls: boo
         cfg["transport"]["link"]["protocols"] = ["tls"]
 
 
-def router_config(listen: list[str], connect: list[str] = (), robots: int | None = None, prefix: str = "",
-                  by: str = "username", usrpwd_dictionary: str | None = None, user: str | None = None,
-                  password: str | None = None, ca: str | None = None, cert: str | None = None, key: str | None = None,
-                  mtls: bool = False, lease_ms: int | None = None, **acl) -> dict:
+def router_config(
+    listen: list[str],
+    connect: list[str] = (),
+    robots: int | None = None,
+    prefix: str = "",
+    by: str = "username",
+    usrpwd_dictionary: str | None = None,
+    user: str | None = None,
+    password: str | None = None,
+    ca: str | None = None,
+    cert: str | None = None,
+    key: str | None = None,
+    mtls: bool = False,
+    lease_ms: int | None = None,
+    **acl,
+) -> dict:
     """A full router config: listen on ``listen``, link to the other routers in ``connect``;
     with ``robots`` the access control for that team; ``user``/``password`` is what this router
     presents to the routers it connects to."""
-    cfg: dict = {"mode": "router", "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
-                 "listen": {"endpoints": list(listen)}, "connect": {"endpoints": list(connect)}}
+    cfg: dict = {
+        "mode": "router",
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+    }
     _tls(cfg, ca, cert, key, mtls, listen_side=True)
     usrpwd = {}
     if usrpwd_dictionary:
@@ -154,12 +267,23 @@ def router_config(listen: list[str], connect: list[str] = (), robots: int | None
     return cfg
 
 
-def client_config(connect: list[str], user: str | None = None, password: str | None = None, ca: str | None = None,
-                  cert: str | None = None, key: str | None = None, mtls: bool = False,
-                  lease_ms: int | None = None) -> dict:
+def client_config(
+    connect: list[str],
+    user: str | None = None,
+    password: str | None = None,
+    ca: str | None = None,
+    cert: str | None = None,
+    key: str | None = None,
+    mtls: bool = False,
+    lease_ms: int | None = None,
+) -> dict:
     """A client of its local router (a robot, the world, a tool)."""
-    cfg: dict = {"mode": "client", "scouting": {"multicast": {"enabled": False}},
-                 "connect": {"endpoints": list(connect)}, "listen": {"endpoints": []}}
+    cfg: dict = {
+        "mode": "client",
+        "scouting": {"multicast": {"enabled": False}},
+        "connect": {"endpoints": list(connect)},
+        "listen": {"endpoints": []},
+    }
     _tls(cfg, ca, cert, key, mtls, listen_side=False)
     if user is not None:
         cfg.setdefault("transport", {})["auth"] = {"usrpwd": {"user": user, "password": password or ""}}
@@ -203,8 +327,13 @@ def main(argv: list[str] | None = None) -> int:
     for role in ("router", "client"):
         p = sub.add_parser(role, help=f"write a {role} config")
         p.add_argument("-o", "--output", default="-", help="file to write (default: stdout)")
-        p.add_argument("--connect", action="append", default=[], metavar="EP",
-                       help="router: the other routers; client: its local router (repeatable or comma separated)")
+        p.add_argument(
+            "--connect",
+            action="append",
+            default=[],
+            metavar="EP",
+            help="router: the other routers; client: its local router (repeatable or comma separated)",
+        )
         p.add_argument("--user", default=None, help="username this process presents (robot<N>, world, tool, router)")
         p.add_argument("--password", default=None)
         p.add_argument("--ca", default=None, help="CA certificate (PEM): enables TLS (only tls/ endpoints)")
@@ -216,25 +345,47 @@ def main(argv: list[str] | None = None) -> int:
             p.add_argument("--listen", action="append", default=[], metavar="EP")
             p.add_argument("--robots", type=int, default=None, help="write the access control for this team size")
             p.add_argument("--prefix", default="", help="run prefix of the keys (as swarm --prefix)")
-            p.add_argument("--by", choices=("username", "cn"), default="username",
-                           help="identify robots by username (usrpwd) or by certificate common name (mTLS)")
+            p.add_argument(
+                "--by",
+                choices=("username", "cn"),
+                default="username",
+                help="identify robots by username (usrpwd) or by certificate common name (mTLS)",
+            )
             p.add_argument("--usrpwd-dictionary", default=None, help="file of user:password lines")
-            p.add_argument("--router-user", action="append", default=None,
-                           help="username of the other routers (default: router)")
+            p.add_argument(
+                "--router-user", action="append", default=None, help="username of the other routers (default: router)"
+            )
             p.add_argument("--router-cn", action="append", default=None, help="certificate CN of the other routers")
-            p.add_argument("--router-interface", action="append", default=None,
-                           help="network interfaces the other routers are reached on")
+            p.add_argument(
+                "--router-interface",
+                action="append",
+                default=None,
+                help="network interfaces the other routers are reached on",
+            )
     args = parser.parse_args(argv)
-    common = {"connect": _csv(args.connect), "user": args.user, "password": args.password, "ca": args.ca, "cert": args.cert,
-                  "key": args.key, "mtls": args.mtls, "lease_ms": args.lease_ms}
+    common = {
+        "connect": _csv(args.connect),
+        "user": args.user,
+        "password": args.password,
+        "ca": args.ca,
+        "cert": args.cert,
+        "key": args.key,
+        "mtls": args.mtls,
+        "lease_ms": args.lease_ms,
+    }
     try:
         if args.role == "router":
-            cfg = router_config(listen=_csv(args.listen), robots=args.robots, prefix=args.prefix, by=args.by,
-                                usrpwd_dictionary=args.usrpwd_dictionary,
-                                router_users=_csv(args.router_user) if args.router_user else None,
-                                router_cns=_csv(args.router_cn) if args.router_cn else None,
-                                router_interfaces=_csv(args.router_interface) if args.router_interface else None,
-                                **common)
+            cfg = router_config(
+                listen=_csv(args.listen),
+                robots=args.robots,
+                prefix=args.prefix,
+                by=args.by,
+                usrpwd_dictionary=args.usrpwd_dictionary,
+                router_users=_csv(args.router_user) if args.router_user else None,
+                router_cns=_csv(args.router_cn) if args.router_cn else None,
+                router_interfaces=_csv(args.router_interface) if args.router_interface else None,
+                **common,
+            )
         else:
             cfg = client_config(**common)
     except GslError as exc:
@@ -243,9 +394,13 @@ def main(argv: list[str] | None = None) -> int:
     shown = list(sys.argv[1:] if argv is None else argv)
     for i, a in enumerate(shown[:-1]):
         if a == "--password" and args.password:
-            shown[i + 1] = "<password>"          # never echo a password into the header
-    shown = [a for i, a in enumerate(shown) if a not in ("-o", "--output") and (i == 0 or shown[i - 1] not in ("-o", "--output"))]
-    header = ("generated by (see docs/deployment.md):\n  python -m tools.zenoh_acl " + " ".join(shown))
+            shown[i + 1] = "<password>"  # never echo a password into the header
+    shown = [
+        a
+        for i, a in enumerate(shown)
+        if a not in ("-o", "--output") and (i == 0 or shown[i - 1] not in ("-o", "--output"))
+    ]
+    header = "generated by (see docs/deployment.md):\n  python -m tools.zenoh_acl " + " ".join(shown)
     text = dumps(cfg, header)
     if args.output == "-":
         sys.stdout.write(text)

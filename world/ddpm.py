@@ -85,7 +85,7 @@ class DDPMConfig:
         return self.n_static + 1
 
     @classmethod
-    def from_dict(cls, data: dict) -> "DDPMConfig":
+    def from_dict(cls, data: dict) -> DDPMConfig:
         known = {f for f in cls.__dataclass_fields__}
         unknown = set(data) - known
         if unknown:
@@ -125,7 +125,7 @@ class LayoutEncoding:
         """(..., H, W) -> (..., ny, nx)."""
         j0, i0 = self.offset
         ny, nx = self.shape
-        return padded[..., j0:j0 + ny, i0:i0 + nx]
+        return padded[..., j0 : j0 + ny, i0 : i0 + nx]
 
     def grid_xy_m(self) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre x (W,) and y (H,) of the padded grid in the map frame (m)."""
@@ -154,14 +154,18 @@ def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig(), wind: WindFi
         raise ValueError(f"plume cell {h} m is not a whole multiple of the map cell {fine.cell_size_m} m")
     ny, nx = fine.ny // factor, fine.nx // factor
     # a plume cell is solid only if all its fine cells are (WindField.coarsen's rule)
-    solid = cast(np.ndarray, fine.solid.reshape(ny, factor, nx, factor).all(axis=(1, 3)))   # (ny, nx), not a scalar
+    solid = cast(np.ndarray, fine.solid.reshape(ny, factor, nx, factor).all(axis=(1, 3)))  # (ny, nx), not a scalar
     labels = np.where(solid, SOLID, FLUID).astype(np.int8)
     speed = np.zeros((ny, nx))
-    inflow = {w: getattr(fine, f"{w}_inflow_mps").reshape(-1, factor).max(axis=1)
-              for w in ("west", "east", "south", "north")}
+    inflow = {
+        w: getattr(fine, f"{w}_inflow_mps").reshape(-1, factor).max(axis=1) for w in ("west", "east", "south", "north")
+    }
     edges: dict[str, tuple[slice | int, slice | int]] = {
-        "west": (slice(None), 0), "east": (slice(None), nx - 1),
-        "south": (0, slice(None)), "north": (ny - 1, slice(None))}
+        "west": (slice(None), 0),
+        "east": (slice(None), nx - 1),
+        "south": (0, slice(None)),
+        "north": (ny - 1, slice(None)),
+    }
     for wall, idx in edges.items():
         kinds = _coarse_kinds(getattr(fine, f"{wall}_kind"), factor)
         edge = labels[idx]
@@ -181,14 +185,14 @@ def encode_layout(spec: MapSpec, config: DDPMConfig = DDPMConfig(), wind: WindFi
         ww += m
     j0, i0 = (hh - ny) // 2, (ww - nx) // 2
     pad_solid = np.ones((hh, ww), dtype=bool)
-    pad_solid[j0:j0 + ny, i0:i0 + nx] = solid
+    pad_solid[j0 : j0 + ny, i0 : i0 + nx] = solid
     outside = ndimage.distance_transform_edt(~pad_solid) * h
     inside = ndimage.distance_transform_edt(pad_solid) * h
     sdf = np.where(pad_solid, -inside, outside)
     pad_labels = np.zeros((hh, ww))
-    pad_labels[j0:j0 + ny, i0:i0 + nx] = labels
+    pad_labels[j0 : j0 + ny, i0 : i0 + nx] = labels
     pad_speed = np.zeros((hh, ww))
-    pad_speed[j0:j0 + ny, i0:i0 + nx] = speed
+    pad_speed[j0 : j0 + ny, i0 : i0 + nx] = speed
     channels = [pad_labels / 4.0, sdf, pad_speed]
     if config.wind_channels:
         channels += _wind_channels(spec, wind, config, (ny, nx), (hh, ww), (j0, i0))
@@ -201,8 +205,10 @@ def _wind_channels(spec: MapSpec, wind: WindField | None, config: DDPMConfig, sh
         raise ValueError(f"map {spec.name!r}: this DDPM takes the wind as input (wind_channels) but none was given")
     factor = round(config.cell_size_m / wind.cell_size_m)
     if factor < 1 or abs(config.cell_size_m / wind.cell_size_m - factor) > 1e-6:
-        raise ValueError(f"map {spec.name!r}: plume cell {config.cell_size_m} m is not a whole multiple of the "
-                         f"wind cell {wind.cell_size_m} m")
+        raise ValueError(
+            f"map {spec.name!r}: plume cell {config.cell_size_m} m is not a whole multiple of the "
+            f"wind cell {wind.cell_size_m} m"
+        )
     coarse = wind.coarsen(factor) if factor > 1 else wind
     if coarse.shape != tuple(shape):
         raise ValueError(f"map {spec.name!r}: wind grid {coarse.shape} does not match the plume grid {tuple(shape)}")
@@ -210,7 +216,7 @@ def _wind_channels(spec: MapSpec, wind: WindField | None, config: DDPMConfig, sh
     out = []
     for comp in range(2):
         pad = np.zeros(padded_shape)
-        pad[offset[0]:offset[0] + shape[0], offset[1]:offset[1] + shape[1]] = vel[..., comp]
+        pad[offset[0] : offset[0] + shape[0], offset[1] : offset[1] + shape[1]] = vel[..., comp]
         out.append(pad)
     return out
 
@@ -243,8 +249,9 @@ def build_network(config: DDPMConfig):
     """A fresh UNetEx for ``config`` (torch imported here)."""
     from world.ddpm_net import UNetEx
 
-    return UNetEx(config.in_channels, 1, config.kernel_size, tuple(config.filters), config.layers,
-                  source_skip=config.source_skip)
+    return UNetEx(
+        config.in_channels, 1, config.kernel_size, tuple(config.filters), config.layers, source_skip=config.source_skip
+    )
 
 
 def network_input(encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig = DDPMConfig()):
@@ -287,7 +294,9 @@ class Checkpoint:
             try:
                 net.load_state_dict(state)
             except RuntimeError as exc:
-                raise DDPMCheckpointError(self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}") from None
+                raise DDPMCheckpointError(
+                    self.path, f"weights do not fit the stored config: {str(exc).splitlines()[0]}"
+                ) from None
             net.eval()
             nets.append(net)
         if len(nets) == 1:
@@ -308,12 +317,18 @@ def ensemble(checkpoints: list[Checkpoint]) -> Checkpoint:
         if c.config != first.config:
             raise DDPMCheckpointError(c.path, f"its config differs from {first.path}'s")
         if c.data_hash != first.data_hash:
-            raise DDPMCheckpointError(c.path, f"trained on data {c.data_hash[:16]}, "
-                                              f"{first.path} on {first.data_hash[:16]}")
+            raise DDPMCheckpointError(
+                c.path, f"trained on data {c.data_hash[:16]}, {first.path} on {first.data_hash[:16]}"
+            )
     states = [s for c in checkpoints for s in c.states]
     members = [c.training for c in checkpoints]
-    return Checkpoint(config=first.config, state=states[0], data_hash=first.data_hash, members=tuple(states[1:]),
-                      training={"members": members, "sources": [c.path for c in checkpoints]})
+    return Checkpoint(
+        config=first.config,
+        state=states[0],
+        data_hash=first.data_hash,
+        members=tuple(states[1:]),
+        training={"members": members, "sources": [c.path for c in checkpoints]},
+    )
 
 
 def weights_digest(states) -> str:
@@ -338,8 +353,14 @@ def save_checkpoint(path: str | Path, ckpt: Checkpoint) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    header = {"format": CHECKPOINT_FORMAT, "version": ckpt.version, "config": asdict(ckpt.config),
-              "data_hash": ckpt.data_hash, "weights_sha256": weights_digest(ckpt.states), "training": ckpt.training}
+    header = {
+        "format": CHECKPOINT_FORMAT,
+        "version": ckpt.version,
+        "config": asdict(ckpt.config),
+        "data_hash": ckpt.data_hash,
+        "weights_sha256": weights_digest(ckpt.states),
+        "training": ckpt.training,
+    }
     plain = lambda st: {k: v.detach().cpu().clone() for k, v in st.items()}  # noqa: E731
     blob = {"header": json.dumps(header, sort_keys=True), "state": plain(ckpt.state)}
     if ckpt.members:
@@ -370,10 +391,15 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
         state = blob["state"]
         members = tuple(blob.get("members", ()))
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a damaged file
-        raise DDPMCheckpointError(path, f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise DDPMCheckpointError(
+            path, f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     if header.get("format") != CHECKPOINT_FORMAT or header.get("version") != DDPM_VERSION:
-        raise DDPMCheckpointError(path, f"made for model {header.get('version')!r} format {header.get('format')!r}; "
-                                    f"this build reads {DDPM_VERSION!r} format {CHECKPOINT_FORMAT}")
+        raise DDPMCheckpointError(
+            path,
+            f"made for model {header.get('version')!r} format {header.get('format')!r}; "
+            f"this build reads {DDPM_VERSION!r} format {CHECKPOINT_FORMAT}",
+        )
     try:
         config = DDPMConfig.from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -383,8 +409,15 @@ def load_checkpoint(path: str | Path = DEFAULT_CHECKPOINT, *, expect_data_hash: 
     data_hash = str(header.get("data_hash", ""))
     if expect_data_hash is not None and data_hash != expect_data_hash:
         raise DDPMCheckpointError(path, f"trained on data {data_hash[:16]}, expected {expect_data_hash[:16]}")
-    ckpt = Checkpoint(config=config, state=state, data_hash=data_hash, training=header.get("training", {}),
-                      version=header["version"], path=str(path), members=members)
+    ckpt = Checkpoint(
+        config=config,
+        state=state,
+        data_hash=data_hash,
+        training=header.get("training", {}),
+        version=header["version"],
+        path=str(path),
+        members=members,
+    )
     ckpt.network()  # the weights must fit the config
     return ckpt
 
@@ -396,8 +429,9 @@ def file_sha256(path: str | Path) -> str:
 # -------------------------------------------------------------------------------- inference
 
 
-def predict_log(net, encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig,
-                batch: int = 64) -> np.ndarray:
+def predict_log(
+    net, encoding: LayoutEncoding, sources_xy: np.ndarray, config: DDPMConfig, batch: int = 64
+) -> np.ndarray:
     """The network's t = log10(c / c_max) for each source, (N, ny, nx) float32, clipped to
     [log_floor, 0]; solid cells carry log_floor."""
     import torch
@@ -406,8 +440,8 @@ def predict_log(net, encoding: LayoutEncoding, sources_xy: np.ndarray, config: D
     out = np.empty((len(src),) + encoding.shape, dtype=np.float32)
     with torch.no_grad():
         for s in range(0, len(src), batch):
-            y = net(network_input(encoding, src[s:s + batch], config))[:, 0].numpy()
-            out[s:s + batch] = encoding.crop(y)
+            y = net(network_input(encoding, src[s : s + batch], config))[:, 0].numpy()
+            out[s : s + batch] = encoding.crop(y)
     out = np.clip(out, config.log_floor, 0.0)
     out[:, encoding.solid] = config.log_floor
     return out
@@ -419,13 +453,14 @@ def table_from_log(t: np.ndarray, encoding: LayoutEncoding, config: DDPMConfig) 
     n = len(t)
     flat = t.reshape(n, -1).astype(np.float64)
     rel = flat - flat.max(axis=1, keepdims=True)
-    values = np.where(rel < config.zero_below_log10, 0.0, 10.0 ** rel)
+    values = np.where(rel < config.zero_below_log10, 0.0, 10.0**rel)
     values[:, encoding.solid.ravel()] = 0.0
     return np.ascontiguousarray(values.T, dtype=np.float32)
 
 
-def ddpm_table(ckpt: Checkpoint, spec: MapSpec, candidates_xy: np.ndarray, batch: int = 64,
-               wind: WindField | None = None) -> np.ndarray:
+def ddpm_table(
+    ckpt: Checkpoint, spec: MapSpec, candidates_xy: np.ndarray, batch: int = 64, wind: WindField | None = None
+) -> np.ndarray:
     """The DDPM's (ny·nx, N_e) prediction table of ``spec`` for the candidates (``wind``: the
     map's wind, needed by a model with wind channels, ignored by one without)."""
     encoding = encode_layout(spec, ckpt.config, wind)

@@ -21,10 +21,10 @@ def _encoder_block(c_in: int, c_out: int, kernel_size: int, layers: int) -> nn.S
 def _decoder_block(c_in: int, c_out: int, kernel_size: int, layers: int, final: bool) -> nn.Sequential:
     mods: list[nn.Module] = []
     for i in range(layers):
-        a = 2 * c_in if i == 0 else c_in            # the first layer takes the skip concatenation
+        a = 2 * c_in if i == 0 else c_in  # the first layer takes the skip concatenation
         b = c_out if i == layers - 1 else c_in
         mods.append(nn.ConvTranspose2d(a, b, kernel_size, padding=kernel_size // 2))
-        if not (final and i == layers - 1):        # no activation on the network's last layer
+        if not (final and i == layers - 1):  # no activation on the network's last layer
             mods.append(nn.ReLU())
     return nn.Sequential(*mods)
 
@@ -44,19 +44,30 @@ class UNetEx(nn.Module):
     network keep the peak at the source. One parameter, 0 at initialisation.
     """
 
-    def __init__(self, in_channels: int, out_channels: int = 1, kernel_size: int = 5,
-                 filters: tuple[int, ...] = (8, 16, 32, 32), layers: int = 3, source_skip: bool = False):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int = 1,
+        kernel_size: int = 5,
+        filters: tuple[int, ...] = (8, 16, 32, 32),
+        layers: int = 3,
+        source_skip: bool = False,
+    ):
         super().__init__()
         self.source_skip = source_skip
         if source_skip:
             self.skip_scale = nn.Parameter(torch.zeros(1))
         chans = [in_channels, *filters]
-        self.encoders = nn.ModuleList(_encoder_block(chans[i], chans[i + 1], kernel_size, layers)
-                                      for i in range(len(filters)))
+        self.encoders = nn.ModuleList(
+            _encoder_block(chans[i], chans[i + 1], kernel_size, layers) for i in range(len(filters))
+        )
         decoders = []
         for i in reversed(range(len(filters))):
-            decoders.append(_decoder_block(filters[i], out_channels if i == 0 else filters[i - 1],
-                                           kernel_size, layers, final=i == 0))
+            decoders.append(
+                _decoder_block(
+                    filters[i], out_channels if i == 0 else filters[i - 1], kernel_size, layers, final=i == 0
+                )
+            )
         self.decoders = nn.ModuleList(decoders)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -48,27 +48,33 @@ class FilamentParams:
     """Parameters of the filament model (the defaults of docs/architecture.md as docs/gas.md tuned them)."""
 
     dt_s: float = 0.1
-    release_rate_hz: float = 50.0          # filaments per second
-    release_ppm_m2ps: float = 10.0         # source strength of the 2-D source, ppm·m²/s
-    initial_width_m: float = 0.1           # σ0
-    width_growth_m2ps: float = 1e-4        # γ in σ² = σ0² + γ·age
-    diffusivity_m2ps: float = 0.04         # D of the random walk, step N(0, 2·D·dt) per axis (docs/gas.md)
-    meander: bool = True                   # wind-angle meander on/off
-    meander_std_rad: float = 0.2           # stationary std of the OU angle (docs/gas.md: why not 0.35)
-    meander_time_s: float = 3.0            # OU correlation time
-    source_jitter_m: float = 0.01          # new filaments uniform in ±jitter around the source
-    max_filaments: int = 20000             # cap on live filaments (the oldest are dropped)
-    kernel_cutoff_sigmas: float = 4.0      # kernel is 0 beyond this many σ (inf: no cut-off)
-    advection: str = "midpoint"            # "midpoint" (2nd order) or "euler"
-    warm_up_s: float = 80.0                # default warm-up before robots start
+    release_rate_hz: float = 50.0  # filaments per second
+    release_ppm_m2ps: float = 10.0  # source strength of the 2-D source, ppm·m²/s
+    initial_width_m: float = 0.1  # σ0
+    width_growth_m2ps: float = 1e-4  # γ in σ² = σ0² + γ·age
+    diffusivity_m2ps: float = 0.04  # D of the random walk, step N(0, 2·D·dt) per axis (docs/gas.md)
+    meander: bool = True  # wind-angle meander on/off
+    meander_std_rad: float = 0.2  # stationary std of the OU angle (docs/gas.md: why not 0.35)
+    meander_time_s: float = 3.0  # OU correlation time
+    source_jitter_m: float = 0.01  # new filaments uniform in ±jitter around the source
+    max_filaments: int = 20000  # cap on live filaments (the oldest are dropped)
+    kernel_cutoff_sigmas: float = 4.0  # kernel is 0 beyond this many σ (inf: no cut-off)
+    advection: str = "midpoint"  # "midpoint" (2nd order) or "euler"
+    warm_up_s: float = 80.0  # default warm-up before robots start
 
     def __post_init__(self):
         positive = ("dt_s", "release_rate_hz", "initial_width_m", "meander_time_s", "kernel_cutoff_sigmas")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"FilamentParams.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("release_ppm_m2ps", "width_growth_m2ps", "diffusivity_m2ps", "meander_std_rad",
-                     "source_jitter_m", "warm_up_s"):
+        for name in (
+            "release_ppm_m2ps",
+            "width_growth_m2ps",
+            "diffusivity_m2ps",
+            "meander_std_rad",
+            "source_jitter_m",
+            "warm_up_s",
+        ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"FilamentParams.{name} must be >= 0, got {getattr(self, name)}")
         if self.max_filaments < 1:
@@ -126,30 +132,40 @@ class _Domain:
     h: float
     width_m: float
     height_m: float
-    vel: np.ndarray        # (ny, nx, 2) cell-centre wind, zero in solids
-    solid: np.ndarray      # (ny, nx)
-    outlet: tuple          # west (ny,), east (ny,), south (nx,), north (nx,) bool: face is an outlet
+    vel: np.ndarray  # (ny, nx, 2) cell-centre wind, zero in solids
+    solid: np.ndarray  # (ny, nx)
+    outlet: tuple  # west (ny,), east (ny,), south (nx,), north (nx,) bool: face is an outlet
 
 
 @lru_cache(maxsize=8)
 def _domain(wind: WindField, grid: Grid) -> _Domain:
     if wind.shape != grid.shape or abs(wind.cell_size_m - grid.cell_size_m) > 1e-12:
-        raise ValueError(f"wind grid {wind.shape} @ {wind.cell_size_m} m does not match map grid "
-                         f"{grid.shape} @ {grid.cell_size_m} m")
+        raise ValueError(
+            f"wind grid {wind.shape} @ {wind.cell_size_m} m does not match map grid {grid.shape} @ {grid.cell_size_m} m"
+        )
     ny, nx = grid.shape
     h = grid.cell_size_m
     solid = np.ascontiguousarray(np.asarray(grid.solid, dtype=bool) | np.asarray(wind.solid, dtype=bool))
     vel = wind.cell_velocity_mps()
     vel[solid] = 0.0
-    outlet = tuple(np.ascontiguousarray(np.asarray(k) == OUTLET)
-                   for k in (grid.west_kind, grid.east_kind, grid.south_kind, grid.north_kind))
+    outlet = tuple(
+        np.ascontiguousarray(np.asarray(k) == OUTLET)
+        for k in (grid.west_kind, grid.east_kind, grid.south_kind, grid.north_kind)
+    )
     return _Domain(h=h, width_m=nx * h, height_m=ny * h, vel=vel, solid=solid, outlet=outlet)
 
 
 def _move(dom: _Domain, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply the wall rule to the proposed moves p -> q: (new positions, keep mask)."""
-    return _move_kernel(np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64),
-                        dom.solid, dom.h, dom.width_m, dom.height_m, *dom.outlet)
+    return _move_kernel(
+        np.ascontiguousarray(p, dtype=np.float64),
+        np.ascontiguousarray(q, dtype=np.float64),
+        dom.solid,
+        dom.h,
+        dom.width_m,
+        dom.height_m,
+        *dom.outlet,
+    )
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -191,7 +207,7 @@ def _move_kernel(p, q, solid, h, width, height, out_w, out_e, out_s, out_n):
     for k in range(n):
         px, py, qx, qy = p[k, 0], p[k, 1], q[k, 0], q[k, 1]
         st = _status(px, py, qx, qy, solid, h, width, height, out_w, out_e, out_s, out_n)
-        if st == _BLOCKED:   # drop the y move, then the x move, then stay
+        if st == _BLOCKED:  # drop the y move, then the x move, then stay
             st = _status(px, py, qx, py, solid, h, width, height, out_w, out_e, out_s, out_n)
             if st == _OK:
                 new[k, 1] = py
@@ -216,8 +232,16 @@ def _is_free(dom: _Domain, pts: np.ndarray) -> np.ndarray:
     return inside & ~dom.solid[j, i]
 
 
-def step(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: FilamentParams,
-         rng: np.random.Generator, *, release: bool = True) -> FilamentState:
+def step(
+    state: FilamentState,
+    wind: WindField,
+    grid: Grid,
+    source_xy,
+    params: FilamentParams,
+    rng: np.random.Generator,
+    *,
+    release: bool = True,
+) -> FilamentState:
     """Advance the gas by ``params.dt_s``; ``release=False`` skips the source (puff experiments).
 
     RNG draws, in order: jitter of the new filaments (2·n_new uniforms), the walk (N × 2
@@ -241,7 +265,7 @@ def step(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: F
         remaining = np.clip(remaining, 0.0, dt)
         acc = total - n_new
         n_new_kept = min(n_new, params.max_filaments)
-        remaining = remaining[n_new - n_new_kept:]
+        remaining = remaining[n_new - n_new_kept :]
         excess = pos.shape[0] + n_new_kept - params.max_filaments
         n_cap = (n_new - n_new_kept) + max(excess, 0)
         if excess > 0:
@@ -253,7 +277,7 @@ def step(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: F
             newp[bad] = src
             first_id = state.n_released + (n_new - n_new_kept)
             pos = np.concatenate([pos, newp])
-            s2 = np.concatenate([s2, np.full(n_new_kept, params.initial_width_m ** 2)])
+            s2 = np.concatenate([s2, np.full(n_new_kept, params.initial_width_m**2)])
             mass = np.concatenate([mass, np.full(n_new_kept, params.filament_mass_ppm_m2)])
             ids = np.concatenate([ids, np.arange(first_id, first_id + n_new_kept, dtype=np.int64)])
         n_new_live = n_new_kept
@@ -266,7 +290,7 @@ def step(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: F
     if n:
         tau = np.full(n, dt)
         if n_new_live:
-            tau[n - n_new_live:] = remaining
+            tau[n - n_new_live :] = remaining
         c, s = math.cos(theta), math.sin(theta)
 
         def wind_at(points):
@@ -289,8 +313,13 @@ def step(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: F
         a = math.exp(-dt / params.meander_time_s)
         theta = theta * a + params.meander_std_rad * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
     return FilamentState(
-        positions_m=pos, sigma2_m2=s2, mass_ppm_m2=mass, ids=ids,
-        meander_rad=theta, release_accumulator=acc, time_s=state.time_s + dt,
+        positions_m=pos,
+        sigma2_m2=s2,
+        mass_ppm_m2=mass,
+        ids=ids,
+        meander_rad=theta,
+        release_accumulator=acc,
+        time_s=state.time_s + dt,
         n_released=state.n_released + n_new,
         n_removed_outlet=state.n_removed_outlet + removed,
         n_removed_cap=state.n_removed_cap + n_cap,
@@ -308,11 +337,11 @@ def concentration(state: FilamentState, points_m: np.ndarray, params: FilamentPa
     inv = -0.5 / state.sigma2_m2
     w = state.mass_ppm_m2 / (2.0 * math.pi * state.sigma2_m2)
     cut = params.kernel_cutoff_sigmas
-    lim = -0.5 * cut ** 2
+    lim = -0.5 * cut**2
     finite = math.isfinite(cut)
     n_pts = pts.shape[0]
-    chunk = max(1, 65536 // n)          # keep the (chunk, N) block in cache
-    cull = finite and n_pts >= 48       # many queries: only filaments within reach in x
+    chunk = max(1, 65536 // n)  # keep the (chunk, N) block in cache
+    cull = finite and n_pts >= 48  # many queries: only filaments within reach in x
     order = np.arange(n_pts)
     if cull:
         order = np.argsort(pts[:, 0], kind="stable")
@@ -321,7 +350,7 @@ def concentration(state: FilamentState, points_m: np.ndarray, params: FilamentPa
         reach = cut * math.sqrt(float(state.sigma2_m2.max()))
         chunk = 8
     for a in range(0, n_pts, chunk):
-        rows = order[a:a + chunk]
+        rows = order[a : a + chunk]
         p = pts[rows]
         if cull:
             lo, hi = np.searchsorted(fx, [p[:, 0].min() - reach, p[:, 0].max() + reach], side="left")
@@ -332,15 +361,23 @@ def concentration(state: FilamentState, points_m: np.ndarray, params: FilamentPa
         e += (p[:, 1:2] - fy[sl]) ** 2
         e *= inv[sl]
         if finite:
-            np.putmask(e, e < lim, -np.inf)    # exp(-inf) = 0 exactly, and fast
+            np.putmask(e, e < lim, -np.inf)  # exp(-inf) = 0 exactly, and fast
         np.exp(e, out=e)
         out[rows] = e @ w[sl]
     return out
 
 
-def simulate(state: FilamentState, wind: WindField, grid: Grid, source_xy, params: FilamentParams,
-             rng: np.random.Generator, n_steps: int, probes_m: np.ndarray | None = None,
-             every: int = 1) -> tuple[FilamentState, np.ndarray]:
+def simulate(
+    state: FilamentState,
+    wind: WindField,
+    grid: Grid,
+    source_xy,
+    params: FilamentParams,
+    rng: np.random.Generator,
+    n_steps: int,
+    probes_m: np.ndarray | None = None,
+    every: int = 1,
+) -> tuple[FilamentState, np.ndarray]:
     """Run ``n_steps`` steps; sample the concentration at ``probes_m`` (P, 2) after every
     ``every``-th step. Returns (final state, series (n_steps // every, P) ppm)."""
     probes = np.zeros((0, 2)) if probes_m is None else np.asarray(probes_m, dtype=float).reshape(-1, 2)
@@ -352,8 +389,15 @@ def simulate(state: FilamentState, wind: WindField, grid: Grid, source_xy, param
     return state, series
 
 
-def warm_up(wind: WindField, grid: Grid, source_xy, params: FilamentParams, rng: np.random.Generator,
-            duration_s: float | None = None, state: FilamentState | None = None) -> FilamentState:
+def warm_up(
+    wind: WindField,
+    grid: Grid,
+    source_xy,
+    params: FilamentParams,
+    rng: np.random.Generator,
+    duration_s: float | None = None,
+    state: FilamentState | None = None,
+) -> FilamentState:
     """Advance the plume for ``duration_s`` (default ``params.warm_up_s``) from ``state`` (default:
     empty, with the meander angle drawn from its stationary law) so it is established."""
     if state is None:

@@ -48,10 +48,17 @@ class WindField:
     def boundary_fluxes_m2ps(self) -> tuple[float, float]:
         """(inflow, outflow) volume flux per unit depth through the outer boundary, both ≥ 0."""
         h = self.cell_size_m
-        out_normal = np.concatenate([
-            -self.u_face_mps[:, 0], self.u_face_mps[:, -1],
-            -self.v_face_mps[0, :], self.v_face_mps[-1, :],
-        ]) * h
+        out_normal = (
+            np.concatenate(
+                [
+                    -self.u_face_mps[:, 0],
+                    self.u_face_mps[:, -1],
+                    -self.v_face_mps[0, :],
+                    self.v_face_mps[-1, :],
+                ]
+            )
+            * h
+        )
         return float(-out_normal[out_normal < 0].sum()), float(out_normal[out_normal > 0].sum())
 
     def velocity_at(self, points_m: np.ndarray) -> np.ndarray:
@@ -59,7 +66,7 @@ class WindField:
         vel = self.cell_velocity_mps()
         return bilinear(vel, self.cell_size_m, points_m)
 
-    def coarsen(self, factor: int) -> "WindField":
+    def coarsen(self, factor: int) -> WindField:
         """The same flow on cells ``factor`` times larger, by summing face fluxes.
 
         Each coarse cell's divergence is the sum of its fine cells' divergences, so a
@@ -107,6 +114,7 @@ def _bilinear_kernel(field, h, pts):
         tx = fx - i0
         ty = fy - j0
         for c in range(nc):
-            out[k, c] = ((1 - ty) * ((1 - tx) * field[j0, i0, c] + tx * field[j0, i0 + 1, c])
-                         + ty * ((1 - tx) * field[j0 + 1, i0, c] + tx * field[j0 + 1, i0 + 1, c]))
+            out[k, c] = (1 - ty) * ((1 - tx) * field[j0, i0, c] + tx * field[j0, i0 + 1, c]) + ty * (
+                (1 - tx) * field[j0 + 1, i0, c] + tx * field[j0 + 1, i0 + 1, c]
+            )
     return out

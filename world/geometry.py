@@ -58,8 +58,12 @@ class Grid:
     def boundary_inflow_m2ps(self) -> float:
         """Total volume inflow per unit depth through the inlet faces (m²/s)."""
         h = self.cell_size_m
-        return h * float(self.west_inflow_mps.sum() + self.east_inflow_mps.sum()
-                         + self.south_inflow_mps.sum() + self.north_inflow_mps.sum())
+        return h * float(
+            self.west_inflow_mps.sum()
+            + self.east_inflow_mps.sum()
+            + self.south_inflow_mps.sum()
+            + self.north_inflow_mps.sum()
+        )
 
 
 def rasterize(spec: MapSpec, cell_size_m: float | None = None) -> Grid:
@@ -72,17 +76,21 @@ def rasterize(spec: MapSpec, cell_size_m: float | None = None) -> Grid:
     nx = round(spec.width_m / h)
     ny = round(spec.height_m / h)
     if abs(nx * h - spec.width_m) > 1e-6 or abs(ny * h - spec.height_m) > 1e-6:
-        raise ValueError(f"map {spec.name!r}: {spec.width_m} x {spec.height_m} m is not a whole number "
-                         f"of {h} m cells")
+        raise ValueError(f"map {spec.name!r}: {spec.width_m} x {spec.height_m} m is not a whole number of {h} m cells")
     xc = (np.arange(nx) + 0.5) * h
     yc = (np.arange(ny) + 0.5) * h
     solid = np.zeros((ny, nx), dtype=bool)
     for ob in spec.obstacles:
-        solid |= ((yc[:, None] > ob.y_min_m) & (yc[:, None] < ob.y_max_m)
-                  & (xc[None, :] > ob.x_min_m) & (xc[None, :] < ob.x_max_m))
+        solid |= (
+            (yc[:, None] > ob.y_min_m)
+            & (yc[:, None] < ob.y_max_m)
+            & (xc[None, :] > ob.x_min_m)
+            & (xc[None, :] < ob.x_max_m)
+        )
 
-    kinds = {w: np.full(ny if w in ("west", "east") else nx, WALL, dtype=np.int8)
-             for w in ("west", "east", "south", "north")}
+    kinds = {
+        w: np.full(ny if w in ("west", "east") else nx, WALL, dtype=np.int8) for w in ("west", "east", "south", "north")
+    }
     inflow = {w: np.zeros(ny if w in ("west", "east") else nx) for w in kinds}
     behind = {"west": solid[:, 0], "east": solid[:, -1], "south": solid[0, :], "north": solid[-1, :]}
     along = {"west": yc, "east": yc, "south": xc, "north": xc}
@@ -95,8 +103,12 @@ def rasterize(spec: MapSpec, cell_size_m: float | None = None) -> Grid:
     return Grid(
         cell_size_m=h,
         solid=solid,
-        west_kind=kinds["west"], east_kind=kinds["east"],
-        south_kind=kinds["south"], north_kind=kinds["north"],
-        west_inflow_mps=inflow["west"], east_inflow_mps=inflow["east"],
-        south_inflow_mps=inflow["south"], north_inflow_mps=inflow["north"],
+        west_kind=kinds["west"],
+        east_kind=kinds["east"],
+        south_kind=kinds["south"],
+        north_kind=kinds["north"],
+        west_inflow_mps=inflow["west"],
+        east_inflow_mps=inflow["east"],
+        south_inflow_mps=inflow["south"],
+        north_inflow_mps=inflow["north"],
     )

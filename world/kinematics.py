@@ -47,13 +47,18 @@ def _integrate(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
     if abs(w) < 1e-9:
         return np.array([x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th])
     th2 = th + w * dt
-    return np.array([x + v / w * (math.sin(th2) - math.sin(th)),
-                     y - v / w * (math.cos(th2) - math.cos(th)),
-                     math.atan2(math.sin(th2), math.cos(th2))])
+    return np.array(
+        [
+            x + v / w * (math.sin(th2) - math.sin(th)),
+            y - v / w * (math.cos(th2) - math.cos(th)),
+            math.atan2(math.sin(th2), math.cos(th2)),
+        ]
+    )
 
 
-def move_robots(spec: MapSpec, poses: np.ndarray, commands: np.ndarray, dt_s: float,
-                params: BodyParams = BodyParams()) -> MotionResult:
+def move_robots(
+    spec: MapSpec, poses: np.ndarray, commands: np.ndarray, dt_s: float, params: BodyParams = BodyParams()
+) -> MotionResult:
     """Apply (linear_mps, angular_radps) commands (M, 2) to poses (M, 3) for dt_s.
 
     Commands are clipped to the robot's limits. A robot whose body would touch a wall, an

@@ -30,7 +30,7 @@ class Rect:
     def contains(self, x_m: float, y_m: float) -> bool:
         return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m
 
-    def overlaps(self, other: "Rect") -> bool:
+    def overlaps(self, other: Rect) -> bool:
         """True when the interiors intersect (touching edges do not count)."""
         return (
             self.x_min_m < other.x_max_m - _EPS
@@ -350,6 +350,10 @@ def resolve_map(name_or_path: str | Path) -> MapSpec:
         return load_map(candidate)
     path = builtin_map_dir() / f"{name_or_path}.toml"
     if not path.exists():
-        raise MapError(path, "<file>", f"no built-in map {str(name_or_path)!r} "
-                       f"(built-in: {', '.join(builtin_map_names())}); pass a path to a .toml file")
+        raise MapError(
+            path,
+            "<file>",
+            f"no built-in map {str(name_or_path)!r} "
+            f"(built-in: {', '.join(builtin_map_names())}); pass a path to a .toml file",
+        )
     return load_map(path)

@@ -20,8 +20,7 @@ from world.simulation import WorldParams
 MIXED_CONCENTRATION_PPM = 10.0
 
 
-def world_params(spec: MapSpec | None = None,
-                 mixed_concentration_ppm: float = MIXED_CONCENTRATION_PPM) -> WorldParams:
+def world_params(spec: MapSpec | None = None, mixed_concentration_ppm: float = MIXED_CONCENTRATION_PPM) -> WorldParams:
     """The defaults of docs/architecture.md as this project tuned them (docs/gas.md), for ``spec``.
 
     The source strength is set per map so that, once the gas is fully mixed downstream, its
@@ -42,9 +41,13 @@ def world_params(spec: MapSpec | None = None,
 MEANDER_MIXING_LENGTH_M = 1.0
 
 
-def matched_diffusivity_m2ps(wind: WindField, gas: FilamentParams, plume: PlumeParams = PlumeParams(),
-                             include_meander: bool | None = None,
-                             mixing_length_m: float | None = MEANDER_MIXING_LENGTH_M) -> np.ndarray:
+def matched_diffusivity_m2ps(
+    wind: WindField,
+    gas: FilamentParams,
+    plume: PlumeParams = PlumeParams(),
+    include_meander: bool | None = None,
+    mixing_length_m: float | None = MEANDER_MIXING_LENGTH_M,
+) -> np.ndarray:
     """Per-cell eddy diffusivity (ny, nx) on the plume grid matched to the filament model.
 
     K = D + γ/2, plus, when the gas meanders (``include_meander`` defaults to that), the meander's
@@ -55,15 +58,26 @@ def matched_diffusivity_m2ps(wind: WindField, gas: FilamentParams, plume: PlumeP
     coarse = wind.coarsen(round(plume.cell_size_m / wind.cell_size_m))
     meander = gas.meander_on if include_meander is None else include_meander
     speed = np.linalg.norm(coarse.cell_velocity_mps(), axis=-1)
-    k = eddy_diffusivity_m2ps(gas.diffusivity_m2ps, gas.width_growth_m2ps, include_meander=meander,
-                              meander_std_rad=gas.meander_std_rad, meander_time_s=gas.meander_time_s,
-                              speed_mps=speed, mixing_length_m=mixing_length_m)
+    k = eddy_diffusivity_m2ps(
+        gas.diffusivity_m2ps,
+        gas.width_growth_m2ps,
+        include_meander=meander,
+        meander_std_rad=gas.meander_std_rad,
+        meander_time_s=gas.meander_time_s,
+        speed_mps=speed,
+        mixing_length_m=mixing_length_m,
+    )
     return np.broadcast_to(np.asarray(k, dtype=float), coarse.shape).copy()
 
 
-def matched_plume_model(spec: MapSpec, wind: WindField, gas: FilamentParams | None = None,
-                        plume: PlumeParams = PlumeParams(), include_meander: bool | None = None,
-                        candidates_xy: np.ndarray | None = None) -> PlumeModel:
+def matched_plume_model(
+    spec: MapSpec,
+    wind: WindField,
+    gas: FilamentParams | None = None,
+    plume: PlumeParams = PlumeParams(),
+    include_meander: bool | None = None,
+    candidates_xy: np.ndarray | None = None,
+) -> PlumeModel:
     """The exact plume model of ``spec`` on ``wind`` with K matched to ``gas`` (default: the
     world's filament defaults for ``spec``)."""
     gas = world_params(spec).gas if gas is None else gas

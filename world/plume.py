@@ -40,9 +40,9 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -106,11 +106,11 @@ def eddy_diffusivity_m2ps(
         raise ValueError("include_meander=True needs speed_mps (scalar or per-cell array)")
     speed = np.asarray(speed_mps, dtype=float)
     if mixing_length_m is None:
-        k_t = meander_std_rad ** 2 * meander_time_s * speed ** 2
+        k_t = meander_std_rad**2 * meander_time_s * speed**2
     else:
         if not mixing_length_m > 0:
             raise ValueError(f"mixing_length_m must be positive, got {mixing_length_m}")
-        k_t = meander_std_rad ** 2 * speed * np.minimum(speed * meander_time_s, mixing_length_m)
+        k_t = meander_std_rad**2 * speed * np.minimum(speed * meander_time_s, mixing_length_m)
     out = k + k_t
     return float(out) if out.ndim == 0 else out
 
@@ -202,8 +202,9 @@ class PlumeModel:
         ratio = params.cell_size_m / wind.cell_size_m
         factor = round(ratio)
         if factor < 1 or abs(ratio - factor) > 1e-6:
-            raise ValueError(f"plume cell {params.cell_size_m} m is not a whole multiple of the wind "
-                             f"cell {wind.cell_size_m} m")
+            raise ValueError(
+                f"plume cell {params.cell_size_m} m is not a whole multiple of the wind cell {wind.cell_size_m} m"
+            )
         self.wind = wind.coarsen(factor)
         self.h = self.wind.cell_size_m
         self.shape = self.wind.shape
@@ -272,20 +273,30 @@ class PlumeModel:
                 a = bernoulli(np.abs(pe))
             else:
                 a = np.ones_like(pe)
-            coef_p = kf * (a + np.maximum(pe, 0.0))   # Φ = coef_p c_P − coef_n c_N
+            coef_p = kf * (a + np.maximum(pe, 0.0))  # Φ = coef_p c_P − coef_n c_N
             coef_n = kf * (a + np.maximum(-pe, 0.0))
-            np.add.at(diag, ip, coef_p)                # row P: +Φ leaves P
-            np.add.at(diag, in_, coef_n)               # row N: −Φ leaves N
+            np.add.at(diag, ip, coef_p)  # row P: +Φ leaves P
+            np.add.at(diag, in_, coef_n)  # row N: −Φ leaves N
             rows.extend([ip, in_])
             cols.extend([in_, ip])
             vals.extend([-coef_n, -coef_p])
 
         # vertical faces (between columns i-1 and i, i = 1..nx-1)
-        faces(kc[:, :-1].ravel(), kc[:, 1:].ravel(), w.u_face_mps[:, 1:nx].ravel(),
-              index[:, :-1].ravel(), index[:, 1:].ravel())
+        faces(
+            kc[:, :-1].ravel(),
+            kc[:, 1:].ravel(),
+            w.u_face_mps[:, 1:nx].ravel(),
+            index[:, :-1].ravel(),
+            index[:, 1:].ravel(),
+        )
         # horizontal faces (between rows j-1 and j, j = 1..ny-1)
-        faces(kc[:-1, :].ravel(), kc[1:, :].ravel(), w.v_face_mps[1:ny, :].ravel(),
-              index[:-1, :].ravel(), index[1:, :].ravel())
+        faces(
+            kc[:-1, :].ravel(),
+            kc[1:, :].ravel(),
+            w.v_face_mps[1:ny, :].ravel(),
+            index[:-1, :].ravel(),
+            index[1:, :].ravel(),
+        )
         n = self.n_unknowns
         rows.append(np.arange(n))
         cols.append(np.arange(n))
@@ -336,13 +347,16 @@ class PlumeModel:
             total = wts.sum(axis=1)
         bad = total <= 0
         if np.any(bad):
-            raise ValueError(f"source(s) {pts[bad][:5].tolist()} have no fluid cell around them "
-                             "(inside an obstacle or a sealed region)")
+            raise ValueError(
+                f"source(s) {pts[bad][:5].tolist()} have no fluid cell around them "
+                "(inside an obstacle or a sealed region)"
+            )
         wts = wts / total[:, None]
         col = np.repeat(np.arange(len(pts)), 4)
         keep = wts.ravel() > 0
-        return sp.csc_matrix((wts.ravel()[keep], (np.maximum(idx.ravel(), 0)[keep], col[keep])),
-                             shape=(self.n_unknowns, len(pts)))
+        return sp.csc_matrix(
+            (wts.ravel()[keep], (np.maximum(idx.ravel(), 0)[keep], col[keep])), shape=(self.n_unknowns, len(pts))
+        )
 
     # ---------------------------------------------------------------- solves
     def _scatter(self, x_unknowns: np.ndarray, dtype=np.float64) -> np.ndarray:
@@ -368,8 +382,8 @@ class PlumeModel:
                 out[:, s] = self._lu.solve(np.ascontiguousarray(rhs[:, s]), trans=trans)
         else:
             for s in range(0, k, b):
-                block = np.asfortranarray(rhs[:, s:s + b])
-                out[:, s:s + b] = self._lu.solve(block, trans=trans).reshape(self.n_unknowns, -1)
+                block = np.asfortranarray(rhs[:, s : s + b])
+                out[:, s : s + b] = self._lu.solve(block, trans=trans).reshape(self.n_unknowns, -1)
         return out
 
     def solve_unknowns(self, sources_xy: np.ndarray, release_ppm_m2ps: float = 1.0) -> np.ndarray:
@@ -379,7 +393,7 @@ class PlumeModel:
         out = np.empty((self.n_unknowns, n_src))
         chunk = 256
         for s in range(0, n_src, chunk):
-            out[:, s:s + chunk] = self._solve(wts[:, s:s + chunk].toarray() * release_ppm_m2ps)
+            out[:, s : s + chunk] = self._solve(wts[:, s : s + chunk].toarray() * release_ppm_m2ps)
         return out
 
     def forward(self, source_xy: Sequence[float], release_ppm_m2ps: float = 1.0, *, floor: bool = True) -> np.ndarray:
@@ -400,9 +414,9 @@ class PlumeModel:
         out = np.zeros((self.n_cells, len(cands)), dtype=np.float32)
         chunk = 256
         for s in range(0, len(cands), chunk):
-            x = self.solve_unknowns(cands[s:s + chunk], release_ppm_m2ps)
+            x = self.solve_unknowns(cands[s : s + chunk], release_ppm_m2ps)
             self._apply_floor(x, x.max(axis=0))
-            out[self._flat_unknowns, s:s + chunk] = x
+            out[self._flat_unknowns, s : s + chunk] = x
         return out
 
     def predict(self, table: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
@@ -436,7 +450,7 @@ class PlumeModel:
             mx = np.empty(len(self._candidates))
             chunk = 256
             for s in range(0, len(mx), chunk):
-                mx[s:s + chunk] = self.solve_unknowns(self._candidates[s:s + chunk]).max(axis=0)
+                mx[s : s + chunk] = self.solve_unknowns(self._candidates[s : s + chunk]).max(axis=0)
             self._cand_max = mx
         return self._cand_max
 
@@ -455,10 +469,10 @@ class PlumeModel:
         rows = self.index.ravel()[self.cell_index(pos)]
         ok = rows >= 0
         out = np.zeros((len(pos), self._cand_weights.shape[1]))
-        chunk = 256                                # bounds the dense (n_unknowns, chunk) blocks
+        chunk = 256  # bounds the dense (n_unknowns, chunk) blocks
         live = np.flatnonzero(ok)
         for s in range(0, len(live), chunk):
-            sel = live[s:s + chunk]
+            sel = live[s : s + chunk]
             e = np.zeros((self.n_unknowns, len(sel)))
             e[rows[sel], np.arange(len(sel))] = 1.0
             y = self._solve(e, trans="T")
@@ -495,7 +509,11 @@ def plume_table_key(
     the wind's arrays, K, the candidates and the release."""
     k = params.diffusivity_m2ps if diffusivity_m2ps is None else diffusivity_m2ps
     return content_key(
-        PLUME_VERSION, list(key_parts), asdict(params), float(release_ppm_m2ps), repr(wind.cell_size_m),
+        PLUME_VERSION,
+        list(key_parts),
+        asdict(params),
+        float(release_ppm_m2ps),
+        repr(wind.cell_size_m),
         _array_digest(wind.solid, np.asarray(wind.u_face_mps, float), np.asarray(wind.v_face_mps, float)),
         _array_digest(np.asarray(k, dtype=float)),
         _array_digest(np.asarray(candidates_xy, dtype=float).reshape(-1, 2)),
@@ -519,8 +537,9 @@ def load_plume_table(
     map's content hash), the params, the wind arrays, K, the candidates and the release. A stale
     or corrupted file (world.cache verifies key and digest) is rebuilt and overwritten.
     """
-    key = plume_table_key(wind, candidates_xy, params, release_ppm_m2ps,
-                          diffusivity_m2ps=diffusivity_m2ps, key_parts=key_parts)
+    key = plume_table_key(
+        wind, candidates_xy, params, release_ppm_m2ps, diffusivity_m2ps=diffusivity_m2ps, key_parts=key_parts
+    )
     path = default_cache_dir(cache_dir) / "plume" / f"{label}-{key[:16]}.npz"
     cached = load_arrays(path, key)
     if cached is not None and "table" in cached:

@@ -30,8 +30,9 @@ class PlumeTableModel(Protocol):
 
     name: str
 
-    def table(self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *,
-              cache_dir: str | Path | None = None) -> np.ndarray:
+    def table(
+        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+    ) -> np.ndarray:
         """(ny·nx, N_e) float32 on the plume grid of ``PlumeParams().cell_size_m``."""
         ...
 
@@ -44,11 +45,20 @@ class ExactPlume:
     def __init__(self, params: PlumeParams = PlumeParams()):
         self.params = params
 
-    def table(self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *,
-              cache_dir: str | Path | None = None) -> np.ndarray:
+    def table(
+        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+    ) -> np.ndarray:
         k = matched_diffusivity_m2ps(wind, world_params(spec).gas, self.params)
-        return load_plume_table(wind, candidates_xy, self.params, 1.0, diffusivity_m2ps=k,
-                                key_parts=(spec.content_hash(), "matched"), label=spec.name, cache_dir=cache_dir)
+        return load_plume_table(
+            wind,
+            candidates_xy,
+            self.params,
+            1.0,
+            diffusivity_m2ps=k,
+            key_parts=(spec.content_hash(), "matched"),
+            label=spec.name,
+            cache_dir=cache_dir,
+        )
 
 
 class DDPMPlume:
@@ -68,8 +78,9 @@ class DDPMPlume:
         self.batch = batch
         self.threads = threads
 
-    def table(self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *,
-              cache_dir: str | Path | None = None) -> np.ndarray:
+    def table(
+        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+    ) -> np.ndarray:
         from world.ddpm import DDPM_VERSION, DDPMCheckpointError, ddpm_table, file_sha256, load_checkpoint
 
         if not self.checkpoint.exists():
@@ -77,11 +88,18 @@ class DDPMPlume:
         try:
             import torch
         except ImportError:
-            raise DDPMCheckpointError(self.checkpoint, "the ddpm plume model needs torch: "
-                                  "pip install -e '.[ddpm]' (docs/plume-model.md)") from None
+            raise DDPMCheckpointError(
+                self.checkpoint, "the ddpm plume model needs torch: pip install -e '.[ddpm]' (docs/plume-model.md)"
+            ) from None
         cands = np.asarray(candidates_xy, dtype=float).reshape(-1, 2)
-        key = content_key(DDPM_VERSION, file_sha256(self.checkpoint), spec.content_hash(), _array_digest(cands),
-                          _array_digest(wind.u_face_mps), _array_digest(wind.v_face_mps))
+        key = content_key(
+            DDPM_VERSION,
+            file_sha256(self.checkpoint),
+            spec.content_hash(),
+            _array_digest(cands),
+            _array_digest(wind.u_face_mps),
+            _array_digest(wind.v_face_mps),
+        )
         path = default_cache_dir(cache_dir) / "plume" / f"{spec.name}-ddpm-{key[:16]}.npz"
         cached = load_arrays(path, key)
         if cached is not None and "table" in cached:
@@ -94,8 +112,13 @@ class DDPMPlume:
         finally:
             torch.set_num_threads(saved)
         save_arrays(path, key, {"table": table})
-        log.info("ddpm table %s built (%d x %d) in %.1f s and cached at %s", spec.name, *table.shape,
-                 time.perf_counter() - t0, path)
+        log.info(
+            "ddpm table %s built (%d x %d) in %.1f s and cached at %s",
+            spec.name,
+            *table.shape,
+            time.perf_counter() - t0,
+            path,
+        )
         return table
 
 

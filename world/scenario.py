@@ -22,8 +22,9 @@ def draw_source(spec: MapSpec, rng: np.random.Generator, clearance: float = 0.05
     raise ValueError(f"map {spec.name!r}: no free point with {clearance} m clearance in source_region")
 
 
-def draw_starts(spec: MapSpec, n_robots: int, rng: np.random.Generator,
-                params: BodyParams = BodyParams(), spacing_m: float = 0.1) -> np.ndarray:
+def draw_starts(
+    spec: MapSpec, n_robots: int, rng: np.random.Generator, params: BodyParams = BodyParams(), spacing_m: float = 0.1
+) -> np.ndarray:
     """Start poses (n_robots, 3): uniform in the start region, clear of walls and obstacles,
     bodies at least ``spacing_m`` apart, headings uniform."""
     reg = spec.start_region

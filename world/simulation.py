@@ -54,9 +54,16 @@ class World:
     the world's time step sees.
     """
 
-    def __init__(self, spec: MapSpec, wind: WindField, source_xy, start_poses: np.ndarray,
-                 rng: np.random.Generator, params: WorldParams = WorldParams(),
-                 grid: Grid | None = None):
+    def __init__(
+        self,
+        spec: MapSpec,
+        wind: WindField,
+        source_xy,
+        start_poses: np.ndarray,
+        rng: np.random.Generator,
+        params: WorldParams = WorldParams(),
+        grid: Grid | None = None,
+    ):
         self.spec = spec
         self.wind = wind
         self.grid = rasterize(spec) if grid is None else grid
@@ -67,15 +74,17 @@ class World:
         poses = np.array(start_poses, dtype=float).reshape(-1, 3)
         for m, p in enumerate(poses):
             if clearance_m(spec, p[0], p[1]) < params.robot.radius_m:
-                raise ValueError(f"robot {m} starts at ({p[0]:.3f}, {p[1]:.3f}), "
-                                 f"touching a wall or an obstacle of map {spec.name!r}")
+                raise ValueError(
+                    f"robot {m} starts at ({p[0]:.3f}, {p[1]:.3f}), touching a wall or an obstacle of map {spec.name!r}"
+                )
         self._rng = rng
         self._poses = poses
         self._path_m = np.zeros(len(poses))
         self._collisions = np.zeros(len(poses), dtype=np.int64)
         self.t_s = 0.0
-        self.gas: FilamentState = filaments.warm_up(wind, self.grid, self.source_xy, params.gas, rng,
-                                                    duration_s=params.warm_up_s)
+        self.gas: FilamentState = filaments.warm_up(
+            wind, self.grid, self.source_xy, params.gas, rng, duration_s=params.warm_up_s
+        )
         self._buffers: list[list[tuple[float, float, float, float]]] = [[] for _ in poses]
         self._prepared: tuple[float, list[FilamentState]] | None = None
 
@@ -105,8 +114,7 @@ class World:
     def _substeps(self, dt_s: float) -> tuple[int, float, FilamentParams]:
         n_sub = max(1, math.ceil(dt_s / self.params.gas.dt_s - 1e-9))
         h = dt_s / n_sub
-        gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(
-            self.params.gas, dt_s=h)
+        gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(self.params.gas, dt_s=h)
         return n_sub, h, gas_params
 
     def prepare_step(self, dt_s: float) -> None:
@@ -119,8 +127,15 @@ class World:
         states, gas = [], self.gas
         for _ in range(n_sub):
             gas = filaments.step(gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
-            states.append(replace(gas, positions_m=gas.positions_m.copy(), sigma2_m2=gas.sigma2_m2.copy(),
-                                  mass_ppm_m2=gas.mass_ppm_m2.copy(), ids=gas.ids.copy()))
+            states.append(
+                replace(
+                    gas,
+                    positions_m=gas.positions_m.copy(),
+                    sigma2_m2=gas.sigma2_m2.copy(),
+                    mass_ppm_m2=gas.mass_ppm_m2.copy(),
+                    ids=gas.ids.copy(),
+                )
+            )
         self._prepared = (dt_s, states)
 
     def step(self, commands: np.ndarray, dt_s: float) -> np.ndarray:
@@ -132,8 +147,9 @@ class World:
         n_sub, h, gas_params = self._substeps(dt_s)
         prepared = self._prepared[1] if self._prepared is not None and self._prepared[0] == dt_s else None
         if self._prepared is not None and prepared is None:
-            raise ValueError(f"step({dt_s}) after prepare_step({self._prepared[0]}): the gas was advanced for "
-                             "another step length")
+            raise ValueError(
+                f"step({dt_s}) after prepare_step({self._prepared[0]}): the gas was advanced for another step length"
+            )
         self._prepared = None
         stopped = np.zeros(self.n_robots, dtype=bool)
         for i in range(n_sub):
@@ -158,9 +174,14 @@ class World:
             raise ValueError(f"no robot {robot_id} (this world has {self.n_robots})")
         samples = np.array(self._buffers[robot_id], dtype=float).reshape(-1, 4)
         self._buffers[robot_id] = []
-        return Sensing(robot_id=robot_id, t_s=self.t_s, pose=self._poses[robot_id].copy(),
-                       sample_t_s=samples[:, 0], positions_m=samples[:, 1:3],
-                       concentration_ppm=samples[:, 3])
+        return Sensing(
+            robot_id=robot_id,
+            t_s=self.t_s,
+            pose=self._poses[robot_id].copy(),
+            sample_t_s=samples[:, 0],
+            positions_m=samples[:, 1:3],
+            concentration_ppm=samples[:, 3],
+        )
 
     # ------------------------------------------------------------------------ checkpoints
     def snapshot(self) -> dict:
@@ -169,16 +190,26 @@ class World:
 
         Returns {"meta": JSON-able scalars (the generator's state included), "arrays": name →
         ndarray}; the static parts (map, wind, source, params) are not in it."""
-        arrays: dict[str, np.ndarray] = {"poses": self._poses.copy(), "path_m": self._path_m.copy(),
-                                         "collisions": self._collisions.copy()}
-        meta: dict = {"n_robots": self.n_robots, "t_s": self.t_s, "rng": self._rng.bit_generator.state,
-                      "gas": _put_gas(self.gas, "gas", arrays), "prepared": None}
+        arrays: dict[str, np.ndarray] = {
+            "poses": self._poses.copy(),
+            "path_m": self._path_m.copy(),
+            "collisions": self._collisions.copy(),
+        }
+        meta: dict = {
+            "n_robots": self.n_robots,
+            "t_s": self.t_s,
+            "rng": self._rng.bit_generator.state,
+            "gas": _put_gas(self.gas, "gas", arrays),
+            "prepared": None,
+        }
         for m, buf in enumerate(self._buffers):
             arrays[f"buffer_{m}"] = np.array(buf, dtype=float).reshape(-1, 4)
         if self._prepared is not None:
             dt_s, states = self._prepared
-            meta["prepared"] = {"dt_s": dt_s, "states": [_put_gas(g, f"prepared_{i}", arrays)
-                                                          for i, g in enumerate(states)]}
+            meta["prepared"] = {
+                "dt_s": dt_s,
+                "states": [_put_gas(g, f"prepared_{i}", arrays) for i, g in enumerate(states)],
+            }
         return {"meta": meta, "arrays": arrays}
 
     def restore(self, snapshot: dict) -> None:
@@ -193,15 +224,21 @@ class World:
                 raise ValueError(f"poses of shape {poses.shape}, expected {self._poses.shape}")
             rng_state = meta["rng"]
             if rng_state.get("bit_generator") != type(self._rng.bit_generator).__name__:
-                raise ValueError(f"generator {rng_state.get('bit_generator')!r}, this world uses "
-                                 f"{type(self._rng.bit_generator).__name__!r}")
+                raise ValueError(
+                    f"generator {rng_state.get('bit_generator')!r}, this world uses "
+                    f"{type(self._rng.bit_generator).__name__!r}"
+                )
             gas = _get_gas(meta["gas"], "gas", arrays)
             prepared = None
             if meta["prepared"] is not None:
-                prepared = (float(meta["prepared"]["dt_s"]),
-                            [_get_gas(g, f"prepared_{i}", arrays) for i, g in enumerate(meta["prepared"]["states"])])
-            buffers = [[tuple(row) for row in np.asarray(arrays[f"buffer_{m}"], dtype=float).reshape(-1, 4).tolist()]
-                       for m in range(self.n_robots)]
+                prepared = (
+                    float(meta["prepared"]["dt_s"]),
+                    [_get_gas(g, f"prepared_{i}", arrays) for i, g in enumerate(meta["prepared"]["states"])],
+                )
+            buffers = [
+                [tuple(row) for row in np.asarray(arrays[f"buffer_{m}"], dtype=float).reshape(-1, 4).tolist()]
+                for m in range(self.n_robots)
+            ]
             path_m = np.array(arrays["path_m"], dtype=float).reshape(self.n_robots)
             collisions = np.array(arrays["collisions"], dtype=np.int64).reshape(self.n_robots)
             t_s = float(meta["t_s"])
@@ -223,7 +260,7 @@ def _put_gas(gas: FilamentState, name: str, arrays: dict) -> dict:
 
 
 def _get_gas(scalars: dict, name: str, arrays: dict) -> FilamentState:
-    values: dict[str, Any] = {f: np.array(arrays[f"{name}.{f}"]) for f in _GAS_ARRAYS}   # FilamentState's keywords
+    values: dict[str, Any] = {f: np.array(arrays[f"{name}.{f}"]) for f in _GAS_ARRAYS}  # FilamentState's keywords
     values["positions_m"] = values["positions_m"].astype(float).reshape(-1, 2)
     values["ids"] = values["ids"].astype(np.int64)
     return FilamentState(**values, **scalars)

@@ -242,7 +242,7 @@ def _link_mask(solid: np.ndarray) -> np.ndarray:
     padded[1:-1, 1:-1] = solid
     links = np.zeros((ny, nx), dtype=np.int64)
     for q in range(9):
-        upstream = padded[1 - _CY[q]:1 - _CY[q] + ny, 1 - _CX[q]:1 - _CX[q] + nx]
+        upstream = padded[1 - _CY[q] : 1 - _CY[q] + ny, 1 - _CX[q] : 1 - _CX[q] + nx]
         links |= (~upstream).astype(np.int64) << q
     return links
 
@@ -271,10 +271,11 @@ def _boundary_cells(grid: Grid, u_scale: float) -> tuple[np.ndarray, np.ndarray,
         entry[4] += ni
 
     for wall, kinds, inflow, nj, ni in (
-            ("west", grid.west_kind, grid.west_inflow_mps, 0, 1),
-            ("east", grid.east_kind, grid.east_inflow_mps, 0, -1),
-            ("south", grid.south_kind, grid.south_inflow_mps, 1, 0),
-            ("north", grid.north_kind, grid.north_inflow_mps, -1, 0)):
+        ("west", grid.west_kind, grid.west_inflow_mps, 0, 1),
+        ("east", grid.east_kind, grid.east_inflow_mps, 0, -1),
+        ("south", grid.south_kind, grid.south_inflow_mps, 1, 0),
+        ("north", grid.north_kind, grid.north_inflow_mps, -1, 0),
+    ):
         for k in np.flatnonzero(kinds != WALL):
             if wall in ("west", "east"):
                 j, i = int(k), (0 if wall == "west" else nx - 1)
@@ -297,13 +298,15 @@ def _boundary_cells(grid: Grid, u_scale: float) -> tuple[np.ndarray, np.ndarray,
             vel.append((di / norm, dj / norm))
         else:
             vel.append((ux, uy))
-    return (np.array(rows, dtype=np.int64).reshape(-1, 4), np.array(kind_list, dtype=np.int64),
-            np.array(vel, dtype=np.float64).reshape(-1, 2))
+    return (
+        np.array(rows, dtype=np.int64).reshape(-1, 4),
+        np.array(kind_list, dtype=np.int64),
+        np.array(vel, dtype=np.float64).reshape(-1, 2),
+    )
 
 
 def _fastest_inlet_mps(grid: Grid) -> float:
-    speeds = np.concatenate([grid.west_inflow_mps, grid.east_inflow_mps,
-                             grid.south_inflow_mps, grid.north_inflow_mps])
+    speeds = np.concatenate([grid.west_inflow_mps, grid.east_inflow_mps, grid.south_inflow_mps, grid.north_inflow_mps])
     return float(speeds.max()) if speeds.size else 0.0
 
 
@@ -321,27 +324,33 @@ def _active_cells(grid: Grid) -> np.ndarray:
     labels, n = scipy.ndimage.label(fluid)
     with_outlet = np.zeros(n + 1, dtype=bool)
     with_inlet = np.zeros(n + 1, dtype=bool)
-    for kinds, lab in ((grid.west_kind, labels[:, 0]), (grid.east_kind, labels[:, -1]),
-                       (grid.south_kind, labels[0, :]), (grid.north_kind, labels[-1, :])):
+    for kinds, lab in (
+        (grid.west_kind, labels[:, 0]),
+        (grid.east_kind, labels[:, -1]),
+        (grid.south_kind, labels[0, :]),
+        (grid.north_kind, labels[-1, :]),
+    ):
         with_outlet[lab[kinds == OUTLET]] = True
         with_inlet[lab[kinds == INLET]] = True
     with_outlet[0] = with_inlet[0] = False
     bad = np.flatnonzero(with_inlet & ~with_outlet)
     if bad.size:
-        raise ValueError(f"{bad.size} fluid region(s) have an inlet but no outlet: "
-                         "no steady incompressible flow exists")
+        raise ValueError(
+            f"{bad.size} fluid region(s) have an inlet but no outlet: no steady incompressible flow exists"
+        )
     return with_outlet[labels]
 
 
-def _initial_faces(grid: Grid, cell_u: np.ndarray | None, cell_v: np.ndarray | None,
-                   active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _initial_faces(
+    grid: Grid, cell_u: np.ndarray | None, cell_v: np.ndarray | None, active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Face velocities before projection: averaged cell velocity on free faces, 0 on faces
     touching solid (or inactive) cells and on wall faces, the prescribed inflow on inlet faces."""
     ny, nx = grid.shape
     u = np.zeros((ny, nx + 1))
     v = np.zeros((ny + 1, nx))
     if cell_u is not None:
-        assert cell_v is not None               # the cell velocities come as a pair
+        assert cell_v is not None  # the cell velocities come as a pair
         free_u = active[:, :-1] & active[:, 1:]
         free_v = active[:-1, :] & active[1:, :]
         u[:, 1:-1] = np.where(free_u, 0.5 * (cell_u[:, :-1] + cell_u[:, 1:]), 0.0)
@@ -357,8 +366,9 @@ def _initial_faces(grid: Grid, cell_u: np.ndarray | None, cell_v: np.ndarray | N
     return u, v
 
 
-def project(grid: Grid, u_face: np.ndarray, v_face: np.ndarray,
-            active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def project(
+    grid: Grid, u_face: np.ndarray, v_face: np.ndarray, active: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Make MAC face velocities discretely divergence-free: u ← u − ∇φ.
 
     φ lives on active fluid cells, with φ = 0 on outlet faces (half a cell from the cell centre)
@@ -386,8 +396,9 @@ def project(grid: Grid, u_face: np.ndarray, v_face: np.ndarray,
 
     a = np.concatenate([a_u, a_v])
     b = np.concatenate([b_u, b_v])
-    diag = (np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
-            + 2 * np.bincount(out_cells, minlength=n)).astype(float)
+    diag = (np.bincount(a, minlength=n) + np.bincount(b, minlength=n) + 2 * np.bincount(out_cells, minlength=n)).astype(
+        float
+    )
     rows = np.concatenate([a, b, np.arange(n)])
     cols = np.concatenate([b, a, np.arange(n)])
     vals = np.concatenate([-np.ones(a.size), -np.ones(b.size), diag])
@@ -410,8 +421,9 @@ def project(grid: Grid, u_face: np.ndarray, v_face: np.ndarray,
     return u, v
 
 
-def _project_outflow_only(grid: Grid, u_face: np.ndarray, v_face: np.ndarray, active: np.ndarray,
-                          max_rounds: int = 50) -> tuple[np.ndarray, np.ndarray, int]:
+def _project_outflow_only(
+    grid: Grid, u_face: np.ndarray, v_face: np.ndarray, active: np.ndarray, max_rounds: int = 50
+) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`project`, then close outlet faces that take air in and project again, until no
     outlet face has inflow. Returns (u, v, number of faces closed)."""
     eps = 1e-9 * max(float(np.abs(u_face).max()), float(np.abs(v_face).max()), 1e-30)
@@ -420,16 +432,23 @@ def _project_outflow_only(grid: Grid, u_face: np.ndarray, v_face: np.ndarray, ac
     closed = 0
     for _ in range(max_rounds):
         u, v = project(g, u0, v0, active)
-        back = {"west": (g.west_kind == OUTLET) & (u[:, 0] > eps),
-                "east": (g.east_kind == OUTLET) & (u[:, -1] < -eps),
-                "south": (g.south_kind == OUTLET) & (v[0, :] > eps),
-                "north": (g.north_kind == OUTLET) & (v[-1, :] < -eps)}
+        back = {
+            "west": (g.west_kind == OUTLET) & (u[:, 0] > eps),
+            "east": (g.east_kind == OUTLET) & (u[:, -1] < -eps),
+            "south": (g.south_kind == OUTLET) & (v[0, :] > eps),
+            "north": (g.north_kind == OUTLET) & (v[-1, :] < -eps),
+        }
         n_back = sum(int(b.sum()) for b in back.values())
         if n_back == 0:
             return u, v, closed
         closed += n_back
-        g = replace(g, west_kind=_closed(g.west_kind, back["west"]), east_kind=_closed(g.east_kind, back["east"]),
-                    south_kind=_closed(g.south_kind, back["south"]), north_kind=_closed(g.north_kind, back["north"]))
+        g = replace(
+            g,
+            west_kind=_closed(g.west_kind, back["west"]),
+            east_kind=_closed(g.east_kind, back["east"]),
+            south_kind=_closed(g.south_kind, back["south"]),
+            north_kind=_closed(g.north_kind, back["north"]),
+        )
         u0[:, 0][back["west"]] = 0.0
         u0[:, -1][back["east"]] = 0.0
         v0[0, :][back["south"]] = 0.0
@@ -462,8 +481,18 @@ def vorticity_per_s(field: WindField) -> np.ndarray:
 # Shell: solve, report, cache
 
 
-def _relax(f: np.ndarray, g: np.ndarray, links: np.ndarray, solid: np.ndarray, omega0: float, cs2: float,
-           boundary: tuple, u_lb: float, params: WindParams, t_start: float) -> tuple[int, float, np.ndarray, np.ndarray]:
+def _relax(
+    f: np.ndarray,
+    g: np.ndarray,
+    links: np.ndarray,
+    solid: np.ndarray,
+    omega0: float,
+    cs2: float,
+    boundary: tuple,
+    u_lb: float,
+    params: WindParams,
+    t_start: float,
+) -> tuple[int, float, np.ndarray, np.ndarray]:
     """Step the lattice until the velocity change per step falls below ``params.tolerance`` (or
     ``max_steps``); returns the steps taken, the last residual and the momenta (ρu, ρv)."""
     bnd_cells, bnd_kind, bnd_u = boundary
@@ -483,15 +512,16 @@ def _relax(f: np.ndarray, g: np.ndarray, links: np.ndarray, solid: np.ndarray, o
         ux, uy = mx / rho, my / rho
         rho_f = rho[fluid]
         if not np.all(np.isfinite(rho_f)) or rho_f.min() < 0.5 or rho_f.max() > 1.5:
-            raise WindSolveError(f"LBM diverged after {steps} steps (rho in [{np.nanmin(rho_f):.3g}, "
-                                 f"{np.nanmax(rho_f):.3g}]); raise eddy_viscosity_m2ps or lower "
-                                 "lattice_inlet_speed")
+            raise WindSolveError(
+                f"LBM diverged after {steps} steps (rho in [{np.nanmin(rho_f):.3g}, "
+                f"{np.nanmax(rho_f):.3g}]); raise eddy_viscosity_m2ps or lower "
+                "lattice_inlet_speed"
+            )
         delta = np.maximum(np.abs(ux - prev_u), np.abs(uy - prev_v))[fluid].max()
         residual = float(delta / (u_lb * per_check))
         prev_u, prev_v = ux, uy
         if checks % 10 == 0:
-            log.info("wind solve: step %d, residual %.3g, %.1f s", steps, residual,
-                     time.perf_counter() - t_start)
+            log.info("wind solve: step %d, residual %.3g, %.1f s", steps, residual, time.perf_counter() - t_start)
         if residual < params.tolerance:
             break
     return steps, residual, mx, my
@@ -507,9 +537,11 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
         raise ValueError("the grid has no inlet face: there is no wind to solve for")
     tau = params.tau(u_in, h)
     if tau < 0.5005 or (tau < 0.51 and params.smagorinsky_cs == 0):
-        raise ValueError(f"τ = {tau:.4f} is too close to ½ for a stable run "
-                         f"(Re_H {params.reynolds(u_in, ny * h):.0f}); raise eddy_viscosity_m2ps or "
-                         "lattice_inlet_speed, or set smagorinsky_cs ≈ 0.15")
+        raise ValueError(
+            f"τ = {tau:.4f} is too close to ½ for a stable run "
+            f"(Re_H {params.reynolds(u_in, ny * h):.0f}); raise eddy_viscosity_m2ps or "
+            "lattice_inlet_speed, or set smagorinsky_cs ≈ 0.15"
+        )
     u_lb = params.lattice_inlet_speed
     scale = u_lb / u_in  # lattice velocity per m/s
     active = _active_cells(grid)
@@ -523,21 +555,37 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
     f = _equilibrium(np.ones((ny, nx)), vel0[..., 0], vel0[..., 1])
     g = f.copy()
     omega0 = 1.0 / tau
-    cs2 = params.smagorinsky_cs ** 2
-    log.info("wind solve: %dx%d cells, U_in %.3g m/s, nu_eff %.3g m2/s, Re_H %.0f (H = %.1f m), tau %.4f, "
-             "U_lb %.3g, Cs %.3g", ny, nx, u_in, params.eddy_viscosity_m2ps, params.reynolds(u_in, ny * h), ny * h,
-             tau, u_lb, params.smagorinsky_cs)
+    cs2 = params.smagorinsky_cs**2
+    log.info(
+        "wind solve: %dx%d cells, U_in %.3g m/s, nu_eff %.3g m2/s, Re_H %.0f (H = %.1f m), tau %.4f, "
+        "U_lb %.3g, Cs %.3g",
+        ny,
+        nx,
+        u_in,
+        params.eddy_viscosity_m2ps,
+        params.reynolds(u_in, ny * h),
+        ny * h,
+        tau,
+        u_lb,
+        params.smagorinsky_cs,
+    )
 
-    steps, residual, mx, my = _relax(f, g, links, solid, omega0, cs2, (bnd_cells, bnd_kind, bnd_u), u_lb, params,
-                                     t_start)
+    steps, residual, mx, my = _relax(
+        f, g, links, solid, omega0, cs2, (bnd_cells, bnd_kind, bnd_u), u_lb, params, t_start
+    )
     converged = residual < params.tolerance
     t_lbm = time.perf_counter()
     if converged:
         log.info("wind solve: steady after %d steps, residual %.3g, %.1f s", steps, residual, t_lbm - t_start)
     else:
-        log.warning("wind solve: NOT steady after %d steps (residual %.3g > tolerance %.3g); the flow "
-                    "may be unsteady at Re_H %.0f: raise eddy_viscosity_m2ps", steps, residual,
-                    params.tolerance, params.reynolds(u_in, ny * h))
+        log.warning(
+            "wind solve: NOT steady after %d steps (residual %.3g > tolerance %.3g); the flow "
+            "may be unsteady at Re_H %.0f: raise eddy_viscosity_m2ps",
+            steps,
+            residual,
+            params.tolerance,
+            params.reynolds(u_in, ny * h),
+        )
 
     cell_u = mx / scale  # momentum ρu in m/s: divergence-free in the steady state
     cell_v = my / scale
@@ -547,12 +595,25 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
     field = WindField(cell_size_m=h, solid=grid.solid.copy(), u_face_mps=u, v_face_mps=v)
     div1 = float(np.abs(field.divergence_per_s()).max())
     t_end = time.perf_counter()
-    log.info("wind projection: max|div| %.3g -> %.3g 1/s, %d outlet faces with backflow closed, "
-             "%.2f s; total %.1f s", div0, div1, n_closed, t_end - t_lbm, t_end - t_start)
-    report = WindSolveReport(steps=steps, residual=residual, converged=converged, tau=tau,
-                             reynolds=params.reynolds(u_in, ny * h), max_divergence_before_per_s=div0,
-                             max_divergence_after_per_s=div1, lbm_wall_s=t_lbm - t_start,
-                             projection_wall_s=t_end - t_lbm)
+    log.info(
+        "wind projection: max|div| %.3g -> %.3g 1/s, %d outlet faces with backflow closed, %.2f s; total %.1f s",
+        div0,
+        div1,
+        n_closed,
+        t_end - t_lbm,
+        t_end - t_start,
+    )
+    report = WindSolveReport(
+        steps=steps,
+        residual=residual,
+        converged=converged,
+        tau=tau,
+        reynolds=params.reynolds(u_in, ny * h),
+        max_divergence_before_per_s=div0,
+        max_divergence_after_per_s=div1,
+        lbm_wall_s=t_lbm - t_start,
+        projection_wall_s=t_end - t_lbm,
+    )
     return field, report
 
 
@@ -571,12 +632,16 @@ def wind_cache_path(spec: MapSpec, params: WindParams = WindParams(), cache_dir=
 
 
 def save_wind(path: Path, key: str, field: WindField) -> None:
-    save_arrays(path, key, {
-        "cell_size_m": np.array(field.cell_size_m),
-        "solid": field.solid,
-        "u_face_mps": field.u_face_mps,
-        "v_face_mps": field.v_face_mps,
-    })
+    save_arrays(
+        path,
+        key,
+        {
+            "cell_size_m": np.array(field.cell_size_m),
+            "solid": field.solid,
+            "u_face_mps": field.u_face_mps,
+            "v_face_mps": field.v_face_mps,
+        },
+    )
 
 
 def _field_from_arrays(arrays: dict[str, np.ndarray], grid: Grid) -> WindField | None:
@@ -588,8 +653,13 @@ def _field_from_arrays(arrays: dict[str, np.ndarray], grid: Grid) -> WindField |
     except (KeyError, TypeError, ValueError):
         return None
     ny, nx = grid.shape
-    if (h != grid.cell_size_m or solid.shape != (ny, nx) or u.shape != (ny, nx + 1)
-            or v.shape != (ny + 1, nx) or not np.array_equal(solid, grid.solid)):
+    if (
+        h != grid.cell_size_m
+        or solid.shape != (ny, nx)
+        or u.shape != (ny, nx + 1)
+        or v.shape != (ny + 1, nx)
+        or not np.array_equal(solid, grid.solid)
+    ):
         return None
     return WindField(cell_size_m=h, solid=solid.astype(bool), u_face_mps=u, v_face_mps=v)
 

@@ -6,17 +6,53 @@ can be used (and tested) without zenoh."""
 
 from __future__ import annotations
 
-from swarm.node.machine import (Action, AliveChange, ClockSample, Event, LinkLossSample, Log, NodeTimeouts,
-                                PeerSample, Publish, Query, QueryDone, ResultSeen, RobotMachine, SenseFailed,
-                                SenseReplied, Start, TickPassed, WorldLost)
+from swarm.node.machine import (
+    Action,
+    AliveChange,
+    ClockSample,
+    Event,
+    LinkLossSample,
+    Log,
+    NodeTimeouts,
+    PeerSample,
+    Publish,
+    Query,
+    QueryDone,
+    ResultSeen,
+    RobotMachine,
+    SenseFailed,
+    SenseReplied,
+    Start,
+    TickPassed,
+    WorldLost,
+)
 
-__all__ = ["Action", "AliveChange", "ClockSample", "Event", "LinkLossSample", "Log", "NodeTimeouts", "PeerSample",
-           "Publish", "Query", "QueryDone", "ResultSeen", "RobotMachine", "RobotNode", "SenseFailed", "SenseReplied",
-           "Start", "TickPassed", "WorldLost"]
+__all__ = [
+    "Action",
+    "AliveChange",
+    "ClockSample",
+    "Event",
+    "LinkLossSample",
+    "Log",
+    "NodeTimeouts",
+    "PeerSample",
+    "Publish",
+    "Query",
+    "QueryDone",
+    "ResultSeen",
+    "RobotMachine",
+    "RobotNode",
+    "SenseFailed",
+    "SenseReplied",
+    "Start",
+    "TickPassed",
+    "WorldLost",
+]
 
 
 def __getattr__(name: str):
     if name == "RobotNode":
         from swarm.node.adapter import RobotNode
+
         return RobotNode
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

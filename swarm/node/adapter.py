@@ -21,13 +21,28 @@ import time
 import zenoh
 
 from swarm.linkloss import ReceiverLinks
-from swarm.node.machine import (Action, AliveChange, ClockSample, Event, LinkLossSample, Log, NodeTimeouts,
-                                PeerSample, Publish, Query, QueryDone, ResultSeen, RobotMachine, SenseFailed,
-                                SenseReplied, Start)
+from swarm.node.machine import (
+    Action,
+    AliveChange,
+    ClockSample,
+    Event,
+    LinkLossSample,
+    Log,
+    NodeTimeouts,
+    PeerSample,
+    Publish,
+    Query,
+    QueryDone,
+    ResultSeen,
+    RobotMachine,
+    SenseFailed,
+    SenseReplied,
+    Start,
+)
 from swarm.robot import Robot
 from swarm.wire import Wire
 
-_WAIT_CAP_S = 1.0       # the loop looks at the machine at least this often
+_WAIT_CAP_S = 1.0  # the loop looks at the machine at least this often
 _TIMEOUTS = NodeTimeouts()
 
 
@@ -36,15 +51,21 @@ class RobotNode:
 
     QUEUE_LIMIT = RobotMachine.QUEUE_LIMIT
 
-    def __init__(self, robot: Robot, wire: Wire, session: zenoh.Session,
-                 timeouts: NodeTimeouts = _TIMEOUTS, links: ReceiverLinks | None = None,
-                 log: logging.Logger | None = None):
+    def __init__(
+        self,
+        robot: Robot,
+        wire: Wire,
+        session: zenoh.Session,
+        timeouts: NodeTimeouts = _TIMEOUTS,
+        links: ReceiverLinks | None = None,
+        log: logging.Logger | None = None,
+    ):
         self.machine = RobotMachine(robot, wire, timeouts, links)
         self.id = robot.id
         self.keys = wire.keys
         self.session = session
         self.log = log or logging.getLogger(f"gsl.robot.{self.id}")
-        self.queue_overflows = 0        # peer payloads the callbacks had no room for
+        self.queue_overflows = 0  # peer payloads the callbacks had no room for
         self._cv = threading.Condition()
         self._events: collections.deque[Event] = collections.deque()
         self._queued_peers = 0
@@ -93,16 +114,22 @@ class RobotNode:
     def run(self) -> int:
         """Fly the mission; returns the process exit code (0: the world ended the mission)."""
         s, k = self.session, self.keys
-        subs = [s.declare_subscriber(k.belief("*"), self._on_peer), s.declare_subscriber(k.state("*"), self._on_peer),
-                s.declare_subscriber(k.meas("*"), self._on_peer), s.declare_subscriber(k.clock, self._on_clock),
-                s.declare_subscriber(k.world_result, self._on_result),
-                s.declare_subscriber(k.linkloss, self._on_linkloss),
-                s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
+        subs = [
+            s.declare_subscriber(k.belief("*"), self._on_peer),
+            s.declare_subscriber(k.state("*"), self._on_peer),
+            s.declare_subscriber(k.meas("*"), self._on_peer),
+            s.declare_subscriber(k.clock, self._on_clock),
+            s.declare_subscriber(k.world_result, self._on_result),
+            s.declare_subscriber(k.linkloss, self._on_linkloss),
+            s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True),
+        ]
         block = zenoh.CongestionControl.BLOCK
-        self._pubs = {kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
-                      for kind in ("belief", "meas", "state", "cmd", "report")}
+        self._pubs = {
+            kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
+            for kind in ("belief", "meas", "state", "cmd", "report")
+        }
         token = s.liveliness().declare_token(k.alive(self.id))
-        for reply in s.get(k.linkloss, timeout=1.0):      # a link-loss tool that started first
+        for reply in s.get(k.linkloss, timeout=1.0):  # a link-loss tool that started first
             if reply.ok is not None:
                 self._push(LinkLossSample(reply.ok.payload.to_bytes()))
         try:
@@ -147,10 +174,13 @@ class RobotNode:
         """Run a sensor query: each reply goes to the machine (with the events queued meanwhile)
         until it stops waiting for this query; the actions it then returns are for the caller."""
         for reply in self.session.get(q.key, payload=q.payload, timeout=q.timeout_s):
-            event = (SenseReplied(q.query, reply.ok.payload.to_bytes()) if reply.ok is not None
-                     else SenseFailed(q.query, reply.err.payload.to_string()))
+            event = (
+                SenseReplied(q.query, reply.ok.payload.to_bytes())
+                if reply.ok is not None
+                else SenseFailed(q.query, reply.err.payload.to_string())
+            )
             actions = self.machine.handle(*self._take_events(), event)
             if self.machine.awaiting_query != q.query:
                 return actions
-            self._carry_out(actions)        # log lines only: the machine still waits for this query
+            self._carry_out(actions)  # log lines only: the machine still waits for this query
         return self.machine.handle(*self._take_events(), QueryDone(q.query))

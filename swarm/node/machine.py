@@ -50,24 +50,41 @@ import numpy as np
 from swarm import lockstep
 from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.robot import DECLARED, Robot
-from swarm.wire import (BeliefMessage, ClockMessage, CommandMessage, MeasurementsMessage, ProtocolError,
-                        SenseReply, SenseRequest, StateMessage, Wire)
+from swarm.wire import (
+    BeliefMessage,
+    ClockMessage,
+    CommandMessage,
+    MeasurementsMessage,
+    ProtocolError,
+    SenseReply,
+    SenseRequest,
+    StateMessage,
+    Wire,
+)
 
 KIND = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state"}
 NEW, PEERS, HELLO, CLOCK, BARRIER, SENSE, REPORT, DONE = (
-    "new", "peers", "hello", "clock", "barrier", "sense", "report", "done")
+    "new",
+    "peers",
+    "hello",
+    "clock",
+    "barrier",
+    "sense",
+    "report",
+    "done",
+)
 
 
 @dataclass(frozen=True)
 class NodeTimeouts:
     """Bounded waits (wall seconds): nothing a robot does waits forever."""
 
-    start_s: float = 120.0       # peers and world to appear
-    world_s: float = 30.0        # silence from the world before the robot gives up
-    silent_warn_s: float = 2.0   # silence from the world before the robot says so
-    barrier_s: float = 10.0      # lockstep: a peer's expected message still missing
-    sense_s: float = 5.0         # one sensor query
-    report_s: float = 10.0       # the world to acknowledge the final report
+    start_s: float = 120.0  # peers and world to appear
+    world_s: float = 30.0  # silence from the world before the robot gives up
+    silent_warn_s: float = 2.0  # silence from the world before the robot says so
+    barrier_s: float = 10.0  # lockstep: a peer's expected message still missing
+    sense_s: float = 5.0  # one sensor query
+    report_s: float = 10.0  # the world to acknowledge the final report
 
 
 class WorldLost(RuntimeError):
@@ -93,7 +110,7 @@ class Start:
 class PeerSample:
     key: str
     payload: bytes
-    recv_ns: int            # wall clock (time.time_ns) at reception
+    recv_ns: int  # wall clock (time.time_ns) at reception
 
 
 @dataclass(frozen=True)
@@ -103,7 +120,7 @@ class ClockSample:
 
 @dataclass(frozen=True)
 class AliveChange:
-    key: str                # gsl/alive/<id>
+    key: str  # gsl/alive/<id>
     present: bool
 
 
@@ -134,20 +151,29 @@ class QueryDone:
     query: int
 
 
-Event = (Start | PeerSample | ClockSample | AliveChange | LinkLossSample | ResultSeen | SenseReplied | SenseFailed
-         | QueryDone)
+Event = (
+    Start
+    | PeerSample
+    | ClockSample
+    | AliveChange
+    | LinkLossSample
+    | ResultSeen
+    | SenseReplied
+    | SenseFailed
+    | QueryDone
+)
 
 
 # ----------------------------------------------------------------------------------- actions
 @dataclass(frozen=True)
 class Publish:
-    kind: str               # belief, meas, state, cmd or report: this robot's key of that kind
+    kind: str  # belief, meas, state, cmd or report: this robot's key of that kind
     payload: bytes
 
 
 @dataclass(frozen=True)
 class Query:
-    query: int              # the id its replies come back with
+    query: int  # the id its replies come back with
     key: str
     payload: bytes
     timeout_s: float
@@ -169,29 +195,43 @@ Action = Publish | Query | Log
 class RobotMachine:
     """One ``Robot`` on the swarm protocol, as a state machine (see the module docstring)."""
 
-    QUEUE_LIMIT = 4096          # peer payloads held undecoded between two deliveries
-    RESEND_MIN_S = 0.2          # at most this often per tick (the world repeats its clock every 0.5 s)
+    QUEUE_LIMIT = 4096  # peer payloads held undecoded between two deliveries
+    RESEND_MIN_S = 0.2  # at most this often per tick (the world repeats its clock every 0.5 s)
     HELLO_PERIOD_S = 0.5
     REPORT_PERIOD_S = 0.5
-    SENSE_RETRY_S = 0.1         # back-off between sensor queries (a resuming world refuses them)
+    SENSE_RETRY_S = 0.1  # back-off between sensor queries (a resuming world refuses them)
 
-    def __init__(self, robot: Robot, wire: Wire, timeouts: NodeTimeouts = NodeTimeouts(),
-                 links: ReceiverLinks | None = None, seed: int = 0, now: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        robot: Robot,
+        wire: Wire,
+        timeouts: NodeTimeouts = NodeTimeouts(),
+        links: ReceiverLinks | None = None,
+        seed: int = 0,
+        now: Callable[[], float] = time.monotonic,
+    ):
         self.robot = robot
         self.id = robot.id
         self.team = robot.team
         self.wire = wire
         self.keys = wire.keys
         self.timeouts = timeouts
-        self.links = links              # this robot's receive-side link model; None = lossless
-        self.seed = seed                # trial seed, for a link model that arrives from the tool
-        self.lockstep = True            # follows the clock's mode
+        self.links = links  # this robot's receive-side link model; None = lossless
+        self.seed = seed  # trial seed, for a link model that arrives from the tool
+        self.lockstep = True  # follows the clock's mode
         self.phase = NEW
         self.exit_code: int | None = None
         self._now = now
-        self._phases = {NEW: lambda: False, PEERS: self._in_peers, HELLO: self._in_hello, CLOCK: self._in_clock,
-                        BARRIER: self._in_barrier, SENSE: self._in_sense, REPORT: self._in_report,
-                        DONE: lambda: False}
+        self._phases = {
+            NEW: lambda: False,
+            PEERS: self._in_peers,
+            HELLO: self._in_hello,
+            CLOCK: self._in_clock,
+            BARRIER: self._in_barrier,
+            SENSE: self._in_sense,
+            REPORT: self._in_report,
+            DONE: lambda: False,
+        }
         self._out: list[Action] = []
         # what the transport delivered, kept until the phase that uses it
         self._raw: list[tuple[str, bytes, int]] = []
@@ -207,9 +247,9 @@ class RobotMachine:
         self.tick = -1
         self.t_sim = 0.0
         self.bytes_sent = 0
-        self.messages_dropped = 0       # dropped by the link model on this robot's receive path
-        self.messages_late = 0          # expected in lockstep but not there when the barrier timed out
-        self.messages_malformed = 0     # failed to decode (garbage, wrong version, wrong shape, ...)
+        self.messages_dropped = 0  # dropped by the link model on this robot's receive path
+        self.messages_late = 0  # expected in lockstep but not there when the barrier timed out
+        self.messages_malformed = 0  # failed to decode (garbage, wrong version, wrong shape, ...)
         self.queue_overflows = 0
         self.received = 0
         self.latencies_ns: list[int] = []
@@ -218,16 +258,16 @@ class RobotMachine:
         self._sent_cmds: dict[int, bytes] = {}
         self._resent_at: dict[int, float] = {}
         self.commands_resent = 0
-        self._world_back = False        # the world was silent, and is back: say so if it repeats a tick
+        self._world_back = False  # the world was silent, and is back: say so if it repeats a tick
         # the current phase's state
-        self._deadline = 0.0            # its bounded wait ends (peers, hello, barrier, sense, report)
-        self._next_at = 0.0             # the next hello / report publication, sensor query attempt
-        self._last_heard = 0.0          # clock: the last clock payload came
-        self._warned = False            # clock: the world's silence was reported
-        self._clock: ClockMessage | None = None     # the tick being handled
-        self._query: int | None = None              # the sensor query waited for
-        self._reading: SenseReply | None = None     # its reply for the tick
-        self._passed: TickPassed | None = None      # its reply was of a later tick
+        self._deadline = 0.0  # its bounded wait ends (peers, hello, barrier, sense, report)
+        self._next_at = 0.0  # the next hello / report publication, sensor query attempt
+        self._last_heard = 0.0  # clock: the last clock payload came
+        self._warned = False  # clock: the world's silence was reported
+        self._clock: ClockMessage | None = None  # the tick being handled
+        self._query: int | None = None  # the sensor query waited for
+        self._reading: SenseReply | None = None  # its reply for the tick
+        self._passed: TickPassed | None = None  # its reply was of a later tick
         self._report_payload = b""
 
     # ------------------------------------------------------------------------ interface
@@ -297,14 +337,16 @@ class RobotMachine:
                 assert self._clock is not None
                 now = self._now()
                 if now > self._deadline:
-                    raise WorldLost(f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "
-                                    f"(tick {self._clock.tick})")
+                    raise WorldLost(
+                        f"the world answered no sensor query for {self.timeouts.world_s:.0f} s "
+                        f"(tick {self._clock.tick})"
+                    )
                 self._next_at = now + self.SENSE_RETRY_S
             case Start():
                 if self.phase == NEW:
                     self.phase, self._deadline = PEERS, self._now() + self.timeouts.start_s
             case SenseReplied() | SenseFailed() | QueryDone():
-                pass                # of a query no longer waited for
+                pass  # of a query no longer waited for
             case _:
                 raise TypeError(f"not an event of the robot node: {event!r}")
 
@@ -340,14 +382,12 @@ class RobotMachine:
         # live team without waiting for peers that may be gone
         peers = set(self.team) - {self.id}
         if peers <= self._alive or self._clock_raw is not None:
-            self._log(logging.INFO, "ready: subscribed, %d peers alive; saying hello to the world",
-                      len(self.team) - 1)
+            self._log(logging.INFO, "ready: subscribed, %d peers alive; saying hello to the world", len(self.team) - 1)
             self.phase, self._deadline = HELLO, self._now() + self.timeouts.start_s
             self._hello()
             return True
         if self._deadline - self._now() <= 0:
-            raise WorldLost(f"peers {sorted(peers - self._alive)} did not appear within "
-                            f"{self.timeouts.start_s:.0f} s")
+            raise WorldLost(f"peers {sorted(peers - self._alive)} did not appear within {self.timeouts.start_s:.0f} s")
         return False
 
     def _in_hello(self) -> bool:
@@ -382,8 +422,13 @@ class RobotMachine:
                 raise WorldLost(f"no clock from the world for {self.timeouts.world_s:.0f} s (tick {self.tick})")
             if silent >= self.timeouts.silent_warn_s and not self._warned:
                 self._warned = True
-                self._log(logging.WARNING, "no clock from the world for %.0f s after tick %d; waiting up to %.0f s",
-                          silent, self.tick, self.timeouts.world_s)
+                self._log(
+                    logging.WARNING,
+                    "no clock from the world for %.0f s after tick %d; waiting up to %.0f s",
+                    silent,
+                    self.tick,
+                    self.timeouts.world_s,
+                )
             return False
         self._last_heard = now
         try:
@@ -420,8 +465,13 @@ class RobotMachine:
         self.commands_resent += 1
         if self._world_back:
             self._world_back = False
-            self._log(logging.INFO, "the world is back at tick %d, which this robot has handled%s: command of tick "
-                      "%d re-sent", tick, "" if tick == self.tick else f" (it is at tick {self.tick})", tick)
+            self._log(
+                logging.INFO,
+                "the world is back at tick %d, which this robot has handled%s: command of tick %d re-sent",
+                tick,
+                "" if tick == self.tick else f" (it is at tick {self.tick})",
+                tick,
+            )
         else:
             self._log(logging.DEBUG, "the world repeats the clock of tick %d: command re-sent", tick)
 
@@ -438,7 +488,7 @@ class RobotMachine:
         if self.tick == -1 and clock.tick > 0:
             self._log(logging.INFO, "joining a running mission at tick %d (t_sim %.1f s)", clock.tick, clock.t_sim)
             self._drain()
-            self._start_reading()   # what the peers sent before this robot subscribed never reaches it
+            self._start_reading()  # what the peers sent before this robot subscribed never reaches it
             return
         self.phase, self._deadline = BARRIER, self._now() + self.timeouts.barrier_s
 
@@ -447,16 +497,23 @@ class RobotMachine:
         assert self._clock is not None
         clock = self._clock
         self._drain()
-        missing = {p: set(seqs) - self._seen[p] for p, seqs in clock.expect.items()
-                   if p != self.id and p in self._alive}
+        missing = {
+            p: set(seqs) - self._seen[p] for p, seqs in clock.expect.items() if p != self.id and p in self._alive
+        }
         missing = {p: m for p, m in missing.items() if m}
         if missing and self._deadline - self._now() > 0:
             return False
         if missing:
             n = sum(len(m) for m in missing.values())
             self.messages_late += n
-            self._log(logging.WARNING, "tick %d: %d expected messages still missing after %.1f s: %s", clock.tick, n,
-                      self.timeouts.barrier_s, {p: sorted(m) for p, m in missing.items()})
+            self._log(
+                logging.WARNING,
+                "tick %d: %d expected messages still missing after %.1f s: %s",
+                clock.tick,
+                n,
+                self.timeouts.barrier_s,
+                {p: sorted(m) for p, m in missing.items()},
+            )
         self._start_reading()
         return True
 
@@ -497,15 +554,25 @@ class RobotMachine:
             return True
         seq = self._next_seq()
         self._query = seq
-        self._out.append(Query(seq, self.keys.sense(self.id),
-                               self.wire.encode(SenseRequest(self.id, seq, clock.t_sim, clock.tick)),
-                               self.timeouts.sense_s))
+        self._out.append(
+            Query(
+                seq,
+                self.keys.sense(self.id),
+                self.wire.encode(SenseRequest(self.id, seq, clock.t_sim, clock.tick)),
+                self.timeouts.sense_s,
+            )
+        )
         return False
 
     def _drop_tick(self, exc: TickPassed) -> None:
         # nothing of this tick is used yet: the messages stay pending for the later tick
-        self._log(logging.WARNING, "%s without this robot's command (it was not live, or left behind, when the "
-                  "tick started): going on with tick %d", exc, exc.now)
+        self._log(
+            logging.WARNING,
+            "%s without this robot's command (it was not live, or left behind, when the "
+            "tick started): going on with tick %d",
+            exc,
+            exc.now,
+        )
         self._await_clock()
 
     def _reading_in_repeated_clock(self, tick: int) -> SenseReply | None:
@@ -518,7 +585,7 @@ class RobotMachine:
         try:
             clock = self.wire.decode(self.keys.clock, raw)
         except ProtocolError:
-            return None         # the clock phase drops and counts it
+            return None  # the clock phase drops and counts it
         if clock.done:
             return None
         if clock.tick > tick:
@@ -526,7 +593,7 @@ class RobotMachine:
         reading = clock.readings.get(self.id)
         if clock.tick != tick or reading is None or reading.tick != tick:
             return None
-        self._clock_raw = None      # a repeat of the tick being handled: nothing more in it
+        self._clock_raw = None  # a repeat of the tick being handled: nothing more in it
         return reading
 
     # -------------------------------------------------------------------------- a tick
@@ -542,8 +609,9 @@ class RobotMachine:
                 continue
             if msg.sender not in self.team or msg.sender == self.id:
                 self.messages_malformed += 1
-                self._log(logging.WARNING, "dropped a message from robot %s, not a peer of team %s", msg.sender,
-                          self.team)
+                self._log(
+                    logging.WARNING, "dropped a message from robot %s, not a peer of team %s", msg.sender, self.team
+                )
                 continue
             self.received += 1
             self._seen[msg.sender].add(msg.seq)
@@ -593,21 +661,42 @@ class RobotMachine:
             self._publish(KIND[type(msg)], payload)
             self.bytes_sent += lockstep.mesh_bytes(payload, len(self.team))
             sent.append(msg.seq)
-        payload = self._publish_cmd(CommandMessage(self.id, self._next_seq(), s.t_sim, clock.tick, out.command,
-                                                   lockstep.command_status(self.robot), tuple(sent)))
+        payload = self._publish_cmd(
+            CommandMessage(
+                self.id,
+                self._next_seq(),
+                s.t_sim,
+                clock.tick,
+                out.command,
+                lockstep.command_status(self.robot),
+                tuple(sent),
+            )
+        )
         self._sent_cmds = {t: p for t, p in self._sent_cmds.items() if t == clock.tick - 1}
         self._sent_cmds[clock.tick] = payload
         if self.robot.iteration != iteration and self.robot.history:
             h = self.robot.history[-1]
-            self._log(logging.INFO, "iteration %d at t_sim %.1f s: fused entropy %.2f nats over robots %s, regions "
-                      "for robots %s, goal %s", h.iteration, s.t_sim, h.entropy_nats, list(h.peers_used),
-                      list(self.robot.live_team()),
-                      None if h.goal_xy is None else [round(float(v), 2) for v in h.goal_xy])
+            self._log(
+                logging.INFO,
+                "iteration %d at t_sim %.1f s: fused entropy %.2f nats over robots %s, regions for robots %s, goal %s",
+                h.iteration,
+                s.t_sim,
+                h.entropy_nats,
+                list(h.peers_used),
+                list(self.robot.live_team()),
+                None if h.goal_xy is None else [round(float(v), 2) for v in h.goal_xy],
+            )
         if self.robot.phase == DECLARED and phase != DECLARED:
             xy, _ = self.robot.estimate()
-            self._log(logging.INFO, "declared the source at (%.2f, %.2f) m after %d iterations, t_sim %.1f s, "
-                      "entropy %.2f nats", xy[0], xy[1], self.robot.iteration, s.t_sim,
-                      self.robot.final_entropy_nats)
+            self._log(
+                logging.INFO,
+                "declared the source at (%.2f, %.2f) m after %d iterations, t_sim %.1f s, entropy %.2f nats",
+                xy[0],
+                xy[1],
+                self.robot.iteration,
+                s.t_sim,
+                self.robot.final_entropy_nats,
+            )
         self._await_clock()
 
     # ------------------------------------------------------------------------- the end
@@ -615,9 +704,12 @@ class RobotMachine:
         """Publish the report every 0.5 s until the world's result shows it was collected."""
         lat = np.array(self.latencies_ns, dtype=float) / 1e6
         report = self.robot.report(self.t_sim, self.bytes_sent, self.messages_dropped)
-        report = replace(report, messages_late=self.messages_late,
-                         messages_malformed=report.messages_malformed + self.messages_malformed,
-                         latency_ms=tuple(float(v) for v in np.percentile(lat, [50, 99, 100])) if lat.size else ())
+        report = replace(
+            report,
+            messages_late=self.messages_late,
+            messages_malformed=report.messages_malformed + self.messages_malformed,
+            latency_ms=tuple(float(v) for v in np.percentile(lat, [50, 99, 100])) if lat.size else (),
+        )
         self._report_payload = self.wire.encode(report)
         self.phase, self._deadline = REPORT, self._now() + self.timeouts.report_s
         self._publish("report", self._report_payload)
@@ -631,8 +723,7 @@ class RobotMachine:
         if now < self._next_at:
             return False
         if now > self._deadline:
-            self._log(logging.WARNING, "the world did not acknowledge the report within %.0f s",
-                      self.timeouts.report_s)
+            self._log(logging.WARNING, "the world did not acknowledge the report within %.0f s", self.timeouts.report_s)
             self._finish()
             return True
         self._publish("report", self._report_payload)
@@ -641,10 +732,18 @@ class RobotMachine:
 
     def _finish(self) -> None:
         lat = np.array(self.latencies_ns, dtype=float) / 1e6
-        self._log(logging.INFO, "done: %d messages received, %d dropped by the link model, %d late, %d malformed, "
-                  "%d bytes sent, %d commands re-sent; belief latency p50 %.2f ms p99 %.2f ms", self.received,
-                  self.messages_dropped, self.messages_late, self.messages_malformed, self.bytes_sent,
-                  self.commands_resent, *(np.percentile(lat, [50, 99]) if lat.size else (float("nan"),) * 2))
+        self._log(
+            logging.INFO,
+            "done: %d messages received, %d dropped by the link model, %d late, %d malformed, "
+            "%d bytes sent, %d commands re-sent; belief latency p50 %.2f ms p99 %.2f ms",
+            self.received,
+            self.messages_dropped,
+            self.messages_late,
+            self.messages_malformed,
+            self.bytes_sent,
+            self.commands_resent,
+            *(np.percentile(lat, [50, 99]) if lat.size else (float("nan"),) * 2),
+        )
         self.phase, self.exit_code = DONE, 0
 
     # ------------------------------------------------------------------------- helpers

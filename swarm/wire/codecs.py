@@ -22,7 +22,7 @@ from swarm.wire.logbelief import check_log_belief
 
 BELIEF_CODECS = ("logkl-zstd", "logu16-zstd", "logu8-clip", "raw-f32")
 DEFAULT_BELIEF_CODEC = "logkl-zstd"
-LOGU8_CLIP_NATS = 14.0     # logu8-clip keeps log b within this many nats of its maximum
+LOGU8_CLIP_NATS = 14.0  # logu8-clip keeps log b within this many nats of its maximum
 ZSTD_LEVEL = 3
 # logkl-zstd: the quantization step grows with the distance d below the peak as
 # step0·e^(d/KL_COMPAND_NATS) (the high-resolution optimum for a KL budget is e^(d/2)), up to
@@ -31,11 +31,11 @@ ZSTD_LEVEL = 3
 KL_COMPAND_NATS = 2.0
 KL_STEP_CAP_NATS = 1.0
 KL_TARGET = 8e-7
-KL_LADDER = (8, 240)       # j in step0 = 2^(−j/8): step0 from 0.5 down to 2^-30 nats
+KL_LADDER = (8, 240)  # j in step0 = 2^(−j/8): step0 from 0.5 down to 2^-30 nats
 KL_ZSTD_LEVEL = 19
-KL_MAX_DEPTH_NATS = float(1 << 20)   # cells further below the peak are sent at this depth (not zero)
-KL_MAX_VALUE = 1 << 22     # the largest grid value v = level + 1 a decoder accepts
-KL_MEMO_SIZE = 16          # quantized beliefs kept per thread (a team's shares of one step, and more)
+KL_MAX_DEPTH_NATS = float(1 << 20)  # cells further below the peak are sent at this depth (not zero)
+KL_MAX_VALUE = 1 << 22  # the largest grid value v = level + 1 a decoder accepts
+KL_MEMO_SIZE = 16  # quantized beliefs kept per thread (a team's shares of one step, and more)
 
 
 # ----------------------------------------------------------------------------- logkl's quantizer
@@ -99,7 +99,7 @@ def _kl_quantize(log_b: np.ndarray, finite: np.ndarray, lmax: float) -> tuple[fl
     for a in result[1:]:
         a.flags.writeable = False
     if len(memo) >= KL_MEMO_SIZE:
-        del memo[next(iter(memo))]      # the oldest
+        del memo[next(iter(memo))]  # the oldest
     memo[key] = result
     return result
 
@@ -113,16 +113,16 @@ def _kl_search(exact: np.ndarray, lmax: float) -> tuple[float, np.ndarray, np.nd
         return step0, q, lmax - _kl_depths(q, step0)
 
     lo, hi = KL_LADDER
-    with np.errstate(under="ignore"):   # tiny probabilities underflow to 0 in the KL: harmless
+    with np.errstate(under="ignore"):  # tiny probabilities underflow to 0 in the KL: harmless
         best = attempt(hi)
-        while lo < hi:                  # the smallest j (coarsest step) that meets the target
+        while lo < hi:  # the smallest j (coarsest step) that meets the target
             mid = (lo + hi) // 2
             trial = attempt(mid)
             if _kl_nats(exact, trial[2]) <= KL_TARGET:
                 hi, best = mid, trial
             else:
                 lo = mid + 1
-        if best[1].max() >= KL_MAX_VALUE:   # (the finest step if even that misses the target)
+        if best[1].max() >= KL_MAX_VALUE:  # (the finest step if even that misses the target)
             best = attempt(_kl_finest_fitting(float(depth.max())))
     return best
 
@@ -200,7 +200,7 @@ def _encode_logkl(log_b: np.ndarray, finite: np.ndarray, lmin: float, lmax: floa
         raise ValueError(f"shape {shape} does not hold {log_b.size} cells")
     step0, q, _ = _kl_quantize(log_b, finite, lmax)
     v = np.zeros(log_b.size, dtype=np.int64)
-    v[finite] = q.astype(np.int64) + 1        # 0: probability exactly zero
+    v[finite] = q.astype(np.int64) + 1  # 0: probability exactly zero
     z = _planar_residuals(v.reshape(shape))
     width = 2 if int(z.max()) < 1 << 16 else 4
     planes = np.ascontiguousarray(z.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T).tobytes()
@@ -218,21 +218,23 @@ def _encode_levels(codec: str, log_b: np.ndarray, finite: np.ndarray, lmin: floa
     q = np.zeros(log_b.size, dtype=np.float64)
     if span > 0:
         q[finite] = np.rint((np.clip(log_b[finite], lmin, lmax) - lmin) / span * levels)
-    q[~finite] = levels + 1                     # the sentinel: probability exactly zero
+    q[~finite] = levels + 1  # the sentinel: probability exactly zero
     data = _compressor(ZSTD_LEVEL).compress(q.astype(dtype).tobytes())
     return {"enc": codec, "lmin": lmin, "lmax": lmax, "data": data}
 
 
-_LEVELS = {"logu16-zstd": (65534, "<u2", 2), "logu8-clip": (254, "<u1", 1)}   # (top level, dtype, bytes)
-_ENCODERS = {"raw-f32": _encode_raw, "logkl-zstd": _encode_logkl,
-             "logu16-zstd": lambda log_b, finite, lmin, lmax, shape: _encode_levels(
-                 "logu16-zstd", log_b, finite, lmin, lmax),
-             "logu8-clip": lambda log_b, finite, lmin, lmax, shape: _encode_levels(
-                 "logu8-clip", log_b, finite, lmin, lmax)}
+_LEVELS = {"logu16-zstd": (65534, "<u2", 2), "logu8-clip": (254, "<u1", 1)}  # (top level, dtype, bytes)
+_ENCODERS = {
+    "raw-f32": _encode_raw,
+    "logkl-zstd": _encode_logkl,
+    "logu16-zstd": lambda log_b, finite, lmin, lmax, shape: _encode_levels("logu16-zstd", log_b, finite, lmin, lmax),
+    "logu8-clip": lambda log_b, finite, lmin, lmax, shape: _encode_levels("logu8-clip", log_b, finite, lmin, lmax),
+}
 
 
-def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC,
-                      shape: tuple[int, int] | None = None) -> dict:
+def encode_log_belief(
+    log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC, shape: tuple[int, int] | None = None
+) -> dict:
     """The ``enc``/``lmin``/``lmax``/``data`` fields (and ``step0``/``width`` for logkl-zstd) for
     a flat log-belief (−inf allowed) over a grid of ``shape`` (default: one row).
 
@@ -250,20 +252,22 @@ def encode_log_belief(log_b: np.ndarray, codec: str = DEFAULT_BELIEF_CODEC,
 
 
 # ---------------------------------------------------------------------------------- decoders
-def _decode_raw(fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape,
-                bad, key: str, sender: object) -> np.ndarray:
+def _decode_raw(
+    fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape, bad, key: str, sender: object
+) -> np.ndarray:
     if len(data) != 4 * n_cells:
         raise bad(f"raw-f32 belief has {len(data)} bytes, expected {4 * n_cells}")
-    with np.errstate(invalid="ignore"):     # a signalling NaN warns on the cast; rejected below
+    with np.errstate(invalid="ignore"):  # a signalling NaN warns on the cast; rejected below
         out = np.frombuffer(data, dtype="<f4").astype(np.float64)
     if np.any(np.isnan(out)) or np.any(out == np.inf):
         raise bad("raw-f32 belief holds NaN or +inf")
     return out
 
 
-def _decode_logkl(fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape,
-                  bad, key: str, sender: object) -> np.ndarray:
-    if shape is None:           # a belief message carries its grid's shape (checked by Wire)
+def _decode_logkl(
+    fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape, bad, key: str, sender: object
+) -> np.ndarray:
+    if shape is None:  # a belief message carries its grid's shape (checked by Wire)
         carried = fields.get("shape")
         shape = (1, n_cells)
         if isinstance(carried, (list, tuple)) and len(carried) == 2 and all(type(v) is int for v in carried):
@@ -290,8 +294,9 @@ def _decode_logkl(fields: dict, codec: str, lmin: float, lmax: float, data: byte
     return out
 
 
-def _decode_levels(fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape,
-                   bad, key: str, sender: object) -> np.ndarray:
+def _decode_levels(
+    fields: dict, codec: str, lmin: float, lmax: float, data: bytes, n_cells: int, shape, bad, key: str, sender: object
+) -> np.ndarray:
     levels, dtype, width = _LEVELS[codec]
     q = np.frombuffer(_zstd_exact(data, width * n_cells, bad), dtype=dtype)
     if np.any(q > levels + 1):
@@ -301,14 +306,20 @@ def _decode_levels(fields: dict, codec: str, lmin: float, lmax: float, data: byt
     return out
 
 
-_DECODERS = {"raw-f32": _decode_raw, "logkl-zstd": _decode_logkl, "logu16-zstd": _decode_levels,
-             "logu8-clip": _decode_levels}
+_DECODERS = {
+    "raw-f32": _decode_raw,
+    "logkl-zstd": _decode_logkl,
+    "logu16-zstd": _decode_levels,
+    "logu8-clip": _decode_levels,
+}
 
 
-def decode_log_belief(fields: dict, n_cells: int, key: str = "?", sender: object = "?",
-                      shape: tuple[int, int] | None = None) -> np.ndarray:
+def decode_log_belief(
+    fields: dict, n_cells: int, key: str = "?", sender: object = "?", shape: tuple[int, int] | None = None
+) -> np.ndarray:
     """Inverse of ``encode_log_belief`` for a grid of ``n_cells`` cells of ``shape`` (default: the
     ``shape`` field if ``fields`` carries one, else one row); validates everything."""
+
     def bad(problem):
         return ProtocolError(key, sender, problem)
 

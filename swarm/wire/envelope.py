@@ -17,8 +17,15 @@ def pack(fields: dict) -> bytes:
 def unpack(payload: bytes | bytearray | memoryview) -> object:
     """The msgpack value of a whole payload, refusing containers beyond the limits of §6 before
     allocating them; raises whatever msgpack raises on garbage (or on bytes after the value)."""
-    return msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False, max_bin_len=MAX_PAYLOAD_BYTES,
-                           max_str_len=MAX_STR_BYTES, max_array_len=MAX_ARRAY_LEN, max_map_len=MAX_MAP_LEN)
+    return msgpack.unpackb(
+        bytes(payload),
+        raw=False,
+        strict_map_key=False,
+        max_bin_len=MAX_PAYLOAD_BYTES,
+        max_str_len=MAX_STR_BYTES,
+        max_array_len=MAX_ARRAY_LEN,
+        max_map_len=MAX_MAP_LEN,
+    )
 
 
 def peek_fields(payload: object) -> dict | None:

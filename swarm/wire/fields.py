@@ -25,7 +25,7 @@ def check_float(d: dict, name: str, key: str, sender: object, lo: float = -math.
     return v
 
 
-def check_int(d: dict, name: str, key: str, sender: object, lo: int = 0, hi: int = 2 ** 63 - 1) -> int:
+def check_int(d: dict, name: str, key: str, sender: object, lo: int = 0, hi: int = 2**63 - 1) -> int:
     """An integer (not a boolean, not a float) in [lo, hi]."""
     v = d.get(name)
     if isinstance(v, bool) or not isinstance(v, int):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from swarm.errors import ConfigError
 
-ID_SLOT = "<id>"        # where a per-robot pattern names its robot
+ID_SLOT = "<id>"  # where a per-robot pattern names its robot
 
 
 def robot_number(token: str) -> int | None:
@@ -63,13 +63,23 @@ MEAS_KEY = KeyPattern("meas", "meas/<id>")
 STATE_KEY = KeyPattern("state", "state/<id>")
 CMD_KEY = KeyPattern("cmd", "robot/<id>/cmd")
 SENSE_KEY = KeyPattern("sense", "world/sense/<id>")
-ALIVE_KEY = KeyPattern("alive", "alive/<id>")          # a liveliness token: no message travels on it
+ALIVE_KEY = KeyPattern("alive", "alive/<id>")  # a liveliness token: no message travels on it
 REPORT_KEY = KeyPattern("report", "report/<id>")
 CLOCK_KEY = KeyPattern("clock", "world/clock")
 RESULT_KEY = KeyPattern("result", "world/result")
 LINKLOSS_KEY = KeyPattern("linkloss", "ctl/linkloss")
-KEY_PATTERNS = (BELIEF_KEY, MEAS_KEY, STATE_KEY, CMD_KEY, SENSE_KEY, ALIVE_KEY, REPORT_KEY, CLOCK_KEY, RESULT_KEY,
-                LINKLOSS_KEY)
+KEY_PATTERNS = (
+    BELIEF_KEY,
+    MEAS_KEY,
+    STATE_KEY,
+    CMD_KEY,
+    SENSE_KEY,
+    ALIVE_KEY,
+    REPORT_KEY,
+    CLOCK_KEY,
+    RESULT_KEY,
+    LINKLOSS_KEY,
+)
 """Every key of the protocol (docs/protocol.md §1)."""
 
 
@@ -82,8 +92,11 @@ class Keys:
 
     def __post_init__(self):
         if any(c in self.prefix for c in "*$?#") or self.prefix.startswith("/") or self.prefix.endswith("/"):
-            raise ConfigError("--prefix", "prefix", f"run prefix {self.prefix!r} must be a plain key path (no "
-                                                    "wildcards, no leading or trailing '/')")
+            raise ConfigError(
+                "--prefix",
+                "prefix",
+                f"run prefix {self.prefix!r} must be a plain key path (no wildcards, no leading or trailing '/')",
+            )
 
     def _k(self, *parts: object) -> str:
         head = [self.prefix] if self.prefix else []
@@ -139,9 +152,9 @@ class Keys:
         parts = str(key).split("/")
         if self.prefix:
             head = self.prefix.split("/")
-            if parts[:len(head)] != head:
+            if parts[: len(head)] != head:
                 return None
-            parts = parts[len(head):]
+            parts = parts[len(head) :]
         if not parts or parts[0] != "gsl":
             return None
         for pattern in patterns:

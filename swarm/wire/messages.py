@@ -9,8 +9,8 @@ import numpy as np
 
 from swarm.wire.linkspec import LinkLossSpec
 
-WORLD_SENDER = -1          # the world (simulator or the robots' drivers)
-TOOL_SENDER = -2           # tools: link-loss injector, recorder, launcher
+WORLD_SENDER = -1  # the world (simulator or the robots' drivers)
+TOOL_SENDER = -2  # tools: link-loss injector, recorder, launcher
 STATUSES = ("searching", "declared")
 CLOCK_MODES = ("lockstep", "realtime")
 
@@ -85,7 +85,7 @@ class ClockMessage:
     mode: str = "lockstep"
     expect: dict[int, tuple[int, ...]] = field(default_factory=dict)
     done: bool = False
-    alive: tuple[int, ...] = ()      # the robots the world knows to be alive (liveliness)
+    alive: tuple[int, ...] = ()  # the robots the world knows to be alive (liveliness)
     # lockstep: each live robot's sensor reading for this tick, pushed with the clock so robots
     # need not query for it (optional; a robot not listed queries gsl/world/sense/<id>)
     readings: dict[int, SenseReply] = field(default_factory=dict)
@@ -135,7 +135,7 @@ class ReportMessage:
     messages_dropped: int
     messages_malformed: int
     messages_late: int = 0
-    latency_ms: tuple[float, ...] = ()     # belief receive − sender stamp: (p50, p99, max), swarm only
+    latency_ms: tuple[float, ...] = ()  # belief receive − sender stamp: (p50, p99, max), swarm only
 
 
 @dataclass(frozen=True, eq=False)

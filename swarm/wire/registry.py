@@ -11,15 +11,54 @@ import numpy as np
 from swarm.wire.codecs import decode_log_belief, encode_log_belief
 from swarm.wire.errors import ProtocolError
 from swarm.wire.fields import check_float, check_int, check_seqs, check_vector, floats
-from swarm.wire.keys import (BELIEF_KEY, CLOCK_KEY, CMD_KEY, LINKLOSS_KEY, MEAS_KEY, REPORT_KEY, RESULT_KEY, SENSE_KEY,
-                             STATE_KEY, robot_number)
+from swarm.wire.keys import (
+    BELIEF_KEY,
+    CLOCK_KEY,
+    CMD_KEY,
+    LINKLOSS_KEY,
+    MEAS_KEY,
+    REPORT_KEY,
+    RESULT_KEY,
+    SENSE_KEY,
+    STATE_KEY,
+    robot_number,
+)
 from swarm.wire.limits import MAX_PARTITIONS, MAX_ROBOTS, MAX_SAMPLES
 from swarm.wire.linkspec import LinkBurst, LinkLossSpec, Partition
-from swarm.wire.messages import (CLOCK_MODES, STATUSES, BeliefMessage, ClockMessage, CommandMessage, LinkLossMessage,
-                                 MeasurementsMessage, ReportMessage, SenseReply, SenseRequest, StateMessage,
-                                 WorldResult)
-from swarm.wire.spec import (KEY_ROBOT, TOOL, WORLD, Context, Field, MessageSpec, Registry, boolean, check_fields,
-                             choice, count, f64_array, int_list, integer, number, put_fields, seq_list, vector)
+from swarm.wire.messages import (
+    CLOCK_MODES,
+    STATUSES,
+    BeliefMessage,
+    ClockMessage,
+    CommandMessage,
+    LinkLossMessage,
+    MeasurementsMessage,
+    ReportMessage,
+    SenseReply,
+    SenseRequest,
+    StateMessage,
+    WorldResult,
+)
+from swarm.wire.spec import (
+    KEY_ROBOT,
+    TOOL,
+    WORLD,
+    Context,
+    Field,
+    MessageSpec,
+    Registry,
+    boolean,
+    check_fields,
+    choice,
+    count,
+    f64_array,
+    int_list,
+    integer,
+    number,
+    put_fields,
+    seq_list,
+    vector,
+)
 
 
 # ------------------------------------------------------------------------------------ belief
@@ -29,6 +68,7 @@ def _belief_shape() -> Field:
         if not isinstance(shape, (list, tuple)) or list(shape) != ours:
             raise ProtocolError(c.key, c.sender, f"belief grid shape {shape!r} differs from ours {ours}")
         return shape
+
     return Field("shape", None, lambda m, w: {"shape": list(w.free.shape)}, get)
 
 
@@ -38,11 +78,13 @@ def _belief_cell() -> Field:
         if abs(cell - c.wire.cell_size_m) > 1e-9:
             raise ProtocolError(c.key, c.sender, f"belief cell size {cell} m differs from ours {c.wire.cell_size_m} m")
         return cell
+
     return Field("cell_m", None, lambda m, w: {"cell_m": w.cell_size_m}, get)
 
 
 def _belief_data() -> Field:
     """The codec's fields (§4): the belief over the full grid, −inf off the candidates."""
+
     def put(m: BeliefMessage, w: Any) -> dict:
         full = np.full(w.free.size, -np.inf)
         full[w.free.reshape(-1)] = m.log_belief
@@ -55,38 +97,66 @@ def _belief_data() -> Field:
         if np.any(np.isfinite(full[~flat_free])):
             raise ProtocolError(c.key, c.sender, "belief gives probability to cells that are not candidates")
         return full[flat_free]
+
     return Field("log_belief", "log_belief", put, get)
 
 
 BELIEF = MessageSpec(
-    "belief", BeliefMessage, BELIEF_KEY, KEY_ROBOT,
+    "belief",
+    BeliefMessage,
+    BELIEF_KEY,
+    KEY_ROBOT,
     (integer("iteration"), vector("pose", 3), _belief_shape(), _belief_cell(), _belief_data()),
-    check_order=("shape", "cell_m", "log_belief", "iteration", "pose"), needs_grid=True)
+    check_order=("shape", "cell_m", "log_belief", "iteration", "pose"),
+    needs_grid=True,
+)
 
 MEAS = MessageSpec(
-    "meas", MeasurementsMessage, MEAS_KEY, KEY_ROBOT,
-    (integer("iteration"), count("n", lambda m: m.values.size, hi=MAX_SAMPLES),
-     f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
-     f64_array("values", "values", lambda got: (got["n"],))),
-    check_order=("n", "iteration", "positions", "values"))
+    "meas",
+    MeasurementsMessage,
+    MEAS_KEY,
+    KEY_ROBOT,
+    (
+        integer("iteration"),
+        count("n", lambda m: m.values.size, hi=MAX_SAMPLES),
+        f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
+        f64_array("values", "values", lambda got: (got["n"],)),
+    ),
+    check_order=("n", "iteration", "positions", "values"),
+)
 
 STATE = MessageSpec(
-    "state", StateMessage, STATE_KEY, KEY_ROBOT,
-    (integer("iteration"), vector("pose", 3), vector("goal", 2, "goal_xy", allow_nan=True),
-     choice("status", STATUSES, "status")),
-    check_order=("status", "iteration", "pose", "goal"))
+    "state",
+    StateMessage,
+    STATE_KEY,
+    KEY_ROBOT,
+    (
+        integer("iteration"),
+        vector("pose", 3),
+        vector("goal", 2, "goal_xy", allow_nan=True),
+        choice("status", STATUSES, "status"),
+    ),
+    check_order=("status", "iteration", "pose", "goal"),
+)
 
 CMD = MessageSpec(
-    "cmd", CommandMessage, CMD_KEY, KEY_ROBOT,
+    "cmd",
+    CommandMessage,
+    CMD_KEY,
+    KEY_ROBOT,
     (integer("tick", lo=-1), vector("cmd", 2, "command"), choice("status", STATUSES, "status"), seq_list("sent")),
-    check_order=("status", "tick", "cmd", "sent"))
+    check_order=("status", "tick", "cmd", "sent"),
+)
 
 
 # ---------------------------------------------------------------------- sensor readings
-READING_FIELDS = (vector("pose", 3), count("n", lambda m: m.sample_t_s.size, hi=MAX_SAMPLES),
-                  f64_array("t", "sample_t_s", lambda got: (got["n"],)),
-                  f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
-                  f64_array("conc", "concentration_ppm", lambda got: (got["n"],)))
+READING_FIELDS = (
+    vector("pose", 3),
+    count("n", lambda m: m.sample_t_s.size, hi=MAX_SAMPLES),
+    f64_array("t", "sample_t_s", lambda got: (got["n"],)),
+    f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
+    f64_array("conc", "concentration_ppm", lambda got: (got["n"],)),
+)
 READING_ORDER = ("n", "pose", "t", "positions", "conc")
 """A sensor reading's fields: a ``sense`` reply's, and each entry of a clock's ``readings``."""
 
@@ -107,14 +177,21 @@ def _sense_robot() -> Field:
         if robot != c.key_robot:
             raise ProtocolError(c.key, c.sender, f"reply for robot {robot} on robot {c.key_robot}'s key")
         return robot
+
     return Field("robot", "robot_id", lambda m, w: {"robot": int(m.robot_id)}, get)
 
 
 SENSE_REQ = MessageSpec("sense_req", SenseRequest, SENSE_KEY, KEY_ROBOT, (integer("tick"),))
 
 SENSE = MessageSpec(
-    "sense", SenseReply, SENSE_KEY, WORLD, (integer("tick"), _sense_robot(), *READING_FIELDS),
-    check_order=("robot", "tick", *READING_ORDER), key_robot="robot_id")
+    "sense",
+    SenseReply,
+    SENSE_KEY,
+    WORLD,
+    (integer("tick"), _sense_robot(), *READING_FIELDS),
+    check_order=("robot", "tick", *READING_ORDER),
+    key_robot="robot_id",
+)
 
 
 # ------------------------------------------------------------------------------------ clock
@@ -135,12 +212,18 @@ def _clock_expect() -> Field:
                 raise ProtocolError(c.key, c.sender, f"'expect' key {r!r} is not a robot id")
             expect[rid] = check_seqs(seqs, f"expect[{r}]", c.key, c.sender)
         return expect
-    return Field("expect", "expect", lambda m, w: {"expect": {str(int(r)): [int(s) for s in seqs]
-                                                              for r, seqs in m.expect.items()}}, get)
+
+    return Field(
+        "expect",
+        "expect",
+        lambda m, w: {"expect": {str(int(r)): [int(s) for s in seqs] for r, seqs in m.expect.items()}},
+        get,
+    )
 
 
 def _clock_readings() -> Field:
     """Optional: absent when there are none (§3, clock)."""
+
     def put(m: ClockMessage, w: Any) -> dict:
         if not m.readings:
             return {}
@@ -155,14 +238,26 @@ def _clock_readings() -> Field:
                 raise ProtocolError(c.key, c.sender, f"'readings' key {r!r} is not a robot id with a reading")
             readings[rid] = _reading(fields_, c, c.got["tick"], rid, f"readings[{r}].")
         return readings
+
     return Field("readings", "readings", put, get)
 
 
 CLOCK = MessageSpec(
-    "clock", ClockMessage, CLOCK_KEY, WORLD,
-    (integer("tick"), choice("mode", CLOCK_MODES, "clock mode"), boolean("done"), seq_list("alive"),
-     _clock_expect(), _clock_readings()),
-    check_order=("mode", "expect", "done", "tick", "readings", "alive"), key_robot=None)
+    "clock",
+    ClockMessage,
+    CLOCK_KEY,
+    WORLD,
+    (
+        integer("tick"),
+        choice("mode", CLOCK_MODES, "clock mode"),
+        boolean("done"),
+        seq_list("alive"),
+        _clock_expect(),
+        _clock_readings(),
+    ),
+    check_order=("mode", "expect", "done", "tick", "readings", "alive"),
+    key_robot=None,
+)
 
 
 # ----------------------------------------------------------------------------------- report
@@ -172,17 +267,40 @@ def _latency() -> Field:
         if not isinstance(v, list) or len(v) not in (0, 3):
             raise ProtocolError(c.key, c.sender, "field 'latency_ms' must be [] or [p50, p99, max]")
         return tuple(float(x) for x in check_vector(d, "latency_ms", len(v), c.key, c.sender))
+
     return Field("latency_ms", "latency_ms", lambda m, w: {"latency_ms": floats(m.latency_ms)}, get)
 
 
 REPORT = MessageSpec(
-    "report", ReportMessage, REPORT_KEY, KEY_ROBOT,
-    (integer("iteration"), boolean("declared"), vector("estimate", 2, "estimate_xy"),
-     number("entropy", "final_entropy", lo=0.0), integer("measurements"), integer("bytes_sent"),
-     integer("dropped", "messages_dropped"), integer("malformed", "messages_malformed"),
-     integer("late", "messages_late"), _latency()),
-    check_order=("declared", "iteration", "estimate", "entropy", "measurements", "bytes_sent", "dropped",
-                 "malformed", "late", "latency_ms"))
+    "report",
+    ReportMessage,
+    REPORT_KEY,
+    KEY_ROBOT,
+    (
+        integer("iteration"),
+        boolean("declared"),
+        vector("estimate", 2, "estimate_xy"),
+        number("entropy", "final_entropy", lo=0.0),
+        integer("measurements"),
+        integer("bytes_sent"),
+        integer("dropped", "messages_dropped"),
+        integer("malformed", "messages_malformed"),
+        integer("late", "messages_late"),
+        _latency(),
+    ),
+    check_order=(
+        "declared",
+        "iteration",
+        "estimate",
+        "entropy",
+        "measurements",
+        "bytes_sent",
+        "dropped",
+        "malformed",
+        "late",
+        "latency_ms",
+    ),
+)
 
 
 # ----------------------------------------------------------------------------------- result
@@ -195,21 +313,35 @@ def _as_float(v: object) -> np.ndarray:
 
 
 RESULT = MessageSpec(
-    "result", WorldResult, RESULT_KEY, WORLD,
-    (integer("ticks"), count("robots", lambda m: _trajectories(m).shape[1], lo=1, hi=MAX_ROBOTS),
-     count("steps", lambda m: _trajectories(m).shape[0], lo=1, hi=MAX_SAMPLES), vector("source", 2, "source_xy"),
-     f64_array("path", "path_m", lambda got: (got["robots"],)), int_list("collisions", "collisions", "robots"),
-     f64_array("trajectories", "trajectories", lambda got: (got["steps"], got["robots"], 3), as_array=_as_float)),
-    check_order=("robots", "steps", "collisions", "ticks", "source", "path", "trajectories"), key_robot=None)
+    "result",
+    WorldResult,
+    RESULT_KEY,
+    WORLD,
+    (
+        integer("ticks"),
+        count("robots", lambda m: _trajectories(m).shape[1], lo=1, hi=MAX_ROBOTS),
+        count("steps", lambda m: _trajectories(m).shape[0], lo=1, hi=MAX_SAMPLES),
+        vector("source", 2, "source_xy"),
+        f64_array("path", "path_m", lambda got: (got["robots"],)),
+        int_list("collisions", "collisions", "robots"),
+        f64_array("trajectories", "trajectories", lambda got: (got["steps"], got["robots"], 3), as_array=_as_float),
+    ),
+    check_order=("robots", "steps", "collisions", "ticks", "source", "path", "trajectories"),
+    key_robot=None,
+)
 
 
 # --------------------------------------------------------------------------------- linkloss
 def _linkloss_put(m: LinkLossMessage, w: Any) -> dict:
     sp = m.spec
-    return {"default": float(sp.default), "links": {k: float(v) for k, v in sp.links.items()},
-            "partitions": [[list(map(int, p.robots)), float(p.start_s), float(p.end_s)] for p in sp.partitions],
-            "burst": None if sp.burst is None else [float(sp.burst.p_enter), float(sp.burst.p_leave),
-                                                    float(sp.burst.loss_bad)]}
+    return {
+        "default": float(sp.default),
+        "links": {k: float(v) for k, v in sp.links.items()},
+        "partitions": [[list(map(int, p.robots)), float(p.start_s), float(p.end_s)] for p in sp.partitions],
+        "burst": None
+        if sp.burst is None
+        else [float(sp.burst.p_enter), float(sp.burst.p_leave), float(sp.burst.loss_bad)],
+    }
 
 
 def _linkloss_get(d: dict, c: Context) -> LinkLossSpec:
@@ -225,8 +357,11 @@ def _linkloss_get(d: dict, c: Context) -> LinkLossSpec:
             if not (isinstance(p, list) and len(p) == 3 and isinstance(p[0], list)):
                 raise ValueError(f"partition {p!r} must be [robots, start_s, end_s]")
             robots = check_seqs(p[0], "partitions.robots", key, sender)
-            partitions.append(Partition(robots, check_float({"s": p[1]}, "s", key, sender),
-                                        check_float({"e": p[2]}, "e", key, sender)))
+            partitions.append(
+                Partition(
+                    robots, check_float({"s": p[1]}, "s", key, sender), check_float({"e": p[2]}, "e", key, sender)
+                )
+            )
         if burst is not None:
             burst = LinkBurst(*check_vector({"burst": burst}, "burst", 3, key, sender))
         link_p = {k: check_float(links, k, key, sender) for k in links}
@@ -237,8 +372,14 @@ def _linkloss_get(d: dict, c: Context) -> LinkLossSpec:
         raise ProtocolError(key, sender, f"invalid link-loss specification: {exc}") from None
 
 
-LINKLOSS = MessageSpec("linkloss", LinkLossMessage, LINKLOSS_KEY, TOOL,
-                       (Field("spec", "spec", _linkloss_put, _linkloss_get),), key_robot=None)
+LINKLOSS = MessageSpec(
+    "linkloss",
+    LinkLossMessage,
+    LINKLOSS_KEY,
+    TOOL,
+    (Field("spec", "spec", _linkloss_put, _linkloss_get),),
+    key_robot=None,
+)
 
 
 SPECS = (BELIEF, MEAS, STATE, CMD, CLOCK, SENSE_REQ, SENSE, REPORT, RESULT, LINKLOSS)

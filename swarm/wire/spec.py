@@ -13,7 +13,8 @@ gets reported; it need not be the order they are written in."""
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field, fields as dataclass_fields
+from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ class Context:
 
     key: str
     sender: int
-    key_robot: int | None       # the robot the key names (None: a shared key)
+    key_robot: int | None  # the robot the key names (None: a shared key)
     seq: int
     t_sim: float
     wire: Any
@@ -97,7 +98,7 @@ class MessageSpec:
     key: KeyPattern
     sender: SenderRule
     fields: tuple[Field, ...]
-    check_order: tuple[str, ...] = ()       # () : the written order
+    check_order: tuple[str, ...] = ()  # () : the written order
     key_robot: str | None = "sender"
     needs_grid: bool = False
 
@@ -106,13 +107,15 @@ class MessageSpec:
         if len(set(names)) != len(names):
             raise ValueError(f"message type {self.tag!r}: two fields share a name ({names})")
         if sorted(self.order) != sorted(names):
-            raise ValueError(f"message type {self.tag!r}: check_order {self.check_order} is not an order of "
-                             f"its fields {names}")
+            raise ValueError(
+                f"message type {self.tag!r}: check_order {self.check_order} is not an order of its fields {names}"
+            )
         attrs = {f.name for f in dataclass_fields(self.cls)} - {"sender", "seq", "t_sim"}
         filled = {f.attr for f in self.fields if f.attr is not None}
         if filled != attrs:
-            raise ValueError(f"message type {self.tag!r}: its fields fill {sorted(filled)}, "
-                             f"{self.cls.__name__} has {sorted(attrs)}")
+            raise ValueError(
+                f"message type {self.tag!r}: its fields fill {sorted(filled)}, {self.cls.__name__} has {sorted(attrs)}"
+            )
         if (self.key_robot is None) == self.key.per_robot:
             raise ValueError(f"message type {self.tag!r}: key {self.key.path} with key_robot {self.key_robot!r}")
 
@@ -171,14 +174,15 @@ class Registry:
 
 
 # ------------------------------------------------------------------------ field constructors
-def integer(name: str, attr: str | None = None, lo: int = 0, hi: int = 2 ** 63 - 1) -> Field:
+def integer(name: str, attr: str | None = None, lo: int = 0, hi: int = 2**63 - 1) -> Field:
     """An int in [lo, hi] (``attr`` defaults to ``name``)."""
     attr = attr or name
-    return Field(name, attr, lambda m, w: {name: int(getattr(m, attr))},
-                 lambda d, c: check_int(d, name, c.key, c.sender, lo, hi))
+    return Field(
+        name, attr, lambda m, w: {name: int(getattr(m, attr))}, lambda d, c: check_int(d, name, c.key, c.sender, lo, hi)
+    )
 
 
-def count(name: str, of: Callable[[Any], Any], lo: int = 0, hi: int = 2 ** 63 - 1) -> Field:
+def count(name: str, of: Callable[[Any], Any], lo: int = 0, hi: int = 2**63 - 1) -> Field:
     """A wire-only int in [lo, hi] computed from the message (``of(msg)``: a size, a shape)."""
     return Field(name, None, lambda m, w: {name: int(of(m))}, lambda d, c: check_int(d, name, c.key, c.sender, lo, hi))
 
@@ -186,8 +190,9 @@ def count(name: str, of: Callable[[Any], Any], lo: int = 0, hi: int = 2 ** 63 - 
 def number(name: str, attr: str | None = None, lo: float = float("-inf")) -> Field:
     """A finite float ≥ lo."""
     attr = attr or name
-    return Field(name, attr, lambda m, w: {name: float(getattr(m, attr))},
-                 lambda d, c: check_float(d, name, c.key, c.sender, lo))
+    return Field(
+        name, attr, lambda m, w: {name: float(getattr(m, attr))}, lambda d, c: check_float(d, name, c.key, c.sender, lo)
+    )
 
 
 def boolean(name: str, attr: str | None = None) -> Field:
@@ -199,6 +204,7 @@ def boolean(name: str, attr: str | None = None) -> Field:
         if not isinstance(v, bool):
             raise ProtocolError(c.key, c.sender, f"field {name!r} must be a boolean")
         return v
+
     return Field(name, attr, lambda m, w: {name: bool(getattr(m, attr))}, get)
 
 
@@ -211,37 +217,56 @@ def choice(name: str, allowed: tuple[str, ...], what: str, attr: str | None = No
         if v not in allowed:
             raise ProtocolError(c.key, c.sender, f"{what} {v!r} is not one of {', '.join(allowed)}")
         return v
+
     return Field(name, attr, lambda m, w: {name: getattr(m, attr)}, get)
 
 
 def vector(name: str, n: int, attr: str | None = None, allow_nan: bool = False) -> Field:
     """A list of n finite floats (its first n elements on the way out)."""
     attr = attr or name
-    return Field(name, attr, lambda m, w: {name: floats(getattr(m, attr), n)},
-                 lambda d, c: check_vector(d, name, n, c.key, c.sender, allow_nan))
+    return Field(
+        name,
+        attr,
+        lambda m, w: {name: floats(getattr(m, attr), n)},
+        lambda d, c: check_vector(d, name, n, c.key, c.sender, allow_nan),
+    )
 
 
-def f64_array(name: str, attr: str, shape: Callable[[dict], tuple[int, ...]],
-              as_array: Callable[[Any], Any] = lambda v: v) -> Field:
+def f64_array(
+    name: str, attr: str, shape: Callable[[dict], tuple[int, ...]], as_array: Callable[[Any], Any] = lambda v: v
+) -> Field:
     """A float64 LE bin of the shape ``shape(ctx.got)`` (the fields checked before it decide);
     ``as_array`` converts the attribute first."""
-    return Field(name, attr, lambda m, w: {name: f64_bytes(as_array(getattr(m, attr)))},
-                 lambda d, c: check_array(d, name, shape(c.got), c.key, c.sender))
+    return Field(
+        name,
+        attr,
+        lambda m, w: {name: f64_bytes(as_array(getattr(m, attr)))},
+        lambda d, c: check_array(d, name, shape(c.got), c.key, c.sender),
+    )
 
 
 def seq_list(name: str, attr: str | None = None) -> Field:
     """A list of at most 4096 integers ≥ 0."""
     attr = attr or name
-    return Field(name, attr, lambda m, w: {name: [int(s) for s in getattr(m, attr)]},
-                 lambda d, c: check_seqs(d.get(name), name, c.key, c.sender))
+    return Field(
+        name,
+        attr,
+        lambda m, w: {name: [int(s) for s in getattr(m, attr)]},
+        lambda d, c: check_seqs(d.get(name), name, c.key, c.sender),
+    )
 
 
 def int_list(name: str, attr: str, count: str, dtype: type = np.int64) -> Field:
     """A list of exactly ``ctx.got[count]`` integers ≥ 0, as a numpy array."""
+
     def get(d: dict, c: Context) -> np.ndarray:
         v, n = d.get(name), c.got[count]
-        if not isinstance(v, list) or len(v) != n or any(isinstance(x, bool) or not isinstance(x, int) or x < 0
-                                                          for x in v):
+        if (
+            not isinstance(v, list)
+            or len(v) != n
+            or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in v)
+        ):
             raise ProtocolError(c.key, c.sender, f"field {name!r} must be {n} non-negative integers")
         return np.array(v, dtype=dtype)
+
     return Field(name, attr, lambda m, w: {name: [int(x) for x in getattr(m, attr)]}, get)

@@ -22,6 +22,7 @@ from swarm.wire.spec import Context, MessageSpec, Registry
 
 _NO_PREFIX = Keys()
 
+
 class Wire:
     """Encoder and validating decoder of every message, for one belief grid.
 
@@ -30,10 +31,15 @@ class Wire:
     so a third party can draw it without the map. ``free=None`` makes a Wire that handles every
     message but beliefs (the world's). ``registry`` is the message types it speaks."""
 
-    def __init__(self, free: np.ndarray | None = None, cell_size_m: float = 0.0,
-                 belief_codec: str = DEFAULT_BELIEF_CODEC, keys: Keys = _NO_PREFIX,
-                 clock: Callable[[], int] = time.time_ns,
-                 registry: Registry = DEFAULT_REGISTRY):
+    def __init__(
+        self,
+        free: np.ndarray | None = None,
+        cell_size_m: float = 0.0,
+        belief_codec: str = DEFAULT_BELIEF_CODEC,
+        keys: Keys = _NO_PREFIX,
+        clock: Callable[[], int] = time.time_ns,
+        registry: Registry = DEFAULT_REGISTRY,
+    ):
         if belief_codec not in BELIEF_CODECS:
             raise ValueError(f"unknown belief codec {belief_codec!r}; known: {', '.join(BELIEF_CODECS)}")
         self.free = None if free is None else np.asarray(free, dtype=bool)
@@ -42,7 +48,7 @@ class Wire:
         self.keys = keys
         self.registry = registry
         self._clock = clock
-        self.last_stamp_ns = 0      # the sender stamp of the last message decoded (for latency)
+        self.last_stamp_ns = 0  # the sender stamp of the last message decoded (for latency)
 
     # ------------------------------------------------------------------------------- encoding
     def key_for(self, msg: Any) -> str:
@@ -53,8 +59,14 @@ class Wire:
     def encode(self, msg: Any, stamp_ns: int | None = None) -> bytes:
         """msgpack bytes of one message; ``stamp_ns`` defaults to the wall clock now."""
         spec = self.registry.by_class(type(msg))
-        d = {"v": SCHEMA_VERSION, "type": spec.tag, "sender": int(msg.sender), "seq": int(msg.seq),
-             "stamp_ns": int(self._clock() if stamp_ns is None else stamp_ns), "t_sim": float(msg.t_sim)}
+        d = {
+            "v": SCHEMA_VERSION,
+            "type": spec.tag,
+            "sender": int(msg.sender),
+            "seq": int(msg.seq),
+            "stamp_ns": int(self._clock() if stamp_ns is None else stamp_ns),
+            "t_sim": float(msg.t_sim),
+        }
         if spec.needs_grid and self.free is None:
             raise ValueError("this Wire has no belief grid")
         d.update(spec.put(msg, self))

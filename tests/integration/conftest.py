@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
 from swarm_helpers import SwarmUp
+
 from tools.mission import MissionConfig, build_knowledge
 
 

@@ -30,9 +30,9 @@ from pathlib import Path
 
 import pytest
 
-from tools.mission import MissionConfig, build_knowledge
 from tools.batch import run_mission
 from tools.launcher import _die_with_parent
+from tools.mission import MissionConfig, build_knowledge
 from tools.zenoh_acl import client_config, router_config, write
 
 pytestmark = pytest.mark.zenoh
@@ -42,7 +42,7 @@ VOLATILE = ("wall_s", "loop_wall_s", "runtime", "robots_reported", "belief_laten
 MISSION = ["--map", "office", "--robots", "3", "--seed", "3", "--max-time-s", "40"]
 PORT = 7447
 ROBOT_HOST = {0: "b", 1: "b", 2: "c"}
-ROUTER_ADDR = {"b": "10.77.1.1", "c": "10.77.2.1"}   # router A as seen from host B / host C
+ROUTER_ADDR = {"b": "10.77.1.1", "c": "10.77.2.1"}  # router A as seen from host B / host C
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -51,8 +51,14 @@ def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 # what `ip` prints when this machine cannot do it at all (no privilege in a sandbox, no kernel
 # support); any other error of `ip netns add` / `ip link add` fails the test
-_NO_CAPABILITY = ("Operation not permitted", "Permission denied", "Unknown device type", "Operation not supported",
-                  "Read-only file system", "Function not implemented")
+_NO_CAPABILITY = (
+    "Operation not permitted",
+    "Permission denied",
+    "Unknown device type",
+    "Operation not supported",
+    "Read-only file system",
+    "Function not implemented",
+)
 
 
 def _missing_capability(stderr: str) -> bool:
@@ -79,9 +85,10 @@ def hosts():
                 pytest.fail(what)
             made.append(name)
         for peer, subnet in (("b", 1), ("c", 2)):
-            va, vp = f"gv{tag}a{peer}", f"gv{tag}{peer}a"       # <= 15 characters
-            r = _ip("link", "add", va, "netns", ns["a"], "type", "veth", "peer", "name", vp, "netns", ns[peer],
-                    check=False)
+            va, vp = f"gv{tag}a{peer}", f"gv{tag}{peer}a"  # <= 15 characters
+            r = _ip(
+                "link", "add", va, "netns", ns["a"], "type", "veth", "peer", "name", vp, "netns", ns[peer], check=False
+            )
             if r.returncode != 0:
                 # namespaces work here: a veth pair that cannot be made is a failure, unless the
                 # kernel has no veth driver or the sandbox forbids it
@@ -108,9 +115,14 @@ class Proc:
         self.name = name
         self.log = log_dir / f"{name}.log"
         self._f = open(self.log, "w")
-        self.proc = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", module, *argv],
-                                     cwd=REPO, env=env, stdout=self._f, stderr=subprocess.STDOUT,
-                                     preexec_fn=_die_with_parent)   # `ip netns exec` execs: same PID
+        self.proc = subprocess.Popen(
+            ["ip", "netns", "exec", ns, sys.executable, "-m", module, *argv],
+            cwd=REPO,
+            env=env,
+            stdout=self._f,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_die_with_parent,
+        )  # `ip netns exec` execs: same PID
 
     @property
     def pid(self) -> int:
@@ -126,11 +138,12 @@ class Proc:
             if m := rx.search(self.text()):
                 return m
             if self.proc.poll() is not None:
-                raise AssertionError(f"{self.name} exited ({self.proc.returncode}) before printing {pattern!r}:\n"
-                                     + self.text()[-3000:])
+                raise AssertionError(
+                    f"{self.name} exited ({self.proc.returncode}) before printing {pattern!r}:\n" + self.text()[-3000:]
+                )
             if time.monotonic() > deadline:
                 raise AssertionError(f"{self.name}: no {pattern!r} within {timeout_s} s:\n" + self.text()[-3000:])
-            time.sleep(0.1)   # polling a log file, with a deadline
+            time.sleep(0.1)  # polling a log file, with a deadline
 
     def wait_exit(self, timeout_s: float) -> int:
         try:
@@ -186,23 +199,50 @@ def _configs(tmp_path: Path, secure: bool) -> dict[str, Path]:
     sec: dict[str, dict] = {}
     scheme = "tcp"
     acl = {}
-    if secure:   # mutual TLS everywhere, access control by certificate common name on every router
+    if secure:  # mutual TLS everywhere, access control by certificate common name on every router
         scheme = "tls"
         certs = tmp_path / "certs"
-        subprocess.run(["bash", str(REPO / "scripts" / "make-certs.sh"), str(certs),
-                        "router-a@10.77.1.1,10.77.2.1", "router-b@10.77.1.2", "router-c@10.77.2.2",
-                        "world", "tool", "robot0", "robot1", "robot2"], check=True, capture_output=True, timeout=60)
-        sec = {n: {"ca": str(certs / "ca.pem"), "cert": str(certs / f"{n}.pem"), "key": str(certs / f"{n}.key"), "mtls": True}
-               for n in ("router-a", "router-b", "router-c", "world", "tool", "robot0", "robot1", "robot2")}
+        subprocess.run(
+            [
+                "bash",
+                str(REPO / "scripts" / "make-certs.sh"),
+                str(certs),
+                "router-a@10.77.1.1,10.77.2.1",
+                "router-b@10.77.1.2",
+                "router-c@10.77.2.2",
+                "world",
+                "tool",
+                "robot0",
+                "robot1",
+                "robot2",
+            ],
+            check=True,
+            capture_output=True,
+            timeout=60,
+        )
+        sec = {
+            n: {
+                "ca": str(certs / "ca.pem"),
+                "cert": str(certs / f"{n}.pem"),
+                "key": str(certs / f"{n}.key"),
+                "mtls": True,
+            }
+            for n in ("router-a", "router-b", "router-c", "world", "tool", "robot0", "robot1", "robot2")
+        }
         acl = {"robots": 3, "by": "cn", "router_cns": ["router-a", "router-b", "router-c"]}
     local = f"{scheme}/127.0.0.1:{PORT}"
     files = {
-        "router-a": write(cfg / "router-a.json5", router_config([f"{scheme}/0.0.0.0:{PORT}"], [], **acl,
-                                                               **sec.get("router-a", {}))),
-        "router-b": write(cfg / "router-b.json5", router_config([local], [f"{scheme}/{ROUTER_ADDR['b']}:{PORT}"],
-                                                               **acl, **sec.get("router-b", {}))),
-        "router-c": write(cfg / "router-c.json5", router_config([local], [f"{scheme}/{ROUTER_ADDR['c']}:{PORT}"],
-                                                               **acl, **sec.get("router-c", {}))),
+        "router-a": write(
+            cfg / "router-a.json5", router_config([f"{scheme}/0.0.0.0:{PORT}"], [], **acl, **sec.get("router-a", {}))
+        ),
+        "router-b": write(
+            cfg / "router-b.json5",
+            router_config([local], [f"{scheme}/{ROUTER_ADDR['b']}:{PORT}"], **acl, **sec.get("router-b", {})),
+        ),
+        "router-c": write(
+            cfg / "router-c.json5",
+            router_config([local], [f"{scheme}/{ROUTER_ADDR['c']}:{PORT}"], **acl, **sec.get("router-c", {})),
+        ),
         "world": write(cfg / "world.json5", client_config([local], **sec.get("world", {}))),
         "tool": write(cfg / "tool.json5", client_config([local], **sec.get("tool", {}))),
     }
@@ -218,16 +258,33 @@ def test_three_host_mission_equals_the_batch_record(launch, batch_record, tmp_pa
     for r in routers:
         r.wait_for(r"ready", 60)
     result = tmp_path / "result.json"
-    world = launch("world", "a", ["world", *MISSION, "--zenoh-config", str(files["world"]),
-                                  "--result", str(result), "--trajectory", str(tmp_path / "trajectory.npz")])
+    world = launch(
+        "world",
+        "a",
+        [
+            "world",
+            *MISSION,
+            "--zenoh-config",
+            str(files["world"]),
+            "--result",
+            str(result),
+            "--trajectory",
+            str(tmp_path / "trajectory.npz"),
+        ],
+    )
     world.wait_for(r"waiting for 3 robots", 120)
     # swarm check on host C, started before the robots: it waits until every robot's liveliness
     # token (two of them from host B) is visible through router C
-    check = launch("check-c", "c", ["--robots", "3", "--wait-s", "120", "--zenoh-config", str(files["tool"])],
-                   module="tools.check_node")
-    robots = [launch(f"robot{rid}", host, ["robot", "--id", str(rid), *MISSION,
-                                           "--zenoh-config", str(files[f"robot{rid}"])])
-              for rid, host in ROBOT_HOST.items()]
+    check = launch(
+        "check-c",
+        "c",
+        ["--robots", "3", "--wait-s", "120", "--zenoh-config", str(files["tool"])],
+        module="tools.check_node",
+    )
+    robots = [
+        launch(f"robot{rid}", host, ["robot", "--id", str(rid), *MISSION, "--zenoh-config", str(files[f"robot{rid}"])])
+        for rid, host in ROBOT_HOST.items()
+    ]
     assert check.wait_exit(150) == 0 and "all 3 robots alive" in check.text(), check.text()
     world.wait_for(r"mission starts", 150)
     assert world.wait_exit(180) == 0, world.text()[-3000:]
@@ -236,7 +293,10 @@ def test_three_host_mission_equals_the_batch_record(launch, batch_record, tmp_pa
     record = json.loads(result.read_text())
     assert record["robots_reported"] == [0, 1, 2]
     assert record["messages_dropped"] == 0 and record["messages_malformed"] == 0
-    drop = lambda rec: {k: v for k, v in rec.items() if k not in VOLATILE}
+
+    def drop(rec: dict) -> dict:
+        return {k: v for k, v in rec.items() if k not in VOLATILE}
+
     assert drop(record) == drop(batch_record)
     # every robot saw the liveliness tokens of both peers, across the hosts, before it started
     for r in robots:

@@ -12,10 +12,10 @@ import sys
 
 import msgpack
 import pytest
-
 from swarm_helpers import VOLATILE, wait_gone
-from tools.mission import MissionConfig, build_world
+
 from tools.batch import run_mission
+from tools.mission import MissionConfig, build_world
 
 pytestmark = pytest.mark.zenoh
 
@@ -38,7 +38,7 @@ def test_a_paused_world_resumes_and_the_mission_is_unchanged(swarm, warm_cache):
     run.wait_for_line(r"iteration 1 at", 180)
     os.kill(pids["world"], signal.SIGSTOP)
     try:
-        run.wait_for_line(r"no clock from the world for \d+ s", 60)   # the robots notice, and wait
+        run.wait_for_line(r"no clock from the world for \d+ s", 60)  # the robots notice, and wait
     finally:
         os.kill(pids["world"], signal.SIGCONT)
     run.wait_for_line(r"the world is back", 60)
@@ -61,8 +61,9 @@ def test_a_killed_world_restarts_from_its_checkpoint_and_the_mission_is_unchange
     checkpoint = run.wait_for_line(r"swarm-up: world checkpoint (\S+) \(every tick\)", 30).group(1)
     run.wait_for_line(r"iteration 1 at", 180)
     os.kill(pids["world"], signal.SIGKILL)
-    world2 = int(run.wait_for_line(r"restarting the world from \S+ \(restart 1 of 1\): world \(pid (\d+)\)",
-                                   60).group(1))
+    world2 = int(
+        run.wait_for_line(r"restarting the world from \S+ \(restart 1 of 1\): world \(pid (\d+)\)", 60).group(1)
+    )
     try:
         run.wait_for_line(r"world \(pid \d+\) died with signal SIGKILL", 5)
         run.wait_for_line(r"mission resumes at tick \d+", 60)
@@ -92,9 +93,15 @@ def _checkpoint_of(tmp_path, cache_dir, seed=3):
     steps = max_steps(config.max_time_s, config.control_period_s)
     path = tmp_path / "world.ckpt"
     wire = Wire(None)
-    machine = WorldMachine(world, wire, config.robots, config.control_period_s, steps, checkpoint=path,
-                           mission=checkpoint_mission(spec.name, spec.content_hash(), seed, config.robots,
-                                                      config.control_period_s, steps))
+    machine = WorldMachine(
+        world,
+        wire,
+        config.robots,
+        config.control_period_s,
+        steps,
+        checkpoint=path,
+        mission=checkpoint_mission(spec.name, spec.content_hash(), seed, config.robots, config.control_period_s, steps),
+    )
     machine.start()
     for r in range(config.robots):
         hello = CommandMessage(r, 1, 0.0, -1, np.zeros(2), "searching")
@@ -108,23 +115,48 @@ def test_a_missing_corrupt_or_foreign_checkpoint_exits_2_naming_the_file(tmp_pat
     good = _checkpoint_of(tmp_path, warm_cache)
     corrupt = tmp_path / "corrupt.ckpt"
     corrupt.write_bytes(good.read_bytes()[:1000])
-    cases = [(tmp_path / "absent.ckpt", ARGS, "no such file"), (corrupt, ARGS, "not a readable checkpoint"),
-             (good, ("--map", "office", "--seed", "4", "--max-time-s", "40"), "seed"),
-             (good, ("--map", "office", "--seed", "3", "--max-time-s", "40", "--robots", "4"), "robots"),
-             (good, ("--map", "wind_tunnel", "--seed", "3", "--max-time-s", "40"), "map")]
+    cases = [
+        (tmp_path / "absent.ckpt", ARGS, "no such file"),
+        (corrupt, ARGS, "not a readable checkpoint"),
+        (good, ("--map", "office", "--seed", "4", "--max-time-s", "40"), "seed"),
+        (good, ("--map", "office", "--seed", "3", "--max-time-s", "40", "--robots", "4"), "robots"),
+        (good, ("--map", "wind_tunnel", "--seed", "3", "--max-time-s", "40"), "map"),
+    ]
     env = dict(os.environ, GSL_SWARM_CACHE=str(warm_cache))
     for path, args, what in cases:
-        p = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "world", *args, "--resume", str(path),
-                            "--mode", "peer", "--listen", "tcp/127.0.0.1:0"],
-                           capture_output=True, text=True, env=env, timeout=120, check=False)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "tools.swarm_cli",
+                "world",
+                *args,
+                "--resume",
+                str(path),
+                "--mode",
+                "peer",
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+            check=False,
+        )
         errors = [line for line in p.stderr.splitlines() if line.startswith("swarm-world:")]
         assert p.returncode == 2, p.stderr
         assert len(errors) == 1 and str(path) in errors[0] and what in errors[0], p.stderr
 
 
-GARBAGE = [b"", b"\x00\xff garbage", msgpack.packb({"v": 1, "type": "belief", "sender": 1}),
-           msgpack.packb({"v": 99, "type": "cmd", "sender": 2, "seq": 1, "stamp_ns": 0, "t_sim": 0.0}),
-           msgpack.packb([1, 2, 3]), b"\x92" * 1000]
+GARBAGE = [
+    b"",
+    b"\x00\xff garbage",
+    msgpack.packb({"v": 1, "type": "belief", "sender": 1}),
+    msgpack.packb({"v": 99, "type": "cmd", "sender": 2, "seq": 1, "stamp_ns": 0, "t_sim": 0.0}),
+    msgpack.packb([1, 2, 3]),
+    b"\x92" * 1000,
+]
 
 
 def test_garbage_on_every_key_is_counted_and_changes_nothing(swarm, warm_cache):

@@ -46,10 +46,16 @@ def certs(tmp_path_factory):
     root = tmp_path_factory.mktemp("certs")
     good, rogue = root / "good", root / "rogue"
     script = str(REPO / "scripts" / "make-certs.sh")
-    subprocess.run(["bash", script, str(good), "router", "world", "robot0", "robot1"], check=True,
-                   capture_output=True, timeout=60)
-    subprocess.run(["bash", script, str(rogue), "robot0"], check=True, capture_output=True, timeout=60,
-                   env=dict(os.environ, CA_CN="rogue CA"))
+    subprocess.run(
+        ["bash", script, str(good), "router", "world", "robot0", "robot1"], check=True, capture_output=True, timeout=60
+    )
+    subprocess.run(
+        ["bash", script, str(rogue), "robot0"],
+        check=True,
+        capture_output=True,
+        timeout=60,
+        env=dict(os.environ, CA_CN="rogue CA"),
+    )
     return good, rogue
 
 
@@ -59,16 +65,21 @@ class Router:
         self.config = write(tmp / f"{name}.json5", config)
         self.log = tmp / f"{name}.log"
         self._f = open(self.log, "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "router", "--zenoh-config",
-                                      str(self.config)], cwd=REPO, stdout=self._f, stderr=subprocess.STDOUT,
-                                     env=dict(os.environ, PYTHONUNBUFFERED="1"), preexec_fn=_die_with_parent)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.swarm_cli", "router", "--zenoh-config", str(self.config)],
+            cwd=REPO,
+            stdout=self._f,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            preexec_fn=_die_with_parent,
+        )
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
         deadline = time.monotonic() + timeout_s
         while not re.search(r"\bready\b", self.log.read_text()):
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise AssertionError(f"router {self.name} not ready:\n{self.log.read_text()[-2000:]}")
-            time.sleep(0.05)   # polling the log file, with a deadline
+            time.sleep(0.05)  # polling the log file, with a deadline
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -88,13 +99,17 @@ def routers(tmp_path_factory, certs):
     tmp = tmp_path_factory.mktemp("routers")
     (tmp / "passwords").write_text("".join(f"{u}:{p}\n" for u, p in PASSWORDS.items()))
     ports = free_tcp_ports(3)
-    ep = {"usrpwd": f"tcp/127.0.0.1:{ports[0]}", "tls": f"tls/127.0.0.1:{ports[1]}",
-          "mtls": f"tls/127.0.0.1:{ports[2]}"}
+    ep = {
+        "usrpwd": f"tcp/127.0.0.1:{ports[0]}",
+        "tls": f"tls/127.0.0.1:{ports[1]}",
+        "mtls": f"tls/127.0.0.1:{ports[2]}",
+    }
     server = {"ca": str(good / "ca.pem"), "cert": str(good / "router.pem"), "key": str(good / "router.key")}
     started = []
     try:
-        started.append(Router("usrpwd", router_config([ep["usrpwd"]], robots=2,
-                                                      usrpwd_dictionary=str(tmp / "passwords")), tmp))
+        started.append(
+            Router("usrpwd", router_config([ep["usrpwd"]], robots=2, usrpwd_dictionary=str(tmp / "passwords")), tmp)
+        )
         started.append(Router("tls", router_config([ep["tls"]], **server), tmp))
         started.append(Router("mtls", router_config([ep["mtls"]], robots=2, by="cn", mtls=True, **server), tmp))
         for r in started:
@@ -110,8 +125,12 @@ def _open(cfg: dict) -> zenoh.Session:
 
 
 def _tls(certs_dir: Path, name: str, ca_dir: Path | None = None) -> dict:
-    return {"ca": str((ca_dir or certs_dir) / "ca.pem"), "cert": str(certs_dir / f"{name}.pem"),
-                "key": str(certs_dir / f"{name}.key"), "mtls": True}
+    return {
+        "ca": str((ca_dir or certs_dir) / "ca.pem"),
+        "cert": str(certs_dir / f"{name}.pem"),
+        "key": str(certs_dir / f"{name}.key"),
+        "mtls": True,
+    }
 
 
 @pytest.fixture
@@ -163,7 +182,7 @@ def test_wrong_password_cannot_join(routers, sessions):
     with pytest.raises(zenoh.ZError):
         _open(client_config([routers["usrpwd"]], user="mallory", password="r0-secret"))
     with pytest.raises(zenoh.ZError):
-        _open(client_config([routers["usrpwd"]]))           # no credentials at all
+        _open(client_config([routers["usrpwd"]]))  # no credentials at all
 
 
 def test_untrusted_client_certificate_cannot_join_mtls(routers, certs, sessions):
@@ -198,11 +217,20 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
     sync = "gsl/world/clock"
     world.put(sync, b"tick")
     seen.wait_for(sync)
-    forbidden = ["gsl/belief/1", "gsl/state/1", "gsl/meas/1", "gsl/report/1", "gsl/robot/1/cmd", "gsl/world/clock",
-                 "gsl/world/result", "gsl/world/sense/0", "gsl/ctl/linkloss"]
+    forbidden = [
+        "gsl/belief/1",
+        "gsl/state/1",
+        "gsl/meas/1",
+        "gsl/report/1",
+        "gsl/robot/1/cmd",
+        "gsl/world/clock",
+        "gsl/world/result",
+        "gsl/world/sense/0",
+        "gsl/ctl/linkloss",
+    ]
     allowed = ["gsl/state/0", "gsl/meas/0", "gsl/report/0", "gsl/robot/0/cmd", "gsl/belief/0"]
-    robot0.liveliness().declare_token("gsl/alive/1")      # forged
-    token = robot0.liveliness().declare_token("gsl/alive/0")      # its own
+    robot0.liveliness().declare_token("gsl/alive/1")  # forged
+    token = robot0.liveliness().declare_token("gsl/alive/0")  # its own
     # robot0 may not yet be routed to the world's subscription (an mTLS join can take a while on a
     # loaded machine): send the interleaved sequence again until its last allowed put arrives. Same
     # session, same priority: everything robot0 sent before that put has arrived with it
@@ -231,7 +259,7 @@ def test_a_robot_cannot_publish_another_robots_keys(routers, certs, sessions, ki
         received = list(seen.keys)
     assert sorted(set(received) - {sync}) == sorted(allowed)
     assert received.count(sync) == 1, "robot0's forged clock reached the world"
-    assert set(alive.keys) == {"gsl/alive/0"}    # (history and the declaration may both report it)
+    assert set(alive.keys) == {"gsl/alive/0"}  # (history and the declaration may both report it)
 
 
 @pytest.mark.parametrize("kind", ["username", "cn"])
@@ -245,7 +273,7 @@ def test_a_robot_cannot_serve_or_steal_sensor_queries(routers, certs, sessions, 
     seen = Seen()
     world.declare_subscriber("gsl/belief/1", seen)
     deadline = time.monotonic() + 10
-    while "gsl/belief/1" not in seen.keys:      # the world's subscription may not be routed yet: resend
+    while "gsl/belief/1" not in seen.keys:  # the world's subscription may not be routed yet: resend
         assert time.monotonic() < deadline, "robot1's own belief never reached the world"
         robot1.put("gsl/belief/1", b"own")
         with seen.cv:
@@ -253,12 +281,15 @@ def test_a_robot_cannot_serve_or_steal_sensor_queries(routers, certs, sessions, 
     world.declare_queryable("gsl/world/sense/*", lambda q: q.reply(q.key_expr, b"world"))
 
     def replies(session, key):
-        return [r.ok.payload.to_bytes() if r.ok else b"error:" + r.err.payload.to_bytes()
-                for r in session.get(key, timeout=3.0, target=zenoh.QueryTarget.ALL,
-                                     consolidation=zenoh.ConsolidationMode.NONE)]
+        return [
+            r.ok.payload.to_bytes() if r.ok else b"error:" + r.err.payload.to_bytes()
+            for r in session.get(
+                key, timeout=3.0, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE
+            )
+        ]
 
     deadline = time.monotonic() + 10
-    while not (got := replies(robot0, "gsl/world/sense/0")):   # until the world's queryable is routed
+    while not (got := replies(robot0, "gsl/world/sense/0")):  # until the world's queryable is routed
         assert time.monotonic() < deadline, "the world's sensor queryable never answered robot0"
     assert got == [b"world"]
     # robot0 may not query robot1's sensor: the router drops the query, nobody answers
@@ -268,8 +299,13 @@ def test_a_robot_cannot_serve_or_steal_sensor_queries(routers, certs, sessions, 
 # ----------------------------------------------------------------------------- config files
 def test_every_shipped_config_parses():
     files = sorted(glob.glob(str(REPO / "configs" / "zenoh" / "*.json5")))
-    assert {Path(f).name for f in files} >= {"peer.json5", "router.json5", "client.json5", "router-acl.json5",
-                                             "router-secure.json5"}
+    assert {Path(f).name for f in files} >= {
+        "peer.json5",
+        "router.json5",
+        "client.json5",
+        "router-acl.json5",
+        "router-secure.json5",
+    }
     for f in files:
         zenoh.Config.from_file(f)
 
@@ -290,8 +326,17 @@ def test_acl_rules_follow_the_run_prefix_and_name_every_robot():
     acl = access_control(4, prefix="lab/run7")
     keys = {k for rule in acl["rules"] for k in rule["key_exprs"] if rule["id"] != "routers-everything"}
     assert keys and all(k.startswith("lab/run7/gsl/") for k in keys)
-    assert {s["id"] for s in acl["subjects"]} >= {"world", "tool", "robot0", "robot1", "robot2", "robot3", "router-user-0"}
+    assert {s["id"] for s in acl["subjects"]} >= {
+        "world",
+        "tool",
+        "robot0",
+        "robot1",
+        "robot2",
+        "robot3",
+        "router-user-0",
+    }
     assert acl["default_permission"] == "deny"
     own = next(r for r in acl["rules"] if r["id"] == "robot3-own")
-    assert sorted(own["key_exprs"]) == sorted(f"lab/run7/gsl/{k}" for k in
-                                              ("belief/3", "state/3", "meas/3", "report/3", "robot/3/cmd"))
+    assert sorted(own["key_exprs"]) == sorted(
+        f"lab/run7/gsl/{k}" for k in ("belief/3", "state/3", "meas/3", "report/3", "robot/3/cmd")
+    )

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 import pytest
-
 from swarm_helpers import VOLATILE, wait_gone
-from tools.mission import MissionConfig
+
 from tools.batch import run_mission
+from tools.mission import MissionConfig
 
 pytestmark = pytest.mark.zenoh
 
@@ -35,7 +35,8 @@ def _same_record(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
 def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
-    """docs/architecture.md, lockstep protocol: lossless links and the lockstep clock give the same record and trajectories."""
+    """docs/architecture.md, lockstep protocol: lossless links and the lockstep clock give the same
+    record and trajectories."""
     kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0)
     run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0")
     pids = run.child_pids()
@@ -104,7 +105,7 @@ def test_a_robot_death_is_noticed_within_a_second_and_the_living_finish(swarm):
     run.wait_for_line(r"iteration 2 at", 180)
     t_kill = _now_of_day()
     os.kill(pids["robot 1"], signal.SIGKILL)
-    killed_at = len(run.lines)      # every line from here on was read after the kill
+    killed_at = len(run.lines)  # every line from here on was read after the kill
     gone = run.wait_for_line(r"\[   world\].*robot 1 is gone", 30).string
     assert _log_time(gone) - t_kill < 1.0
     rc, record = run.finish(timeout_s=300)
@@ -117,8 +118,9 @@ def test_a_robot_death_is_noticed_within_a_second_and_the_living_finish(swarm):
     # regions are for [0, 1, 2]; robot 1's last belief may still be fused, so "over robots" may
     # still name it)
     after = run.lines[killed_at:]
-    assert any(re.search(r"\[ robot 0\].*iteration \d+ at .*regions for robots \[0, 2\], goal \[", line)
-               for line in after), "\n".join(after[-40:])
+    assert any(
+        re.search(r"\[ robot 0\].*iteration \d+ at .*regions for robots \[0, 2\], goal \[", line) for line in after
+    ), "\n".join(after[-40:])
     assert not any(re.search(r"regions for robots \[0, 2\]", line) for line in run.lines[:killed_at])
     assert wait_gone(pids.values()) == []
 
@@ -127,11 +129,13 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     args = ["--map", "office", "--seed", "2"]
     run = swarm(*args)
     pids = run.child_pids()
-    endpoints = dict(re.findall(r"(\w+(?: \d+)?)=(tcp/[\d.:]+)", run.wait_for_line(r"swarm-up: endpoints (.*)", 30).group(1)))
+    endpoints = dict(
+        re.findall(r"(\w+(?: \d+)?)=(tcp/[\d.:]+)", run.wait_for_line(r"swarm-up: endpoints (.*)", 30).group(1))
+    )
     run.wait_for_line(r"iteration 2 at", 180)
     os.kill(pids["robot 1"], signal.SIGKILL)
     run.wait_for_line(r"\[   world\].*robot 1 is gone", 30)
-    gone_at = len(run.lines)        # the world's "robot 1 is gone" line is before this index
+    gone_at = len(run.lines)  # the world's "robot 1 is gone" line is before this index
     from swarm.transport import free_tcp_ports
 
     (port,) = free_tcp_ports(1)
@@ -142,9 +146,29 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     os.kill(pids["world"], signal.SIGSTOP)
     lines: list[str] = []
     try:
-        again = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "robot", "--id", "1", *args, "--robots", "3",
-                                  "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}", "--connect", connect],
-                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        again = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tools.swarm_cli",
+                "robot",
+                "--id",
+                "1",
+                *args,
+                "--robots",
+                "3",
+                "--mode",
+                "peer",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+                "--connect",
+                connect,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
         reader = threading.Thread(target=lambda: lines.extend(again.stdout), daemon=True)
         reader.start()
         deadline = time.monotonic() + 25
@@ -165,8 +189,9 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     assert "joining a running mission" in out, out[-3000:]
     # the world saw robot 1 alive twice: at the start and again after the restart, after its death
     assert sum("robot 1 is alive" in line for line in run.lines if "[   world]" in line) >= 2
-    assert any("[   world]" in line and "robot 1 is alive" in line for line in run.lines[gone_at:]), \
-        "\n".join(run.lines[-40:])
+    assert any("[   world]" in line and "robot 1 is alive" in line for line in run.lines[gone_at:]), "\n".join(
+        run.lines[-40:]
+    )
     # its reading came with a repeat of the clock (docs/protocol.md §5)
     assert any("robot 1 appeared during tick" in line for line in run.lines), "\n".join(run.lines[-40:])
     story = "\n".join(line for line in run.lines if "world" in line or "WARN" in line or "robot 1" in line)
@@ -185,15 +210,22 @@ def test_sigterm_stops_everything_cleanly(swarm):
     assert wait_gone(pids.values()) == []
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--robots", "0"], "robots"),
-    (["--map", "no_such_map"], "no_such_map"),
-    (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
-    (["--realtime", "-1"], "FACTOR"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--robots", "0"], "robots"),
+        (["--map", "no_such_map"], "no_such_map"),
+        (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
+        (["--realtime", "-1"], "FACTOR"),
+    ],
+)
 def test_bad_config_exits_2_and_names_the_key(tmp_path, args, needle):
-    proc = subprocess.run([sys.executable, "-m", "tools.launcher", "--out", str(tmp_path), *args],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.launcher", "--out", str(tmp_path), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert needle in proc.stderr
 
@@ -206,27 +238,43 @@ def test_lossy_swarm_equals_lossy_batch(swarm, warm_cache):
     rc, record = run.finish(timeout_s=240)
     assert rc == 0, "\n".join(run.lines[-40:])
     assert wait_gone(pids.values()) == []
-    batch_record, _ = _batch(warm_cache, map="office", seed=5, max_time_s=80.0, link_loss=0.3,
-                             link_partition="2@20-50")
+    batch_record, _ = _batch(warm_cache, map="office", seed=5, max_time_s=80.0, link_loss=0.3, link_partition="2@20-50")
     assert record["messages_dropped"] > 0
     _same_record(record, batch_record)
 
 
 def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
 
-
-    from swarm.wire import Wire
     from swarm.transport import ZenohSettings, free_tcp_ports, open_session
+    from swarm.wire import Wire
 
     (port,) = free_tcp_ports(1)
     ep = f"tcp/127.0.0.1:{port}"
-    tool = subprocess.Popen([sys.executable, "-m", "tools.linkloss_node", "--listen", ep, "--default", "0.25",
-                             "--links", "0->2=0.9", "--partition", "1@10-20", "--republish-s", "0.2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    tool = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.linkloss_node",
+            "--listen",
+            ep,
+            "--default",
+            "0.25",
+            "--links",
+            "0->2=0.9",
+            "--partition",
+            "1@10-20",
+            "--republish-s",
+            "0.2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         got = threading.Event()
         seen = []
         with open_session(ZenohSettings(mode="peer", connect=(ep,))) as session:
+
             def on_spec(sample):
                 seen.append(sample.payload.to_bytes())
                 got.set()

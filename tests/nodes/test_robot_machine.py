@@ -11,16 +11,44 @@ import sys
 import numpy as np
 import pytest
 
-from swarm.node import (AliveChange, ClockSample, LinkLossSample, Log, NodeTimeouts, PeerSample, Publish, Query,
-                        QueryDone, ResultSeen, RobotMachine, SenseFailed, SenseReplied, Start, TickPassed,
-                        WorldLost)
+from swarm.node import (
+    AliveChange,
+    ClockSample,
+    LinkLossSample,
+    Log,
+    NodeTimeouts,
+    PeerSample,
+    Publish,
+    Query,
+    QueryDone,
+    ResultSeen,
+    RobotMachine,
+    SenseFailed,
+    SenseReplied,
+    Start,
+    TickPassed,
+    WorldLost,
+)
 from swarm.robot import DECLARED, StepOutput
-from swarm.wire import (TOOL_SENDER, WORLD_SENDER, BeliefMessage, ClockMessage, CommandMessage, Keys,
-                        LinkLossMessage, LinkLossSpec, ReportMessage, SenseReply, SenseRequest, StateMessage, Wire)
+from swarm.wire import (
+    TOOL_SENDER,
+    WORLD_SENDER,
+    BeliefMessage,
+    ClockMessage,
+    CommandMessage,
+    Keys,
+    LinkLossMessage,
+    LinkLossSpec,
+    ReportMessage,
+    SenseReply,
+    SenseRequest,
+    StateMessage,
+    Wire,
+)
 
 TEAM = (0, 1, 2)
 ME = 1
-FREE = np.ones((2, 3), dtype=bool)          # a 6-cell belief grid, enough to put beliefs on the wire
+FREE = np.ones((2, 3), dtype=bool)  # a 6-cell belief grid, enough to put beliefs on the wire
 
 
 class FakeClock:
@@ -43,7 +71,7 @@ class FakeRobot:
         self.phase, self.iteration, self.history = "waiting", 0, []
         self.final_entropy_nats = 1.5
         self.messages_malformed = 0
-        self.steps: list[tuple] = []            # (obs, [(sender, seq)], alive)
+        self.steps: list[tuple] = []  # (obs, [(sender, seq)], alive)
         self._seq = 0
         self._declare_at = declare_at
 
@@ -63,8 +91,19 @@ class FakeRobot:
 
     def report(self, t_s, bytes_sent, messages_dropped) -> ReportMessage:
         self._seq += 1
-        return ReportMessage(self.id, self._seq, t_s, self.iteration, self.phase == DECLARED, np.array([1.0, 2.0]),
-                             self.final_entropy_nats, 0, bytes_sent, messages_dropped, self.messages_malformed)
+        return ReportMessage(
+            self.id,
+            self._seq,
+            t_s,
+            self.iteration,
+            self.phase == DECLARED,
+            np.array([1.0, 2.0]),
+            self.final_entropy_nats,
+            0,
+            bytes_sent,
+            messages_dropped,
+            self.messages_malformed,
+        )
 
 
 class Rig:
@@ -75,8 +114,9 @@ class Rig:
         self.keys = Keys()
         self.wire = Wire(FREE, 1.0, keys=self.keys, clock=lambda: 7_000_000)
         self.robot = robot or FakeRobot()
-        self.m = RobotMachine(self.robot, Wire(FREE, 1.0, keys=self.keys), timeouts or NodeTimeouts(), links, seed=3,
-                              now=self.now)
+        self.m = RobotMachine(
+            self.robot, Wire(FREE, 1.0, keys=self.keys), timeouts or NodeTimeouts(), links, seed=3, now=self.now
+        )
         self.actions: list = []
         self._world_seq = 0
 
@@ -97,14 +137,33 @@ class Rig:
 
     def reading(self, tick: int, t_sim: float | None = None) -> SenseReply:
         t = 0.2 * tick if t_sim is None else t_sim
-        return SenseReply(WORLD_SENDER, 100 + tick, t, tick, ME, np.array([1.0, 1.0, 0.0]), np.array([t]),
-                          np.array([[1.0, 1.0]]), np.array([0.5 + tick]))
+        return SenseReply(
+            WORLD_SENDER,
+            100 + tick,
+            t,
+            tick,
+            ME,
+            np.array([1.0, 1.0, 0.0]),
+            np.array([t]),
+            np.array([[1.0, 1.0]]),
+            np.array([0.5 + tick]),
+        )
 
-    def clock(self, tick: int, expect=None, readings=(), done: bool = False, alive=TEAM,
-              mode: str = "lockstep") -> ClockSample:
+    def clock(
+        self, tick: int, expect=None, readings=(), done: bool = False, alive=TEAM, mode: str = "lockstep"
+    ) -> ClockSample:
         self._world_seq += 1
-        msg = ClockMessage(WORLD_SENDER, self._world_seq, 0.2 * max(tick, 0), tick, mode, dict(expect or {}), done,
-                           tuple(alive), {ME: self.reading(tick)} if ME in readings else {})
+        msg = ClockMessage(
+            WORLD_SENDER,
+            self._world_seq,
+            0.2 * max(tick, 0),
+            tick,
+            mode,
+            dict(expect or {}),
+            done,
+            tuple(alive),
+            {ME: self.reading(tick)} if ME in readings else {},
+        )
         return ClockSample(self.wire.encode(msg))
 
     def sense_reply(self, query: int, tick: int) -> SenseReplied:
@@ -117,8 +176,11 @@ class Rig:
 
     # --------------------------------------------------------------- actions out
     def sent(self, kind: str, since: int = 0) -> list:
-        return [self.wire.decode(getattr(self.keys, kind)(ME), a.payload) for a in self.actions[since:]
-                if isinstance(a, Publish) and a.kind == kind]
+        return [
+            self.wire.decode(getattr(self.keys, kind)(ME), a.payload)
+            for a in self.actions[since:]
+            if isinstance(a, Publish) and a.kind == kind
+        ]
 
     def commands(self, since: int = 0) -> list[CommandMessage]:
         return self.sent("cmd", since)
@@ -143,7 +205,7 @@ def test_waits_for_every_peer_then_says_hello_until_the_first_clock():
     rig.feed(Start(), AliveChange(rig.keys.alive(0), True))
     assert rig.m.phase == "peers" and rig.commands() == []
     assert rig.m.wake_at == rig.now() + NodeTimeouts().start_s
-    rig.feed(AliveChange(rig.keys.alive(ME), True))         # its own token does not count
+    rig.feed(AliveChange(rig.keys.alive(ME), True))  # its own token does not count
     assert rig.m.phase == "peers"
     rig.feed(AliveChange(rig.keys.alive(2), True))
     hello = rig.commands()
@@ -156,7 +218,7 @@ def test_waits_for_every_peer_then_says_hello_until_the_first_clock():
     assert [c.tick for c in hellos] == [-1, -1, -1] and len({c.seq for c in hellos}) == 3
     handled_tick(rig, 0)
     rig.wait(0.5)
-    assert [c.tick for c in rig.commands()] == [-1, -1, -1, 0]     # no hello once the clock came
+    assert [c.tick for c in rig.commands()] == [-1, -1, -1, 0]  # no hello once the clock came
 
 
 def test_a_robot_that_finds_the_clock_running_does_not_wait_for_its_peers():
@@ -182,7 +244,7 @@ def test_peers_that_never_appear_or_a_world_that_never_clocks_end_the_robot():
     assert rig.m.exit_code is None
     rig.wait(0.5)
     assert rig.m.exit_code == 3 and "no clock from the world within 2 s" in rig.logs(logging.ERROR)
-    assert len(rig.commands()) == 5             # a hello every 0.5 s until then
+    assert len(rig.commands()) == 5  # a hello every 0.5 s until then
 
 
 # ---------------------------------------------------------------------------- barrier
@@ -199,7 +261,7 @@ def test_the_barrier_delivers_exactly_the_expected_seqs_in_sender_seq_order():
     rig.wait(5.0)
     assert rig.m.phase == "barrier"
     rig.feed(rig.peer(0, 1))
-    assert rig.robot.steps[-1][1] == [(0, 1), (0, 2), (2, 1)]       # (0, 3) waits for its tick
+    assert rig.robot.steps[-1][1] == [(0, 1), (0, 2), (2, 1)]  # (0, 3) waits for its tick
     assert rig.commands()[-1].tick == 1 and rig.m.messages_late == 0
     rig.feed(rig.peer(2, 2))
     handled_tick(rig, 2, expect={0: (3,), 2: (2,)})
@@ -215,7 +277,7 @@ def test_the_barrier_gives_up_on_missing_messages_and_skips_peers_that_left():
     handled_tick(rig, 0)
     rig.feed(rig.peer(0, 1))
     rig.feed(rig.clock(1, expect={0: (1, 2), 2: (1,)}, readings=(ME,)))
-    rig.feed(AliveChange(rig.keys.alive(2), False))     # robot 2 left: not waited for any more
+    rig.feed(AliveChange(rig.keys.alive(2), False))  # robot 2 left: not waited for any more
     assert "robot 2 left (liveliness token gone)" in rig.logs(logging.WARNING)
     assert rig.m.phase == "barrier"
     rig.wait(2.9)
@@ -223,7 +285,7 @@ def test_the_barrier_gives_up_on_missing_messages_and_skips_peers_that_left():
     rig.wait(0.1)
     assert rig.m.messages_late == 1 and rig.robot.steps[-1][1] == [(0, 1)]
     assert "tick 1: 1 expected messages still missing after 3.0 s: {0: [2]}" in rig.logs(logging.WARNING)
-    rig.feed(rig.peer(0, 2))                            # late: delivered with the next tick's
+    rig.feed(rig.peer(0, 2))  # late: delivered with the next tick's
     rig.feed(rig.clock(2, expect={0: (3,)}, readings=(ME,)))
     assert rig.m.phase == "barrier"
     rig.feed(rig.peer(0, 3))
@@ -235,9 +297,9 @@ def test_real_time_delivers_what_arrived_and_always_queries():
     rig.start()
     rig.feed(rig.peer(0, 4), rig.peer(2, 1))
     rig.feed(rig.clock(0, expect={0: (9,)}, readings=(ME,), mode="realtime"))
-    (q,) = rig.queries()                                 # the reading in a clock is for lockstep only
+    (q,) = rig.queries()  # the reading in a clock is for lockstep only
     rig.feed(rig.peer(0, 5))
-    rig.feed(rig.sense_reply(q.query, 2))                # real time: a later reading is fine
+    rig.feed(rig.sense_reply(q.query, 2))  # real time: a later reading is fine
     assert rig.robot.steps[-1][1] == [(0, 4), (2, 1)] and rig.commands()[-1].tick == 0
     assert rig.robot.steps[-1][0].t_s == pytest.approx(0.4)
     n = len(rig.actions)
@@ -258,7 +320,7 @@ def test_a_reading_in_the_clock_is_used_without_a_query():
     assert obs.t_s == reading.t_sim and np.array_equal(obs.pose, reading.pose)
     assert np.array_equal(obs.concentration_ppm, reading.concentration_ppm)
     assert np.array_equal(obs.positions_m, reading.positions_m) and np.array_equal(obs.sample_t_s, reading.sample_t_s)
-    assert alive == frozenset({0, 1, 2})        # the clock's live set, and itself
+    assert alive == frozenset({0, 1, 2})  # the clock's live set, and itself
     (state,) = rig.sent("state")
     (cmd,) = rig.commands()[1:]
     assert cmd.tick == 0 and cmd.sent == (state.seq,) and cmd.status == "searching"
@@ -277,8 +339,9 @@ def test_without_a_reading_in_the_clock_the_robot_queries_and_retries():
     request = rig.wire.decode(q.key, q.payload)
     assert isinstance(request, SenseRequest) and request.tick == 3 and request.seq == q.query
     assert rig.m.awaiting_query == q.query and rig.m.wake_at is None
-    rig.feed(SenseFailed(q.query, "resuming"), SenseReplied(q.query, b"\x00garbage"),
-             rig.sense_reply(q.query, 2))                  # an older tick's reading: not this tick's
+    rig.feed(
+        SenseFailed(q.query, "resuming"), SenseReplied(q.query, b"\x00garbage"), rig.sense_reply(q.query, 2)
+    )  # an older tick's reading: not this tick's
     assert "sensor query at tick 3 failed: resuming" in rig.logs(logging.WARNING)
     assert rig.m.messages_malformed == 1 and len(rig.robot.steps) == 1
     rig.feed(QueryDone(q.query))
@@ -287,7 +350,7 @@ def test_without_a_reading_in_the_clock_the_robot_queries_and_retries():
     rig.wait(0.06)
     q2 = rig.queries()[-1]
     assert q2.query != q.query
-    rig.feed(rig.sense_reply(q.query, 3))                # a reply of the old query: not waited for
+    rig.feed(rig.sense_reply(q.query, 3))  # a reply of the old query: not waited for
     assert len(rig.robot.steps) == 1
     rig.feed(rig.sense_reply(q2.query, 3))
     assert len(rig.robot.steps) == 2 and rig.commands()[-1].tick == 3
@@ -311,9 +374,11 @@ def test_a_repeat_of_the_clock_with_this_robots_reading_serves_between_queries()
     rig.start()
     handled_tick(rig, 6)
     rig.feed(rig.clock(7))
-    for other in (rig.clock(7, readings=()),            # a repeat without this robot's reading
-                  rig.clock(6, readings=(ME,)),         # an older repeat: not this tick's
-                  rig.clock(7, readings=(ME,), done=True)):
+    for other in (
+        rig.clock(7, readings=()),  # a repeat without this robot's reading
+        rig.clock(6, readings=(ME,)),  # an older repeat: not this tick's
+        rig.clock(7, readings=(ME,), done=True),
+    ):
         query = rig.queries()[-1]
         rig.feed(other, QueryDone(query.query))
         rig.wait(0.1)
@@ -321,7 +386,7 @@ def test_a_repeat_of_the_clock_with_this_robots_reading_serves_between_queries()
     rig.feed(rig.clock(7, readings=(ME,)), QueryDone(rig.queries()[-1].query))
     rig.wait(0.1)
     assert rig.robot.steps[-1][0].t_s == pytest.approx(1.4) and rig.commands()[-1].tick == 7
-    assert rig.m.commands_resent == 0           # consumed: the clock phase did not take it as a repeat
+    assert rig.m.commands_resent == 0  # consumed: the clock phase did not take it as a repeat
     # the done clock that stayed pending in between was replaced by the repeats after it
 
 
@@ -331,7 +396,7 @@ def test_a_repeat_without_the_reading_stays_for_the_clock_phase():
     rig.feed(rig.clock(0))
     q = rig.queries()[-1]
     rig.feed(rig.clock(0), rig.sense_reply(q.query, 0))
-    assert [c.tick for c in rig.commands()] == [-1, 0, 0]     # handled, then the repeat re-sends
+    assert [c.tick for c in rig.commands()] == [-1, 0, 0]  # handled, then the repeat re-sends
     assert rig.m.commands_resent == 1 and len(rig.robot.steps) == 1
 
 
@@ -344,20 +409,22 @@ def test_a_joiner_whose_tick_has_passed_goes_on_with_the_later_clock():
         rig = Rig()
         rig.feed(Start(), rig.clock(7, expect={0: (1,), 2: (1,)}, alive=(0, 2)))
         assert any("joining a running mission at tick 7" in line for line in rig.logs())
-        rig.feed(rig.peer(0, 2))                # sent by peer 0 during tick 7
+        rig.feed(rig.peer(0, 2))  # sent by peer 0 during tick 7
         (q,) = rig.queries()
         if via_reply:
-            rig.feed(rig.sense_reply(q.query, 8))        # the world keeps that reading for tick 8
+            rig.feed(rig.sense_reply(q.query, 8))  # the world keeps that reading for tick 8
             assert rig.robot.steps == [] and [c.tick for c in rig.commands()] == [-1]
             assert rig.m.tick == -1 and rig.m.phase == "clock"
             rig.feed(rig.clock(8, expect={0: (2,)}, readings=(ME,)))
         else:
             rig.feed(rig.clock(8, expect={0: (2,)}, readings=(ME,)), QueryDone(q.query))
-            rig.wait(0.1)                               # the pending clock of tick 8, before the next query
+            rig.wait(0.1)  # the pending clock of tick 8, before the next query
         assert str(TickPassed(7, 8)) == "tick 7 passed; the world is at tick 8"
-        assert any(line.startswith("tick 7 passed; the world is at tick 8 without this robot's command")
-                   for line in rig.logs(logging.WARNING))
-        assert len(rig.queries()) == 1 and len(rig.robot.steps) == 1   # tick 8 only, from its clock's reading
+        assert any(
+            line.startswith("tick 7 passed; the world is at tick 8 without this robot's command")
+            for line in rig.logs(logging.WARNING)
+        )
+        assert len(rig.queries()) == 1 and len(rig.robot.steps) == 1  # tick 8 only, from its clock's reading
         assert rig.robot.steps[0][1] == [(0, 2)] and rig.robot.steps[0][0].t_s == pytest.approx(1.6)
         assert rig.m.tick == 8 and [c.tick for c in rig.commands()] == [-1, 8]
 
@@ -371,16 +438,16 @@ def test_a_repeated_clock_resends_the_same_command_bytes_rate_limited_and_never_
     cmds = {a.payload: None for a in rig.actions if isinstance(a, Publish) and a.kind == "cmd"}
     n = len(rig.actions)
     rig.feed(rig.clock(3, readings=(ME,)))
-    rig.feed(rig.clock(3, readings=(ME,)))                 # within 0.2 s: not again
+    rig.feed(rig.clock(3, readings=(ME,)))  # within 0.2 s: not again
     rig.now.advance(0.1)
     rig.feed(rig.clock(3))
     rig.now.advance(0.15)
     rig.feed(rig.clock(3))
-    rig.feed(rig.clock(2))                                 # the tick before: the world resumed there
-    rig.feed(rig.clock(1))                                 # older: nothing kept
+    rig.feed(rig.clock(2))  # the tick before: the world resumed there
+    rig.feed(rig.clock(1))  # older: nothing kept
     resent = [a.payload for a in rig.actions[n:] if isinstance(a, Publish)]
     assert [rig.wire.decode(rig.keys.cmd(ME), p).tick for p in resent] == [3, 3, 2]
-    assert all(p in cmds for p in resent)                  # the very bytes sent when the tick was handled
+    assert all(p in cmds for p in resent)  # the very bytes sent when the tick was handled
     assert len(rig.robot.steps) == 4 and rig.m.commands_resent == 3 and rig.m.tick == 3
 
 
@@ -392,10 +459,11 @@ def test_a_silent_world_is_warned_about_then_given_up():
     rig.wait(2.0)
     assert "no clock from the world for 2 s after tick 0; waiting up to 6 s" in rig.logs(logging.WARNING)
     assert rig.m.wake_at == pytest.approx(rig.now() + 4.0)
-    rig.feed(rig.clock(0))                                 # back, at the tick it handled
+    rig.feed(rig.clock(0))  # back, at the tick it handled
     assert "the world is back (tick 0)" in rig.logs()
-    assert ("the world is back at tick 0, which this robot has handled: command of tick 0 re-sent"
-            in rig.logs(logging.INFO))
+    assert "the world is back at tick 0, which this robot has handled: command of tick 0 re-sent" in rig.logs(
+        logging.INFO
+    )
     rig.wait(5.9)
     assert rig.m.exit_code is None
     rig.wait(0.1)
@@ -408,16 +476,24 @@ def test_malformed_payloads_are_counted_and_dropped():
     rig.start()
     handled_tick(rig, 0)
     stranger = StateMessage(5, 1, 0.0, 0, np.zeros(3), np.zeros(2), "searching")
-    rig.feed(PeerSample(rig.keys.state(0), b"\x93garbage", 0),
-             PeerSample(rig.keys.state(5), rig.wire.encode(stranger), 0),     # not of this team
-             PeerSample(rig.keys.state(ME), b"own", 0),                         # its own: ignored
-             rig.peer(2, 1), ClockSample(b"not a clock"), LinkLossSample(b"nor a spec"))
+    rig.feed(
+        PeerSample(rig.keys.state(0), b"\x93garbage", 0),
+        PeerSample(rig.keys.state(5), rig.wire.encode(stranger), 0),  # not of this team
+        PeerSample(rig.keys.state(ME), b"own", 0),  # its own: ignored
+        rig.peer(2, 1),
+        ClockSample(b"not a clock"),
+        LinkLossSample(b"nor a spec"),
+    )
     handled_tick(rig, 1, expect={2: (1,)})
     assert rig.robot.steps[-1][1] == [(2, 1)]
     assert rig.m.messages_malformed == 4 and rig.m.received == 1
     warnings = rig.logs(logging.WARNING)
-    for what in ("dropped malformed message", "not a peer of team", "dropped a malformed clock",
-                 "dropped a malformed link-loss specification"):
+    for what in (
+        "dropped malformed message",
+        "not a peer of team",
+        "dropped a malformed clock",
+        "dropped a malformed link-loss specification",
+    ):
         assert any(what in line for line in warnings), what
     rig.feed(rig.clock(2, done=True), ResultSeen())
     (report,) = rig.sent("report")
@@ -461,7 +537,7 @@ def test_the_final_report_is_repeated_until_the_worlds_result():
     rig.start()
     handled_tick(rig, 0)
     belief = BeliefMessage(0, 1, 0.0, 0, np.zeros(3), np.log(np.full(6, 1 / 6)))
-    rig.feed(PeerSample(rig.keys.belief(0), rig.wire.encode(belief), 7_000_000 + 2_000_000))   # 2 ms late
+    rig.feed(PeerSample(rig.keys.belief(0), rig.wire.encode(belief), 7_000_000 + 2_000_000))  # 2 ms late
     handled_tick(rig, 1, expect={0: (1,)})
     assert rig.commands()[-1].status == "declared"
     assert any(line.startswith("declared the source at (1.00, 2.00) m") for line in rig.logs())
@@ -472,7 +548,7 @@ def test_the_final_report_is_repeated_until_the_worlds_result():
     rig.wait(0.1)
     rig.wait(0.5)
     reports = rig.sent("report")
-    assert len(reports) == 3 and len({(r.seq, r.t_sim) for r in reports}) == 1      # the same report
+    assert len(reports) == 3 and len({(r.seq, r.t_sim) for r in reports}) == 1  # the same report
     rig.feed(ResultSeen())
     assert rig.m.exit_code == 0 and rig.m.phase == "done" and rig.m.wake_at is None
     assert any(line.startswith("done: 1 messages received") for line in rig.logs())

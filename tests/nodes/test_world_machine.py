@@ -10,11 +10,22 @@ import logging
 import numpy as np
 import pytest
 
-from swarm.wire import (ClockMessage, CommandMessage, ReportMessage, SenseReply, SenseRequest, Wire,
-                        WorldResult)
+from swarm.wire import ClockMessage, CommandMessage, ReportMessage, SenseReply, SenseRequest, Wire, WorldResult
 from tools.mission import MissionConfig, build_world
-from world.node import (CommandIn, PublishClock, PublishResult, Refuse, Reply, ReportIn, SenseQuery, TokenChanged,
-                        WorldMachine, WorldTimeouts, checkpoint_mission, read_checkpoint)
+from world.node import (
+    CommandIn,
+    PublishClock,
+    PublishResult,
+    Refuse,
+    Reply,
+    ReportIn,
+    SenseQuery,
+    TokenChanged,
+    WorldMachine,
+    WorldTimeouts,
+    checkpoint_mission,
+    read_checkpoint,
+)
 
 CONFIG = MissionConfig(map="office", robots=3, seed=2)
 TEAM = (0, 1, 2)
@@ -48,7 +59,7 @@ class FakeTransport:
         self.m, self.clock, self.wire, self.keys = machine, clock, wire, wire.keys
         self.clocks: list[ClockMessage] = []
         self.results: list[WorldResult] = []
-        self.published: list[str] = []          # "clock" / "result", in order
+        self.published: list[str] = []  # "clock" / "result", in order
         self.answers: dict[object, SenseReply | bytes] = {}
         self._seq = {r: 100 for r in TEAM}
 
@@ -116,8 +127,9 @@ def machine_for(world, max_steps=100, tokens=TEAM, **kwargs) -> FakeTransport:
     """A machine for the team of three, started, robots ``tokens`` alive, every robot's hello in:
     tick 0's clock is out."""
     clock, wire = FakeClock(), Wire(None)
-    machine = WorldMachine(world, wire, len(TEAM), PERIOD, max_steps, clock=clock,
-                           log=logging.getLogger("test.world"), **kwargs)
+    machine = WorldMachine(
+        world, wire, len(TEAM), PERIOD, max_steps, clock=clock, log=logging.getLogger("test.world"), **kwargs
+    )
     t = FakeTransport(machine, clock, wire)
     t.start()
     t.send(*(t.token(r) for r in tokens), *(t.hello(r) for r in TEAM))
@@ -129,9 +141,14 @@ def commands_for(t: FakeTransport, tick: int, robots=TEAM, **kwargs) -> list[Com
 
 
 def same_reading(a: SenseReply, b: SenseReply) -> bool:
-    return (a.robot_id == b.robot_id and a.tick == b.tick and np.array_equal(a.pose, b.pose)
-            and np.array_equal(a.sample_t_s, b.sample_t_s) and np.array_equal(a.positions_m, b.positions_m)
-            and np.array_equal(a.concentration_ppm, b.concentration_ppm))
+    return (
+        a.robot_id == b.robot_id
+        and a.tick == b.tick
+        and np.array_equal(a.pose, b.pose)
+        and np.array_equal(a.sample_t_s, b.sample_t_s)
+        and np.array_equal(a.positions_m, b.positions_m)
+        and np.array_equal(a.concentration_ppm, b.concentration_ppm)
+    )
 
 
 # --------------------------------------------------------------------------------- the start
@@ -142,7 +159,7 @@ def test_the_hello_phase_then_tick_0s_clock_with_every_live_robots_reading(world
     assert 0 < t.m.wait_s <= 1.0 and t.clocks == []
     t.send(*(t.token(r) for r in TEAM), t.hello(0), t.hello(1), t.hello(1))
     t.wait()
-    assert t.clocks == []                       # robot 2 has not said hello
+    assert t.clocks == []  # robot 2 has not said hello
     poses = world.poses
     t.send(t.hello(2))
     assert len(t.clocks) == 1
@@ -150,15 +167,16 @@ def test_the_hello_phase_then_tick_0s_clock_with_every_live_robots_reading(world
     assert (c.tick, c.mode, c.done, c.expect, c.alive) == (0, "lockstep", False, {}, TEAM)
     assert sorted(c.readings) == list(TEAM)
     for r, reading in c.readings.items():
-        assert reading.robot_id == r and reading.tick == 0 and reading.seq == c.seq     # the clock's number
+        assert reading.robot_id == r and reading.tick == 0 and reading.seq == c.seq  # the clock's number
         assert np.array_equal(reading.pose, poses[r])
     assert 0 < t.m.wait_s <= WorldTimeouts.republish_s
 
 
 def test_a_team_that_does_not_say_hello_in_time_is_an_error(world):
     clock, wire = FakeClock(), Wire(None)
-    t = FakeTransport(WorldMachine(world, wire, 3, PERIOD, 100, timeouts=WorldTimeouts(start_s=5.0), clock=clock),
-                      clock, wire)
+    t = FakeTransport(
+        WorldMachine(world, wire, 3, PERIOD, 100, timeouts=WorldTimeouts(start_s=5.0), clock=clock), clock, wire
+    )
     t.start()
     t.send(t.hello(0), t.hello(2))
     for _ in range(4):
@@ -171,8 +189,8 @@ def test_a_team_that_does_not_say_hello_in_time_is_an_error(world):
 def test_a_command_from_every_live_robot_advances_the_tick_and_the_next_clock_expects_their_sent(world):
     t = machine_for(world)
     t_sim = world.t_s
-    t.send(*commands_for(t, 0, robots=(0, 1)), t.command(2, 5), t.command(2, -1))   # a later tick, a hello
-    assert len(t.clocks) == 1                   # robot 2's command for tick 0 is not in
+    t.send(*commands_for(t, 0, robots=(0, 1)), t.command(2, 5), t.command(2, -1))  # a later tick, a hello
+    assert len(t.clocks) == 1  # robot 2's command for tick 0 is not in
     t.send(t.command(2, 0, sent=(7, 8)))
     assert [c.tick for c in t.clocks] == [0, 1]
     assert t.clocks[1].expect == {0: (0,), 1: (1,), 2: (7, 8)}
@@ -200,7 +218,7 @@ def test_a_robot_silent_past_command_s_is_left_behind(world):
     while t.clocks[-1].tick == 0:
         t.wait()
     assert t.clock.t - 1000.0 == pytest.approx(2.0, abs=WorldTimeouts.republish_s)
-    assert t.clocks[-1].tick == 1 and t.clocks[-1].alive == TEAM       # still alive, no longer waited for
+    assert t.clocks[-1].tick == 1 and t.clocks[-1].alive == TEAM  # still alive, no longer waited for
     t.send(*commands_for(t, 1, robots=(0, 1)))
     assert t.clocks[-1].tick == 2
     t.send(*commands_for(t, 2, robots=(0, 1)))  # the last tick: the mission is over
@@ -220,16 +238,16 @@ def test_a_robot_appearing_mid_tick_gets_its_reading_and_the_clock_goes_out_agai
     first = t.clocks[0]
     assert first.alive == (0, 2) and sorted(first.readings) == [0, 2]
     pose = world.poses[1]
-    t.send(t.token(1))                          # no time passes: the clock is re-sent with its reading
+    t.send(t.token(1))  # no time passes: the clock is re-sent with its reading
     assert len(t.clocks) == 2
     again = t.clocks[1]
     assert again.tick == 0 and again.alive == TEAM and sorted(again.readings) == list(TEAM)
     assert again.readings[1].tick == 0 and np.array_equal(again.readings[1].pose, pose)
-    assert all(same_reading(again.readings[r], first.readings[r]) for r in (0, 2))   # the others' are kept
-    t.send(t.token(1))                          # a second token event: not read again (that would drop samples)
+    assert all(same_reading(again.readings[r], first.readings[r]) for r in (0, 2))  # the others' are kept
+    t.send(t.token(1))  # a second token event: not read again (that would drop samples)
     assert len(t.clocks) == 2
     t.send(*commands_for(t, 0, robots=(0, 2)))
-    assert len(t.clocks) == 2                   # the joiner is live: its command is awaited
+    assert len(t.clocks) == 2  # the joiner is live: its command is awaited
     t.send(t.command(1, 0))
     assert t.clocks[-1].tick == 1 and sorted(t.clocks[-1].readings) == list(TEAM)
 
@@ -239,11 +257,11 @@ def test_no_reading_for_a_robot_that_appears_outside_a_tick(world):
     t = FakeTransport(WorldMachine(world, wire, 3, PERIOD, 100, clock=clock), clock, wire)
     t.start()
     t.send(t.token(0), t.token(1), t.hello(0), t.hello(1))
-    t.send(t.token(2))                          # the hello phase: no tick runs, nothing is sent
+    t.send(t.token(2))  # the hello phase: no tick runs, nothing is sent
     assert t.clocks == []
     t.send(t.token(2, False), t.hello(2))
     assert len(t.clocks) == 1 and sorted(t.clocks[0].readings) == [0, 1]
-    t.send(*commands_for(t, 0, robots=(0, 1), status="declared"))          # the mission is over
+    t.send(*commands_for(t, 0, robots=(0, 1), status="declared"))  # the mission is over
     t.send(t.token(2))
     assert t.clocks[-1].alive == TEAM and all(c.done and c.readings == {} for c in t.clocks[1:])
 
@@ -254,7 +272,7 @@ def test_a_sensor_query_in_a_tick_returns_the_reading_of_the_clock(world):
     t.send(t.query(1, 0, "q1"), t.query(1, 0, "q2"))
     first, second = t.answers["q1"], t.answers["q2"]
     assert isinstance(first, SenseReply) and same_reading(first, pushed) and same_reading(second, pushed)
-    assert first.seq > t.clocks[0].seq and second.seq > first.seq       # a reply is a message of its own
+    assert first.seq > t.clocks[0].seq and second.seq > first.seq  # a reply is a message of its own
     assert t.m.queries == 2
     t.send(*commands_for(t, 0))
     t.send(t.query(1, 1, "q3"))
@@ -266,16 +284,20 @@ def test_malformed_payloads_are_counted_and_dropped(world):
     before = len(t.clocks)
     wire, keys = t.wire, t.keys
     stranger = CommandMessage(7, 1, 0.0, 0, np.zeros(2), "searching", ())
-    t.send(CommandIn(keys.cmd(0), b"\x00\xff garbage"), ReportIn(keys.report(1), b""),
-           CommandIn(keys.cmd(7), wire.encode(stranger)),                       # not of this team
-           CommandIn(keys.cmd(1), wire.encode(CommandMessage(2, 1, 0.0, 0, np.zeros(2), "searching"))),  # not its key
-           SenseQuery(keys.sense(0), b"\x92" * 10, "bad"), SenseQuery(keys.sense(9), None, "stranger"),
-           TokenChanged("gsl/alive/x", True))
+    t.send(
+        CommandIn(keys.cmd(0), b"\x00\xff garbage"),
+        ReportIn(keys.report(1), b""),
+        CommandIn(keys.cmd(7), wire.encode(stranger)),  # not of this team
+        CommandIn(keys.cmd(1), wire.encode(CommandMessage(2, 1, 0.0, 0, np.zeros(2), "searching"))),  # not its key
+        SenseQuery(keys.sense(0), b"\x92" * 10, "bad"),
+        SenseQuery(keys.sense(9), None, "stranger"),
+        TokenChanged("gsl/alive/x", True),
+    )
     assert t.m.malformed == 6
     assert isinstance(t.answers["bad"], bytes) and isinstance(t.answers["stranger"], bytes)
     assert len(t.clocks) == before and t.clocks[-1].tick == 0 and t.m.live == set(TEAM)
     t.send(*commands_for(t, 0))
-    assert t.clocks[-1].tick == 1                # nothing else changed
+    assert t.clocks[-1].tick == 1  # nothing else changed
 
 
 def test_the_gas_is_advanced_once_a_tick_and_only_while_no_event_is_queued(world):
@@ -286,27 +308,27 @@ def test_the_gas_is_advanced_once_a_tick_and_only_while_no_event_is_queued(world
     t = FakeTransport(WorldMachine(world, wire, 3, PERIOD, 100, clock=clock), clock, wire)
     t.start()
     t.send(*(t.token(r) for r in TEAM), *(t.hello(r) for r in TEAM), idle=False)
-    assert len(t.clocks) == 1 and calls == []    # events are queued: they go first
+    assert len(t.clocks) == 1 and calls == []  # events are queued: they go first
     t.send(t.query(0, 0, "q"), idle=False)
     assert calls == []
     t.wait()
     assert calls == [PERIOD]
     t.wait()
     t.send(*commands_for(t, 0))
-    assert calls == [PERIOD, PERIOD] and t.clocks[-1].tick == 1      # tick 1's, at once
+    assert calls == [PERIOD, PERIOD] and t.clocks[-1].tick == 1  # tick 1's, at once
 
 
 # -------------------------------------------------------------------------------- the end
 def test_all_declared_ends_the_mission_and_the_result_goes_out_after_the_reports(world):
     t = machine_for(world)
-    t.send(*commands_for(t, 0), *commands_for(t, 1))    # tick 1's commands are for a tick not begun
+    t.send(*commands_for(t, 0), *commands_for(t, 1))  # tick 1's commands are for a tick not begun
     t.send(*commands_for(t, 1, status="declared"))
     assert t.clocks[-1].done and t.clocks[-1].tick == 1 and t.clocks[-1].readings == {} and t.results == []
     t.wait()
     t.send(t.report(0), t.report(1))
     assert t.results == [] and t.clocks[-1].done
     t.send(t.report(2))
-    assert t.published[-1] == "result" and t.m.outcome is None        # until the robots have left
+    assert t.published[-1] == "result" and t.m.outcome is None  # until the robots have left
     result = t.results[0]
     assert result.ticks == 1 and result.trajectories.shape == (2, 3, 3)
     assert np.array_equal(result.source_xy, world.source_xy)
@@ -315,7 +337,7 @@ def test_all_declared_ends_the_mission_and_the_result_goes_out_after_the_reports
     t.send(*(t.token(r, False) for r in TEAM))
     assert t.m.outcome is not None and sorted(t.m.outcome.reports) == list(TEAM)
     assert t.m.outcome.ticks == 1 and t.m.outcome.left_behind == []
-    assert "clock" not in t.published[t.published.index("result"):]
+    assert "clock" not in t.published[t.published.index("result") :]
 
 
 def test_the_result_goes_out_without_the_reports_that_do_not_come(world):
@@ -325,7 +347,7 @@ def test_the_result_goes_out_without_the_reports_that_do_not_come(world):
     while not t.results:
         t.wait()
     assert t.clock.t - 1000.0 == pytest.approx(3.0, abs=WorldTimeouts.republish_s)
-    while t.m.outcome is None:                   # the robots never leave: report_s more
+    while t.m.outcome is None:  # the robots never leave: report_s more
         t.wait()
     assert sorted(t.m.outcome.reports) == [0]
 
@@ -337,18 +359,19 @@ def test_real_time_applies_each_robots_latest_command(world):
     assert (c.tick, c.mode, c.expect, c.readings) == (0, "realtime", {}, {})
     assert t.m.wait_s == pytest.approx(PERIOD / 2.0)
     t.send(t.command(0, 0, cmd=(0.3, 0.0)), t.command(0, 0, cmd=(0.2, 0.1)), t.command(1, 1, cmd=(0.3, 0.0)))
-    assert len(t.clocks) == 1                   # the wall clock, not the commands, sets the pace
+    assert len(t.clocks) == 1  # the wall clock, not the commands, sets the pace
     t.wait()
     assert t.clocks[-1].tick == 1
-    reference.step(np.array([[0.2, 0.1], [0.0, 0.0], [0.0, 0.0]]), PERIOD)   # robot 1's was for a later tick
+    reference.step(np.array([[0.2, 0.1], [0.0, 0.0], [0.0, 0.0]]), PERIOD)  # robot 1's was for a later tick
     assert np.array_equal(world.poses, reference.poses)
-    t.send(t.command(1, 1, cmd=(0.3, 0.0)), t.command(0, 1, cmd=(0.1, 0.0)),
-           t.command(0, 0, cmd=(0.0, 0.0)))     # a command for an older tick changes nothing
+    t.send(
+        t.command(1, 1, cmd=(0.3, 0.0)), t.command(0, 1, cmd=(0.1, 0.0)), t.command(0, 0, cmd=(0.0, 0.0))
+    )  # a command for an older tick changes nothing
     t.wait()
     reference.step(np.array([[0.1, 0.0], [0.3, 0.0], [0.0, 0.0]]), PERIOD)
     assert np.array_equal(world.poses, reference.poses)
     t.send(t.query(2, 2, "q"), t.query(2, 2, "again"))
-    assert len(t.answers["q"].sample_t_s) > 0 and len(t.answers["again"].sample_t_s) == 0   # no per-tick memory
+    assert len(t.answers["q"].sample_t_s) > 0 and len(t.answers["again"].sample_t_s) == 0  # no per-tick memory
     t.send(*commands_for(t, 2, status="declared"))
     t.wait()
     assert t.clocks[-1].done and t.clocks[-1].tick == 2
@@ -372,7 +395,7 @@ def test_resume_from_a_checkpoint_continues_at_its_tick(world, pristine, tmp_pat
     a = machine_for(world, checkpoint=path, mission=_mission(spec, 100))
     for tick in (0, 1):
         a.send(*commands_for(a, tick, cmd=(0.2, 0.1)))
-    a.m.close()                                 # the file holds tick 2, written as its clock went out
+    a.m.close()  # the file holds tick 2, written as its clock went out
     other = copy.deepcopy(pristine[1])
     state = read_checkpoint(path, _mission(spec, 100), other)
     assert state["tick"] == 2 and state["live"] == list(TEAM)
@@ -386,7 +409,7 @@ def test_resume_from_a_checkpoint_continues_at_its_tick(world, pristine, tmp_pat
     b.start()
     b.send(b.token(0), b.token(1), b.query(0, 2, "early"))
     assert b.clocks == [] and b.answers["early"] == b"the world is resuming from a checkpoint; ask again"
-    b.send(b.token(2))                          # the checkpoint's live robots are back: clock 2 again
+    b.send(b.token(2))  # the checkpoint's live robots are back: clock 2 again
     resumed = b.clocks[0]
     assert (resumed.tick, resumed.expect, resumed.alive) == (2, at_2.expect, TEAM) and resumed.t_sim == at_2.t_sim
     assert resumed.seq == at_2.seq and all(same_reading(resumed.readings[r], at_2.readings[r]) for r in TEAM)
@@ -396,8 +419,7 @@ def test_resume_from_a_checkpoint_continues_at_its_tick(world, pristine, tmp_pat
     b.m.close()
 
 
-def test_a_checkpoint_of_the_end_resumes_into_the_end_and_missing_robots_are_not_waited_for(world, pristine,
-                                                                                             tmp_path):
+def test_a_checkpoint_of_the_end_resumes_into_the_end_and_missing_robots_are_not_waited_for(world, pristine, tmp_path):
     spec = pristine[0]
     path = tmp_path / "world.ckpt"
     a = machine_for(world, checkpoint=path, mission=_mission(spec, 100))
@@ -408,11 +430,14 @@ def test_a_checkpoint_of_the_end_resumes_into_the_end_and_missing_robots_are_not
     state = read_checkpoint(path, _mission(spec, 100), other)
     assert state["over"] and state["tick"] == 1
     clock, wire = FakeClock(), Wire(None)
-    b = FakeTransport(WorldMachine(other, wire, 3, PERIOD, 100, timeouts=WorldTimeouts(resume_s=2.0), clock=clock,
-                                   resume=state), clock, wire)
+    b = FakeTransport(
+        WorldMachine(other, wire, 3, PERIOD, 100, timeouts=WorldTimeouts(resume_s=2.0), clock=clock, resume=state),
+        clock,
+        wire,
+    )
     b.start()
     b.send(b.token(0), b.token(1))
-    while not b.clocks:                         # robot 2 does not come back: resumed without it
+    while not b.clocks:  # robot 2 does not come back: resumed without it
         b.wait()
     assert b.clock.t - 1000.0 == pytest.approx(2.0)
     assert b.clocks[0].done and b.clocks[0].tick == 1 and b.clocks[0].alive == (0, 1)

@@ -38,11 +38,11 @@ def random_belief(grid: BeliefGrid, seed: int) -> np.ndarray:
     for _ in range(rng.integers(1, 4)):
         mu = c[rng.integers(len(c))]
         width = rng.uniform(0.2, 3.0)
-        b += rng.uniform(0.2, 1.0) * np.exp(-np.sum((c - mu) ** 2, axis=1) / (2 * width ** 2))
+        b += rng.uniform(0.2, 1.0) * np.exp(-np.sum((c - mu) ** 2, axis=1) / (2 * width**2))
     if rng.random() < 0.3:
         b[rng.random(len(b)) < 0.2] = 0.0
     if rng.random() < 0.2:
-        b = np.round(b / b.max(), 1)          # many exact ties
+        b = np.round(b / b.max(), 1)  # many exact ties
     if b.sum() == 0:
         b[:] = 1.0
     return b / b.sum()
@@ -96,7 +96,7 @@ def test_allocation_invariants(case):
         members = a.region(r)
         assert connected(grid, members)
         region_img = grid.to_image((a.labels == r).astype(float), fill=0.0) > 0
-        assert ndimage.label(region_img, structure=np.ones((3, 3)))[1] == 1   # 8-connected
+        assert ndimage.label(region_img, structure=np.ones((3, 3)))[1] == 1  # 8-connected
         if not a.relaxed:
             assert len(members) <= a.cap_cells
     assert a.cap_cells == pytest.approx(params.alpha * a.active.sum() / m)
@@ -119,7 +119,7 @@ def test_allocation_is_deterministic_and_independent_of_robot_order(case, perm_s
     assert np.array_equal(a.labels, again.labels) and np.array_equal(a.seeds, again.seeds)
     assert a.relaxed == again.relaxed
 
-    perm = np.random.default_rng(perm_seed).permutation(m)     # robot k of the new list is old perm[k]
+    perm = np.random.default_rng(perm_seed).permutation(m)  # robot k of the new list is old perm[k]
     p = allocate(b, grid, xy[perm])
     assert np.array_equal(p.seeds, a.seeds[perm])
     assert np.array_equal(np.where(p.labels >= 0, perm[np.maximum(p.labels, 0)], -1), a.labels)
@@ -174,7 +174,7 @@ def test_fewer_active_cells_than_robots_take_the_top_cells_overall():
     b[3] = 1.0
     a = allocate(b, grid, np.array([[0.1, 0.1], [0.7, 0.1], [0.3, 0.1]]))
     assert sorted(a.seeds.tolist()) == [0, 1, 3]
-    assert a.seeds.tolist() == [0, 3, 1]      # each seed to the robot standing on it
+    assert a.seeds.tolist() == [0, 3, 1]  # each seed to the robot standing on it
     assert a.active.sum() == 3 and not a.unreachable.any()
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from swarm.estimator import (EstimatorParams, RankEstimator, full_log_likelihood, lag_predictions,
-                             normalize_log)
-from swarm.sensor import SensorParams, MoxSensor
+from swarm.estimator import EstimatorParams, RankEstimator, full_log_likelihood, lag_predictions, normalize_log
+from swarm.sensor import MoxSensor, SensorParams
 
 TOL = 1e-9
 # the paper's EDF ranks (eqs. 4–5) at the σ² = 0.5 used before docs/sensor-estimator.md §3b
@@ -48,9 +48,15 @@ def feed(estimator: RankEstimator, z, predictions, streams, chunks):
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120), n_e=st.integers(1, 40),
-       levels=st.sampled_from([0, 1, 3, 10]), zero_fraction=st.sampled_from([0.0, 0.5, 0.9, 1.0]),
-       chunks=st.lists(st.integers(1, 150), min_size=1, max_size=4), lag=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 120),
+    n_e=st.integers(1, 40),
+    levels=st.sampled_from([0, 1, 3, 10]),
+    zero_fraction=st.sampled_from([0.0, 0.5, 0.9, 1.0]),
+    chunks=st.lists(st.integers(1, 150), min_size=1, max_size=4),
+    lag=st.booleans(),
+)
 def test_incremental_equals_full_recomputation(seed, n, n_e, levels, zero_fraction, chunks, lag):
     z, predictions, streams = history(seed, n, n_e, levels, zero_fraction)
     params = EstimatorParams(lag_aware=lag)
@@ -64,6 +70,7 @@ def test_incremental_equals_full_recomputation(seed, n, n_e, levels, zero_fracti
 
 def test_incremental_matches_scipy_max_rank():
     from scipy.stats import rankdata
+
     z, predictions, _ = history(3, 200, 30, levels=4, zero_fraction=0.6)
     params = PAPER
     z_rank = rankdata(z, method="max") / len(z)
@@ -88,13 +95,17 @@ def test_sample_order_does_not_matter_without_lag():
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 80), levels=st.sampled_from([0, 3]),
-       transform=st.sampled_from(["exp", "cube", "affine", "voltage"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 80),
+    levels=st.sampled_from([0, 3]),
+    transform=st.sampled_from(["exp", "cube", "affine", "voltage"]),
+)
 def test_rank_invariance_under_increasing_transform(seed, n, levels, transform):
     z, predictions, _ = history(seed, n, 15, levels, zero_fraction=0.4)
     functions = {
         "exp": lambda x: np.exp(3.0 * x),
-        "cube": lambda x: x ** 3 + x,
+        "cube": lambda x: x**3 + x,
         "affine": lambda x: 7.0 * x - 2.0,
         "voltage": lambda x: 5.0 * 1000.0 / (1000.0 + 1500.0 * (1.0 + x / 4.57) ** -0.7155),
     }
@@ -217,10 +228,12 @@ def test_lag_option_helps_a_lagging_sensor():
     for _ in range(10):
         true = int(rng.integers(len(centres)))
         waypoints = np.column_stack([rng.uniform(0.0, 6.0, 12), rng.uniform(0.0, 3.0, 12)])
-        legs = [np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.027)), endpoint=False)
-                for a, b in zip(waypoints[:-1], waypoints[1:])]
-        points = np.concatenate(legs)                     # 0.027 m per 0.1 s step
-        concentration = predict(points)[:, true].astype(float) * 0.01   # peak ≈ 7 ppm
+        legs = [
+            np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.027)), endpoint=False)
+            for a, b in zip(waypoints[:-1], waypoints[1:])
+        ]
+        points = np.concatenate(legs)  # 0.027 m per 0.1 s step
+        concentration = predict(points)[:, true].astype(float) * 0.01  # peak ≈ 7 ppm
         readings = sensor_readings(1500.0, concentration, noise=False, seed=0)
         positions = points[readings.sample_index]
         for lag in (False, True):
@@ -243,11 +256,19 @@ def test_empty_estimator_is_the_prior_and_bad_inputs_are_rejected():
 
 # ------------------------------------------------------------------ mid-ranks and rank tolerance
 
+
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120), n_e=st.integers(1, 30),
-       levels=st.sampled_from([0, 3, 10]), zero_fraction=st.sampled_from([0.0, 0.5, 1.0]),
-       chunks=st.lists(st.integers(1, 150), min_size=1, max_size=4),
-       ties=st.sampled_from(["max", "mid"]), tolerance=st.sampled_from([0.0, 0.1, 0.5]), lag=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 120),
+    n_e=st.integers(1, 30),
+    levels=st.sampled_from([0, 3, 10]),
+    zero_fraction=st.sampled_from([0.0, 0.5, 1.0]),
+    chunks=st.lists(st.integers(1, 150), min_size=1, max_size=4),
+    ties=st.sampled_from(["max", "mid"]),
+    tolerance=st.sampled_from([0.0, 0.1, 0.5]),
+    lag=st.booleans(),
+)
 def test_tolerant_ranks_incremental_equals_full(seed, n, n_e, levels, zero_fraction, chunks, ties, tolerance, lag):
     z, predictions, streams = history(seed, n, n_e, levels, zero_fraction)
     params = EstimatorParams(rank_ties=ties, rank_tolerance=tolerance, lag_aware=lag)
@@ -259,12 +280,14 @@ def test_tolerant_ranks_incremental_equals_full(seed, n, n_e, levels, zero_fract
 
 def test_mid_ranks_match_scipy_average_rank():
     from scipy.stats import rankdata
+
     z, predictions, _ = history(4, 200, 30, levels=4, zero_fraction=0.6)
     params = EstimatorParams(rank_ties="mid")
     # the mid-rank (#≤ + #<)/(2N), with scipy's max rank = #≤ and min rank = #< + 1
     z_rank = (rankdata(z, method="max") + rankdata(z, method="min") - 1) / (2 * len(z))
-    c_rank = (rankdata(predictions, method="max", axis=0) + rankdata(predictions, method="min", axis=0) - 1) \
-        / (2 * len(z))
+    c_rank = (rankdata(predictions, method="max", axis=0) + rankdata(predictions, method="min", axis=0) - 1) / (
+        2 * len(z)
+    )
     expected = -0.5 * ((c_rank - z_rank[:, None]) ** 2).sum(axis=0) / params.variance
     estimator = RankEstimator(30, params)
     for t in range(len(z)):
@@ -278,20 +301,23 @@ def test_tolerance_makes_nearly_constant_predictions_uninformative():
     rng = np.random.default_rng(1)
     n = 400
     z = rng.random(n)
-    flat = 1.0 + 0.05 * rng.random(n)                   # varies by 5 %
-    lucky = z + 0.8 * rng.random(n)                     # noisy but aligned with z
+    flat = 1.0 + 0.05 * rng.random(n)  # varies by 5 %
+    lucky = z + 0.8 * rng.random(n)  # noisy but aligned with z
     predictions = np.stack([flat, np.zeros(n), lucky], axis=1).astype(np.float32)
     tolerant = EstimatorParams(rank_ties="mid", rank_tolerance=0.1)
     est = RankEstimator(3, tolerant)
     est.add_many(z, predictions)
     ll = est.log_likelihood()
-    z_mid = (np.argsort(np.argsort(z)) + 0.5) / n      # no ties in z
+    z_mid = (np.argsort(np.argsort(z)) + 0.5) / n  # no ties in z
     neutral = -0.5 * np.sum((0.5 - z_mid) ** 2) / tolerant.variance
     assert ll[0] == pytest.approx(neutral, abs=1e-9)
     assert ll[1] == pytest.approx(neutral, abs=1e-9)
     # the paper's ranks score the 5 % wiggles as if they meant something (about N/6 for noise)
-    paper = full_log_likelihood(z, predictions, EstimatorParams(sigma_m2=tolerant.sigma_m2, sigma_e2=tolerant.sigma_e2,
-                                                                rank_ties="max", rank_tolerance=0.0))
+    paper = full_log_likelihood(
+        z,
+        predictions,
+        EstimatorParams(sigma_m2=tolerant.sigma_m2, sigma_e2=tolerant.sigma_e2, rank_ties="max", rank_tolerance=0.0),
+    )
     assert paper[0] < ll[0] - 10
     # an aligned candidate still beats "no information" under both
     assert ll[2] > ll[0] and paper[2] > paper[0]

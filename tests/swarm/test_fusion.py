@@ -74,13 +74,16 @@ def test_map_ties_go_to_the_lowest_index():
     assert fusion.map_index(np.array([-1.0, 0.0, 0.0, -np.inf, 0.0])) == 1
 
 
-@pytest.mark.parametrize("bad", [
-    np.full(5, -np.inf),
-    np.array([0.0, np.nan]),
-    np.array([0.0, np.inf]),
-    np.zeros((2, 2)),
-    np.zeros(0),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.full(5, -np.inf),
+        np.array([0.0, np.nan]),
+        np.array([0.0, np.inf]),
+        np.zeros((2, 2)),
+        np.zeros(0),
+    ],
+)
 def test_invalid_log_beliefs_are_rejected(bad):
     with pytest.raises(ValueError):
         fusion.normalize_log(bad)

@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm.linkloss import (LinkBurst, LinkLossSpec, Partition, ReceiverLinks, parse_burst, parse_links,
-                            parse_partitions, receiver_rng)
+from swarm.linkloss import (
+    LinkBurst,
+    LinkLossSpec,
+    Partition,
+    ReceiverLinks,
+    parse_burst,
+    parse_links,
+    parse_partitions,
+    receiver_rng,
+)
 from swarm.wire import LinkLossMessage, ProtocolError, Wire
 
 
@@ -17,10 +25,10 @@ def rate(links: ReceiverLinks, sender: int, n: int = 20000, t: float = 0.0) -> f
 def test_default_and_per_link_rates_with_precedence():
     spec = LinkLossSpec(default=0.1, links={"0->2": 0.5, "*->2": 0.9, "1->*": 0.0})
     rx = ReceiverLinks(spec, 2, np.random.default_rng(1))
-    assert rate(rx, 0) == pytest.approx(0.5, abs=0.02)       # i->j beats *->j
-    assert rate(rx, 1) == pytest.approx(0.1, abs=0.02)       # *->j beats i->*
+    assert rate(rx, 0) == pytest.approx(0.5, abs=0.02)  # i->j beats *->j
+    assert rate(rx, 1) == pytest.approx(0.1, abs=0.02)  # *->j beats i->*
     other = ReceiverLinks(spec, 3, np.random.default_rng(1))
-    assert rate(other, 1) == 1.0                              # 1->* = 0 applies to receiver 3
+    assert rate(other, 1) == 1.0  # 1->* = 0 applies to receiver 3
     assert rate(other, 0) == pytest.approx(0.9, abs=0.02)
     assert other.dropped == pytest.approx(0.1 * 20000, rel=0.1)
 
@@ -38,7 +46,7 @@ def test_partition_cuts_both_directions_only_in_its_window():
     into_0 = ReceiverLinks(spec, 0, np.random.default_rng(0))
     assert into_1.delivers(0, 59.9) and not into_1.delivers(0, 60.0) and not into_1.delivers(2, 119.9)
     assert into_1.delivers(0, 120.0)
-    assert not into_0.delivers(1, 90.0) and into_0.delivers(2, 90.0)   # 0 and 2 are on the same side
+    assert not into_0.delivers(1, 90.0) and into_0.delivers(2, 90.0)  # 0 and 2 are on the same side
 
 
 def test_gilbert_elliott_bursts_have_the_expected_mean_loss_and_length():
@@ -48,7 +56,7 @@ def test_gilbert_elliott_bursts_have_the_expected_mean_loss_and_length():
     stationary_bad = p_enter / (p_enter + p_leave)
     assert 1 - got.mean() == pytest.approx(stationary_bad, abs=0.02)
     edges = np.diff(np.concatenate([[0], (~got).astype(int), [0]]))
-    lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)     # runs of lost messages
+    lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)  # runs of lost messages
     assert lengths.mean() == pytest.approx(1 / p_leave, rel=0.15)
 
 

@@ -102,8 +102,8 @@ def test_astar_goes_around_the_wind_tunnel_walls():
     assert path is not None
     assert np.allclose(path[0], (1.0, 1.0)) and np.allclose(path[-1], (9.0, 3.0))
     length = np.sum(np.hypot(*np.diff(path, axis=0).T))
-    assert length > np.hypot(8.0, 2.0) + 0.1          # the straight line is blocked by both walls
-    assert len(path) <= 8                              # shortcut to a few waypoints
+    assert length > np.hypot(8.0, 2.0) + 0.1  # the straight line is blocked by both walls
+    assert len(path) <= 8  # shortcut to a few waypoints
     # the S: it must pass below the north wall (x 3.75-4.25) and above the south wall (6.75-7.25)
     pts = dense(path)
     assert pts[np.abs(pts[:, 0] - 4.0) < 0.25, 1].max() < 1.5
@@ -124,7 +124,7 @@ def test_no_path_is_none_and_robots_are_planned_around():
 
 def test_start_and_goal_inside_the_inflation_are_snapped():
     grid = inflated("wind_tunnel")
-    path = plan_path(grid, (0.02, 0.02), (4.0, 3.0))      # a corner / inside the north wall
+    path = plan_path(grid, (0.02, 0.02), (4.0, 3.0))  # a corner / inside the north wall
     assert path is not None
     assert np.hypot(*(path[0] - (0.02, 0.02))) < 0.2
     assert np.hypot(*(path[-1] - (4.0, 3.0))) < 0.4 and not (3.75 < path[-1][0] < 4.25 and path[-1][1] > 1.5)
@@ -137,8 +137,7 @@ def test_goal_lies_in_the_robots_own_region(name, seed, m):
     rng = np.random.default_rng(seed)
     grid = BeliefGrid(0.2, ~rasterize(resolve_map(name), 0.2).solid)
     c = grid.centers_m()
-    b = sum(np.exp(-np.sum((c - c[rng.integers(len(c))]) ** 2, axis=1) / rng.uniform(0.1, 4))
-            for _ in range(3)) + 1e-4
+    b = sum(np.exp(-np.sum((c - c[rng.integers(len(c))]) ** 2, axis=1) / rng.uniform(0.1, 4)) for _ in range(3)) + 1e-4
     b /= b.sum()
     xy = c[rng.choice(len(c), m, replace=False)]
     a = allocate(b, grid, xy)
@@ -151,7 +150,7 @@ def test_goal_lies_in_the_robots_own_region(name, seed, m):
 def test_goal_is_the_weighted_centroid_snapped_into_a_non_convex_region():
     grid = BeliefGrid(0.2, np.ones((5, 5), dtype=bool))
     labels = -np.ones(25, dtype=int)
-    ring = [k for k in range(25) if k // 5 in (0, 4) or k % 5 in (0, 4)]   # a hollow square
+    ring = [k for k in range(25) if k // 5 in (0, 4) or k % 5 in (0, 4)]  # a hollow square
     labels[ring] = 0
     b = np.ones(25) / 25
     goal = region_goal(b, labels, 0, grid)
@@ -199,17 +198,22 @@ def test_controller_follows_a_path_on_the_wind_tunnel():
 def doorway_map(wall_thickness_m: float):
     """4 m × 2 m, a wall across the middle with a 0.4 m gap: room for one robot at a time."""
     x0 = 2.0 - wall_thickness_m / 2
-    return parse_map({
-        "schema_version": 1, "name": "doorway",
-        "area": {"width_m": 4.0, "height_m": 2.0, "cell_size_m": 0.05},
-        "obstacles": [
-            {"x_min_m": x0, "y_min_m": 0.0, "x_max_m": x0 + wall_thickness_m, "y_max_m": 0.8},
-            {"x_min_m": x0, "y_min_m": 1.2, "x_max_m": x0 + wall_thickness_m, "y_max_m": 2.0}],
-        "inlets": [{"wall": "east", "start_m": 0.0, "end_m": 2.0, "speed_mps": 0.5}],
-        "outlets": [{"wall": "west", "start_m": 0.0, "end_m": 2.0}],
-        "source_region": {"x_min_m": 3.0, "y_min_m": 0.5, "x_max_m": 3.5, "y_max_m": 1.5},
-        "start_region": {"x_min_m": 0.5, "y_min_m": 0.5, "x_max_m": 1.0, "y_max_m": 1.5},
-    }, "test.toml")
+    return parse_map(
+        {
+            "schema_version": 1,
+            "name": "doorway",
+            "area": {"width_m": 4.0, "height_m": 2.0, "cell_size_m": 0.05},
+            "obstacles": [
+                {"x_min_m": x0, "y_min_m": 0.0, "x_max_m": x0 + wall_thickness_m, "y_max_m": 0.8},
+                {"x_min_m": x0, "y_min_m": 1.2, "x_max_m": x0 + wall_thickness_m, "y_max_m": 2.0},
+            ],
+            "inlets": [{"wall": "east", "start_m": 0.0, "end_m": 2.0, "speed_mps": 0.5}],
+            "outlets": [{"wall": "west", "start_m": 0.0, "end_m": 2.0}],
+            "source_region": {"x_min_m": 3.0, "y_min_m": 0.5, "x_max_m": 3.5, "y_max_m": 1.5},
+            "start_region": {"x_min_m": 0.5, "y_min_m": 0.5, "x_max_m": 1.0, "y_max_m": 1.5},
+        },
+        "test.toml",
+    )
 
 
 def drive_team(spec, poses, goals, t_max_s: float, dt_s: float = 0.1, replan_every: int = 5):
@@ -228,8 +232,7 @@ def drive_team(spec, poses, goals, t_max_s: float, dt_s: float = 0.1, replan_eve
         if step % replan_every == 0:
             for k in range(m):
                 others = [n for n in range(m) if n != k]
-                plans[k] = plan_among_robots(grid, k, poses[k, :2], goals[k], others, poses[others, :2],
-                                             goals[others])
+                plans[k] = plan_among_robots(grid, k, poses[k, :2], goals[k], others, poses[others, :2], goals[others])
                 index[k] = 0
                 manoeuvres.add(plans[k].manoeuvre)
         commands = np.zeros((m, 2))
@@ -251,13 +254,13 @@ def drive_team(spec, poses, goals, t_max_s: float, dt_s: float = 0.1, replan_eve
 def test_two_robots_pass_through_one_doorway_from_opposite_sides(wall_thickness_m, swap):
     spec = doorway_map(wall_thickness_m)
     poses = [(1.0, 1.0, 0.0), (3.0, 1.0, math.pi)]
-    goals = [(3.3, 1.0), (0.7, 1.0)]                   # head-on through the same gap
+    goals = [(3.3, 1.0), (0.7, 1.0)]  # head-on through the same gap
     if swap:
-        poses, goals = poses[::-1], goals[::-1]         # the other robot has right of way
+        poses, goals = poses[::-1], goals[::-1]  # the other robot has right of way
     reached, manoeuvres = drive_team(spec, poses, goals, t_max_s=60.0)
     assert all(r is not None for r in reached), f"stuck: reached at {reached}"
     assert max(reached) < 40.0
-    assert Manoeuvre.RETREAT in manoeuvres            # someone did have to give way
+    assert Manoeuvre.RETREAT in manoeuvres  # someone did have to give way
 
 
 @settings(max_examples=12, deadline=None)
@@ -279,7 +282,7 @@ def test_random_head_on_doorway_crossings_never_deadlock(seed, wall_thickness_m)
 
 def test_yield_rule_is_by_id():
     grid = inflate(OccupancyGrid(0.05, rasterize(doorway_map(1.0)).solid))
-    a, b = (1.45, 1.0), (2.3, 1.0)                    # at the mouth of a 1 m corridor, and in it
+    a, b = (1.45, 1.0), (2.3, 1.0)  # at the mouth of a 1 m corridor, and in it
     ga, gb = (3.3, 1.0), (0.7, 1.0)
     low = plan_among_robots(grid, 0, a, ga, [1], [b], [gb])
     high = plan_among_robots(grid, 1, b, gb, [0], [a], [ga])

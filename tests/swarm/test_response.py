@@ -45,12 +45,12 @@ def test_the_inverse_recovers_a_static_signal_the_lag_hides():
     each step (τ_decay 15.7 s), the inverted one is on it from the first full window."""
     clean = replace(PARAMS.without_noise(), drift_relative=0.0)
     levels = [0.0, 40.0, 5.0, 80.0, 0.0, 20.0]
-    conc = lambda t: levels[min(int((t - 1e-9) // 20), len(levels) - 1)]   # noqa: E731
+    conc = lambda t: levels[min(int((t - 1e-9) // 20), len(levels) - 1)]  # noqa: E731
     times, volts = fly(conc, clean, 20 * len(levels))
     got = -features(times, volts, clean)
     raw = np.array([resistance_ohm(v, sensor_type(clean)) for v in volts])
     want = np.array([steady_resistance(conc(t), clean) for t in times])
-    settled = np.array([(t % 20) >= 2.0 for t in times])        # a full window inside one level
+    settled = np.array([(t % 20) >= 2.0 for t in times])  # a full window inside one level
     assert np.max(np.abs(got[settled] - want[settled]) / want[settled]) < 1e-6
     assert np.max(np.abs(raw[settled] - want[settled]) / want[settled]) > 0.3
 
@@ -59,7 +59,7 @@ def test_ranks_of_the_inverted_readings_follow_the_concentration_not_the_path_hi
     """A robot leaving a plume: the lagged readings still rank the first clean seconds above a
     weak plume later on; the inverted ones rank them as the concentrations do."""
     clean = replace(PARAMS.without_noise(), drift_relative=0.0)
-    conc = lambda t: 60.0 if t <= 30 else (0.0 if t <= 45 else 2.0)    # noqa: E731
+    conc = lambda t: 60.0 if t <= 30 else (0.0 if t <= 45 else 2.0)  # noqa: E731
     times, volts = fly(conc, clean, 70)
     sel = np.array([(32 <= t <= 44) or (60 <= t <= 70) for t in times])
     truth = np.array([conc(t) for t in times])[sel]
@@ -78,13 +78,14 @@ def test_features_rank_the_same_whatever_the_units_r0(baseline_ohm, seed, window
     clean = replace(PARAMS.without_noise(), drift_relative=0.0)
     rng = np.random.default_rng(seed)
     pulses = rng.uniform(0, 50, 12)
-    conc = lambda t: pulses[int(t // 10) % 12]    # noqa: E731
+    conc = lambda t: pulses[int(t // 10) % 12]  # noqa: E731
     ref = features(*fly(conc, clean, 120), clean, window)
     other = replace(clean, baseline_ohm=baseline_ohm)
     got = features(*fly(conc, other, 120), other, window)
-    snap = lambda f, r0: np.round(f / r0, 9)     # noqa: E731
-    np.testing.assert_array_equal(rank_counts(snap(got, baseline_ohm), 1.0, True),
-                                  rank_counts(snap(ref, clean.baseline_ohm), 1.0, True))
+    snap = lambda f, r0: np.round(f / r0, 9)  # noqa: E731
+    np.testing.assert_array_equal(
+        rank_counts(snap(got, baseline_ohm), 1.0, True), rank_counts(snap(ref, clean.baseline_ohm), 1.0, True)
+    )
 
 
 def test_mode_none_passes_readings_through_and_calibrated_readings_are_never_inverted():

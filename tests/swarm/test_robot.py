@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.wire import BeliefMessage, StateMessage, Wire
 from swarm.robot import DECLARED, MOVING, WAITING, Observation, Robot, RobotParams
 from swarm.sensor import SensorParams
+from swarm.wire import BeliefMessage, StateMessage, Wire
 
 W, H = 4.0, 2.0
 GRID = BeliefGrid(cell_size_m=0.2, free=np.ones((10, 20), dtype=bool))
@@ -27,20 +27,25 @@ def toy_table() -> PredictionTable:
     c = GRID.centers_m()
     along = c[None, None, :, 0] - xs[..., None]
     across = ys[..., None] - c[None, None, :, 1]
-    values = np.where(along >= 0, np.exp(-along / 2.0) * np.exp(-across ** 2 / 0.1), 0.0)
+    values = np.where(along >= 0, np.exp(-along / 2.0) * np.exp(-(across**2) / 0.1), 0.0)
     return PredictionTable(cell_size_m=0.1, shape=(ny, nx), values=values.reshape(ny * nx, -1).astype(np.float32))
 
 
 TABLE = toy_table()
 SENSOR = SensorParams(calibrated=True)
-WIRE = Wire(GRID.free, GRID.cell_size_m)   # messages travel as on the network: encoded, then decoded
+WIRE = Wire(GRID.free, GRID.cell_size_m)  # messages travel as on the network: encoded, then decoded
 
 
 def unicycle(pose, cmd, dt):
     v, w = cmd
     x, y, th = pose
-    return np.array([np.clip(x + v * math.cos(th) * dt, 0.1, W - 0.1), np.clip(y + v * math.sin(th) * dt, 0.1, H - 0.1),
-                     th + w * dt])
+    return np.array(
+        [
+            np.clip(x + v * math.cos(th) * dt, 0.1, W - 0.1),
+            np.clip(y + v * math.sin(th) * dt, 0.1, H - 0.1),
+            th + w * dt,
+        ]
+    )
 
 
 def fly(robots, poses, inbox_filter=lambda msg, receiver: True, t_max=400.0, dt=0.2):
@@ -51,8 +56,13 @@ def fly(robots, poses, inbox_filter=lambda msg, receiver: True, t_max=400.0, dt=
         for r in robots:
             pos = poses[r.id][:2]
             truth = float(TABLE.predict(pos[None])[0, SOURCE]) * 10.0
-            obs = Observation(t_s=t, pose=poses[r.id], sample_t_s=np.array([t - 0.1, t]),
-                              positions_m=np.array([pos, pos]), concentration_ppm=np.array([truth, truth]))
+            obs = Observation(
+                t_s=t,
+                pose=poses[r.id],
+                sample_t_s=np.array([t - 0.1, t]),
+                positions_m=np.array([pos, pos]),
+                concentration_ppm=np.array([truth, truth]),
+            )
             outs[r.id] = r.step(obs, inboxes[r.id])
             inboxes[r.id] = []
         for sender, out in outs.items():
@@ -66,8 +76,9 @@ def fly(robots, poses, inbox_filter=lambda msg, receiver: True, t_max=400.0, dt=
     return t
 
 
-PARAMS = RobotParams(min_iterations=2, max_iterations=6, entropy_threshold_nats=0.5, share_timeout_s=40.0,
-                     goal_timeout_s=30.0)
+PARAMS = RobotParams(
+    min_iterations=2, max_iterations=6, entropy_threshold_nats=0.5, share_timeout_s=40.0, goal_timeout_s=30.0
+)
 
 
 def make(robot_id, team, params=PARAMS, seed=0):
@@ -118,8 +129,12 @@ def test_silent_peer_is_waited_for_only_until_the_timeout():
     robots = [make(0, (0, 1), quick), make(1, (0, 1), quick)]
     poses = {0: np.array([0.5, 0.5, 0.0]), 1: np.array([0.5, 1.5, 0.0])}
     # robot 1's beliefs never reach robot 0
-    fly(robots, poses, inbox_filter=lambda msg, receiver: not (receiver == 0 and isinstance(msg, BeliefMessage)),
-        t_max=60.0)
+    fly(
+        robots,
+        poses,
+        inbox_filter=lambda msg, receiver: not (receiver == 0 and isinstance(msg, BeliefMessage)),
+        t_max=60.0,
+    )
     first = robots[0].history[0]
     assert first.peers_used == (0,)
     assert first.t_s >= quick.share_timeout_s - 1e-9
@@ -132,8 +147,13 @@ def test_share_timeout_must_outlast_a_trip():
 
 def test_robot_publishes_its_state_and_waits_while_sharing():
     robot = make(0, (0, 1))
-    obs = Observation(t_s=0.0, pose=np.array([0.5, 1.0, 0.0]), sample_t_s=np.array([0.0]),
-                      positions_m=np.array([[0.5, 1.0]]), concentration_ppm=np.array([0.0]))
+    obs = Observation(
+        t_s=0.0,
+        pose=np.array([0.5, 1.0, 0.0]),
+        sample_t_s=np.array([0.0]),
+        positions_m=np.array([[0.5, 1.0]]),
+        concentration_ppm=np.array([0.0]),
+    )
     out = robot.step(obs, [])
     kinds = [type(m) for m in out.outbox]
     assert BeliefMessage in kinds and StateMessage in kinds
@@ -147,7 +167,12 @@ def test_robot_publishes_its_state_and_waits_while_sharing():
 def test_wrong_sized_peer_belief_is_dropped_and_counted():
     robot = make(0, (0, 1))
     bad = BeliefMessage(1, 1, 0.0, 0, np.zeros(3), np.zeros(5))
-    obs = Observation(t_s=0.0, pose=np.array([0.5, 1.0, 0.0]), sample_t_s=np.zeros(0),
-                      positions_m=np.zeros((0, 2)), concentration_ppm=np.zeros(0))
+    obs = Observation(
+        t_s=0.0,
+        pose=np.array([0.5, 1.0, 0.0]),
+        sample_t_s=np.zeros(0),
+        positions_m=np.zeros((0, 2)),
+        concentration_ppm=np.zeros(0),
+    )
     robot.step(obs, [bad])
     assert robot.messages_malformed == 1 and robot.phase == WAITING

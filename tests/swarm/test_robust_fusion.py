@@ -24,9 +24,9 @@ def test_poe_mode_is_the_plain_product():
 def test_floor_stops_a_veto():
     honest = [gaussian(100, 40, 8), gaussian(100, 42, 8)]
     poisoned = honest[0].copy()
-    poisoned[35:46] = -np.inf                          # zero at the source
+    poisoned[35:46] = -np.inf  # zero at the source
     plain = fusion.fuse([*honest, poisoned])
-    assert not np.isfinite(plain[40])                  # plain PoE: the source can never be declared
+    assert not np.isfinite(plain[40])  # plain PoE: the source can never be declared
     fused, _ = fuse_with([*honest, poisoned], FusionParams("floored", floor_nats=5.0))
     assert np.isfinite(fused).all()
     f = floored(poisoned, 5.0)
@@ -46,8 +46,10 @@ def test_robust_leaves_out_the_expert_that_disagrees_and_only_a_minority():
     assert overlap(good[0], good[0]) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("bad", [dict(mode="vote"), dict(floor_nats=0.0), dict(reject_overlap=1.0),
-                                 dict(reject_mass=0.0), dict(reject_mass=1.5)])
+@pytest.mark.parametrize(
+    "bad",
+    [dict(mode="vote"), dict(floor_nats=0.0), dict(reject_overlap=1.0), dict(reject_mass=0.0), dict(reject_mass=1.5)],
+)
 def test_fusion_params_are_checked(bad):
     with pytest.raises(ValueError):
         FusionParams(**bad)
@@ -74,25 +76,26 @@ def test_stuck_and_reversed_sensors():
 
 
 def test_a_stuck_sensor_is_detected_and_its_robot_shares_the_prior(wind_cache_dir, builtin_winds):
-    from tools.mission import MissionConfig
     from tools.batch import run_mission
+    from tools.mission import MissionConfig
 
-    record, mission = run_mission(MissionConfig(map="office", seed=0, faults="1:stuck", max_time_s=60.0),
-                                  cache_dir=wind_cache_dir)
+    record, mission = run_mission(
+        MissionConfig(map="office", seed=0, faults="1:stuck", max_time_s=60.0), cache_dir=wind_cache_dir
+    )
     stuck, healthy = mission.robots[1], mission.robots[0]
     assert stuck.sensor_failed and not healthy.sensor_failed and not mission.robots[2].sensor_failed
-    assert np.allclose(stuck._own_share.log_belief, stuck._own_share.log_belief[0])   # uniform
+    assert np.allclose(stuck._own_share.log_belief, stuck._own_share.log_belief[0])  # uniform
 
 
 def test_robust_leaves_out_an_expert_that_vetoes_the_consensus():
     honest = [gaussian(200, 100, 10), gaussian(200, 103, 12), gaussian(200, 97, 11)]
     poisoned = gaussian(200, 100, 10)
-    poisoned[95:106] = -np.inf                       # its own belief, zeroed at the source
+    poisoned[95:106] = -np.inf  # its own belief, zeroed at the source
     fused, kept = fuse_with([*honest, poisoned], FusionParams("robust"))
     assert kept == (0, 1, 2)
     assert abs(fusion.map_index(fused) - 100) <= 2
     plain = fusion.fuse([*honest, poisoned])
-    assert abs(fusion.map_index(plain) - 100) > 5       # the plain product is pushed off the source
+    assert abs(fusion.map_index(plain) - 100) > 5  # the plain product is pushed off the source
 
 
 def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
@@ -100,20 +103,20 @@ def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
     it, but a third of their mass is on the hole's floor; reject_mass catches it."""
     honest = [gaussian(200, 104, 10), gaussian(200, 106, 12), gaussian(200, 103, 11)]
     poisoned = gaussian(200, 104, 10)
-    poisoned[92:102] = -np.inf                       # zero just below the consensus' peak
+    poisoned[92:102] = -np.inf  # zero just below the consensus' peak
     _, kept = fuse_with([*honest, poisoned], FusionParams("robust", reject_mass=1.0))
-    assert kept == (0, 1, 2, 3)                      # the MAP rule alone keeps it
+    assert kept == (0, 1, 2, 3)  # the MAP rule alone keeps it
     _, kept = fuse_with([*honest, poisoned], FusionParams("robust", reject_mass=0.2))
     assert kept == (0, 1, 2)
     _, kept = fuse_with(honest, FusionParams("robust", reject_mass=0.2))
-    assert kept == (0, 1, 2)                         # agreeing experts are never on each other's floor
+    assert kept == (0, 1, 2)  # agreeing experts are never on each other's floor
 
 
 def test_sticky_robust_keeps_a_distrusted_expert_out_but_only_a_minority():
     good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10)]
     _, kept = fuse_with(good, FusionParams("robust", sticky=True), distrusted=[1])
-    assert kept == (0, 2)                            # left out although it agrees now
+    assert kept == (0, 2)  # left out although it agrees now
     _, kept = fuse_with(good, FusionParams("robust", sticky=True), distrusted=[0, 1, 2])
-    assert len(kept) == 2                            # never more than (M − 1) // 2
+    assert len(kept) == 2  # never more than (M − 1) // 2
     _, kept = fuse_with(good, FusionParams("poe"), distrusted=[1])
-    assert kept == (0, 1, 2)                         # plain PoE ignores reputations
+    assert kept == (0, 1, 2)  # plain PoE ignores reputations

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from swarm.errors import ConfigError
-from swarm.sensor import (MoxSensor, SensorParams, load_sensor_params, sensor_init, sensor_update,
-                          target_ratio)
+from swarm.sensor import MoxSensor, SensorParams, load_sensor_params, sensor_init, sensor_update, target_ratio
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "sensors" / "tgs2620.toml"
 
@@ -26,8 +25,7 @@ def ratio_from_v(volts, params: SensorParams):
 def test_clean_air_output(baseline_ohm, expected_v):
     params = load_sensor_params(CONFIG, baseline_ohm=baseline_ohm)
     assert params.clean_air_v() == pytest.approx(expected_v, abs=1e-3)
-    readings = MoxSensor(params.without_noise(), np.random.default_rng(0)).feed(
-        np.arange(1, 51) * 0.1, np.zeros(50))
+    readings = MoxSensor(params.without_noise(), np.random.default_rng(0)).feed(np.arange(1, 51) * 0.1, np.zeros(50))
     np.testing.assert_allclose(readings.values, expected_v, atol=1e-3)
     # with noise on, the mean stays there (background noise is clipped at 0 ppm, so slightly above)
     noisy = MoxSensor(params, np.random.default_rng(1)).feed(np.arange(1, 601) * 0.1, np.zeros(600))
@@ -37,14 +35,18 @@ def test_clean_air_output(baseline_ohm, expected_v):
 def test_output_rises_with_gas():
     params = SensorParams(baseline_ohm=500.0).without_noise()
     concentration = np.array([0.0, 1.0, 10.0, 100.0, 1000.0])
-    volts = params.supply_v * params.load_ohm / (params.load_ohm + params.baseline_ohm * target_ratio(concentration, params))
+    volts = (
+        params.supply_v
+        * params.load_ohm
+        / (params.load_ohm + params.baseline_ohm * target_ratio(concentration, params))
+    )
     assert np.all(np.diff(volts) > 0)
 
 
 def test_step_response_time_constants():
     params = SensorParams(baseline_ohm=500.0).without_noise()
     dt_s = 0.01
-    times = np.arange(1, 10001) * dt_s                     # 100 s
+    times = np.arange(1, 10001) * dt_s  # 100 s
     concentration = np.where(times <= 50.0 + 1e-9, 100.0, 0.0)
     state = sensor_init(params, np.random.default_rng(0))
     ratios = []
@@ -68,8 +70,9 @@ def test_dt_consistency():
     def run(dt_s: float):
         times = np.arange(1, int(round(60.0 / dt_s)) + 1) * dt_s
         # piecewise constant on (a, b] intervals whose ends are on both grids
-        concentration = np.select([times <= 5.0 + 1e-9, times <= 12.0 + 1e-9, times <= 30.0 + 1e-9],
-                                  [0.0, 40.0, 3.0], 0.0)
+        concentration = np.select(
+            [times <= 5.0 + 1e-9, times <= 12.0 + 1e-9, times <= 30.0 + 1e-9], [0.0, 40.0, 3.0], 0.0
+        )
         return MoxSensor(params, np.random.default_rng(0)).feed(times, concentration)
 
     coarse, fine = run(0.1), run(0.05)
@@ -80,7 +83,7 @@ def test_dt_consistency():
 
 def test_readout_clock_and_sample_indices():
     params = SensorParams()
-    times = np.arange(1, 101) * 0.1                        # 0.1 .. 10.0 s
+    times = np.arange(1, 101) * 0.1  # 0.1 .. 10.0 s
     readings = MoxSensor(params, np.random.default_rng(0)).feed(times, np.zeros(100))
     np.testing.assert_allclose(readings.times_s, np.arange(1, 11) * 1.0)
     np.testing.assert_array_equal(readings.sample_index, np.arange(9, 100, 10))
@@ -96,8 +99,7 @@ def test_readout_clock_and_sample_indices():
     np.testing.assert_array_equal(np.concatenate([first.values, second.values]), readings.values)
 
     # irregular samples: a reading at the first sample at or after each whole second
-    irregular = MoxSensor(params, np.random.default_rng(0)).feed(
-        np.array([0.0, 0.7, 1.3, 1.9, 2.0, 3.5]), np.zeros(6))
+    irregular = MoxSensor(params, np.random.default_rng(0)).feed(np.array([0.0, 0.7, 1.3, 1.9, 2.0, 3.5]), np.zeros(6))
     np.testing.assert_allclose(irregular.times_s, [0.0, 1.3, 2.0, 3.5])
     np.testing.assert_array_equal(irregular.sample_index, [0, 2, 4, 5])
 
@@ -121,7 +123,7 @@ def test_same_seed_same_readings_and_chunking_does_not_matter():
     b = MoxSensor(params, np.random.default_rng(42)).feed(times, concentration)
     np.testing.assert_array_equal(a.values, b.values)
     sensor = MoxSensor(params, np.random.default_rng(42))
-    chunked = np.concatenate([sensor.feed(times[i:i + 7], concentration[i:i + 7]).values for i in range(0, 300, 7)])
+    chunked = np.concatenate([sensor.feed(times[i : i + 7], concentration[i : i + 7]).values for i in range(0, 300, 7)])
     np.testing.assert_array_equal(chunked, a.values)
     other = MoxSensor(params, np.random.default_rng(43)).feed(times, concentration)
     assert not np.array_equal(other.values, a.values)
@@ -154,15 +156,18 @@ def write(tmp_path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("old, new, key", [
-    ("tau_rise_s = 2.96", "tau_rise_s = 2.96\ntau_fall_s = 3.0", "dynamics.tau_fall_s"),
-    ("tau_rise_s = 2.96", "tau_rise_s = -1.0", "dynamics.tau_rise_s"),
-    ("load_ohm = 1000.0", "load_ohm = \"1k\"", "circuit.load_ohm"),
-    ("calibrated = false", "calibrated = 0", "readout.calibrated"),
-    ("output_v = 0.002\n", "", "noise.output_v"),
-    ("schema_version = 1", "schema_version = 2", "schema_version"),
-    ("name = \"tgs2620\"", "name = \"tgs2620\"\ncolour = \"red\"", "colour"),
-])
+@pytest.mark.parametrize(
+    "old, new, key",
+    [
+        ("tau_rise_s = 2.96", "tau_rise_s = 2.96\ntau_fall_s = 3.0", "dynamics.tau_fall_s"),
+        ("tau_rise_s = 2.96", "tau_rise_s = -1.0", "dynamics.tau_rise_s"),
+        ("load_ohm = 1000.0", 'load_ohm = "1k"', "circuit.load_ohm"),
+        ("calibrated = false", "calibrated = 0", "readout.calibrated"),
+        ("output_v = 0.002\n", "", "noise.output_v"),
+        ("schema_version = 1", "schema_version = 2", "schema_version"),
+        ('name = "tgs2620"', 'name = "tgs2620"\ncolour = "red"', "colour"),
+    ],
+)
 def test_config_errors_name_file_and_key(tmp_path, old, new, key):
     text = CONFIG.read_text()
     assert old in text

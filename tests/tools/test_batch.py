@@ -9,15 +9,30 @@ import numpy as np
 import pytest
 
 from swarm.errors import ConfigError
-from tools.mission import MissionConfig
 from tools.batch import LinkModel, run_mission
 from tools.gsl_run import main as gsl_run
+from tools.mission import MissionConfig
 
 pytestmark = pytest.mark.slow
 
-RECORD_KEYS = {"map", "seed", "method", "sensors", "robots", "true_source_xy_m", "declared_xy_m", "error_m",
-               "success", "team_path_m", "iterations", "t_sim_s", "wall_s", "final_entropy", "bytes_sent",
-               "messages_dropped"}
+RECORD_KEYS = {
+    "map",
+    "seed",
+    "method",
+    "sensors",
+    "robots",
+    "true_source_xy_m",
+    "declared_xy_m",
+    "error_m",
+    "success",
+    "team_path_m",
+    "iterations",
+    "t_sim_s",
+    "wall_s",
+    "final_entropy",
+    "bytes_sent",
+    "messages_dropped",
+}
 
 
 def without_wall(record):
@@ -29,7 +44,7 @@ def test_same_seed_same_record_and_one_allocation_for_the_team(wind_cache_dir, b
     config = MissionConfig(map="warehouse", seed=3, method=method, max_time_s=240.0)
     a, mission = run_mission(config, cache_dir=wind_cache_dir)
     b, _ = run_mission(config, cache_dir=wind_cache_dir)
-    assert RECORD_KEYS <= set(a)
+    assert set(a) >= RECORD_KEYS
     assert without_wall(a) == without_wall(b)
     assert a["iterations"] >= 1 and a["team_path_m"] > 0
     # every robot fused the same belief and computed the same allocation at every iteration
@@ -47,8 +62,10 @@ def test_four_configurations_of_a_trial_share_source_and_starts(wind_cache_dir, 
     records = []
     for method in ("belief-sharing", "measurement-aggregation"):
         for sensors in ("uncalibrated", "calibrated"):
-            rec, mission = run_mission(MissionConfig(map="office", seed=5, method=method, sensors=sensors,
-                                                     max_time_s=30.0), cache_dir=wind_cache_dir)
+            rec, mission = run_mission(
+                MissionConfig(map="office", seed=5, method=method, sensors=sensors, max_time_s=30.0),
+                cache_dir=wind_cache_dir,
+            )
             records.append((rec["true_source_xy_m"], [t[0].tolist() for t in mission.trajectories]))
     assert all(r == records[0] for r in records)
 
@@ -77,12 +94,25 @@ def test_bad_mission_config_names_the_key():
 
 def test_gsl_run_prints_the_record_and_writes_a_figure(tmp_path, wind_cache_dir, builtin_winds, capsys):
     fig = tmp_path / "mission.png"
-    rc = gsl_run(["--map", "warehouse", "--seed", "1", "--max-time-s", "120", "--json", "--figure", str(fig),
-                  "--cache-dir", str(wind_cache_dir)])
+    rc = gsl_run(
+        [
+            "--map",
+            "warehouse",
+            "--seed",
+            "1",
+            "--max-time-s",
+            "120",
+            "--json",
+            "--figure",
+            str(fig),
+            "--cache-dir",
+            str(wind_cache_dir),
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out.splitlines()
     record = json.loads(out[0])
-    assert RECORD_KEYS <= set(record) and record["map"] == "warehouse"
+    assert set(record) >= RECORD_KEYS and record["map"] == "warehouse"
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

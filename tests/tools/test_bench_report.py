@@ -16,15 +16,26 @@ from swarm.errors import ConfigError
 from tools import bench, report
 from tools.mission import MissionConfig, apply_overrides, parse_set
 
-
 # ---------------------------------------------------------------------------------------------- --set
 
 
 def test_set_parses_nested_keys_bools_and_numbers():
-    overrides = parse_set(["robot.estimator.lag_aware=true", "robot.allocation.alpha=2.0",
-                                 "max_time_s=600", "robot.min_iterations=3", "sensor_file=some/file.toml"])
-    assert overrides == {"robot.estimator.lag_aware": True, "robot.allocation.alpha": 2.0, "max_time_s": 600,
-                         "robot.min_iterations": 3, "sensor_file": "some/file.toml"}
+    overrides = parse_set(
+        [
+            "robot.estimator.lag_aware=true",
+            "robot.allocation.alpha=2.0",
+            "max_time_s=600",
+            "robot.min_iterations=3",
+            "sensor_file=some/file.toml",
+        ]
+    )
+    assert overrides == {
+        "robot.estimator.lag_aware": True,
+        "robot.allocation.alpha": 2.0,
+        "max_time_s": 600,
+        "robot.min_iterations": 3,
+        "sensor_file": "some/file.toml",
+    }
     config = apply_overrides(MissionConfig(), overrides)
     assert config.robot.estimator.lag_aware is True
     assert config.robot.allocation.alpha == 2.0
@@ -41,17 +52,20 @@ def test_set_changes_related_fields_together():
     assert (config.robot.goal_timeout_s, config.robot.share_timeout_s) == (100.0, 200.0)
 
 
-@pytest.mark.parametrize("item, key", [
-    ("robot.estimator.no_such_thing=1", "robot.estimator.no_such_thing"),
-    ("nonsense=1", "nonsense"),
-    ("max_time_s=abc", "max_time_s"),
-    ("robot.estimator.lag_aware=3", "robot.estimator.lag_aware"),
-    ("robot.min_iterations=2.5", "robot.min_iterations"),
-    ("robot.allocation.alpha=0.5", "robot.allocation.alpha"),
-    ("link_loss=2", "link_loss"),
-    ("robot.allocation=1", "robot.allocation"),
-    ("seed=4", "seed"),
-])
+@pytest.mark.parametrize(
+    "item, key",
+    [
+        ("robot.estimator.no_such_thing=1", "robot.estimator.no_such_thing"),
+        ("nonsense=1", "nonsense"),
+        ("max_time_s=abc", "max_time_s"),
+        ("robot.estimator.lag_aware=3", "robot.estimator.lag_aware"),
+        ("robot.min_iterations=2.5", "robot.min_iterations"),
+        ("robot.allocation.alpha=0.5", "robot.allocation.alpha"),
+        ("link_loss=2", "link_loss"),
+        ("robot.allocation=1", "robot.allocation"),
+        ("seed=4", "seed"),
+    ],
+)
 def test_set_bad_key_or_value_exits_2_naming_the_key(item, key, tmp_path, capsys):
     rc = bench.main(["--maps", "warehouse", "--seeds", "0", "--set", item, "--out", str(tmp_path / "r.csv")])
     err = capsys.readouterr().err.strip()
@@ -81,7 +95,9 @@ def test_seed_and_map_lists():
         with pytest.raises(ConfigError, match="--seeds"):
             bench.parse_int_list(bad)
     assert bench.parse_name_list("office, warehouse", ["office", "warehouse", "wind_tunnel"], "--maps") == [
-        "office", "warehouse"]
+        "office",
+        "warehouse",
+    ]
     with pytest.raises(ConfigError, match="--methods"):
         bench.parse_name_list("belief-sharing,voting", ["belief-sharing"], "--methods")
 
@@ -92,11 +108,18 @@ def test_unknown_map_exits_2(tmp_path, capsys):
 
 
 def test_design_keeps_a_trials_configurations_together():
-    specs = bench.design(["office", "warehouse"], [0, 1], ["belief-sharing", "measurement-aggregation"],
-                         ["uncalibrated", "calibrated"], [3], "", {})
+    specs = bench.design(
+        ["office", "warehouse"],
+        [0, 1],
+        ["belief-sharing", "measurement-aggregation"],
+        ["uncalibrated", "calibrated"],
+        [3],
+        "",
+        {},
+    )
     assert len(specs) == 16
     for start in range(0, 16, 4):
-        trial = specs[start:start + 4]
+        trial = specs[start : start + 4]
         assert len({(s.map, s.seed) for s in trial}) == 1
         assert len({(s.method, s.sensors) for s in trial}) == 4
 
@@ -107,8 +130,22 @@ def test_a_failing_run_is_recorded_not_dropped(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(bench, "run_mission", explode)
     out = tmp_path / "r.csv"
-    rc = bench.main(["--maps", "warehouse", "--seeds", "4", "--methods", "belief-sharing", "--sensors", "calibrated",
-                     "--jobs", "1", "--out", str(out)])
+    rc = bench.main(
+        [
+            "--maps",
+            "warehouse",
+            "--seeds",
+            "4",
+            "--methods",
+            "belief-sharing",
+            "--sensors",
+            "calibrated",
+            "--jobs",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 1
     err = capsys.readouterr().err
     assert "seed=4" in err and "solver diverged" in err
@@ -124,16 +161,38 @@ def test_a_failing_run_is_recorded_not_dropped(tmp_path, monkeypatch, capsys):
 @pytest.mark.slow
 def test_tiny_run_resumes_and_reports(tmp_path, wind_cache_dir, builtin_winds, monkeypatch):
     out = tmp_path / "results.csv"
-    argv = ["--maps", "warehouse", "--seeds", "0", "--methods", "belief-sharing", "--sensors", "uncalibrated",
-            "--jobs", "1", "--set", "max_time_s=60", "--tag", "tiny", "--out", str(out),
-            "--cache-dir", str(wind_cache_dir)]
+    argv = [
+        "--maps",
+        "warehouse",
+        "--seeds",
+        "0",
+        "--methods",
+        "belief-sharing",
+        "--sensors",
+        "uncalibrated",
+        "--jobs",
+        "1",
+        "--set",
+        "max_time_s=60",
+        "--tag",
+        "tiny",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(wind_cache_dir),
+    ]
     assert bench.main(argv) == 0
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 1
     row = rows[0]
     assert row["status"] == "ok" and row["tag"] == "tiny"
     assert (row["map"], row["seed"], row["method"], row["sensors"], row["robots"]) == (
-        "warehouse", "0", "belief-sharing", "uncalibrated", "3")
+        "warehouse",
+        "0",
+        "belief-sharing",
+        "uncalibrated",
+        "3",
+    )
     assert json.loads(row["overrides"]) == {"max_time_s": 60}
     assert float(row["t_sim_s"]) <= 60.0 + 1e-9
     assert row["success"] in ("True", "False")
@@ -160,9 +219,23 @@ def test_tiny_run_resumes_and_reports(tmp_path, wind_cache_dir, builtin_winds, m
 
 def _row(seed, method, error_m, success, tag="", status="ok", map_name="office", sensors="uncalibrated", plume=""):
     row = {name: "" for name in bench.COLUMNS}
-    row.update(status=status, tag=tag, map=map_name, seed=seed, method=method, sensors=sensors, robots=3,
-               error_m=error_m, success=success, team_path_m=10.0 + seed, iterations=5 + seed % 3,
-               t_sim_s=100.0 + seed, bytes_sent_total=0, overrides="{}", plume=plume)
+    row.update(
+        status=status,
+        tag=tag,
+        map=map_name,
+        seed=seed,
+        method=method,
+        sensors=sensors,
+        robots=3,
+        error_m=error_m,
+        success=success,
+        team_path_m=10.0 + seed,
+        iterations=5 + seed % 3,
+        t_sim_s=100.0 + seed,
+        bytes_sent_total=0,
+        overrides="{}",
+        plume=plume,
+    )
     return row
 
 
@@ -220,7 +293,10 @@ def test_report_writes_files_and_filters_tags(synthetic_csv, tmp_path, capsys):
     assert "1 failed runs excluded" in summary
     assert "| office | uncalibrated | Belief Sharing | 10 | 0.45 | 0.23–0.67 | 7/10 | 70 % [40, 89] |" in summary
     assert "| **all maps** | uncalibrated | Measurement Aggregation | 10 |" in summary
-    assert "| office | uncalibrated | 10 | -0.275 | 10 / 0 | 0.00195 | 0.00195 | 7 / 5 | 3 | 1 | 4 | 2 | 0.625 |" in summary
+    assert (
+        "| office | uncalibrated | 10 | -0.275 | 10 / 0 | 0.00195 | 0.00195 | 7 / 5 | 3 | 1 | 4 | 2 | 0.625 |"
+        in summary
+    )
 
     assert report.main([str(synthetic_csv), "--out", str(tmp_path / "abl"), "--tag", "ablation"]) == 0
     assert "| office | uncalibrated | Belief Sharing | 1 | 99.00 |" in (tmp_path / "abl" / "summary.md").read_text()
@@ -244,16 +320,36 @@ def test_sigterm_stops_the_sweep_and_its_workers(tmp_path, wind_cache_dir, built
     """SIGTERM is handled as Ctrl-C: exit 143, finished rows kept, and no worker left flying."""
     from swarm_helpers import wait_gone
 
-    proc = subprocess.Popen([sys.executable, "-m", "tools.bench", "--maps", "warehouse", "--seeds", "0-5",
-                             "--methods", "belief-sharing", "--sensors", "uncalibrated", "--jobs", "2",
-                             "--out", str(tmp_path / "r.csv"), "--cache-dir", str(wind_cache_dir)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.bench",
+            "--maps",
+            "warehouse",
+            "--seeds",
+            "0-5",
+            "--methods",
+            "belief-sharing",
+            "--sensors",
+            "uncalibrated",
+            "--jobs",
+            "2",
+            "--out",
+            str(tmp_path / "r.csv"),
+            "--cache-dir",
+            str(wind_cache_dir),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         workers: list[int] = []
         while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
             workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read()]
-            time.sleep(0.1)   # polling the process table, with a deadline
+            time.sleep(0.1)  # polling the process table, with a deadline
         assert len(workers) == 2, "the pool's two workers never appeared"
         everything = _children(proc.pid)
         proc.send_signal(signal.SIGTERM)
@@ -273,7 +369,7 @@ def test_report_keeps_plume_models_apart_and_pairs_them(tmp_path):
     an empty plume (files from before the axis) are exact."""
     rows = []
     for s in range(6):
-        rows.append(_row(s, "belief-sharing", 0.1, True))                                   # exact, old style
+        rows.append(_row(s, "belief-sharing", 0.1, True))  # exact, old style
         rows.append(_row(s, "belief-sharing", 0.1 + 0.2 * s, s < 2, plume="ddpm"))
     path = tmp_path / "plumes.csv"
     with path.open("w", newline="") as fh:

@@ -29,7 +29,7 @@ def run_cli(capsys):
         capsys.readouterr()
         try:
             rc = {"gsl-run": gsl_run, "swarm-up": up_main}[tool](list(args))
-        except SystemExit as exc:        # argparse rejects a choice this way
+        except SystemExit as exc:  # argparse rejects a choice this way
             rc = exc.code
         return Result(rc, capsys.readouterr().err)
 
@@ -76,17 +76,20 @@ def test_bad_sensor_file(tmp_path, run_cli, tool, what, edit, key):
     assert str(path) in line and key in line
 
 
-@pytest.mark.parametrize("args, key", [
-    (["--set", "robot.no_such_key=1"], "robot.no_such_key"),
-    (["--set", "robot.allocation.alpha=-1"], "alpha"),
-    (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
-    (["--links", "0-2=0.5"], "link_links"),
-    (["--partition", "1@90-30"], "link_partition"),
-    (["--burst", "0.1"], "link_burst"),
-    (["--link-loss", "1.5"], "link_loss"),
-    (["--robots", "0"], "robots"),
-    (["--codec", "float16"], "--codec"),
-])
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["--set", "robot.no_such_key=1"], "robot.no_such_key"),
+        (["--set", "robot.allocation.alpha=-1"], "alpha"),
+        (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
+        (["--links", "0-2=0.5"], "link_links"),
+        (["--partition", "1@90-30"], "link_partition"),
+        (["--burst", "0.1"], "link_burst"),
+        (["--link-loss", "1.5"], "link_loss"),
+        (["--robots", "0"], "robots"),
+        (["--codec", "float16"], "--codec"),
+    ],
+)
 def test_bad_mission_values(run_cli, args, key):
     proc = run_cli("swarm-up", "--map", "office", *args)
     assert proc.returncode == 2, proc.stderr
@@ -96,15 +99,23 @@ def test_bad_mission_values(run_cli, args, key):
 def test_bad_zenoh_config_file(tmp_path):
     path = tmp_path / "bad.json5"
     path.write_text("{ mode: 'peer', listen: { endpoints: [ }")
-    proc = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "router", "--zenoh-config", str(path)],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.swarm_cli", "router", "--zenoh-config", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     line = proc.stderr.strip().splitlines()[-1]
     assert str(path) in line and "zenoh-config" in line
 
 
 def test_missing_zenoh_config_file(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "world", "--zenoh-config", str(tmp_path / "none.json5")],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.swarm_cli", "world", "--zenoh-config", str(tmp_path / "none.json5")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert "none.json5" in proc.stderr and "zenoh-config" in proc.stderr

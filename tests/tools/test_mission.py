@@ -10,8 +10,14 @@ from dataclasses import replace
 import pytest
 
 from swarm.errors import ConfigError
-from tools.mission import (MissionConfig, add_mission_arguments, apply_overrides, mission_from_args, read_mission,
-                           write_mission)
+from tools.mission import (
+    MissionConfig,
+    add_mission_arguments,
+    apply_overrides,
+    mission_from_args,
+    read_mission,
+    write_mission,
+)
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -21,17 +27,32 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 
 def test_a_mission_file_gives_back_the_same_config(tmp_path):
-    config = apply_overrides(MissionConfig(map="office", robots=4, seed=7, link_loss=0.25, faults="1:stuck",
-                                           link_partition="2@10-20", max_time_s=123.5),
-                             {"robot.allocation.alpha": 2.5, "robot.estimator.lag_aware": True})
+    config = apply_overrides(
+        MissionConfig(
+            map="office", robots=4, seed=7, link_loss=0.25, faults="1:stuck", link_partition="2@10-20", max_time_s=123.5
+        ),
+        {"robot.allocation.alpha": 2.5, "robot.estimator.lag_aware": True},
+    )
     path = write_mission(config, tmp_path / "mission.json")
     assert read_mission(path) == config
     assert mission_from_args(parse(["--mission", str(path)])) == config
 
 
 def test_flags_and_set_give_the_config_they_name():
-    args = parse(["--map", "office", "--robots", "2", "--links", "0->1=0.5", "--codec", "raw-f32",
-                  "--set", "robot.max_iterations=7"])
+    args = parse(
+        [
+            "--map",
+            "office",
+            "--robots",
+            "2",
+            "--links",
+            "0->1=0.5",
+            "--codec",
+            "raw-f32",
+            "--set",
+            "robot.max_iterations=7",
+        ]
+    )
     config = mission_from_args(args)
     assert (config.map, config.robots, config.link_links, config.belief_codec) == ("office", 2, "0->1=0.5", "raw-f32")
     assert config.robot.max_iterations == 7
@@ -44,12 +65,17 @@ def test_a_mission_file_with_other_mission_flags_is_refused(tmp_path):
         mission_from_args(parse(["--mission", str(path), "--seed", "3"]))
 
 
-@pytest.mark.parametrize("content, problem", [
-    ("{", "cannot read"), ("[1]", "one JSON object"), ('{"schema_version": 99}', "schema_version"),
-    ('{"schema_version": 1, "colour": "red"}', "colour"),
-    ('{"schema_version": 1, "robot": {"allocation": {"alfa": 1}}}', "robot.allocation.alfa"),
-    ('{"schema_version": 1, "robots": "three"}', "robots"),
-])
+@pytest.mark.parametrize(
+    "content, problem",
+    [
+        ("{", "cannot read"),
+        ("[1]", "one JSON object"),
+        ('{"schema_version": 99}', "schema_version"),
+        ('{"schema_version": 1, "colour": "red"}', "colour"),
+        ('{"schema_version": 1, "robot": {"allocation": {"alfa": 1}}}', "robot.allocation.alfa"),
+        ('{"schema_version": 1, "robots": "three"}', "robots"),
+    ],
+)
 def test_a_bad_mission_file_names_the_file_and_the_key(tmp_path, content, problem):
     path = tmp_path / "bad.json"
     path.write_text(content)

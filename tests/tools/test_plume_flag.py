@@ -13,18 +13,34 @@ from tools.gsl_run import main as gsl_run
 
 def test_gsl_run_with_the_ddpm_returns_a_record(wind_cache_dir, builtin_winds, capsys):
     pytest.importorskip("torch")
-    rc = gsl_run(["--map", "warehouse", "--seed", "1", "--max-time-s", "40", "--plume", "ddpm", "--json",
-                  "--cache-dir", str(wind_cache_dir)])
+    rc = gsl_run(
+        [
+            "--map",
+            "warehouse",
+            "--seed",
+            "1",
+            "--max-time-s",
+            "40",
+            "--plume",
+            "ddpm",
+            "--json",
+            "--cache-dir",
+            str(wind_cache_dir),
+        ]
+    )
     assert rc == 0
     record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert record["plume"] == "ddpm" and record["map"] == "warehouse"
     assert record["t_sim_s"] <= 40.0 + 1e-9 and sum(record["measurements"]) > 0
 
 
-@pytest.mark.parametrize("tool, argv", [
-    (gsl_run, ["--plume", "cnn"]),
-    (bench_main, ["--plume", "exact,cnn", "--seeds", "0", "--maps", "office"]),
-])
+@pytest.mark.parametrize(
+    "tool, argv",
+    [
+        (gsl_run, ["--plume", "cnn"]),
+        (bench_main, ["--plume", "exact,cnn", "--seeds", "0", "--maps", "office"]),
+    ],
+)
 def test_bad_plume_value_exits_2_naming_the_key(tool, argv, capsys, tmp_path):
     capsys.readouterr()
     rc = tool(argv + (["--out", str(tmp_path / "r.csv")] if tool is bench_main else []))

@@ -22,24 +22,43 @@ import msgpack
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from swarm_helpers import wait_gone
 
 from swarm import fusion
-from swarm_helpers import wait_gone
 from swarm.allocation import allocate
-from swarm.wire import (TOOL_SENDER, BeliefMessage, CommandMessage, Keys, LinkLossMessage, LinkLossSpec,
-                            MeasurementsMessage, ReportMessage, StateMessage, Wire, WorldResult, decode_log_belief)
 from swarm.robot import RobotParams
 from swarm.transport import free_tcp_ports
-from tools.mission import MissionConfig, belief_grid, build_knowledge, mission_wire
+from swarm.wire import (
+    TOOL_SENDER,
+    BeliefMessage,
+    CommandMessage,
+    Keys,
+    LinkLossMessage,
+    LinkLossSpec,
+    MeasurementsMessage,
+    ReportMessage,
+    StateMessage,
+    Wire,
+    WorldResult,
+    decode_log_belief,
+)
 from tools.batch import run_mission
+from tools.mission import MissionConfig, belief_grid, build_knowledge, mission_wire
 from tools.record_node import belief_probabilities
 from tools.swarm_report import analyse, load, report_main
 from world.maps import resolve_map
 
 MISSION = ["--map", "office", "--seed", "3", "--max-time-s", "30"]
 ROOT = Path(__file__).resolve().parents[2]
-VOLATILE = ("wall_s", "loop_wall_s", "launcher_wall_s", "runtime", "robots_reported", "belief_latency_ms",
-            "messages_late")
+VOLATILE = (
+    "wall_s",
+    "loop_wall_s",
+    "launcher_wall_s",
+    "runtime",
+    "robots_reported",
+    "belief_latency_ms",
+    "messages_late",
+)
 
 
 # ------------------------------------------------------------------ a protobuf reader (no deps)
@@ -63,12 +82,12 @@ def _fields(buf: bytes):
         if wt == 0:
             v, i = _varint(buf, i)
         elif wt == 1:
-            v, i = buf[i:i + 8], i + 8
+            v, i = buf[i : i + 8], i + 8
         elif wt == 2:
             n, i = _varint(buf, i)
-            v, i = buf[i:i + n], i + n
+            v, i = buf[i : i + n], i + n
         elif wt == 5:
-            v, i = buf[i:i + 4], i + 4
+            v, i = buf[i : i + 4], i + 4
         else:
             raise ValueError(f"unsupported wire type {wt}")
         yield num, wt, v
@@ -127,8 +146,11 @@ class ProtoSchema:
                 vals = [bytes(v)]
             elif ftype in self.SCALAR:
                 fmt = self.SCALAR[ftype]
-                vals = list(struct.unpack(f"<{len(v) // struct.calcsize(fmt)}{fmt[1]}", v)) if wt == 2 else \
-                    [struct.unpack(fmt, v)[0]]
+                vals = (
+                    list(struct.unpack(f"<{len(v) // struct.calcsize(fmt)}{fmt[1]}", v))
+                    if wt == 2
+                    else [struct.unpack(fmt, v)[0]]
+                )
             else:  # varint kinds: int32/64, uint32/64, bool, enum (packed when wire type 2)
                 if wt == 2:
                     vals, j = [], 0
@@ -151,9 +173,14 @@ def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
     env = dict(os.environ, GSL_SWARM_CACHE=str(cache), PYTHONUNBUFFERED="1")
     mcap = out / "run.mcap"
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "tools.launcher", "--json", "--out", str(out),
-                             "--record", str(mcap), *MISSION, *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), "--record", str(mcap), *MISSION, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         stdout, stderr = proc.communicate(timeout=240)
     except subprocess.TimeoutExpired:
@@ -163,8 +190,14 @@ def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
     pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else []
     left = wait_gone(pids)
     lines = stdout.strip().splitlines()
-    return {"rc": proc.returncode, "stderr": stderr, "record": json.loads(lines[-1]) if lines else None,
-            "mcap": mcap, "left": left, "wall_s": time.perf_counter() - t0}
+    return {
+        "rc": proc.returncode,
+        "stderr": stderr,
+        "record": json.loads(lines[-1]) if lines else None,
+        "mcap": mcap,
+        "left": left,
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -213,9 +246,11 @@ def test_recording_holds_every_published_message(recordings, wire, topology):
     assert run["rc"] == 0, run["stderr"][-3000:]
     assert run["left"] == []
     record = run["record"]
+
     # recording does not change the mission: the same record as the batch runtime
     def same(r):
         return {k: v for k, v in r.items() if k not in VOLATILE}
+
     assert same(record) == same(recordings["batch"])
     assert re.search(r"\[recorder\] .*wrote \d+ messages .*gsl/belief/0=\d+", run["stderr"])
     summary, meta, msgs = _read(run["mcap"])
@@ -231,10 +266,10 @@ def test_recording_holds_every_published_message(recordings, wire, topology):
     decoded = defaultdict(list)
     for key, ms in raw.items():
         for m in ms:
-            msg = wire.decode(key, m.data)            # every raw payload is a valid message
+            msg = wire.decode(key, m.data)  # every raw payload is a valid message
             d = msgpack.unpackb(m.data)
             assert m.publish_time == d["stamp_ns"] and m.sequence == d["seq"] & 0xFFFFFFFF
-            assert m.log_time >= m.publish_time - 1_000_000   # one host: received after it was sent
+            assert m.log_time >= m.publish_time - 1_000_000  # one host: received after it was sent
             decoded[key].append(msg)
     m_robots = record["robots"]
     reports = {r: decoded[keys.report(r)][-1] for r in range(m_robots)}
@@ -247,7 +282,7 @@ def test_recording_holds_every_published_message(recordings, wire, topology):
         beliefs = decoded[keys.belief(r)]
         assert all(isinstance(b, BeliefMessage) for b in beliefs)
         seqs = [b.seq for b in beliefs]
-        assert seqs == sorted(set(seqs))                # strictly increasing, no duplicates
+        assert seqs == sorted(set(seqs))  # strictly increasing, no duplicates
         # one belief per iteration: 0 … k−1 (mission ended while moving) or 0 … k (while waiting)
         its = [b.iteration for b in beliefs]
         k = reports[r].iteration
@@ -255,14 +290,16 @@ def test_recording_holds_every_published_message(recordings, wire, topology):
         # lossless: what the robot's commands say it published is exactly what was recorded
         cmds = [c for c in decoded[keys.cmd(r)] if isinstance(c, CommandMessage)]
         sent = {s for c in cmds for s in c.sent}
-        recorded = {msg.seq for kind in ("belief", "meas", "state")
-                    for msg in decoded[getattr(keys, kind)(r)]
-                    if isinstance(msg, (BeliefMessage, MeasurementsMessage, StateMessage))}
+        recorded = {
+            msg.seq
+            for kind in ("belief", "meas", "state")
+            for msg in decoded[getattr(keys, kind)(r)]
+            if isinstance(msg, (BeliefMessage, MeasurementsMessage, StateMessage))
+        }
         assert sent == recorded and recorded
         assert {c.tick for c in cmds} >= set(range(result.ticks))
         # the robot's own traffic count: each belief/meas/state payload once per receiver
-        p2p = sum(len(m.data) for kind in ("belief", "meas", "state")
-                  for m in raw.get(getattr(keys, kind)(r), []))
+        p2p = sum(len(m.data) for kind in ("belief", "meas", "state") for m in raw.get(getattr(keys, kind)(r), []))
         assert reports[r].bytes_sent == p2p * (m_robots - 1)
     membership = json.loads(meta["summary"]["membership"])
     assert {(e["robot"], e["event"]) for e in membership} >= {(r, "joined") for r in range(m_robots)}
@@ -283,8 +320,9 @@ def test_grids_are_the_published_beliefs(recordings, wire):
     latest = {}
     n_fused = 0
     # walk the beliefs in arrival order: each one gives its own grid and a fused grid
-    arrivals = sorted((m.log_time, key, i, m) for key, ms in raw.items() if key.startswith("gsl/belief/")
-                      for i, m in enumerate(ms))
+    arrivals = sorted(
+        (m.log_time, key, i, m) for key, ms in raw.items() if key.startswith("gsl/belief/") for i, m in enumerate(ms)
+    )
     for _, key, i, m in arrivals:
         r = int(key.rsplit("/", 1)[1])
         g = grids[f"/belief/{r}"][i]
@@ -298,7 +336,7 @@ def test_grids_are_the_published_beliefs(recordings, wire):
         assert g["frame_id"] == "map" and g["column_count"] == nx
         assert g["row_stride"] == 4 * nx and g["cell_stride"] == 4
         assert g["cell_size"] == {"x": pytest.approx(0.2), "y": pytest.approx(0.2)}
-        assert g["fields"] == [{"name": "belief", "type": 7}]       # offset 0 is the proto3 default
+        assert g["fields"] == [{"name": "belief", "type": 7}]  # offset 0 is the proto3 default
         assert g["pose"]["orientation"] == {"w": 1.0} and g["pose"].get("position", {}) == {}
         assert g["timestamp"]["seconds"] * 10**9 + g["timestamp"].get("nanos", 0) == d["stamp_ns"]
         assert wire.decode(key, m.data).iteration == d["iteration"]
@@ -318,8 +356,12 @@ def test_grids_are_the_published_beliefs(recordings, wire):
     grid = belief_grid(resolve_map("office"), 0.2)
     for g, it in zip(grids["/regions"], complete, strict=True):
         shares = [by_iteration[it][r] for r in range(3)]
-        alloc = allocate(fusion.probabilities(fusion.fuse([b.log_belief for b in shares])), grid,
-                         np.array([b.pose[:2] for b in shares]), RobotParams().allocation)
+        alloc = allocate(
+            fusion.probabilities(fusion.fuse([b.log_belief for b in shares])),
+            grid,
+            np.array([b.pose[:2] for b in shares]),
+            RobotParams().allocation,
+        )
         labels = np.frombuffer(g["data"], dtype="<f4").reshape(ny, nx)[grid.free] - 1
         assert g["fields"] == [{"name": "region", "type": 7}]
         assert np.array_equal(labels, alloc.labels)
@@ -404,10 +446,14 @@ class FoxgloveClient:
             except OSError:
                 if time.monotonic() > deadline:
                     raise
-                time.sleep(0.1)    # the server is starting; retried with a deadline
-        self.sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
-                           "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
-                           "Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
+                time.sleep(0.1)  # the server is starting; retried with a deadline
+        self.sock.sendall(
+            (
+                f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+                "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                "Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+            ).encode()
+        )
         self.buf = b""
         while b"\r\n\r\n" not in self.buf:
             self._more()
@@ -459,10 +505,29 @@ def test_garbage_is_counted_kept_raw_and_the_file_finishes_on_sigterm(tmp_path, 
 
     zport, wsport = free_tcp_ports(2)
     out = tmp_path / "alone.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "tools.swarm_cli", "record", "--out", str(out), *MISSION,
-                             "--mode", "peer", "--listen", f"tcp/127.0.0.1:{zport}", "--live", "--port", str(wsport)],
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=ROOT,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.swarm_cli",
+            "record",
+            "--out",
+            str(out),
+            *MISSION,
+            "--mode",
+            "peer",
+            "--listen",
+            f"tcp/127.0.0.1:{zport}",
+            "--live",
+            "--port",
+            str(wsport),
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     lines: list[str] = []
     incoming: queue.Queue = queue.Queue()
     reader = threading.Thread(target=lambda: [incoming.put(line) for line in proc.stderr], daemon=True)
@@ -495,19 +560,20 @@ def test_garbage_is_counted_kept_raw_and_the_file_finishes_on_sigterm(tmp_path, 
             deadline = time.monotonic() + 10
             while not pub.matching_status.matching:
                 assert time.monotonic() < deadline, "the recorder's subscriber never matched"
-                time.sleep(0.05)   # waiting for the subscription to propagate, with a deadline
+                time.sleep(0.05)  # waiting for the subscription to propagate, with a deadline
             # in this order: the garbage's log line then tells that the other two are in too
             pub.put(good)
             # a map whose stamp and seq do not fit MCAP's fields: kept raw, stamped on receipt
             s.put("gsl/state/1", msgpack.packb({"v": 1, "stamp_ns": 2**64 - 1, "seq": -5}))
-            s.put("other/key", b"x")          # outside gsl/**: not recorded
+            s.put("other/key", b"x")  # outside gsl/**: not recorded
             s.put("gsl/ctl/linkloss", wire.encode(LinkLossMessage(TOOL_SENDER, 1, 0.0, LinkLossSpec(0.25))))
             pub.put(b"\xc1garbage")
             pub.undeclare()
         wait_for(lambda line: "malformed payload" in line and "gsl/belief/1" in line, 10)
         # the live view advertised the belief's Grid and the log (protobuf, with its schema)
-        adv = client.wait_for(lambda t: t.get("op") == "advertise" and any(
-            c["topic"] == "/belief/1" for c in t["channels"]), 10)
+        adv = client.wait_for(
+            lambda t: t.get("op") == "advertise" and any(c["topic"] == "/belief/1" for c in t["channels"]), 10
+        )
         grid_channel = next(c for c in adv["channels"] if c["topic"] == "/belief/1")
         assert grid_channel["schemaName"] == "foxglove.Grid" and grid_channel["encoding"] == "protobuf"
         proc.send_signal(signal.SIGTERM)
@@ -551,15 +617,36 @@ def test_garbage_is_counted_kept_raw_and_the_file_finishes_on_sigterm(tmp_path, 
 def test_recorder_fails_cleanly(tmp_path):
     """A bad mission flag exits 2 and names it; a taken live-view port exits 1 and says so."""
     out = tmp_path / "x.mcap"
-    bad = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "record", "--out", str(out), "--map", "no_such_map"],
-                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    bad = subprocess.run(
+        [sys.executable, "-m", "tools.swarm_cli", "record", "--out", str(out), "--map", "no_such_map"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert bad.returncode == 2 and "no_such_map" in bad.stderr
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        busy = subprocess.run([sys.executable, "-m", "tools.swarm_cli", "record", "--out", str(out), *MISSION,
-                               "--live", "--port", str(port)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        busy = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "tools.swarm_cli",
+                "record",
+                "--out",
+                str(out),
+                *MISSION,
+                "--live",
+                "--port",
+                str(port),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
     assert busy.returncode == 1 and f"127.0.0.1:{port}" in busy.stderr
 
 
@@ -579,12 +666,14 @@ def test_report_of_a_small_synthetic_recording(tmp_path, wire, capsys):
         w.add_metadata("run", {"robots": "2", "belief_shape": json.dumps(list(grid.shape)), "map": "office"})
         rec = Recorder(w, wire, grid.shape, grid.cell_size_m, 2, grid=grid, allocation=RobotParams().allocation)
         rng = np.random.default_rng(0)
-        msgs = [BeliefMessage(0, 1, 0.0, 0, np.zeros(3), rng.normal(size=grid.n_candidates)),
-                BeliefMessage(1, 1, 0.0, 0, np.ones(3), rng.normal(size=grid.n_candidates)),
-                StateMessage(0, 2, 0.2, 1, np.array([1.0, 1.0, 0.5]), np.array([np.nan, np.nan]), "searching"),
-                BeliefMessage(0, 4, 1.0, 1, np.zeros(3), rng.normal(size=grid.n_candidates)),   # seq 3 lost
-                StateMessage(0, 5, 1.2, 1, np.array([1.5, 1.0, 0.5]), np.array([2.0, 2.0]), "searching"),
-                StateMessage(0, 6, 1.4, 1, np.array([2.0, 1.0, 0.5]), np.array([np.nan, np.nan]), "declared")]
+        msgs = [
+            BeliefMessage(0, 1, 0.0, 0, np.zeros(3), rng.normal(size=grid.n_candidates)),
+            BeliefMessage(1, 1, 0.0, 0, np.ones(3), rng.normal(size=grid.n_candidates)),
+            StateMessage(0, 2, 0.2, 1, np.array([1.0, 1.0, 0.5]), np.array([np.nan, np.nan]), "searching"),
+            BeliefMessage(0, 4, 1.0, 1, np.zeros(3), rng.normal(size=grid.n_candidates)),  # seq 3 lost
+            StateMessage(0, 5, 1.2, 1, np.array([1.5, 1.0, 0.5]), np.array([2.0, 2.0]), "searching"),
+            StateMessage(0, 6, 1.4, 1, np.array([2.0, 1.0, 0.5]), np.array([np.nan, np.nan]), "declared"),
+        ]
         for i, m in enumerate(msgs):
             rec.sample(wire.key_for(m), wire.encode(m, stamp_ns=t + i * 1_000_000), t + i * 1_000_000 + 500_000)
         rec.sample("gsl/belief/1", b"\x00garbage", t + 10**7)
@@ -599,12 +688,15 @@ def test_report_of_a_small_synthetic_recording(tmp_path, wire, capsys):
     p = a["paper_4_3"]
     assert [i["messages"] for i in p["per_iteration"]] == [2, 1] and p["complete_iterations"] == 1
     assert a["latency_ms"]["belief"]["p50_ms"] == pytest.approx(0.5)
-    assert a["per_key"]["gsl/belief/1"]["messages"] == 2     # the garbage counts as traffic
+    assert a["per_key"]["gsl/belief/1"]["messages"] == 2  # the garbage counts as traffic
     summary, _, file_msgs = _read(path)
     proto = ProtoSchema({s.name: s for s in summary.schemas.values()}["foxglove.SceneUpdate"].data)
     scene = [proto.decode("foxglove.SceneUpdate", m.data) for s, c, m in file_msgs if c.topic == "/scene"]
     assert [sorted(e["id"] for e in u["entities"]) for u in scene] == [
-        ["robot/0", "trajectory/0"], ["goal/0", "robot/0", "trajectory/0"], ["robot/0", "trajectory/0"]]
-    assert [d["id"] for d in scene[-1]["deletions"]] == ["goal/0"]      # no goal any more
+        ["robot/0", "trajectory/0"],
+        ["goal/0", "robot/0", "trajectory/0"],
+        ["robot/0", "trajectory/0"],
+    ]
+    assert [d["id"] for d in scene[-1]["deletions"]] == ["goal/0"]  # no goal any more
     assert "declared" in scene[-1]["entities"][0]["texts"][0]["text"]
     assert len(scene[-1]["entities"][1]["lines"][0]["points"]) == 3

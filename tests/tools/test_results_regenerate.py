@@ -14,8 +14,12 @@ from tools.bench import RunSpec, run_one
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results" / "results.csv"
 MACHINE_DEPENDENT = {"wall_s"}
-SETTINGS = [("belief-sharing", "uncalibrated"), ("measurement-aggregation", "calibrated"),
-            ("belief-sharing", "calibrated"), ("measurement-aggregation", "uncalibrated")]
+SETTINGS = [
+    ("belief-sharing", "uncalibrated"),
+    ("measurement-aggregation", "calibrated"),
+    ("belief-sharing", "calibrated"),
+    ("measurement-aggregation", "uncalibrated"),
+]
 
 
 def committed_rows() -> list[dict]:

@@ -12,12 +12,34 @@ import pytest
 import zstandard
 from hypothesis import given
 from hypothesis import strategies as st
+from wire_helpers import (
+    CELL_M,
+    DOCUMENTED_LOGKL_KL,
+    FREE,
+    FUZZ,
+    N_CAND,
+    assert_same,
+    kl,
+    make_wire,
+    messages,
+    smooth_log_belief,
+    unpack,
+)
 
 import swarm.wire.codecs as codecs
-from swarm.wire import (BELIEF_CODECS, KL_MAX_DEPTH_NATS, KL_STEP_CAP_NATS, LOGU8_CLIP_NATS, BeliefMessage,
-                        ProtocolError, Wire, decode_log_belief, encode_log_belief, roundtrip_log_belief)
-from wire_helpers import (CELL_M, DOCUMENTED_LOGKL_KL, FREE, FUZZ, N_CAND, assert_same, kl, make_wire, messages,
-                          smooth_log_belief, unpack)
+from swarm.wire import (
+    BELIEF_CODECS,
+    KL_MAX_DEPTH_NATS,
+    KL_STEP_CAP_NATS,
+    LOGU8_CLIP_NATS,
+    BeliefMessage,
+    ProtocolError,
+    Wire,
+    decode_log_belief,
+    encode_log_belief,
+    roundtrip_log_belief,
+)
+
 
 @pytest.mark.parametrize("codec", BELIEF_CODECS)
 def test_belief_round_trips_within_the_codec_bound(codec):
@@ -27,7 +49,7 @@ def test_belief_round_trips_within_the_codec_bound(codec):
     assert_same(BeliefMessage(msg.sender, msg.seq, msg.t_sim, msg.iteration, msg.pose, back.log_belief), back)
     a, b = msg.log_belief, back.log_belief
     finite = np.isfinite(a)
-    assert np.array_equal(np.isfinite(b), finite)               # -inf stays -inf, nothing else becomes it
+    assert np.array_equal(np.isfinite(b), finite)  # -inf stays -inf, nothing else becomes it
     lmax, lmin = a[finite].max(), a[finite].min()
     if codec == "raw-f32":
         assert np.array_equal(b[finite], a[finite].astype(np.float32).astype(float))
@@ -77,7 +99,6 @@ def test_encoder_handles_a_subnormal_log_range_without_nan_levels():
             assert np.allclose(out[np.isfinite(out)], 0.0)
 
 
-
 def test_logu16_kl_is_below_1e6_on_realistic_beliefs():
     rng = np.random.default_rng(7)
     free = np.ones((20, 50), dtype=bool)
@@ -91,12 +112,14 @@ def test_logu16_kl_is_below_1e6_on_realistic_beliefs():
             back = wire.decode("gsl/belief/0", wire.encode(BeliefMessage(0, 1, 0.0, 0, np.zeros(3), log_b)))
             worst = max(worst, kl(log_b, back.log_belief))
     assert worst < 1e-6
-    assert worst > 0.0      # it is lossy, just not by much
+    assert worst > 0.0  # it is lossy, just not by much
 
 
 @FUZZ
-@given(values_=st.lists(st.floats(-1e6, 1e6) | st.just(-np.inf), min_size=1, max_size=300),
-       scale=st.sampled_from([1e-3, 1.0, 30.0, 1e4]))
+@given(
+    values_=st.lists(st.floats(-1e6, 1e6) | st.just(-np.inf), min_size=1, max_size=300),
+    scale=st.sampled_from([1e-3, 1.0, 30.0, 1e4]),
+)
 def test_logu8_clip_never_vetoes_a_cell(values_, scale):
     """No decoded probability is zero where the sender's was not: clipping at lmax − 14 nats
     keeps every cell at least e^-14 of the peak."""
@@ -111,8 +134,10 @@ def test_logu8_clip_never_vetoes_a_cell(values_, scale):
 
 
 @FUZZ
-@given(values_=st.lists(st.floats(-1e6, 1e6) | st.just(-np.inf), min_size=1, max_size=300),
-       codec=st.sampled_from(BELIEF_CODECS))
+@given(
+    values_=st.lists(st.floats(-1e6, 1e6) | st.just(-np.inf), min_size=1, max_size=300),
+    codec=st.sampled_from(BELIEF_CODECS),
+)
 def test_codecs_keep_exactly_the_zero_cells(values_, codec):
     log_b = np.array(values_)
     if not np.isfinite(log_b).any():
@@ -123,8 +148,10 @@ def test_codecs_keep_exactly_the_zero_cells(values_, codec):
 
 
 @FUZZ
-@given(values_=st.lists(st.floats(-1e4, 1e4) | st.just(-np.inf), min_size=1, max_size=300),
-       scale=st.sampled_from([1e-3, 1.0, 30.0, 1e3]))
+@given(
+    values_=st.lists(st.floats(-1e4, 1e4) | st.just(-np.inf), min_size=1, max_size=300),
+    scale=st.sampled_from([1e-3, 1.0, 30.0, 1e3]),
+)
 def test_logkl_meets_its_kl_target_and_error_bound_whatever_the_belief(values_, scale):
     """logkl-zstd picks its step per message: KL below 8e-7 (so below the issue's 1e-6) and at
     most half a cap (0.5 nats) of error on any cell, so a product of experts keeps its vetoes."""
@@ -140,7 +167,7 @@ def test_logkl_meets_its_kl_target_and_error_bound_whatever_the_belief(values_, 
 
 
 @FUZZ
-@given(seed=st.integers(0, 2 ** 32 - 1), span=st.floats(1.0, 200.0), zeros=st.integers(0, 5))
+@given(seed=st.integers(0, 2**32 - 1), span=st.floats(1.0, 200.0), zeros=st.integers(0, 5))
 def test_logkl_roundtrip_of_the_candidates_equals_the_wire(seed, span, zeros):
     """A robot fuses roundtrip_log_belief(its candidates); peers decode the full grid from the
     wire: the numbers must be identical, bit for bit (batch ≡ swarm rests on it)."""
@@ -157,11 +184,20 @@ def test_logkl_roundtrip_of_the_candidates_equals_the_wire(seed, span, zeros):
 def test_logkl_rejects_bad_step_width_and_sizes():
     wire = make_wire("logkl-zstd")
     good = unpack(wire.encode(messages()["belief"]))
-    bad = {"step0 zero": {"step0": 0.0}, "step0 above the cap": {"step0": 2.0}, "step0 nan": {"step0": math.nan},
-           "width 3": {"width": 3}, "width str": {"width": "2"}, "no step0": {"step0": None},
-           "short data": {"data": zstandard.ZstdCompressor().compress(b"\x00" * (2 * FREE.size - 2))},
-           "negative level": {"data": zstandard.ZstdCompressor().compress(
-               np.array([1] + [0] * (FREE.size - 1), dtype="<u2").view(np.uint8).reshape(-1, 2).T.tobytes())}}
+    bad = {
+        "step0 zero": {"step0": 0.0},
+        "step0 above the cap": {"step0": 2.0},
+        "step0 nan": {"step0": math.nan},
+        "width 3": {"width": 3},
+        "width str": {"width": "2"},
+        "no step0": {"step0": None},
+        "short data": {"data": zstandard.ZstdCompressor().compress(b"\x00" * (2 * FREE.size - 2))},
+        "negative level": {
+            "data": zstandard.ZstdCompressor().compress(
+                np.array([1] + [0] * (FREE.size - 1), dtype="<u2").view(np.uint8).reshape(-1, 2).T.tobytes()
+            )
+        },
+    }
     for what, change in bad.items():
         d = {**good, **change}
         if change.get("step0", 0) is None:
@@ -181,7 +217,6 @@ def test_logkl_is_smaller_than_logu16_on_realistic_beliefs():
         for codec in sizes:
             sizes[codec] += len(Wire(free, CELL_M, codec).encode(BeliefMessage(0, 1, 0.0, 0, np.zeros(3), log_b)))
     assert sizes["logkl-zstd"] < 0.75 * sizes["logu16-zstd"]
-
 
 
 def test_logkl_step_search_runs_once_per_belief_and_gives_what_a_fresh_search_gives(monkeypatch):
@@ -210,21 +245,22 @@ def test_logkl_step_search_runs_once_per_belief_and_gives_what_a_fresh_search_gi
     assert first[0] == fresh[0] and np.array_equal(first[1], fresh[1]) and np.array_equal(first[2], fresh[2])
     assert not first[1].flags.writeable and not first[2].flags.writeable
     other = log_b.copy()
-    other[3] -= 1e-9                                # one cell, a nano-nat: searched again
+    other[3] -= 1e-9  # one cell, a nano-nat: searched again
     codecs._kl_quantize(other, finite, float(other[finite].max()))
     assert len(searched) == 2
-    for k in range(codecs.KL_MEMO_SIZE + 1):        # the memo stays bounded
+    for k in range(codecs.KL_MEMO_SIZE + 1):  # the memo stays bounded
         shifted = log_b - 0.01 * (k + 1)
         codecs._kl_quantize(shifted, finite, float(shifted[finite].max()))
     assert len(codecs._KL_MEMO.results) == codecs.KL_MEMO_SIZE
 
 
-
 # ------------------------------------------------------------------ what the encoder may emit
 @FUZZ
-@given(values_=st.lists(st.floats(allow_nan=False, allow_infinity=False) | st.just(-np.inf), min_size=1,
-                        max_size=200),
-       shift=st.sampled_from([0.0, 1e15, -1e15, 1e22, -1e22, 1e300, -1e300]), codec=st.sampled_from(BELIEF_CODECS))
+@given(
+    values_=st.lists(st.floats(allow_nan=False, allow_infinity=False) | st.just(-np.inf), min_size=1, max_size=200),
+    shift=st.sampled_from([0.0, 1e15, -1e15, 1e22, -1e22, 1e300, -1e300]),
+    codec=st.sampled_from(BELIEF_CODECS),
+)
 def test_whatever_the_encoder_emits_its_decoder_accepts(values_, shift, codec):
     """Any log-belief (any finite float64s, zeros): the encoder refuses it with a ValueError, or
     what it emits decodes — never a message its own decoder rejects (docs/protocol.md §4)."""
@@ -236,8 +272,9 @@ def test_whatever_the_encoder_emits_its_decoder_accepts(values_, shift, codec):
     except ValueError:
         return
     out = decode_log_belief(fields, log_b.size)
-    assert np.array_equal(np.isneginf(out), np.isneginf(log_b) | (np.isneginf(log_b.astype(np.float32))
-                                                                   if codec == "raw-f32" else False))
+    assert np.array_equal(
+        np.isneginf(out), np.isneginf(log_b) | (np.isneginf(log_b.astype(np.float32)) if codec == "raw-f32" else False)
+    )
     if codec == "logkl-zstd":
         assert np.array_equal(out, roundtrip_log_belief(log_b, codec))
 
@@ -247,7 +284,7 @@ def deep_belief(rng: np.random.Generator, n_near: int, lmax: float = 0.0) -> np.
     and zeros: the widest dynamic range a log-belief can have."""
     near = lmax - rng.uniform(0.0, 40.0, n_near)
     near[0] = lmax
-    deep = lmax - np.array([1e3, 2.0 ** 20 - 1, 2.0 ** 20, 2.0 ** 20 + 1, 1e7, 1e300])
+    deep = lmax - np.array([1e3, 2.0**20 - 1, 2.0**20, 2.0**20 + 1, 1e7, 1e300])
     return np.r_[near, deep, np.full(3, -np.inf)]
 
 
@@ -267,24 +304,27 @@ def test_logkl_sends_a_huge_dynamic_range_over_many_cells():
     assert kl(log_b, out) <= DOCUMENTED_LOGKL_KL
     assert np.array_equal(out, roundtrip_log_belief(log_b))
     assert levels_of(fields, log_b.size).max() <= codecs.KL_MAX_VALUE
-    assert fields["step0"] > 2.0 ** (-164 / 8)        # j ≤ 164: even 2^20 nats down fits in 2^22 levels
+    assert fields["step0"] > 2.0 ** (-164 / 8)  # j ≤ 164: even 2^20 nats down fits in 2^22 levels
 
 
 def test_logkl_at_its_finest_step_still_sends_what_its_decoder_accepts(monkeypatch):
     """A search that no step satisfies ends on the finest step (j = 240 in KL_LADDER, 2^-30 nats):
     there a cell 2^20 nats down is level ~2^31, beyond the decoder's 2^22 (and beyond the uint32
     planes). The encoder then takes the finest step whose levels fit instead."""
-    monkeypatch.setattr(codecs, "KL_TARGET", -1.0)                   # no step meets it
+    monkeypatch.setattr(codecs, "KL_TARGET", -1.0)  # no step meets it
     monkeypatch.setattr(codecs._KL_MEMO, "results", {}, raising=False)
-    for log_b in (deep_belief(np.random.default_rng(4), 500), np.array([0.0, -1e-3, -np.inf]),
-                  np.array([5.0, 5.0 - 2.0 ** 21])):
+    for log_b in (
+        deep_belief(np.random.default_rng(4), 500),
+        np.array([0.0, -1e-3, -np.inf]),
+        np.array([5.0, 5.0 - 2.0**21]),
+    ):
         fields = encode_log_belief(log_b, "logkl-zstd")
         out = decode_log_belief(fields, log_b.size)
         assert np.array_equal(np.isneginf(out), np.isneginf(log_b))
         assert np.array_equal(out, roundtrip_log_belief(log_b))
         v = levels_of(fields, log_b.size)
         assert v.max() <= codecs.KL_MAX_VALUE
-        step0, deepest = fields["step0"], min(float(np.max(5.0 - log_b[np.isfinite(log_b)])), 2.0 ** 20)
+        step0, deepest = fields["step0"], min(float(np.max(5.0 - log_b[np.isfinite(log_b)])), 2.0**20)
         finer = step0 * 2.0 ** (-1 / 8)
         assert step0 == 2.0 ** (-240 / 8) or codecs._kl_levels(np.array([deepest]), finer)[0] >= codecs.KL_MAX_VALUE
     # a belief shallow enough keeps the finest step itself

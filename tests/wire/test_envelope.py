@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wire_helpers import ROOT, make_wire, messages, pack
 
 from swarm.wire import MAX_PAYLOAD_BYTES, belief_header_bytes, peek_fields
-from wire_helpers import ROOT, make_wire, messages, pack
 
 
 def test_peek_fields_gives_the_map_of_any_message():
@@ -20,13 +20,27 @@ def test_peek_fields_gives_the_map_of_any_message():
         d = peek_fields(payload)
         assert d is not None and d["seq"] == msg.seq and d["sender"] == msg.sender
         assert peek_fields(bytearray(payload)) == d and peek_fields(memoryview(payload)) == d
-    assert peek_fields(pack({"seq": "not checked"})) == {"seq": "not checked"}     # not validated
+    assert peek_fields(pack({"seq": "not checked"})) == {"seq": "not checked"}  # not validated
 
 
-@pytest.mark.parametrize("payload", [
-    b"", b"\xc1", pack([1, 2]), pack(1), pack(None), pack({"a": 1}) + b"\xc0", b"\xdf\xff\xff\xff\xff",
-    pack({str(i): i for i in range(4097)}), pack({"s": "x" * 65537}), bytes(MAX_PAYLOAD_BYTES + 1), None, "text",
-    np.zeros(3)])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xc1",
+        pack([1, 2]),
+        pack(1),
+        pack(None),
+        pack({"a": 1}) + b"\xc0",
+        b"\xdf\xff\xff\xff\xff",
+        pack({str(i): i for i in range(4097)}),
+        pack({"s": "x" * 65537}),
+        bytes(MAX_PAYLOAD_BYTES + 1),
+        None,
+        "text",
+        np.zeros(3),
+    ],
+)
 def test_peek_fields_refuses_what_the_decoder_refuses_to_parse(payload):
     assert peek_fields(payload) is None
 
@@ -36,9 +50,9 @@ def test_belief_header_bytes_is_the_message_without_its_belief_data():
     payload = wire.encode(messages()["belief"])
     fields = peek_fields(payload)
     data = len(fields["data"])
-    prefix = 2 if data < 1 << 8 else 3 if data < 1 << 16 else 5          # msgpack bin 8 / 16 / 32
+    prefix = 2 if data < 1 << 8 else 3 if data < 1 << 16 else 5  # msgpack bin 8 / 16 / 32
     assert belief_header_bytes(fields) - 2 + prefix + data == len(payload)
-    without_bins = {k: v for k, v in fields.items() if not isinstance(v, bytes)}    # as swarm-report keeps them
+    without_bins = {k: v for k, v in fields.items() if not isinstance(v, bytes)}  # as swarm-report keeps them
     assert belief_header_bytes(without_bins) == belief_header_bytes(fields)
 
 

@@ -4,18 +4,28 @@ robot id and kind of each, and the keys outside the protocol."""
 from __future__ import annotations
 
 import pytest
-
-from swarm.wire import ClockMessage, Keys, ProtocolError, WORLD_SENDER
 from wire_helpers import make_wire, messages
+
+from swarm.wire import WORLD_SENDER, ClockMessage, Keys, ProtocolError
 
 
 def test_keys_without_prefix():
     k = Keys()
     assert [k.belief(3), k.meas(3), k.state(3), k.cmd(3), k.sense(3), k.alive(3), k.report(3)] == [
-        "gsl/belief/3", "gsl/meas/3", "gsl/state/3", "gsl/robot/3/cmd", "gsl/world/sense/3", "gsl/alive/3",
-        "gsl/report/3"]
+        "gsl/belief/3",
+        "gsl/meas/3",
+        "gsl/state/3",
+        "gsl/robot/3/cmd",
+        "gsl/world/sense/3",
+        "gsl/alive/3",
+        "gsl/report/3",
+    ]
     assert (k.clock, k.world_result, k.linkloss, k.everything) == (
-        "gsl/world/clock", "gsl/world/result", "gsl/ctl/linkloss", "gsl/**")
+        "gsl/world/clock",
+        "gsl/world/result",
+        "gsl/ctl/linkloss",
+        "gsl/**",
+    )
     assert k.belief("*") == "gsl/belief/*"
 
 
@@ -28,8 +38,14 @@ def test_keys_with_prefix():
 @pytest.mark.parametrize("prefix", ["", "lab/run7", "r"])
 def test_robot_id_and_kind_of_every_key(prefix):
     k = Keys(prefix)
-    per_robot = {"belief": k.belief, "meas": k.meas, "state": k.state, "cmd": k.cmd, "sense": k.sense,
-                 "report": k.report}
+    per_robot = {
+        "belief": k.belief,
+        "meas": k.meas,
+        "state": k.state,
+        "cmd": k.cmd,
+        "sense": k.sense,
+        "report": k.report,
+    }
     for kind, make in per_robot.items():
         for rid in (0, 7, 4096, 999999):
             assert k.robot_id(make(rid)) == rid
@@ -40,11 +56,32 @@ def test_robot_id_and_kind_of_every_key(prefix):
 
 
 @pytest.mark.parametrize("prefix", ["", "lab/run7"])
-@pytest.mark.parametrize("tail", [
-    "gsl/belief/x", "gsl/belief/-1", "gsl/belief/+1", "gsl/belief/ 1", "gsl/belief/1.0", "gsl/belief/007",
-    "gsl/belief/1234567", "gsl/belief/*", "gsl/belief/²", "gsl/belief/٣", "gsl/belief/3/extra", "gsl/belief",
-    "gsl/robot/3", "gsl/robot/3/state", "gsl/world/sense", "gsl/world/clock/3", "gsl/other/3", "gsl", "",
-    "gsl/world/clocks", "GSL/belief/3"])
+@pytest.mark.parametrize(
+    "tail",
+    [
+        "gsl/belief/x",
+        "gsl/belief/-1",
+        "gsl/belief/+1",
+        "gsl/belief/ 1",
+        "gsl/belief/1.0",
+        "gsl/belief/007",
+        "gsl/belief/1234567",
+        "gsl/belief/*",
+        "gsl/belief/²",
+        "gsl/belief/٣",
+        "gsl/belief/3/extra",
+        "gsl/belief",
+        "gsl/robot/3",
+        "gsl/robot/3/state",
+        "gsl/world/sense",
+        "gsl/world/clock/3",
+        "gsl/other/3",
+        "gsl",
+        "",
+        "gsl/world/clocks",
+        "GSL/belief/3",
+    ],
+)
 def test_keys_outside_the_protocol(prefix, tail):
     k = Keys(prefix)
     key = f"{prefix}/{tail}" if prefix else tail
@@ -70,4 +107,3 @@ def test_keys_of_another_run_are_not_ours():
 def test_prefix_must_be_a_plain_key_path(prefix):
     with pytest.raises(ValueError):
         Keys(prefix)
-

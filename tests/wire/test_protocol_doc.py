@@ -7,10 +7,10 @@ import re
 
 import numpy as np
 import pytest
+from wire_helpers import CELL_M, DOCUMENTED_LOGKL_KL, ROOT, smooth_log_belief
 
 import swarm.wire.codecs as codecs
 from swarm.wire import BELIEF_CODECS, KL_LADDER, BeliefMessage, Keys, SenseRequest, Wire
-from wire_helpers import CELL_M, DOCUMENTED_LOGKL_KL, ROOT, smooth_log_belief
 
 
 def documented_decoder() -> dict:
@@ -66,7 +66,6 @@ def test_documented_byte_dump_is_what_we_send():
     assert len(documented) == 71
 
 
-
 def protocol_text() -> str:
     return (ROOT / "docs" / "protocol.md").read_text()
 
@@ -94,6 +93,7 @@ def test_the_documented_logkl_formulas_are_the_code():
         assert np.array_equal(depths(q, s0), codecs._kl_depths(q, s0)), j
         _, u_s = codecs._kl_breaks(s0)
         x = np.minimum(q, u_s) * s0 / 2.0
-        literal_differs |= not np.array_equal(np.where(q <= u_s, -2.0 * np.log(1 - x), 0.0),
-                                              np.where(q <= u_s, codecs._kl_depths(q, s0), 0.0))
+        literal_differs |= not np.array_equal(
+            np.where(q <= u_s, -2.0 * np.log(1 - x), 0.0), np.where(q <= u_s, codecs._kl_depths(q, s0), 0.0)
+        )
     assert literal_differs

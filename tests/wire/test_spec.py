@@ -9,12 +9,25 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from wire_helpers import FREE, STAMP_NS, make_wire, messages, pack, unpack
 
 import swarm.wire.wire
-from swarm.wire import (DEFAULT_REGISTRY, KEY_ROBOT, TOOL_SENDER, WORLD, WORLD_SENDER, Field, KeyPattern, Keys,
-                        MessageSpec, ProtocolError, Registry, StateMessage, Wire)
+from swarm.wire import (
+    DEFAULT_REGISTRY,
+    KEY_ROBOT,
+    TOOL_SENDER,
+    WORLD,
+    WORLD_SENDER,
+    Field,
+    KeyPattern,
+    Keys,
+    MessageSpec,
+    ProtocolError,
+    Registry,
+    StateMessage,
+    Wire,
+)
 from swarm.wire.spec import choice, count, f64_array, integer, vector
-from wire_helpers import FREE, STAMP_NS, make_wire, messages, pack, unpack
 
 
 # ------------------------------------------------------------------- a new message type
@@ -32,10 +45,19 @@ class PingMessage:
 
 
 PING = MessageSpec(
-    "ping", PingMessage, KeyPattern("ping", "ping/<id>"), KEY_ROBOT,
-    (integer("tick"), choice("mood", ("calm", "busy"), "mood"), vector("pose", 3),
-     count("n", lambda m: m.samples.size, hi=64), f64_array("samples", "samples", lambda got: (got["n"],))),
-    check_order=("n", "tick", "mood", "pose", "samples"))
+    "ping",
+    PingMessage,
+    KeyPattern("ping", "ping/<id>"),
+    KEY_ROBOT,
+    (
+        integer("tick"),
+        choice("mood", ("calm", "busy"), "mood"),
+        vector("pose", 3),
+        count("n", lambda m: m.samples.size, hi=64),
+        f64_array("samples", "samples", lambda got: (got["n"],)),
+    ),
+    check_order=("n", "tick", "mood", "pose", "samples"),
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,12 +70,13 @@ class BeaconMessage:
     strength: int
 
 
-BEACON = MessageSpec("beacon", BeaconMessage, KeyPattern("beacon", "world/beacon"), WORLD,
-                     (integer("strength", hi=10),), key_robot=None)
+BEACON = MessageSpec(
+    "beacon", BeaconMessage, KeyPattern("beacon", "world/beacon"), WORLD, (integer("strength", hi=10),), key_robot=None
+)
 
 
 def ping_wire(prefix: str = "") -> Wire:
-    registry = DEFAULT_REGISTRY.with_specs(PING, BEACON)       # the protocol's types and two more
+    registry = DEFAULT_REGISTRY.with_specs(PING, BEACON)  # the protocol's types and two more
     return Wire(FREE, 0.2, keys=Keys(prefix), clock=lambda: STAMP_NS, registry=registry)
 
 
@@ -86,7 +109,7 @@ def test_a_new_message_types_sender_rule_is_checked():
     wire = ping_wire()
     payload = wire.encode(ping(sender=3))
     with pytest.raises(ProtocolError, match="may not publish"):
-        wire.decode("gsl/ping/4", payload)              # robot 3 on robot 4's key
+        wire.decode("gsl/ping/4", payload)  # robot 3 on robot 4's key
     d = unpack(payload)
     for forged in (WORLD_SENDER, TOOL_SENDER):
         d["sender"] = forged
@@ -103,16 +126,22 @@ def test_a_new_message_types_sender_rule_is_checked():
 def test_a_new_message_types_fields_and_key_are_checked():
     wire = ping_wire()
     good = unpack(wire.encode(ping()))
-    for change, match in (({"tick": -1}, "tick"), ({"mood": "grumpy"}, "mood"), ({"pose": [0.0, 0.0]}, "pose"),
-                          ({"n": 65}, "'n'"), ({"samples": b"\0" * 8}, "samples"), ({"n": "5"}, "'n'")):
+    for change, match in (
+        ({"tick": -1}, "tick"),
+        ({"mood": "grumpy"}, "mood"),
+        ({"pose": [0.0, 0.0]}, "pose"),
+        ({"n": 65}, "'n'"),
+        ({"samples": b"\0" * 8}, "samples"),
+        ({"n": "5"}, "'n'"),
+    ):
         with pytest.raises(ProtocolError, match=match):
             wire.decode("gsl/ping/3", pack({**good, **change}))
     with pytest.raises(ProtocolError, match="does not belong"):
-        wire.decode("gsl/belief/3", pack(good))         # a ping is not a belief
+        wire.decode("gsl/belief/3", pack(good))  # a ping is not a belief
     with pytest.raises(ProtocolError, match="does not belong"):
         wire.decode("gsl/ping/3", make_wire().encode(messages()["state"]))
     with pytest.raises(ProtocolError, match="not a key"):
-        make_wire().decode("gsl/ping/3", pack(good))    # a Wire without the spec: not a protocol key
+        make_wire().decode("gsl/ping/3", pack(good))  # a Wire without the spec: not a protocol key
     with pytest.raises(KeyError):
         make_wire().encode(ping())
 
@@ -130,8 +159,11 @@ def test_a_spec_must_describe_its_type_completely_and_consistently():
     with pytest.raises(ValueError, match="share a type tag"):
         DEFAULT_REGISTRY.with_specs(PING, PING)
     with pytest.raises(ValueError, match="clashes"):
-        DEFAULT_REGISTRY.with_specs(MessageSpec("p", PingMessage, KeyPattern("belief", "pong/<id>"), KEY_ROBOT, fields,
-                                                check_order=PING.check_order))
+        DEFAULT_REGISTRY.with_specs(
+            MessageSpec(
+                "p", PingMessage, KeyPattern("belief", "pong/<id>"), KEY_ROBOT, fields, check_order=PING.check_order
+            )
+        )
     assert isinstance(Registry([PING]).by_type("ping"), MessageSpec) and Registry([PING]).by_type("belief") is None
     assert Field("x", None, lambda m, w: {}, lambda d, c: None).attr is None
 
@@ -142,11 +174,17 @@ def test_the_protocols_specs_are_the_documented_table():
     table = {s.tag: (s.key.path, s.sender.fixed, s.key_robot) for s in DEFAULT_REGISTRY}
     robot = None
     assert table == {
-        "belief": ("belief/<id>", robot, "sender"), "meas": ("meas/<id>", robot, "sender"),
-        "state": ("state/<id>", robot, "sender"), "cmd": ("robot/<id>/cmd", robot, "sender"),
-        "report": ("report/<id>", robot, "sender"), "sense_req": ("world/sense/<id>", robot, "sender"),
-        "sense": ("world/sense/<id>", WORLD_SENDER, "robot_id"), "clock": ("world/clock", WORLD_SENDER, None),
-        "result": ("world/result", WORLD_SENDER, None), "linkloss": ("ctl/linkloss", TOOL_SENDER, None)}
+        "belief": ("belief/<id>", robot, "sender"),
+        "meas": ("meas/<id>", robot, "sender"),
+        "state": ("state/<id>", robot, "sender"),
+        "cmd": ("robot/<id>/cmd", robot, "sender"),
+        "report": ("report/<id>", robot, "sender"),
+        "sense_req": ("world/sense/<id>", robot, "sender"),
+        "sense": ("world/sense/<id>", WORLD_SENDER, "robot_id"),
+        "clock": ("world/clock", WORLD_SENDER, None),
+        "result": ("world/result", WORLD_SENDER, None),
+        "linkloss": ("ctl/linkloss", TOOL_SENDER, None),
+    }
     wire = make_wire()
     for name, msg in messages().items():
         spec = DEFAULT_REGISTRY.by_class(type(msg))

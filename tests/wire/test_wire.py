@@ -13,12 +13,45 @@ import pytest
 import zstandard
 from hypothesis import example, given
 from hypothesis import strategies as st
+from wire_helpers import (
+    CELL_M,
+    FREE,
+    FUZZ,
+    N_CAND,
+    STAMP_NS,
+    TYPES_ON,
+    assert_same,
+    belief_fields,
+    check_decode,
+    clock_with_readings,
+    header,
+    make_wire,
+    messages,
+    pack,
+    unpack,
+)
 
-from swarm.wire import (BELIEF_CODECS, MAX_PAYLOAD_BYTES, MAX_ROBOTS, SCHEMA_VERSION, TOOL_SENDER, WORLD_SENDER,
-                        BeliefMessage, ClockMessage, CommandMessage, Keys, LinkLossMessage, LinkLossSpec,
-                        MeasurementsMessage, ProtocolError, ReportMessage, SenseReply, StateMessage, Wire, WorldResult)
-from wire_helpers import (CELL_M, FREE, FUZZ, N_CAND, STAMP_NS, TYPES_ON, assert_same, belief_fields, check_decode,
-                          clock_with_readings, header, make_wire, messages, pack, unpack)
+from swarm.wire import (
+    BELIEF_CODECS,
+    MAX_PAYLOAD_BYTES,
+    MAX_ROBOTS,
+    SCHEMA_VERSION,
+    TOOL_SENDER,
+    WORLD_SENDER,
+    BeliefMessage,
+    ClockMessage,
+    CommandMessage,
+    Keys,
+    LinkLossMessage,
+    LinkLossSpec,
+    MeasurementsMessage,
+    ProtocolError,
+    ReportMessage,
+    SenseReply,
+    StateMessage,
+    Wire,
+    WorldResult,
+)
 
 
 def test_clock_carries_each_robots_reading_for_the_tick():
@@ -28,20 +61,41 @@ def test_clock_carries_each_robots_reading_for_the_tick():
     assert sorted(back.readings) == [0, 2]
     for rid, reading in msg.readings.items():
         got = back.readings[rid]
-        assert (got.sender, got.seq, got.tick, got.robot_id, got.t_sim) == (WORLD_SENDER, msg.seq, msg.tick, rid,
-                                                                             msg.t_sim)
+        assert (got.sender, got.seq, got.tick, got.robot_id, got.t_sim) == (
+            WORLD_SENDER,
+            msg.seq,
+            msg.tick,
+            rid,
+            msg.t_sim,
+        )
         for name in ("pose", "sample_t_s", "positions_m", "concentration_ppm"):
             assert np.array_equal(getattr(got, name), getattr(reading, name)), name
-    assert "readings" not in unpack(wire.encode(messages()["clock"]))     # optional: absent when empty
+    assert "readings" not in unpack(wire.encode(messages()["clock"]))  # optional: absent when empty
 
 
-@pytest.mark.parametrize("readings, match", [
-    ([1, 2], "readings"), ({"x": {}}, "readings"), ({"01": {}}, "readings"), ({"2": 5}, "readings"),
-    ({"2": {"pose": [0, 0, 0], "n": 2, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
-    ({"2": {"pose": [0, 0], "n": 0, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
-    ({"2": {"pose": [0, 0, 0], "n": 1, "t": np.array([1.0]).tobytes(), "positions": np.zeros(2).tobytes(),
-            "conc": np.array([np.nan]).tobytes()}}, "non-finite"),
-])
+@pytest.mark.parametrize(
+    "readings, match",
+    [
+        ([1, 2], "readings"),
+        ({"x": {}}, "readings"),
+        ({"01": {}}, "readings"),
+        ({"2": 5}, "readings"),
+        ({"2": {"pose": [0, 0, 0], "n": 2, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
+        ({"2": {"pose": [0, 0], "n": 0, "t": b"", "positions": b"", "conc": b""}}, r"readings\[2\]"),
+        (
+            {
+                "2": {
+                    "pose": [0, 0, 0],
+                    "n": 1,
+                    "t": np.array([1.0]).tobytes(),
+                    "positions": np.zeros(2).tobytes(),
+                    "conc": np.array([np.nan]).tobytes(),
+                }
+            },
+            "non-finite",
+        ),
+    ],
+)
 def test_malformed_clock_readings_are_protocol_errors(readings, match):
     wire = make_wire()
     d = unpack(wire.encode(messages()["clock"]))
@@ -80,17 +134,18 @@ def test_state_goal_may_be_nan_and_nowhere_else():
         "meas": MeasurementsMessage(4, 1, 0.0, 0, np.zeros((2, 2)), np.array([1.0, np.nan])),
         "report": ReportMessage(4, 1, 0.0, 0, False, np.array([np.nan, 0.0]), 1.0, 0, 0, 0, 0),
         "report entropy": ReportMessage(4, 1, 0.0, 0, False, np.zeros(2), np.inf, 0, 0, 0, 0),
-        "sense": SenseReply(WORLD_SENDER, 1, 0.0, 0, 4, np.zeros(3), np.zeros(2), np.zeros((2, 2)),
-                            np.array([0.0, np.inf])),
-        "result": WorldResult(WORLD_SENDER, 1, 0.0, 1, np.zeros(2), np.zeros(2), np.zeros(2, int),
-                              np.full((2, 2, 3), np.nan)),
+        "sense": SenseReply(
+            WORLD_SENDER, 1, 0.0, 0, 4, np.zeros(3), np.zeros(2), np.zeros((2, 2)), np.array([0.0, np.inf])
+        ),
+        "result": WorldResult(
+            WORLD_SENDER, 1, 0.0, 1, np.zeros(2), np.zeros(2), np.zeros(2, int), np.full((2, 2, 3), np.nan)
+        ),
         "clock": ClockMessage(WORLD_SENDER, 1, np.inf, 0),
     }
     for what, msg in bad.items():
         with pytest.raises(ProtocolError, match="finite"):
             wire.decode(wire.key_for(msg), wire.encode(msg))
             pytest.fail(f"{what}: a non-finite value was accepted")
-
 
 
 def test_linkloss_key_carries_only_the_tools_link_loss_specification():
@@ -101,13 +156,30 @@ def test_linkloss_key_carries_only_the_tools_link_loss_specification():
     assert back.spec == LinkLossSpec() and back.spec.lossless
 
 
-@pytest.mark.parametrize("override", [
-    {"default": 1.5}, {"default": -0.1}, {"default": None}, {"links": {"0->2": 2.0}}, {"links": {"0-2": 0.5}},
-    {"links": {"a->b": 0.5}}, {"links": [["0->2", 0.5]]}, {"links": {3: 0.5}}, {"partitions": [[[1], 120.0, 60.0]]},
-    {"partitions": [[[], 0.0, 1.0]]}, {"partitions": [[[-1], 0.0, 1.0]]}, {"partitions": [[1, 0.0, 1.0]]},
-    {"partitions": [[[1], 0.0]]}, {"partitions": [[[1], 0.0, float("inf")]]}, {"partitions": {}},
-    {"burst": [0.1, 0.5]}, {"burst": [0.1, 0.5, 1.5]}, {"burst": [0.1, float("nan"), 1.0]}, {"burst": "on"},
-])
+@pytest.mark.parametrize(
+    "override",
+    [
+        {"default": 1.5},
+        {"default": -0.1},
+        {"default": None},
+        {"links": {"0->2": 2.0}},
+        {"links": {"0-2": 0.5}},
+        {"links": {"a->b": 0.5}},
+        {"links": [["0->2", 0.5]]},
+        {"links": {3: 0.5}},
+        {"partitions": [[[1], 120.0, 60.0]]},
+        {"partitions": [[[], 0.0, 1.0]]},
+        {"partitions": [[[-1], 0.0, 1.0]]},
+        {"partitions": [[1, 0.0, 1.0]]},
+        {"partitions": [[[1], 0.0]]},
+        {"partitions": [[[1], 0.0, float("inf")]]},
+        {"partitions": {}},
+        {"burst": [0.1, 0.5]},
+        {"burst": [0.1, 0.5, 1.5]},
+        {"burst": [0.1, float("nan"), 1.0]},
+        {"burst": "on"},
+    ],
+)
 def test_link_loss_specifications_are_checked(override):
     wire = make_wire()
     d = unpack(wire.encode(messages()["linkloss"]))
@@ -145,9 +217,11 @@ def test_a_robot_cannot_publish_on_another_robots_key(name):
 def test_only_the_world_sends_clock_sense_replies_and_results(sender):
     wire = make_wire()
     m = messages()
-    forged = [ClockMessage(sender, 1, 0.0, 0),
-              SenseReply(sender, 1, 0.0, 0, 2, np.zeros(3), np.zeros(0), np.zeros((0, 2)), np.zeros(0)),
-              WorldResult(sender, 1, 0.0, 1, np.zeros(2), np.zeros(1), np.zeros(1, int), np.zeros((2, 1, 3)))]
+    forged = [
+        ClockMessage(sender, 1, 0.0, 0),
+        SenseReply(sender, 1, 0.0, 0, 2, np.zeros(3), np.zeros(0), np.zeros((0, 2)), np.zeros(0)),
+        WorldResult(sender, 1, 0.0, 1, np.zeros(2), np.zeros(1), np.zeros(1, int), np.zeros((2, 1, 3))),
+    ]
     if sender != TOOL_SENDER:
         forged.append(LinkLossMessage(sender, 1, 0.0, LinkLossSpec(0.5)))
     for msg in forged:
@@ -170,7 +244,7 @@ def test_sense_reply_must_be_for_the_robot_of_its_key():
         wire.decode(wire.keys.sense(3), wire.encode(reply))
 
 
-@pytest.mark.parametrize("v", [0, 2, -1, 2 ** 40, "1", 1.0, True, None, [1], b"\x01"])
+@pytest.mark.parametrize("v", [0, 2, -1, 2**40, "1", 1.0, True, None, [1], b"\x01"])
 def test_unsupported_versions_are_rejected(v):
     wire = make_wire()
     for msg in messages().values():
@@ -195,9 +269,17 @@ def test_every_message_is_rejected_on_every_other_kind_of_key():
         payload = wire.encode(msg)
         own = keys.kind(wire.key_for(msg))
         rid = msg.sender if msg.sender >= 0 else 2
-        for kind, key in (("belief", keys.belief(rid)), ("meas", keys.meas(rid)), ("state", keys.state(rid)),
-                          ("cmd", keys.cmd(rid)), ("sense", keys.sense(rid)), ("report", keys.report(rid)),
-                          ("clock", keys.clock), ("result", keys.world_result), ("linkloss", keys.linkloss)):
+        for kind, key in (
+            ("belief", keys.belief(rid)),
+            ("meas", keys.meas(rid)),
+            ("state", keys.state(rid)),
+            ("cmd", keys.cmd(rid)),
+            ("sense", keys.sense(rid)),
+            ("report", keys.report(rid)),
+            ("clock", keys.clock),
+            ("result", keys.world_result),
+            ("linkloss", keys.linkloss),
+        ):
             if kind == own:
                 continue
             with pytest.raises(ProtocolError):
@@ -232,7 +314,7 @@ def test_belief_shape_and_cell_size_must_match_ours():
 
 def test_a_belief_over_a_different_candidate_set_is_checked_cell_by_cell():
     payload = make_wire().encode(messages()["belief"])
-    wider = np.ones_like(FREE)                 # our free cells ⊂ theirs: fine, -inf on the extra ones
+    wider = np.ones_like(FREE)  # our free cells ⊂ theirs: fine, -inf on the extra ones
     back = Wire(wider, CELL_M).decode("gsl/belief/2", payload)
     assert np.isneginf(back.log_belief[~FREE.reshape(-1)]).all()
     narrower = FREE.copy()
@@ -245,52 +327,61 @@ def test_a_belief_over_a_different_candidate_set_is_checked_cell_by_cell():
 def test_a_belief_giving_probability_to_a_non_candidate_cell_is_rejected(codec):
     full = np.full(FREE.size, -np.inf)
     full[FREE.reshape(-1)] = -1.0
-    full[0] = -50.0                              # cell (0, 0) is not a candidate
+    full[0] = -50.0  # cell (0, 0) is not a candidate
     with pytest.raises(ProtocolError, match="not candidates"):
         make_wire().decode("gsl/belief/2", pack(belief_fields(full=full, codec=codec)))
 
 
-@pytest.mark.parametrize("codec, data", [
-    ("logu16-zstd", zstandard.ZstdCompressor().compress(np.full(60, 65535, "<u2").tobytes())),
-    ("logu8-clip", zstandard.ZstdCompressor().compress(np.full(60, 255, "<u1").tobytes())),
-    ("raw-f32", np.full(60, -np.inf, "<f4").tobytes()),
-    ("logkl-zstd", zstandard.ZstdCompressor().compress(np.zeros(120, "<u1").tobytes())),
-])
+@pytest.mark.parametrize(
+    "codec, data",
+    [
+        ("logu16-zstd", zstandard.ZstdCompressor().compress(np.full(60, 65535, "<u2").tobytes())),
+        ("logu8-clip", zstandard.ZstdCompressor().compress(np.full(60, 255, "<u1").tobytes())),
+        ("raw-f32", np.full(60, -np.inf, "<f4").tobytes()),
+        ("logkl-zstd", zstandard.ZstdCompressor().compress(np.zeros(120, "<u1").tobytes())),
+    ],
+)
 def test_an_all_minus_inf_belief_is_rejected(codec, data):
     d = belief_fields(enc=codec, data=data, step0=0.01, width=2)
     with pytest.raises(ProtocolError, match="no finite entry"):
         make_wire().decode("gsl/belief/2", pack(d))
 
 
-@pytest.mark.parametrize("data, match", [
-    (np.full(60, 1.0, "<f4").tobytes()[:-4], "bytes"),
-    (np.full(60, 1.0, "<f4").tobytes() + b"\0\0\0\0", "bytes"),
-    (np.r_[np.zeros(59), np.nan].astype("<f4").tobytes(), "NaN"),
-    (np.r_[np.zeros(59), np.inf].astype("<f4").tobytes(), "inf"),
-])
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        (np.full(60, 1.0, "<f4").tobytes()[:-4], "bytes"),
+        (np.full(60, 1.0, "<f4").tobytes() + b"\0\0\0\0", "bytes"),
+        (np.r_[np.zeros(59), np.nan].astype("<f4").tobytes(), "NaN"),
+        (np.r_[np.zeros(59), np.inf].astype("<f4").tobytes(), "inf"),
+    ],
+)
 def test_raw_f32_beliefs_are_checked(data, match):
     with pytest.raises(ProtocolError, match=match):
         make_wire().decode("gsl/belief/2", pack(belief_fields(enc="raw-f32", data=data)))
 
 
-@pytest.mark.parametrize("override, match", [
-    ({"lmin": 1.0, "lmax": 0.0}, "range"),
-    ({"lmin": -1.5e308, "lmax": 1.5e308}, "range"),
-    ({"lmin": float("nan")}, "lmin"),
-    ({"lmax": float("inf")}, "lmax"),
-    ({"lmin": "0"}, "lmin"),
-    ({"lmax": True}, "lmax"),
-    ({"enc": "logu16"}, "encoding"),
-    ({"enc": "LOGU16-ZSTD"}, "encoding"),
-    ({"enc": None}, "encoding"),
-    ({"data": "not bytes"}, "bytes"),
-    ({"data": b"\x28\xb5\x2f\xfd garbage"}, "declares 103"),
-    ({"data": b"\x28\xb5\x2f\xfd\x00"}, "zstd"),
-    ({"data": b""}, "zstd"),
-    ({"data": zstandard.ZstdCompressor().compress(bytes(119))}, "119"),
-    ({"data": zstandard.ZstdCompressor().compress(bytes(121))}, "121"),
-    ({"data": zstandard.ZstdCompressor(write_content_size=False).compress(bytes(119))}, "119"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ({"lmin": 1.0, "lmax": 0.0}, "range"),
+        ({"lmin": -1.5e308, "lmax": 1.5e308}, "range"),
+        ({"lmin": float("nan")}, "lmin"),
+        ({"lmax": float("inf")}, "lmax"),
+        ({"lmin": "0"}, "lmin"),
+        ({"lmax": True}, "lmax"),
+        ({"enc": "logu16"}, "encoding"),
+        ({"enc": "LOGU16-ZSTD"}, "encoding"),
+        ({"enc": None}, "encoding"),
+        ({"data": "not bytes"}, "bytes"),
+        ({"data": b"\x28\xb5\x2f\xfd garbage"}, "declares 103"),
+        ({"data": b"\x28\xb5\x2f\xfd\x00"}, "zstd"),
+        ({"data": b""}, "zstd"),
+        ({"data": zstandard.ZstdCompressor().compress(bytes(119))}, "119"),
+        ({"data": zstandard.ZstdCompressor().compress(bytes(121))}, "121"),
+        ({"data": zstandard.ZstdCompressor(write_content_size=False).compress(bytes(119))}, "119"),
+    ],
+)
 def test_belief_fields_are_checked(override, match):
     with pytest.raises(ProtocolError, match=match):
         make_wire().decode("gsl/belief/2", pack(belief_fields(**override)))
@@ -298,8 +389,7 @@ def test_belief_fields_are_checked(override, match):
 
 def test_logu8_levels_above_the_sentinel_cannot_exist_and_254_is_lmax():
     data = zstandard.ZstdCompressor().compress(np.where(FREE.reshape(-1), 254, 255).astype("<u1").tobytes())
-    back = make_wire().decode("gsl/belief/2", pack(belief_fields(enc="logu8-clip", lmin=-14.0, lmax=-2.5,
-                                                                  data=data)))
+    back = make_wire().decode("gsl/belief/2", pack(belief_fields(enc="logu8-clip", lmin=-14.0, lmax=-2.5, data=data)))
     assert back.log_belief == pytest.approx(np.full(N_CAND, -2.5), abs=1e-12)
 
 
@@ -318,7 +408,7 @@ def _decode_bounded(payload: bytes) -> tuple[float, int]:
 
 @pytest.mark.parametrize("codec", ["logu16-zstd", "logu8-clip"])
 def test_a_zstd_bomb_declaring_its_size_is_refused_before_decompressing(codec):
-    bomb = zstandard.ZstdCompressor(level=3).compress(bytes(64 << 20))      # 64 MiB of zeros in ~2 KB
+    bomb = zstandard.ZstdCompressor(level=3).compress(bytes(64 << 20))  # 64 MiB of zeros in ~2 KB
     assert zstandard.frame_content_size(bomb) == 64 << 20 and len(bomb) < 16 << 10
     seconds, peak = _decode_bounded(pack(belief_fields(enc=codec, data=bomb)))
     assert seconds < 0.5 and peak < 8 << 20
@@ -362,7 +452,7 @@ def test_float32_fields_are_accepted_and_widened_exactly():
     back = wire.decode(wire.key_for(msg), payload)
     assert back.t_sim == float(np.float32(msg.t_sim))
     assert np.array_equal(back.pose, msg.pose.astype(np.float32).astype(np.float64))
-    assert not np.array_equal(back.pose, msg.pose)          # 0.1 is not a float32
+    assert not np.array_equal(back.pose, msg.pose)  # 0.1 is not a float32
 
 
 # ---------------------------------------------------------------------- malformed payloads
@@ -387,10 +477,21 @@ def test_a_payload_that_is_not_bytes_is_rejected(payload):
         make_wire().decode("gsl/state/2", payload)
 
 
-@pytest.mark.parametrize("payload", [
-    b"", b"\xc1", pack([1, 2]), pack(1), pack("v"), pack(None), b"\xdf\xff\xff\xff\xff",
-    b"\xdd\xff\xff\xff\xff", b"\xc6\x00\xff\xff\xff", b"\x91" * 5000 + b"\xc0",
-])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xc1",
+        pack([1, 2]),
+        pack(1),
+        pack("v"),
+        pack(None),
+        b"\xdf\xff\xff\xff\xff",
+        b"\xdd\xff\xff\xff\xff",
+        b"\xc6\x00\xff\xff\xff",
+        b"\x91" * 5000 + b"\xc0",
+    ],
+)
 def test_garbage_and_msgpack_bombs_are_rejected(payload):
     with pytest.raises(ProtocolError):
         make_wire().decode("gsl/state/2", payload)
@@ -401,7 +502,7 @@ def test_oversized_payloads_are_rejected_before_parsing():
         make_wire().decode("gsl/state/2", bytes(MAX_PAYLOAD_BYTES + 1))
 
 
-@pytest.mark.parametrize("n", [-1, 8, 2 ** 20 + 1, 2 ** 62, 1.0, "7", None])
+@pytest.mark.parametrize("n", [-1, 8, 2**20 + 1, 2**62, 1.0, "7", None])
 def test_sample_counts_must_match_the_arrays(n):
     wire = make_wire()
     for name in ("meas", "sense"):
@@ -412,10 +513,21 @@ def test_sample_counts_must_match_the_arrays(n):
             wire.decode(wire.key_for(msg), pack(d))
 
 
-@pytest.mark.parametrize("override", [
-    {"robots": 2}, {"robots": 0}, {"steps": 5}, {"steps": 0}, {"collisions": [0, 2]}, {"collisions": [0, -2, 1]},
-    {"collisions": [0, True, 1]}, {"collisions": [0, 2.0, 1]}, {"path": b"\0" * 8}, {"ticks": -1},
-])
+@pytest.mark.parametrize(
+    "override",
+    [
+        {"robots": 2},
+        {"robots": 0},
+        {"steps": 5},
+        {"steps": 0},
+        {"collisions": [0, 2]},
+        {"collisions": [0, -2, 1]},
+        {"collisions": [0, True, 1]},
+        {"collisions": [0, 2.0, 1]},
+        {"path": b"\0" * 8},
+        {"ticks": -1},
+    ],
+)
 def test_world_result_shapes_are_checked(override):
     wire = make_wire()
     d = unpack(wire.encode(messages()["result"]))
@@ -424,22 +536,52 @@ def test_world_result_shapes_are_checked(override):
         wire.decode(wire.keys.world_result, pack(d))
 
 
-@pytest.mark.parametrize("name, override", [
-    ("clock", {"mode": "fast"}), ("clock", {"done": 1}), ("clock", {"expect": [[0, [1]]]}),
-    ("clock", {"expect": {"x": [1]}}), ("clock", {"expect": {0: [1]}}), ("clock", {"expect": {"٣": [1]}}),
-    ("clock", {"expect": {"03": [1]}}), ("clock", {"expect": {"0": [-1]}}), ("clock", {"expect": {"0": 1}}),
-    ("clock", {"expect": {"0": list(range(4097))}}), ("clock", {"tick": -1}), ("clock", {"alive": [-1]}),
-    ("clock", {"alive": None}), ("clock", {"alive": [0, True]}), ("report", {"late": -1}),
-    ("report", {"latency_ms": [1.0, 2.0]}), ("report", {"latency_ms": [1.0, 2.0, float("nan")]}),
-    ("report", {"latency_ms": None}),
-    ("cmd", {"tick": -2}), ("cmd", {"status": "Searching"}), ("cmd", {"sent": [1, True]}), ("cmd", {"cmd": [0.0]}),
-    ("cmd", {"sent": None}), ("state", {"status": None}), ("state", {"goal": [0, 0, 0]}),
-    ("state", {"iteration": -1}), ("report", {"declared": "yes"}), ("report", {"entropy": -0.5}),
-    ("report", {"bytes_sent": -1}), ("meas", {"values": b"\0" * 8}), ("sense", {"robot": 3}),
-    ("sense", {"t": b"\0" * 39}), ("sense_req", {"tick": 1.5}), ("belief", {"pose": [0.0, 0.0, "0"]}),
-    ("belief", {"iteration": None}), ("state", {"seq": -1}), ("state", {"seq": 2 ** 64 - 1}),
-    ("state", {"stamp_ns": -5}), ("state", {"t_sim": -0.1}), ("state", {"sender": 2.0}), ("state", {"sender": "2"}),
-])
+@pytest.mark.parametrize(
+    "name, override",
+    [
+        ("clock", {"mode": "fast"}),
+        ("clock", {"done": 1}),
+        ("clock", {"expect": [[0, [1]]]}),
+        ("clock", {"expect": {"x": [1]}}),
+        ("clock", {"expect": {0: [1]}}),
+        ("clock", {"expect": {"٣": [1]}}),
+        ("clock", {"expect": {"03": [1]}}),
+        ("clock", {"expect": {"0": [-1]}}),
+        ("clock", {"expect": {"0": 1}}),
+        ("clock", {"expect": {"0": list(range(4097))}}),
+        ("clock", {"tick": -1}),
+        ("clock", {"alive": [-1]}),
+        ("clock", {"alive": None}),
+        ("clock", {"alive": [0, True]}),
+        ("report", {"late": -1}),
+        ("report", {"latency_ms": [1.0, 2.0]}),
+        ("report", {"latency_ms": [1.0, 2.0, float("nan")]}),
+        ("report", {"latency_ms": None}),
+        ("cmd", {"tick": -2}),
+        ("cmd", {"status": "Searching"}),
+        ("cmd", {"sent": [1, True]}),
+        ("cmd", {"cmd": [0.0]}),
+        ("cmd", {"sent": None}),
+        ("state", {"status": None}),
+        ("state", {"goal": [0, 0, 0]}),
+        ("state", {"iteration": -1}),
+        ("report", {"declared": "yes"}),
+        ("report", {"entropy": -0.5}),
+        ("report", {"bytes_sent": -1}),
+        ("meas", {"values": b"\0" * 8}),
+        ("sense", {"robot": 3}),
+        ("sense", {"t": b"\0" * 39}),
+        ("sense_req", {"tick": 1.5}),
+        ("belief", {"pose": [0.0, 0.0, "0"]}),
+        ("belief", {"iteration": None}),
+        ("state", {"seq": -1}),
+        ("state", {"seq": 2**64 - 1}),
+        ("state", {"stamp_ns": -5}),
+        ("state", {"t_sim": -0.1}),
+        ("state", {"sender": 2.0}),
+        ("state", {"sender": "2"}),
+    ],
+)
 def test_field_checks(name, override):
     wire = make_wire()
     msg = messages()[name]
@@ -459,21 +601,50 @@ def test_hello_is_a_command_for_tick_minus_one_and_unknown_fields_are_ignored():
 
 
 # -------------------------------------------------------------------------------- fuzzing
-ALL_KEYS = [Keys().belief(2), Keys().meas(2), Keys().state(2), Keys().cmd(2), Keys().sense(2), Keys().report(2),
-            Keys().clock, Keys().world_result, Keys().linkloss]
-KEY_OF_TYPE = {"belief": ALL_KEYS[0], "meas": ALL_KEYS[1], "state": ALL_KEYS[2], "cmd": ALL_KEYS[3],
-               "sense_req": ALL_KEYS[4], "sense": ALL_KEYS[4], "report": ALL_KEYS[5], "clock": ALL_KEYS[6],
-               "result": ALL_KEYS[7], "linkloss": ALL_KEYS[8]}
+ALL_KEYS = [
+    Keys().belief(2),
+    Keys().meas(2),
+    Keys().state(2),
+    Keys().cmd(2),
+    Keys().sense(2),
+    Keys().report(2),
+    Keys().clock,
+    Keys().world_result,
+    Keys().linkloss,
+]
+KEY_OF_TYPE = {
+    "belief": ALL_KEYS[0],
+    "meas": ALL_KEYS[1],
+    "state": ALL_KEYS[2],
+    "cmd": ALL_KEYS[3],
+    "sense_req": ALL_KEYS[4],
+    "sense": ALL_KEYS[4],
+    "report": ALL_KEYS[5],
+    "clock": ALL_KEYS[6],
+    "result": ALL_KEYS[7],
+    "linkloss": ALL_KEYS[8],
+}
 WIRES = {codec: make_wire(codec) for codec in BELIEF_CODECS}
 VALID = {(codec, name): WIRES[codec].encode(msg) for codec in BELIEF_CODECS for name, msg in messages().items()}
 
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-2 ** 63, 2 ** 64 - 1), st.integers(-3, 70),
-    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -0.0, 1e-320, 1e308, -1e308]),
-    st.text(max_size=12), st.binary(max_size=64), st.sampled_from(["searching", "declared", "lockstep", "realtime",
-                                                                   *BELIEF_CODECS]))
-values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=6) | st.dictionaries(
-    st.text(max_size=4) | st.integers(-5, 5), inner, max_size=4), max_leaves=12)
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**63), 2**64 - 1),
+    st.integers(-3, 70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, -0.0, 1e-320, 1e308, -1e308]),
+    st.text(max_size=12),
+    st.binary(max_size=64),
+    st.sampled_from(["searching", "declared", "lockstep", "realtime", *BELIEF_CODECS]),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: (
+        st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=4) | st.integers(-5, 5), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
 
 
 @FUZZ
@@ -483,8 +654,14 @@ def test_fuzz_random_bytes(payload, key):
 
 
 @FUZZ
-@given(d=st.dictionaries(st.sampled_from(["v", "type", "sender", "seq", "stamp_ns", "t_sim", "n", "shape"]) | st.text(
-    max_size=6), values, max_size=10), key=st.sampled_from(ALL_KEYS))
+@given(
+    d=st.dictionaries(
+        st.sampled_from(["v", "type", "sender", "seq", "stamp_ns", "t_sim", "n", "shape"]) | st.text(max_size=6),
+        values,
+        max_size=10,
+    ),
+    key=st.sampled_from(ALL_KEYS),
+)
 def test_fuzz_random_maps(d, key):
     check_decode(WIRES["logu16-zstd"], key, pack(d))
 
@@ -520,7 +697,7 @@ def test_fuzz_mutated_encodings(data, name, codec):
         if op == "flip" and payload:
             payload[i] ^= 1 << data.draw(st.integers(0, 7))
         elif op == "set" and payload:
-            payload[i] = data.draw(st.sampled_from([0x00, 0x7f, 0x80, 0xc0, 0xc1, 0xcb, 0xcf, 0xd3, 0xdf, 0xff]))
+            payload[i] = data.draw(st.sampled_from([0x00, 0x7F, 0x80, 0xC0, 0xC1, 0xCB, 0xCF, 0xD3, 0xDF, 0xFF]))
         elif op == "truncate":
             del payload[i:]
         elif op == "extend":
@@ -528,7 +705,7 @@ def test_fuzz_mutated_encodings(data, name, codec):
         elif op == "insert":
             payload[i:i] = data.draw(st.binary(min_size=1, max_size=8))
         elif op == "delete":
-            del payload[i:i + data.draw(st.integers(1, 8))]
+            del payload[i : i + data.draw(st.integers(1, 8))]
     check_decode(WIRES[codec], KEY_OF_TYPE[name], bytes(payload))
 
 
@@ -547,9 +724,14 @@ finite_or_not = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from
 
 
 @FUZZ
-@given(data=st.data(), enc=st.sampled_from(BELIEF_CODECS) | st.text(max_size=12), lmin=finite_or_not,
-       lmax=finite_or_not, shape=st.sampled_from([[6, 10], [10, 6], [60], [6, 10, 1], [2 ** 31, 2 ** 31], [0, 0]])
-       | st.lists(st.integers(-2 ** 63, 2 ** 64 - 1), max_size=3))
+@given(
+    data=st.data(),
+    enc=st.sampled_from(BELIEF_CODECS) | st.text(max_size=12),
+    lmin=finite_or_not,
+    lmax=finite_or_not,
+    shape=st.sampled_from([[6, 10], [10, 6], [60], [6, 10, 1], [2**31, 2**31], [0, 0]])
+    | st.lists(st.integers(-(2**63), 2**64 - 1), max_size=3),
+)
 def test_fuzz_belief_fields(data, enc, lmin, lmax, shape):
     """Beliefs with random codecs, shapes, ranges and level data, some of it of the right size."""
     width = {"logu16-zstd": 2, "logu8-clip": 1, "raw-f32": 4}.get(enc, 2)
@@ -580,7 +762,7 @@ def test_fuzz_sample_arrays(data, name):
     """Counts and shapes against the array bytes: random n, robots, steps and byte lengths,
     with NaN, inf and negative values inside."""
     d = unpack(VALID[("logu16-zstd", name)])
-    count = st.integers(-3, 12) | st.sampled_from([2 ** 20, 2 ** 20 + 1, 2 ** 40, 2 ** 64 - 1, -2 ** 63])
+    count = st.integers(-3, 12) | st.sampled_from([2**20, 2**20 + 1, 2**40, 2**64 - 1, -(2**63)])
     for f in ("n", "robots", "steps"):
         if f in d and data.draw(st.booleans()):
             d[f] = data.draw(count)
@@ -595,8 +777,12 @@ def test_fuzz_sample_arrays(data, name):
 
 
 @FUZZ
-@given(name=st.sampled_from(sorted(FIELDS)), sender=st.integers(-5, 4100), rid=st.integers(0, 4100),
-       prefix=st.sampled_from(["", "run1", "lab/run7"]))
+@given(
+    name=st.sampled_from(sorted(FIELDS)),
+    sender=st.integers(-5, 4100),
+    rid=st.integers(0, 4100),
+    prefix=st.sampled_from(["", "run1", "lab/run7"]),
+)
 def test_fuzz_senders_and_keys(name, sender, rid, prefix):
     """Any sender on any robot's key: decoded only when the sender may publish there."""
     keys = Keys(prefix)
@@ -607,7 +793,8 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
         d["robot"] = rid
     kind = Keys().kind(KEY_OF_TYPE[name])
     key = {"clock": keys.clock, "result": keys.world_result, "linkloss": keys.linkloss}.get(kind) or getattr(
-        keys, kind)(rid)
+        keys, kind
+    )(rid)
     msg = check_decode(wire, key, pack(d))
     if name in ("clock", "result"):
         allowed = sender == WORLD_SENDER
@@ -620,22 +807,60 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
     assert (msg is not None) == allowed
 
 
-key_parts = st.sampled_from(["gsl", "belief", "meas", "state", "robot", "cmd", "world", "sense", "clock", "result",
-                             "report", "alive", "ctl", "linkloss", "lab", "run7", "2", "*", "**", ""]) | st.text(
-    max_size=4)
+key_parts = st.sampled_from(
+    [
+        "gsl",
+        "belief",
+        "meas",
+        "state",
+        "robot",
+        "cmd",
+        "world",
+        "sense",
+        "clock",
+        "result",
+        "report",
+        "alive",
+        "ctl",
+        "linkloss",
+        "lab",
+        "run7",
+        "2",
+        "*",
+        "**",
+        "",
+    ]
+) | st.text(max_size=4)
 id_tokens = st.sampled_from(["2", "0", "02", "-2", "+2", "²", "٣", "2.0", " 2", "*", "", "9999999"]) | st.text(
-    max_size=3)
-shaped_keys = st.tuples(st.sampled_from(["gsl/belief/{}", "gsl/meas/{}", "gsl/state/{}", "gsl/robot/{}/cmd",
-                                         "gsl/world/sense/{}", "gsl/report/{}", "gsl/alive/{}", "gsl/world/{}"]),
-                        id_tokens).map(lambda t: t[0].format(t[1]))
+    max_size=3
+)
+shaped_keys = st.tuples(
+    st.sampled_from(
+        [
+            "gsl/belief/{}",
+            "gsl/meas/{}",
+            "gsl/state/{}",
+            "gsl/robot/{}/cmd",
+            "gsl/world/sense/{}",
+            "gsl/report/{}",
+            "gsl/alive/{}",
+            "gsl/world/{}",
+        ]
+    ),
+    id_tokens,
+).map(lambda t: t[0].format(t[1]))
 
 
 @FUZZ
 @example(key="gsl/state/²", name="state", prefix="", prefixed=False)
 @example(key="gsl/world/sense/٣", name="sense", prefix="lab/run7", prefixed=True)
 @example(key="gsl/world/clock", name="clock", prefix="lab/run7", prefixed=False)
-@given(key=st.lists(key_parts, max_size=6).map("/".join) | shaped_keys, name=st.sampled_from(sorted(FIELDS)),
-       prefix=st.sampled_from(["", "lab/run7"]), prefixed=st.booleans())
+@given(
+    key=st.lists(key_parts, max_size=6).map("/".join) | shaped_keys,
+    name=st.sampled_from(sorted(FIELDS)),
+    prefix=st.sampled_from(["", "lab/run7"]),
+    prefixed=st.booleans(),
+)
 def test_fuzz_random_keys(key, name, prefix, prefixed):
     """Any key string at all (unicode digits, signs, wildcards, empty levels): a message of the
     right type for that key, or a ProtocolError."""

@@ -11,9 +11,28 @@ import msgpack
 import numpy as np
 from hypothesis import HealthCheck, settings
 
-from swarm.wire import (SCHEMA_VERSION, TOOL_SENDER, WORLD_SENDER, BeliefMessage, ClockMessage, CommandMessage, Keys,
-                        LinkBurst, LinkLossMessage, LinkLossSpec, MeasurementsMessage, Partition, ProtocolError,
-                        ReportMessage, SenseReply, SenseRequest, StateMessage, Wire, WorldResult, encode_log_belief)
+from swarm.wire import (
+    SCHEMA_VERSION,
+    TOOL_SENDER,
+    WORLD_SENDER,
+    BeliefMessage,
+    ClockMessage,
+    CommandMessage,
+    Keys,
+    LinkBurst,
+    LinkLossMessage,
+    LinkLossSpec,
+    MeasurementsMessage,
+    Partition,
+    ProtocolError,
+    ReportMessage,
+    SenseReply,
+    SenseRequest,
+    StateMessage,
+    Wire,
+    WorldResult,
+    encode_log_belief,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -29,9 +48,17 @@ STAMP_NS = 1_700_000_000_123_456_789
 # bound itself, not the implementation's KL_TARGET (test_protocol_doc checks the document says so)
 DOCUMENTED_LOGKL_KL = 8e-7
 
-TYPES_ON = {"belief": (BeliefMessage,), "meas": (MeasurementsMessage,), "state": (StateMessage,),
-            "cmd": (CommandMessage,), "clock": (ClockMessage,), "sense": (SenseRequest, SenseReply),
-            "report": (ReportMessage,), "result": (WorldResult,), "linkloss": (LinkLossMessage,)}
+TYPES_ON = {
+    "belief": (BeliefMessage,),
+    "meas": (MeasurementsMessage,),
+    "state": (StateMessage,),
+    "cmd": (CommandMessage,),
+    "clock": (ClockMessage,),
+    "sense": (SenseRequest, SenseReply),
+    "report": (ReportMessage,),
+    "result": (WorldResult,),
+    "linkloss": (LinkLossMessage,),
+}
 
 
 def make_wire(codec: str = "logu16-zstd", keys: Keys | None = None, free=FREE, cell_m=CELL_M) -> Wire:
@@ -48,7 +75,7 @@ def smooth_log_belief(rng: np.random.Generator, shape, span_nats: float, free=No
         cy, cx = rng.uniform(0, ny), rng.uniform(0, nx)
         s = rng.uniform(0.1, 0.5) * max(ny, nx)
         field += rng.uniform(0.3, 1.0) * np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * s * s))
-    field += 0.02 * rng.standard_normal(shape)        # estimator roughness
+    field += 0.02 * rng.standard_normal(shape)  # estimator roughness
     flat = field.reshape(-1) if free is None else field.reshape(-1)[np.asarray(free).reshape(-1)]
     return (flat - flat.max()) / (flat.max() - flat.min()) * span_nats
 
@@ -64,18 +91,45 @@ def messages(rng: np.random.Generator | None = None) -> dict[str, object]:
         "meas": MeasurementsMessage(2, 12, 12.6, 3, rng.uniform(0, 5, (k, 2)), rng.uniform(0.1, 4.9, k)),
         "state": StateMessage(2, 13, 13.0, 3, np.array([1.0, 2.0, 0.1]), np.array([3.5, 0.25]), "searching"),
         "cmd": CommandMessage(2, 14, 13.2, 66, np.array([0.27, -1.5]), "declared", (11, 12, 13)),
-        "clock": ClockMessage(WORLD_SENDER, 15, 13.4, 67, "lockstep", {0: (4, 5), 1: (), 2: (11, 12, 13)}, False,
-                              (0, 2)),
+        "clock": ClockMessage(
+            WORLD_SENDER, 15, 13.4, 67, "lockstep", {0: (4, 5), 1: (), 2: (11, 12, 13)}, False, (0, 2)
+        ),
         "sense_req": SenseRequest(2, 16, 13.4, 67),
-        "sense": SenseReply(WORLD_SENDER, 17, 13.4, 67, 2, np.array([1.0, 2.0, 0.1]), np.linspace(13.2, 13.4, 5),
-                            rng.uniform(0, 5, (5, 2)), rng.uniform(0, 100, 5)),
-        "report": ReportMessage(2, 18, 90.0, 29, True, np.array([4.1, 1.3]), 1.75, 450, 123456, 3, 1, 2,
-                                (0.75, 2.5, 9.125)),
-        "result": WorldResult(WORLD_SENDER, 19, 90.0, 450, np.array([4.0, 1.2]), np.array([10.5, 11.0, 9.25]),
-                              np.array([0, 2, 1]), rng.uniform(0, 5, (4, 3, 3))),
-        "linkloss": LinkLossMessage(TOOL_SENDER, 20, 0.0, LinkLossSpec(
-            0.1, {"0->2": 0.5, "*->1": 0.25, "2->*": 1.0}, (Partition((1, 2), 60.0, 120.5),),
-            LinkBurst(0.1, 0.5, 0.9))),
+        "sense": SenseReply(
+            WORLD_SENDER,
+            17,
+            13.4,
+            67,
+            2,
+            np.array([1.0, 2.0, 0.1]),
+            np.linspace(13.2, 13.4, 5),
+            rng.uniform(0, 5, (5, 2)),
+            rng.uniform(0, 100, 5),
+        ),
+        "report": ReportMessage(
+            2, 18, 90.0, 29, True, np.array([4.1, 1.3]), 1.75, 450, 123456, 3, 1, 2, (0.75, 2.5, 9.125)
+        ),
+        "result": WorldResult(
+            WORLD_SENDER,
+            19,
+            90.0,
+            450,
+            np.array([4.0, 1.2]),
+            np.array([10.5, 11.0, 9.25]),
+            np.array([0, 2, 1]),
+            rng.uniform(0, 5, (4, 3, 3)),
+        ),
+        "linkloss": LinkLossMessage(
+            TOOL_SENDER,
+            20,
+            0.0,
+            LinkLossSpec(
+                0.1,
+                {"0->2": 0.5, "*->1": 0.25, "2->*": 1.0},
+                (Partition((1, 2), 60.0, 120.5),),
+                LinkBurst(0.1, 0.5, 0.9),
+            ),
+        ),
     }
 
 
@@ -97,8 +151,15 @@ def belief_fields(free=FREE, full=None, codec="logu16-zstd", **override) -> dict
     if full is None:
         full = np.full(free.size, -np.inf)
         full[free.reshape(-1)] = smooth_log_belief(np.random.default_rng(1), free.shape, 25.0, free)
-    d = header("belief", 2, iteration=1, pose=[0.0, 0.0, 0.0], shape=list(free.shape), cell_m=CELL_M,
-               **encode_log_belief(full, codec, free.shape))
+    d = header(
+        "belief",
+        2,
+        iteration=1,
+        pose=[0.0, 0.0, 0.0],
+        shape=list(free.shape),
+        cell_m=CELL_M,
+        **encode_log_belief(full, codec, free.shape),
+    )
     d.update(override)
     return d
 
@@ -136,8 +197,17 @@ def check_decode(wire: Wire, key: str, payload) -> object | None:
         sp = msg.spec
         assert 0 <= sp.default <= 1 and all(0 <= v <= 1 for v in sp.links.values())
         assert all(0 <= q.start_s < q.end_s for q in sp.partitions)
-    for name in ("positions_m", "values", "sample_t_s", "concentration_ppm", "trajectories", "path_m", "command",
-                 "estimate_xy", "source_xy"):
+    for name in (
+        "positions_m",
+        "values",
+        "sample_t_s",
+        "concentration_ppm",
+        "trajectories",
+        "path_m",
+        "command",
+        "estimate_xy",
+        "source_xy",
+    ):
         if hasattr(msg, name):
             assert np.isfinite(getattr(msg, name)).all(), name
     return msg
@@ -173,7 +243,7 @@ def assert_same(a, b) -> None:
 def clock_with_readings() -> ClockMessage:
     m = messages()
     sense = m["sense"]
-    other = SenseReply(WORLD_SENDER, 15, 13.4, 67, 0, np.array([3.0, 1.0, -0.5]), np.zeros(0), np.zeros((0, 2)),
-                       np.zeros(0))
+    other = SenseReply(
+        WORLD_SENDER, 15, 13.4, 67, 0, np.array([3.0, 1.0, -0.5]), np.zeros(0), np.zeros((0, 2)), np.zeros(0)
+    )
     return replace(m["clock"], readings={2: replace(sense, seq=15), 0: other})
-

@@ -13,9 +13,23 @@ torch = pytest.importorskip("torch")
 from tools.mission import belief_grid  # noqa: E402
 from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
 from tools.train_plume import TrainParams, cell_weights, train, widen_state  # noqa: E402
-from world.ddpm import (DEFAULT_CHECKPOINT, FLUID, INLET_CELL, OUTLET_CELL, SOLID, WALL_CELL,  # noqa: E402
-                        Checkpoint, DDPMCheckpointError, DDPMConfig, encode_layout, load_checkpoint, log_target,
-                        save_checkpoint, source_channel, table_from_log)
+from world.ddpm import (  # noqa: E402
+    DEFAULT_CHECKPOINT,
+    FLUID,
+    INLET_CELL,
+    OUTLET_CELL,
+    SOLID,
+    WALL_CELL,  # noqa: E402
+    Checkpoint,
+    DDPMCheckpointError,
+    DDPMConfig,
+    encode_layout,
+    load_checkpoint,
+    log_target,
+    save_checkpoint,
+    source_channel,
+    table_from_log,
+)
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, parse_map, resolve_map  # noqa: E402
 from world.plume_models import PLUME_MODELS, plume_model  # noqa: E402
@@ -40,7 +54,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 def test_network_is_the_seed_authors_unetex():
     from world.ddpm_net import UNetEx
 
-    assert sum(p.numel() for p in UNetEx(3).parameters()) == 380_497      # the seed's DDPM.pt
+    assert sum(p.numel() for p in UNetEx(3).parameters()) == 380_497  # the seed's DDPM.pt
     net = UNetEx(DDPMConfig().in_channels)
     assert sum(p.numel() for p in net.parameters()) == 380_697
     x = torch.zeros((2, 4, 48, 112))
@@ -85,9 +99,9 @@ def test_source_channel_peaks_at_the_source():
     for k, (sx, sy) in enumerate(sources):
         j, i = np.unravel_index(np.argmax(ch[k]), ch[k].shape)
         assert abs(xs[i] - sx) <= 0.05 + 1e-9 and abs(ys[j] - sy) <= 0.05 + 1e-9
-        assert ch[k].max() == pytest.approx(peaks[k], rel=1e-5)   # 0.5 h / max(d, 0.5 h)
+        assert ch[k].max() == pytest.approx(peaks[k], rel=1e-5)  # 0.5 h / max(d, 0.5 h)
         assert np.all(ch[k] > 0) and np.all(ch[k] <= 1.0)
-    d = np.hypot(xs[20] - sources[1, 0], ys[10] - sources[1, 1])     # inverse distance off the floor
+    d = np.hypot(xs[20] - sources[1, 0], ys[10] - sources[1, 1])  # inverse distance off the floor
     assert ch[1, 10, 20] == pytest.approx(0.05 / d, rel=1e-5)
 
 
@@ -98,7 +112,7 @@ def test_log_target_floor_and_peak():
     t = log_target(f)
     assert t.dtype == np.float32 and t.max(axis=(1, 2)).tolist() == [0.0, 0.0]
     assert t[0, 0, 0] == pytest.approx(-3.0) and t.min() == pytest.approx(-6.0)
-    assert t[1, 2, 4] == pytest.approx(-6.0)       # below the 1e-6 relative floor
+    assert t[1, 2, 4] == pytest.approx(-6.0)  # below the 1e-6 relative floor
 
 
 def test_table_from_log_has_the_exact_tables_conventions():
@@ -194,10 +208,10 @@ def test_wind_channels_hold_the_maps_wind(builtin_winds):
     for c in range(2):
         assert np.allclose(enc.crop(enc.static[3 + c]), vel[..., c], atol=1e-6)
         inside = np.zeros(enc.padded_shape, dtype=bool)
-        inside[enc.offset[0]:enc.offset[0] + 40, enc.offset[1]:enc.offset[1] + 100] = True
-        assert np.all(enc.static[3 + c][~inside] == 0)          # padding carries no wind
+        inside[enc.offset[0] : enc.offset[0] + 40, enc.offset[1] : enc.offset[1] + 100] = True
+        assert np.all(enc.static[3 + c][~inside] == 0)  # padding carries no wind
         assert np.all(enc.crop(enc.static[3 + c])[enc.solid] == 0)
-    assert np.abs(enc.static[3]).max() > 0.1                     # the inlet jet is there
+    assert np.abs(enc.static[3]).max() > 0.1  # the inlet jet is there
     with pytest.raises(ValueError, match="'office': this DDPM takes the wind"):
         encode_layout(spec, TINY_WIND)
 
@@ -221,39 +235,41 @@ def test_source_skip_adds_a_cusp_at_the_source():
     skip.load_state_dict(widen_state(plain.state_dict(), TINY, dataclasses.replace(TINY, source_skip=True)))
     spec = resolve_map("office")
     enc = encode_layout(spec, TINY)
-    src = np.array([[5.05, 2.05]])                                  # a plume cell's centre
+    src = np.array([[5.05, 2.05]])  # a plume cell's centre
     from world.ddpm import network_input
 
     x = network_input(enc, src, TINY)
     with torch.no_grad():
-        assert torch.equal(plain(x), skip(x))                       # scale 0: the same function
+        assert torch.equal(plain(x), skip(x))  # scale 0: the same function
         skip.skip_scale.fill_(0.5)
         d = (skip(x) - plain(x))[0, 0]
     s_ch = x[0, -1]
     assert torch.allclose(d, 0.5 * torch.log10(s_ch.clamp(min=0.1)))
-    assert float(d.max()) == 0.0 and float(d.min()) == pytest.approx(-0.5)   # 0 at the source, −0.5 far away
+    assert float(d.max()) == 0.0 and float(d.min()) == pytest.approx(-0.5)  # 0 at the source, −0.5 far away
 
 
-def test_widening_keeps_the_function_and_training_then_uses_the_wind(tiny_dataset, builtin_winds, wind_cache_dir, tmp_path):
+def test_widening_keeps_the_function_and_training_then_uses_the_wind(
+    tiny_dataset, builtin_winds, wind_cache_dir, tmp_path
+):
     base = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4), progress=False)
     wide = widen_state(base.state, TINY, TINY_WIND)
     net_a, net_b = base.network(), Checkpoint(config=TINY_WIND, state=wide, data_hash="tiny").network()
     x = torch.rand((2, TINY.in_channels, 48, 112), generator=torch.Generator().manual_seed(0))
     wind_in = torch.rand((2, 2, 48, 112), generator=torch.Generator().manual_seed(1))
-    xw = torch.cat([x[:, :3], wind_in, x[:, 3:]], dim=1)       # u, v go before the source channel
+    xw = torch.cat([x[:, :3], wind_in, x[:, 3:]], dim=1)  # u, v go before the source channel
     assert torch.equal(net_a(x), net_b(xw))
     with pytest.raises(ValueError, match="can only be widened"):
         widen_state(wide, TINY_WIND, TINY_WIND)
     with pytest.raises(ValueError, match="can only be widened"):
         widen_state(base.state, TINY, DDPMConfig(wind_channels=True))  # other filters: not the same network
     with pytest.raises(ValueError, match="can only be widened"):
-        widen_state(wide, TINY_WIND, TINY)                             # channels are never removed
+        widen_state(wide, TINY_WIND, TINY)  # channels are never removed
     # a training stage from the plain checkpoint with wind and the plume weighting (seeded: twice the same)
     params = TrainParams(max_epochs=1, batch=4, peak_weight=4.0)
     a = train(tiny_dataset, TINY_WIND, params, progress=False, init=base, cache_dir=wind_cache_dir)
     b = train(tiny_dataset, TINY_WIND, params, progress=False, init=base, cache_dir=wind_cache_dir)
     assert a.config.wind_channels and all(torch.equal(a.state[k], b.state[k]) for k in a.state)
-    assert a.state["encoders.0.0.weight"][:, 3:5].abs().sum() > 0   # it learned to read the wind
+    assert a.state["encoders.0.0.weight"][:, 3:5].abs().sum() > 0  # it learned to read the wind
     assert "val_mse_unweighted" in a.training["history"][-1]
     # the model's table depends on the wind it is given (and is cached under it)
     path = save_checkpoint(tmp_path / "wind.pt", a)
@@ -343,8 +359,9 @@ def test_random_layouts_are_valid_maps_and_seeded():
         assert 0.4 <= spec.inlets[0].speed_mps <= 1.0
 
 
-@pytest.mark.parametrize("flag, key", [("--near-weight", "near_weight"), ("--peak-weight", "peak_weight"),
-                                       ("--lr", "lr")])
+@pytest.mark.parametrize(
+    "flag, key", [("--near-weight", "near_weight"), ("--peak-weight", "peak_weight"), ("--lr", "lr")]
+)
 def test_train_command_rejects_a_negative_weight_naming_it(flag, key, capsys, tmp_path):
     from tools.train_plume import main
 

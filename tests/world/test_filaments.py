@@ -42,8 +42,8 @@ def plume_closed_form(points, params, source=SOURCE, u_mps=U):
     c = Q/(2πK)·exp(u·x/2K)·K0(u·r/2K) with K = D + γ/2, from a virtual origin σ0²·u/(2K) upwind
     (the initial kernel width σ0² is the width a point source reaches after σ0²/(2K))."""
     K = params.effective_diffusivity_m2ps
-    a0 = params.initial_width_m ** 2 / (2 * K)
-    xd = source[0] + u_mps * a0 - points[:, 0]          # downwind distance from the virtual origin
+    a0 = params.initial_width_m**2 / (2 * K)
+    xd = source[0] + u_mps * a0 - points[:, 0]  # downwind distance from the virtual origin
     yd = points[:, 1] - source[1]
     r = np.hypot(xd, yd)
     z = u_mps * r / (2 * K)
@@ -56,10 +56,12 @@ def test_closed_form_is_the_time_integral_of_the_gaussian_puffs():
     K = p.effective_diffusivity_m2ps
     pts = np.array([[7.5, 2.0], [6.0, 2.0], [6.0, 2.15], [4.0, 1.9]])
     for q, cf in zip(pts, plume_closed_form(pts, p)):
+
         def puff(a):
-            var = p.initial_width_m ** 2 + 2 * K * a
+            var = p.initial_width_m**2 + 2 * K * a
             d2 = (q[0] - (SOURCE[0] - U * a)) ** 2 + (q[1] - SOURCE[1]) ** 2
             return math.exp(-d2 / (2 * var)) / (2 * math.pi * var)
+
         centre = (SOURCE[0] - q[0]) / U
         val = p.release_ppm_m2ps * integrate.quad(puff, 0, 200, points=[centre], limit=400)[0]
         assert cf == pytest.approx(val, rel=1e-3)
@@ -74,6 +76,7 @@ def run_mean(params, seed, seconds, probes, warm_s=20.0, wind_grid=None):
 
 
 # --- determinism ---------------------------------------------------------------------------------
+
 
 def test_same_seed_gives_identical_runs_and_another_seed_differs():
     wind, grid = channel()
@@ -109,7 +112,7 @@ def test_release_count_is_deterministic_and_continuous():
     p1 = FilamentParams(release_rate_hz=10.0, diffusivity_m2ps=0.0, meander=False, source_jitter_m=0.0)
     st = step(empty_state(), wind, grid, SOURCE, p1, rng)
     assert st.n_live == 1
-    assert st.positions_m[0, 0] == pytest.approx(SOURCE[0], abs=1e-12)    # released at the very end
+    assert st.positions_m[0, 0] == pytest.approx(SOURCE[0], abs=1e-12)  # released at the very end
     st = step(st, wind, grid, SOURCE, p1, rng)
     assert st.positions_m[0, 0] == pytest.approx(SOURCE[0] - U * 0.1)
 
@@ -122,14 +125,13 @@ def test_advection_uses_the_bilinear_wind():
     free = np.argwhere(~grid.solid)
     cells = free[rng.choice(free.shape[0], 500)]
     pts = (cells[:, ::-1] + rng.uniform(0.2, 0.8, (500, 2))) * grid.cell_size_m
-    st = FilamentState(positions_m=pts, sigma2_m2=np.full(500, 0.01), mass_ppm_m2=np.ones(500),
-                       ids=np.arange(500))
+    st = FilamentState(positions_m=pts, sigma2_m2=np.full(500, 0.01), mass_ppm_m2=np.ones(500), ids=np.arange(500))
     new = step(st, wind, grid, SOURCE, p, rng, release=False)
     moved = np.isin(np.arange(500), new.ids)
     expected = pts + 0.1 * wind.velocity_at(pts)
     kept = new.positions_m
     ok = np.all(np.isclose(kept, expected[moved]), axis=1)
-    assert ok.mean() > 0.97          # the rest met a wall and had a component dropped
+    assert ok.mean() > 0.97  # the rest met a wall and had a component dropped
     assert np.all(new.sigma2_m2 == pytest.approx(0.01 + 1e-4 * 0.1))
 
 
@@ -190,7 +192,7 @@ def test_cloud_spread_is_dt_consistent(meander):
             st = step(st, wind, grid, SOURCE, p, rng, release=False)
         assert st.n_live == n
         res[dt] = st.positions_m.var(axis=0)
-        expected = 0.01 ** 2 / 3 + 2 * D * t_end
+        expected = 0.01**2 / 3 + 2 * D * t_end
         np.testing.assert_allclose(res[dt], expected, rtol=0.08)
         np.testing.assert_allclose(st.sigma2_m2, 0.01 + p.width_growth_m2ps * t_end)
         if not meander:
@@ -219,23 +221,25 @@ def test_meander_statistics_are_dt_consistent():
 
 # --- intermittency -------------------------------------------------------------------------------
 
+
 def test_signal_is_intermittent_off_the_plume_axis_with_meander():
-    probes = np.array([[6.0, 2.3], [6.0, 2.4], [6.0, 1.5]])   # 2 m downwind, 0.3-0.5 m crosswind
+    probes = np.array([[6.0, 2.3], [6.0, 2.4], [6.0, 1.5]])  # 2 m downwind, 0.3-0.5 m crosswind
     p = FilamentParams()
     _, series = run_mean(p, seed=2, seconds=240.0, probes=probes, warm_s=60.0)
-    hz1 = series[9::10]                                        # 1 Hz samples
+    hz1 = series[9::10]  # 1 Hz samples
     cv = hz1.std(axis=0) / hz1.mean(axis=0)
     assert np.all(cv > 0.5), cv
-    assert np.all(hz1.mean(axis=0) > 0.1)                      # the plume does reach the probes
+    assert np.all(hz1.mean(axis=0) > 0.1)  # the plume does reach the probes
 
 
 def test_without_meander_the_axis_signal_is_steadier(no_meander_means):
     _, mean, hz1 = no_meander_means[0.1]
     cv = hz1.std(axis=0) / hz1.mean(axis=0)
-    assert cv[2] < 0.5                                         # on the axis, 2 m downwind
+    assert cv[2] < 0.5  # on the axis, 2 m downwind
 
 
 # --- walls, obstacles, outlet --------------------------------------------------------------------
+
 
 def _check_walls(wind, grid, params, seconds, seed, source):
     rng = np.random.default_rng(seed)
@@ -246,8 +250,12 @@ def _check_walls(wind, grid, params, seconds, seed, source):
     vmax = float(np.abs(wind.cell_velocity_mps()).max())
     reach = 1.5 * vmax * params.dt_s + 6 * math.sqrt(2 * params.diffusivity_m2ps * params.dt_s) + 1e-9
     outlet_faces = []
-    for kind, side in ((grid.west_kind, "west"), (grid.east_kind, "east"),
-                       (grid.south_kind, "south"), (grid.north_kind, "north")):
+    for kind, side in (
+        (grid.west_kind, "west"),
+        (grid.east_kind, "east"),
+        (grid.south_kind, "south"),
+        (grid.north_kind, "north"),
+    ):
         for k in np.flatnonzero(kind == OUTLET):
             outlet_faces.append((side, k * h, (k + 1) * h))
     n_exits = 0
@@ -313,13 +321,18 @@ def test_source_in_a_solid_is_rejected():
 
 # --- concentration -------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("cutoff", [math.inf, 4.0])
-@pytest.mark.parametrize("n_points", [25, 70])          # 70: the x-culled path for many queries
+@pytest.mark.parametrize("n_points", [25, 70])  # 70: the x-culled path for many queries
 def test_concentration_matches_brute_force(cutoff, n_points):
     rng = np.random.default_rng(9)
     n = 60
-    st = FilamentState(positions_m=rng.uniform(0, 2, (n, 2)), sigma2_m2=rng.uniform(0.005, 0.05, n),
-                       mass_ppm_m2=rng.uniform(0.1, 1.0, n), ids=np.arange(n))
+    st = FilamentState(
+        positions_m=rng.uniform(0, 2, (n, 2)),
+        sigma2_m2=rng.uniform(0.005, 0.05, n),
+        mass_ppm_m2=rng.uniform(0.1, 1.0, n),
+        ids=np.arange(n),
+    )
     pts = rng.uniform(-0.5, 2.5, (n_points, 2))
     p = FilamentParams(kernel_cutoff_sigmas=cutoff)
     got = concentration(st, pts, p)
@@ -327,7 +340,7 @@ def test_concentration_matches_brute_force(cutoff, n_points):
     for a, q in enumerate(pts):
         for f in range(n):
             d2 = float(np.sum((q - st.positions_m[f]) ** 2))
-            if d2 <= cutoff ** 2 * st.sigma2_m2[f]:
+            if d2 <= cutoff**2 * st.sigma2_m2[f]:
                 want[a] += st.mass_ppm_m2[f] / (2 * math.pi * st.sigma2_m2[f]) * math.exp(-d2 / (2 * st.sigma2_m2[f]))
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-300)
     assert np.all(got >= 0)
@@ -336,8 +349,12 @@ def test_concentration_matches_brute_force(cutoff, n_points):
 
 def test_kernel_carries_the_filament_mass():
     """∫C dA over a fine grid = Σ M (mass normalisation of the 2-D kernel)."""
-    st = FilamentState(positions_m=np.array([[1.0, 1.0], [1.3, 0.8]]), sigma2_m2=np.array([0.01, 0.03]),
-                       mass_ppm_m2=np.array([0.2, 0.5]), ids=np.arange(2))
+    st = FilamentState(
+        positions_m=np.array([[1.0, 1.0], [1.3, 0.8]]),
+        sigma2_m2=np.array([0.01, 0.03]),
+        mass_ppm_m2=np.array([0.2, 0.5]),
+        ids=np.arange(2),
+    )
     xs = np.arange(0.0, 2.5, 0.01) + 0.005
     X, Y = np.meshgrid(xs, xs)
     c = concentration(st, np.column_stack([X.ravel(), Y.ravel()]), FilamentParams())
@@ -349,5 +366,5 @@ def test_warm_up_establishes_the_plume():
     p = FilamentParams()
     st = warm_up(wind, grid, SOURCE, p, np.random.default_rng(1))
     assert st.time_s == pytest.approx(p.warm_up_s)
-    assert st.positions_m[:, 0].min() < 1.0            # the plume has crossed the 8 m to the outlet
+    assert st.positions_m[:, 0].min() < 1.0  # the plume has crossed the 8 m to the outlet
     assert st.n_removed_outlet > 0

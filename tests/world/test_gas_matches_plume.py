@@ -30,8 +30,9 @@ def plume_axis(wind, source, arc_lengths_m, step_m=0.01):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, source", [("wind_tunnel", (8.4, 1.0)), ("wind_tunnel", (8.8, 2.0)),
-                                          ("warehouse", (8.7, 2.0))])
+@pytest.mark.parametrize(
+    "name, source", [("wind_tunnel", (8.4, 1.0)), ("wind_tunnel", (8.8, 2.0)), ("warehouse", (8.7, 2.0))]
+)
 def test_filament_mean_matches_plume_model_on_the_axis(builtin_winds, name, source):
     spec = resolve_map(name)
     wind = builtin_winds[name]

@@ -83,8 +83,9 @@ def test_content_hash_ignores_name_but_not_geometry():
 def test_rasterize_counts_obstacle_cells_exactly():
     spec = resolve_map("wind_tunnel")
     grid = rasterize(spec)
-    expected = sum(round((o.x_max_m - o.x_min_m) / 0.05) * round((o.y_max_m - o.y_min_m) / 0.05)
-                   for o in spec.obstacles)
+    expected = sum(
+        round((o.x_max_m - o.x_min_m) / 0.05) * round((o.y_max_m - o.y_min_m) / 0.05) for o in spec.obstacles
+    )
     assert grid.solid.sum() == expected
     assert grid.boundary_inflow_m2ps() == pytest.approx(0.7 * 4.0)
     assert (grid.north_kind == WALL).all() and (grid.south_kind == WALL).all()
@@ -102,6 +103,7 @@ def mutate(path, value):
         else:
             target[path[-1]] = value
         return doc
+
     return apply
 
 
@@ -121,12 +123,18 @@ BAD_CASES = [
     ("obstacle off grid", mutate(["obstacles", 0, "x_min_m"], 3.73), "obstacles[0].x_min_m", "grid"),
     ("inlet beyond wall", mutate(["inlets", 0, "end_m"], 4.5), "inlets[0].end_m", "beyond"),
     ("zero inlet speed", mutate(["inlets", 0, "speed_mps"], 0.0), "inlets[0].speed_mps", "positive"),
-    ("source region in obstacle",
-     mutate(["source_region"], {"x_min_m": 6.8, "y_min_m": 0.5, "x_max_m": 7.1, "y_max_m": 1.0}),
-     "source_region", "obstacles[1]"),
-    ("start region in obstacle",
-     mutate(["start_region"], {"x_min_m": 3.0, "y_min_m": 2.0, "x_max_m": 4.0, "y_max_m": 3.0}),
-     "start_region", "obstacles[0]"),
+    (
+        "source region in obstacle",
+        mutate(["source_region"], {"x_min_m": 6.8, "y_min_m": 0.5, "x_max_m": 7.1, "y_max_m": 1.0}),
+        "source_region",
+        "obstacles[1]",
+    ),
+    (
+        "start region in obstacle",
+        mutate(["start_region"], {"x_min_m": 3.0, "y_min_m": 2.0, "x_max_m": 4.0, "y_max_m": 3.0}),
+        "start_region",
+        "obstacles[0]",
+    ),
 ]
 
 

@@ -28,8 +28,9 @@ def channel_wind(length_m: float, width_m: float, h: float, speed_mps: float) ->
     return WindField(h, np.zeros((ny, nx), bool), np.full((ny, nx + 1), -speed_mps), np.zeros((ny + 1, nx)))
 
 
-def vortex_wind(h: float = 0.05, length_m: float = 4.0, width_m: float = 2.0,
-                speed_mps: float = 0.2, strength_m2ps: float = 0.6) -> WindField:
+def vortex_wind(
+    h: float = 0.05, length_m: float = 4.0, width_m: float = 2.0, speed_mps: float = 0.2, strength_m2ps: float = 0.6
+) -> WindField:
     """Westward channel flow plus a strong vortex (closed streamlines: a recirculation cell).
 
     Built from a stream function on cell corners, so it is exactly divergence-free cell by cell.
@@ -37,19 +38,23 @@ def vortex_wind(h: float = 0.05, length_m: float = 4.0, width_m: float = 2.0,
     nx, ny = round(length_m / h), round(width_m / h)
     x = np.arange(nx + 1) * h
     y = np.arange(ny + 1) * h
-    psi = (-speed_mps * y[:, None]
-           + strength_m2ps * np.sin(np.pi * y[:, None] / width_m) ** 2
-           * np.exp(-((x[None, :] - 0.5 * length_m) ** 2) / (2 * 0.4 ** 2)))
-    u = (psi[1:, :] - psi[:-1, :]) / h          # (ny, nx+1)
-    v = -(psi[:, 1:] - psi[:, :-1]) / h         # (ny+1, nx)
+    psi = -speed_mps * y[:, None] + strength_m2ps * np.sin(np.pi * y[:, None] / width_m) ** 2 * np.exp(
+        -((x[None, :] - 0.5 * length_m) ** 2) / (2 * 0.4**2)
+    )
+    u = (psi[1:, :] - psi[:-1, :]) / h  # (ny, nx+1)
+    v = -(psi[:, 1:] - psi[:, :-1]) / h  # (ny+1, nx)
     return WindField(h, np.zeros((ny, nx), bool), u, v)
 
 
 BOX_MAP = {
-    "schema_version": 1, "name": "box", "description": "channel with a free-standing box",
+    "schema_version": 1,
+    "name": "box",
+    "description": "channel with a free-standing box",
     "area": {"width_m": 4.0, "height_m": 2.0, "cell_size_m": 0.05},
-    "obstacles": [{"x_min_m": 1.5, "y_min_m": 0.6, "x_max_m": 2.0, "y_max_m": 1.4},
-                  {"x_min_m": 2.8, "y_min_m": 0.0, "x_max_m": 3.0, "y_max_m": 0.8}],
+    "obstacles": [
+        {"x_min_m": 1.5, "y_min_m": 0.6, "x_max_m": 2.0, "y_max_m": 1.4},
+        {"x_min_m": 2.8, "y_min_m": 0.0, "x_max_m": 3.0, "y_max_m": 0.8},
+    ],
     "inlets": [{"wall": "east", "start_m": 0.4, "end_m": 1.8, "speed_mps": 0.5}],
     "outlets": [{"wall": "west", "start_m": 0.2, "end_m": 1.2}],
     "source_region": {"x_min_m": 3.2, "y_min_m": 0.2, "x_max_m": 3.8, "y_max_m": 1.8},
@@ -73,8 +78,12 @@ def outflow_through_boundary(wind: WindField, field: np.ndarray) -> float:
     """Σ over boundary faces with outflow of u_out·h·c (computed here, not by the model)."""
     h = wind.cell_size_m
     out = 0.0
-    for vel, cells in ((-wind.u_face_mps[:, 0], field[:, 0]), (wind.u_face_mps[:, -1], field[:, -1]),
-                       (-wind.v_face_mps[0, :], field[0, :]), (wind.v_face_mps[-1, :], field[-1, :])):
+    for vel, cells in (
+        (-wind.u_face_mps[:, 0], field[:, 0]),
+        (wind.u_face_mps[:, -1], field[:, -1]),
+        (-wind.v_face_mps[0, :], field[0, :]),
+        (wind.v_face_mps[-1, :], field[-1, :]),
+    ):
         out += float(np.sum(np.maximum(vel, 0.0) * h * cells))
     return out
 
@@ -99,7 +108,12 @@ def closed_form(model: PlumeModel, src: tuple[float, float], u_mps: float, k_m2p
     yd = ((np.arange(ny) + 0.5) * h - src[1])[:, None] + np.zeros((1, nx))
     r = np.hypot(xd, yd)
     with np.errstate(divide="ignore"):
-        exact = q / (2 * np.pi * k_m2ps) * np.exp(u_mps * xd / (2 * k_m2ps)) * k0(np.maximum(u_mps * r / (2 * k_m2ps), 1e-300))
+        exact = (
+            q
+            / (2 * np.pi * k_m2ps)
+            * np.exp(u_mps * xd / (2 * k_m2ps))
+            * k0(np.maximum(u_mps * r / (2 * k_m2ps), 1e-300))
+        )
     return exact, xd, yd
 
 
@@ -113,7 +127,7 @@ def test_matches_closed_form_point_source_in_uniform_flow():
     # (0.5 m upwind to 2.5 m downwind, ±1 m cross-wind: the whole plume down to ~1e-8 of its peak).
     u, k, h, q = 0.5, 0.05, 0.05, 2.0
     wind = channel_wind(5.0, 4.0, h, u)
-    src = (4.0 - 0.5 * h, 2.0 + 0.5 * h)     # a cell centre: the release is that cell's average
+    src = (4.0 - 0.5 * h, 2.0 + 0.5 * h)  # a cell centre: the release is that cell's average
     results = {}
     for scheme in ("exponential", "upwind"):
         model = PlumeModel(wind, PlumeParams(cell_size_m=h, diffusivity_m2ps=k, relative_floor=0.0, scheme=scheme))
@@ -124,7 +138,7 @@ def test_matches_closed_form_point_source_in_uniform_flow():
         assert window.sum() > 2000
         results[scheme] = np.abs(field[window] / exact[window] - 1.0).max()
     assert results["exponential"] < 0.05, results
-    assert results["upwind"] > 0.5, results   # the test can tell a diffusive scheme apart
+    assert results["upwind"] > 0.5, results  # the test can tell a diffusive scheme apart
 
 
 def test_second_order_convergence_on_the_plume_core():
@@ -134,7 +148,9 @@ def test_second_order_convergence_on_the_plume_core():
     u, k = 0.5, 0.05
     errs = []
     for h in (0.1, 0.05):
-        model = PlumeModel(channel_wind(5.0, 6.0, h, u), PlumeParams(cell_size_m=h, diffusivity_m2ps=k, relative_floor=0.0))
+        model = PlumeModel(
+            channel_wind(5.0, 6.0, h, u), PlumeParams(cell_size_m=h, diffusivity_m2ps=k, relative_floor=0.0)
+        )
         src = (4.0 - 0.5 * h, 3.0 + 0.5 * h)
         field = model.forward(src, 1.0, floor=False)
         exact, xd, yd = closed_form(model, src, u, k, 1.0)
@@ -152,7 +168,7 @@ def test_matrix_is_an_m_matrix_and_conservative(box_model):
     assert np.all(a.data[off] <= 0)
     assert np.all(a.diagonal() > 0)
     col_sums = np.asarray(box_model.matrix.sum(axis=0)).ravel()
-    assert np.all(col_sums >= -1e-12)                # Σ outflow coefficient per column
+    assert np.all(col_sums >= -1e-12)  # Σ outflow coefficient per column
     assert col_sums.max() > 0
 
 
@@ -197,14 +213,14 @@ def test_per_cell_diffusivity_and_face_means(box_wind):
 def test_source_weights_are_bilinear_and_renormalised_near_solids(box_model):
     w = box_model.source_weights(np.array([[3.5, 1.0], [3.52, 1.03], [1.45, 1.0]])).toarray()
     np.testing.assert_allclose(w.sum(axis=0), 1.0)
-    assert (w[:, 0] > 0).sum() == 4                  # on a corner of four fluid cells: 4 × 0.25
+    assert (w[:, 0] > 0).sum() == 4  # on a corner of four fluid cells: 4 × 0.25
     np.testing.assert_allclose(w[:, 0][w[:, 0] > 0], 0.25)
     assert (w[:, 1] > 0).sum() == 4
     # next to the box's west face: the solid cells get no weight, the rest is renormalised
     flat_solid = box_model.index[box_model.wind.solid]
     assert np.all(flat_solid == -1)
     with pytest.raises(ValueError, match="no fluid cell"):
-        box_model.source_weights(np.array([[1.75, 1.0]]))      # the middle of the box
+        box_model.source_weights(np.array([[1.75, 1.0]]))  # the middle of the box
 
 
 # ------------------------------------------------------------------ forward / adjoint / floor / table
@@ -212,7 +228,7 @@ def test_forward_and_adjoint_agree(box_model):
     sources = np.array([[3.5, 1.0], [3.3, 1.7], [2.3, 0.5], [1.0, 1.0], [3.45, 0.25]])
     positions = np.array([[0.3, 0.7], [1.2, 1.6], [2.6, 1.0], [3.6, 1.2], [3.1, 1.9]])
     model = PlumeModel(box_model.wind, box_model.params, candidates_xy=sources)
-    adj = model.adjoint(positions, floor=False)                      # (5 positions, 5 sources)
+    adj = model.adjoint(positions, floor=False)  # (5 positions, 5 sources)
     assert adj.shape == (5, 5)
     cells = model.cell_index(positions)
     for i, src in enumerate(sources):
@@ -251,7 +267,7 @@ def test_table_columns_equal_forward_solves_and_predict_picks_rows(box_model):
     rng = np.random.default_rng(3)
     cands = np.column_stack([rng.uniform(2.2, 3.9, 40), rng.uniform(0.1, 1.9, 40)])
     cands = cands[[box_model.index.ravel()[c] >= 0 for c in box_model.cell_index(cands)]]
-    params = PlumeParams(diffusivity_m2ps=0.01, batch_columns=7)   # several batches
+    params = PlumeParams(diffusivity_m2ps=0.01, batch_columns=7)  # several batches
     model = PlumeModel(box_model.wind, params)
     table = model.table(cands, 1.5)
     assert table.dtype == np.float32 and table.shape == (model.n_cells, len(cands))
@@ -280,8 +296,9 @@ def test_table_cache_reload_stale_and_corrupted(tmp_path, box_wind):
     path = files[0]
     key = plume_table_key(box_wind, cands, params, key_parts=parts)
     assert load_arrays(path, key) is not None
-    np.testing.assert_array_equal(load_plume_table(box_wind, cands, params, key_parts=parts, label="box",
-                                                   cache_dir=tmp_path), first)
+    np.testing.assert_array_equal(
+        load_plume_table(box_wind, cands, params, key_parts=parts, label="box", cache_dir=tmp_path), first
+    )
     # stale: a file at that path made for other inputs is rebuilt
     save_arrays(path, "some-other-key", {"table": np.zeros_like(first)})
     again = load_plume_table(box_wind, cands, params, key_parts=parts, label="box", cache_dir=tmp_path)
@@ -289,8 +306,9 @@ def test_table_cache_reload_stale_and_corrupted(tmp_path, box_wind):
     assert load_arrays(path, key) is not None
     # corrupted: garbage bytes are rebuilt
     path.write_bytes(b"not a zip file at all")
-    np.testing.assert_array_equal(load_plume_table(box_wind, cands, params, key_parts=parts, label="box",
-                                                   cache_dir=tmp_path), first)
+    np.testing.assert_array_equal(
+        load_plume_table(box_wind, cands, params, key_parts=parts, label="box", cache_dir=tmp_path), first
+    )
     assert load_arrays(path, key) is not None
     # other inputs get another key
     assert plume_table_key(box_wind, cands, PlumeParams(diffusivity_m2ps=0.02), key_parts=parts) != key
@@ -303,14 +321,22 @@ def test_eddy_diffusivity_matching():
     assert eddy_diffusivity_m2ps(0.002, 1e-4) == pytest.approx(0.00205)
     assert PlumeParams().diffusivity_m2ps == pytest.approx(eddy_diffusivity_m2ps())
     speed = np.array([[0.0, 0.5], [0.7, 0.1]])
-    k = eddy_diffusivity_m2ps(0.002, 1e-4, include_meander=True, meander_std_rad=0.35,
-                              meander_time_s=3.0, speed_mps=speed)
+    k = eddy_diffusivity_m2ps(
+        0.002, 1e-4, include_meander=True, meander_std_rad=0.35, meander_time_s=3.0, speed_mps=speed
+    )
     assert k.shape == speed.shape
-    np.testing.assert_allclose(k, 0.00205 + 0.35 ** 2 * 3.0 * speed ** 2)
+    np.testing.assert_allclose(k, 0.00205 + 0.35**2 * 3.0 * speed**2)
     # capped at a mixing length L: θ²·|u|·min(|u|T, L); 0.5 m/s·3 s = 1.5 m is capped at L = 1 m
-    capped = eddy_diffusivity_m2ps(0.002, 1e-4, include_meander=True, meander_std_rad=0.35,
-                                   meander_time_s=3.0, speed_mps=speed, mixing_length_m=1.0)
-    np.testing.assert_allclose(capped, 0.00205 + 0.35 ** 2 * speed * np.minimum(3.0 * speed, 1.0))
+    capped = eddy_diffusivity_m2ps(
+        0.002,
+        1e-4,
+        include_meander=True,
+        meander_std_rad=0.35,
+        meander_time_s=3.0,
+        speed_mps=speed,
+        mixing_length_m=1.0,
+    )
+    np.testing.assert_allclose(capped, 0.00205 + 0.35**2 * speed * np.minimum(3.0 * speed, 1.0))
     assert capped[0, 1] < k[0, 1] and capped[1, 1] == pytest.approx(k[1, 1])
     with pytest.raises(ValueError, match="mixing_length_m"):
         eddy_diffusivity_m2ps(include_meander=True, speed_mps=speed, mixing_length_m=0.0)

@@ -23,7 +23,7 @@ def test_draws_lie_in_their_regions(name):
         for m, p in enumerate(starts):
             assert spec.start_region.contains(p[0], p[1])
             assert clearance_m(spec, p[0], p[1]) >= BodyParams().radius_m
-            for q in starts[m + 1:]:
+            for q in starts[m + 1 :]:
                 assert math.hypot(*(p[:2] - q[:2])) >= 2 * BodyParams().radius_m
 
 

@@ -15,7 +15,8 @@ SPEED = 0.7
 
 def empty_channel():
     doc = {
-        "schema_version": 1, "name": "channel",
+        "schema_version": 1,
+        "name": "channel",
         "area": {"width_m": 6.0, "height_m": 2.0, "cell_size_m": 0.05},
         "inlets": [{"wall": "east", "start_m": 0.0, "end_m": 2.0, "speed_mps": SPEED}],
         "outlets": [{"wall": "west", "start_m": 0.0, "end_m": 2.0}],
@@ -24,8 +25,12 @@ def empty_channel():
     }
     spec = parse_map(doc, "channel.toml")
     ny, nx = spec.shape
-    wind = WindField(cell_size_m=0.05, solid=np.zeros((ny, nx), bool),
-                     u_face_mps=np.full((ny, nx + 1), -SPEED), v_face_mps=np.zeros((ny + 1, nx)))
+    wind = WindField(
+        cell_size_m=0.05,
+        solid=np.zeros((ny, nx), bool),
+        u_face_mps=np.full((ny, nx + 1), -SPEED),
+        v_face_mps=np.zeros((ny + 1, nx)),
+    )
     return spec, wind
 
 
@@ -71,8 +76,14 @@ def test_sense_drains_and_reports_each_sub_step():
 
 
 def test_robot_samples_follow_its_path_and_gas_reaches_downwind():
-    world = World(SPEC, WIND, SOURCE, STARTS, np.random.default_rng(0),
-                  WorldParams(gas=FilamentParams(meander=False), warm_up_s=15.0))
+    world = World(
+        SPEC,
+        WIND,
+        SOURCE,
+        STARTS,
+        np.random.default_rng(0),
+        WorldParams(gas=FilamentParams(meander=False), warm_up_s=15.0),
+    )
     world.step(np.array([[0.27, 0.0], [0.0, 0.0], [0.0, 0.0]]), 2.0)
     s = world.sense(0)
     assert np.allclose(np.diff(s.positions_m[:, 0]), 0.027)
@@ -107,7 +118,7 @@ def test_advancing_the_gas_ahead_of_time_changes_nothing(builtin_winds):
         cmd = cmd_rng.uniform([-0.1, -1.0], [0.27, 1.0], size=(3, 2))
         if k % 3:
             b.prepare_step(0.2)
-            b.prepare_step(0.2)          # idempotent
+            b.prepare_step(0.2)  # idempotent
         a.step(cmd, 0.2)
         b.step(cmd, 0.2)
         sa, sb = a.sense(k % 3), b.sense(k % 3)
@@ -125,8 +136,19 @@ def _fresh(seed: int) -> World:
 
 def _state(world: World):
     g = world.gas
-    return (world.poses, world.path_length_m, world.collisions, world.t_s, g.positions_m, g.sigma2_m2,
-            g.mass_ppm_m2, g.ids, g.meander_rad, g.release_accumulator, g.n_released)
+    return (
+        world.poses,
+        world.path_length_m,
+        world.collisions,
+        world.t_s,
+        g.positions_m,
+        g.sigma2_m2,
+        g.mass_ppm_m2,
+        g.ids,
+        g.meander_rad,
+        g.release_accumulator,
+        g.n_released,
+    )
 
 
 def _same(a, b) -> bool:
@@ -146,12 +168,12 @@ def test_a_restored_snapshot_continues_bit_for_bit(prepared):
             a.sense(0)
         a.sense(1)
     if prepared:
-        a.prepare_step(0.1)     # the gas of the next step is already drawn
+        a.prepare_step(0.1)  # the gas of the next step is already drawn
     snap = a.snapshot()
     b = _fresh(7)
     b.restore(snap)
     assert _same(_state(a), _state(b))
-    a.step(cmd, 0.1)            # the snapshot is a copy: stepping a does not change it
+    a.step(cmd, 0.1)  # the snapshot is a copy: stepping a does not change it
     c = _fresh(9)
     c.restore(snap)
     c.step(cmd, 0.1)

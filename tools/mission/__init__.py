@@ -1,14 +1,53 @@
 """The mission both runtimes fly: its config (``config``), how it is built from the seed
 (``build``) and the result record (``record``)."""
 
-from tools.mission.build import (PAPER_BASELINES_OHM, Knowledge, belief_grid, build_knowledge, build_robot,
-                                 build_world, mission_wire, trial_source, trial_streams)
-from tools.mission.config import (FAULT_KINDS, SENSOR_SETTINGS, MissionConfig, add_mission_arguments, add_role_arguments,
-                                  apply_overrides, mission_from_args, parse_set, parse_value, read_mission,
-                                  write_mission)
+from tools.mission.build import (
+    PAPER_BASELINES_OHM,
+    Knowledge,
+    belief_grid,
+    build_knowledge,
+    build_robot,
+    build_world,
+    mission_wire,
+    trial_source,
+    trial_streams,
+)
+from tools.mission.config import (
+    FAULT_KINDS,
+    SENSOR_SETTINGS,
+    MissionConfig,
+    add_mission_arguments,
+    add_role_arguments,
+    apply_overrides,
+    mission_from_args,
+    parse_set,
+    parse_value,
+    read_mission,
+    write_mission,
+)
 from tools.mission.record import compose_record, plain
 
-__all__ = ["FAULT_KINDS", "PAPER_BASELINES_OHM", "SENSOR_SETTINGS", "Knowledge", "MissionConfig",
-           "add_mission_arguments", "add_role_arguments", "apply_overrides", "belief_grid", "build_knowledge", "build_robot", "build_world",
-           "compose_record", "mission_from_args", "mission_wire", "parse_set", "parse_value", "plain", "read_mission",
-           "trial_source", "trial_streams", "write_mission"]
+__all__ = [
+    "FAULT_KINDS",
+    "PAPER_BASELINES_OHM",
+    "SENSOR_SETTINGS",
+    "Knowledge",
+    "MissionConfig",
+    "add_mission_arguments",
+    "add_role_arguments",
+    "apply_overrides",
+    "belief_grid",
+    "build_knowledge",
+    "build_robot",
+    "build_world",
+    "compose_record",
+    "mission_from_args",
+    "mission_wire",
+    "parse_set",
+    "parse_value",
+    "plain",
+    "read_mission",
+    "trial_source",
+    "trial_streams",
+    "write_mission",
+]

@@ -87,8 +87,9 @@ def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
     if not 0 <= m < config.robots:
         raise ConfigError("<mission>", "robot id", f"must be in [0, {config.robots - 1}], got {m}")
     team = tuple(range(config.robots))
-    robot_params = replace(config.robot, method=config.method, radius_m=knowledge.robot_radius_m,
-                           belief_codec=config.belief_codec)
+    robot_params = replace(
+        config.robot, method=config.method, radius_m=knowledge.robot_radius_m, belief_codec=config.belief_codec
+    )
     baseline = PAPER_BASELINES_OHM[m % len(PAPER_BASELINES_OHM)]
     sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
     if config.sensors == "calibrated":

@@ -37,11 +37,11 @@ class MissionConfig:
     belief_cell_m: float = 0.2
     plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (world.plume_models registry)
     link_loss: float = 0.0
-    link_links: str = ""          # per-link losses, "0->2=0.5,*->1=0.2"
-    link_partition: str = ""      # robots cut off for a while, "1@60-120" (simulated seconds)
-    link_burst: str = ""          # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
+    link_links: str = ""  # per-link losses, "0->2=0.5,*->1=0.2"
+    link_partition: str = ""  # robots cut off for a while, "1@60-120" (simulated seconds)
+    link_burst: str = ""  # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
     belief_codec: str = DEFAULT_BELIEF_CODEC
-    faults: str = ""              # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
+    faults: str = ""  # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
     robot: RobotParams = field(default_factory=RobotParams)
 
@@ -49,8 +49,12 @@ class MissionConfig:
         def bad(key, problem):
             return ConfigError("<mission>", key, problem)
 
-        for key, allowed in (("method", METHODS), ("sensors", SENSOR_SETTINGS), ("plume", PLUME_MODELS),
-                             ("belief_codec", BELIEF_CODECS)):
+        for key, allowed in (
+            ("method", METHODS),
+            ("sensors", SENSOR_SETTINGS),
+            ("plume", PLUME_MODELS),
+            ("belief_codec", BELIEF_CODECS),
+        ):
             if getattr(self, key) not in allowed:
                 raise bad(key, f"must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
         if self.robots < 1:
@@ -58,8 +62,12 @@ class MissionConfig:
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
         parsed = {}
-        for key, parse in (("link_links", parse_links), ("link_partition", parse_partitions),
-                           ("link_burst", parse_burst), ("faults", parse_faults)):
+        for key, parse in (
+            ("link_links", parse_links),
+            ("link_partition", parse_partitions),
+            ("link_burst", parse_burst),
+            ("faults", parse_faults),
+        ):
             try:
                 parsed[key] = parse(getattr(self, key))
             except ValueError as exc:
@@ -71,8 +79,9 @@ class MissionConfig:
         # the specifications are strings in the config (and the record); parsed once, here
         object.__setattr__(self, "_faults", parsed["faults"])
         try:
-            link_spec = LinkLossSpec(self.link_loss, parsed["link_links"], parsed["link_partition"],
-                                     parsed["link_burst"])
+            link_spec = LinkLossSpec(
+                self.link_loss, parsed["link_links"], parsed["link_partition"], parsed["link_burst"]
+            )
         except ValueError as exc:
             raise bad("link_links", str(exc)) from None
         object.__setattr__(self, "_link_spec", link_spec)
@@ -113,8 +122,15 @@ def parse_faults(text: str) -> dict[int, str]:
 
 # ------------------------------------------------------------------------------------- overrides
 # the design's axes have their own flags; setting them through --set would make rows lie about their identity
-AXIS_KEYS = {"map": "--maps", "seed": "--seeds", "method": "--methods", "sensors": "--sensors",
-             "robots": "--robots", "robot.method": "--methods", "plume": "--plume"}
+AXIS_KEYS = {
+    "map": "--maps",
+    "seed": "--seeds",
+    "method": "--methods",
+    "sensors": "--sensors",
+    "robots": "--robots",
+    "robot.method": "--methods",
+    "plume": "--plume",
+}
 
 
 def parse_value(text: str) -> object:
@@ -204,8 +220,9 @@ def _flatten(tree: dict, prefix: str = "") -> dict[str, object]:
     return out
 
 
-def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple, source: str = "--set",
-                    axes_allowed: bool = False) -> MissionConfig:
+def apply_overrides(
+    config: MissionConfig, overrides: dict[str, object] | tuple, source: str = "--set", axes_allowed: bool = False
+) -> MissionConfig:
     """Apply dotted-key overrides (``robot.estimator.lag_aware``) to a config; every change at one
     level is made in one ``replace`` so validators that relate two fields see both new values."""
     tree: dict = {}
@@ -219,7 +236,7 @@ def apply_overrides(config: MissionConfig, overrides: dict[str, object] | tuple,
         for i, part in enumerate(parts[:-1]):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise ConfigError(source, ".".join(parts[:i + 1]), "set both as a value and as a group")
+                raise ConfigError(source, ".".join(parts[: i + 1]), "set both as a value and as a group")
             node = child
         if isinstance(node.get(parts[-1]), dict):
             raise ConfigError(source, key, "set both as a value and as a group")
@@ -242,17 +259,31 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--codec", choices=BELIEF_CODECS, default=d.belief_codec, help="belief encoding on the wire")
     g.add_argument("--link-loss", type=float, default=d.link_loss, help="loss probability of every directed link")
     g.add_argument("--links", default=d.link_links, help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
-    g.add_argument("--partition", default=d.link_partition,
-                   help="robots cut off for a while, e.g. '1@60-120' (simulated s)")
+    g.add_argument(
+        "--partition", default=d.link_partition, help="robots cut off for a while, e.g. '1@60-120' (simulated s)"
+    )
     g.add_argument("--burst", default=d.link_burst, help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
-    g.add_argument("--faults", default=d.faults, help="faulty robots for reliability runs, e.g. '1:stuck' or '0:poison'")
+    g.add_argument(
+        "--faults", default=d.faults, help="faulty robots for reliability runs, e.g. '1:stuck' or '0:poison'"
+    )
     g.add_argument("--sensor-file", default=d.sensor_file, help="sensor type (TOML; built-in: configs/sensors/)")
-    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any mission key, e.g. robot.entropy_threshold_nats=0.5 (repeatable)")
-    g.add_argument("--mission", default=None, metavar="FILE",
-                   help="the whole mission from a JSON file (swarm-up writes one for its children); "
-                        "no other mission flag may be given with it")
-    g.add_argument("--cache-dir", default=None, help="wind/plume cache (default $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
+    g.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any mission key, e.g. robot.entropy_threshold_nats=0.5 (repeatable)",
+    )
+    g.add_argument(
+        "--mission",
+        default=None,
+        metavar="FILE",
+        help="the whole mission from a JSON file (swarm-up writes one for its children); "
+        "no other mission flag may be given with it",
+    )
+    g.add_argument(
+        "--cache-dir", default=None, help="wind/plume cache (default $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
+    )
 
 
 def add_role_arguments(parser: argparse.ArgumentParser) -> None:
@@ -263,18 +294,33 @@ def add_role_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--log-level", default="INFO")
 
 
-_FLAG_KEYS = {"map": "map", "robots": "robots", "method": "method", "sensors": "sensors", "seed": "seed",
-              "plume": "plume", "max_time_s": "max_time_s", "codec": "belief_codec", "link_loss": "link_loss",
-              "links": "link_links", "partition": "link_partition", "burst": "link_burst", "faults": "faults",
-              "sensor_file": "sensor_file"}
+_FLAG_KEYS = {
+    "map": "map",
+    "robots": "robots",
+    "method": "method",
+    "sensors": "sensors",
+    "seed": "seed",
+    "plume": "plume",
+    "max_time_s": "max_time_s",
+    "codec": "belief_codec",
+    "link_loss": "link_loss",
+    "links": "link_links",
+    "partition": "link_partition",
+    "burst": "link_burst",
+    "faults": "faults",
+    "sensor_file": "sensor_file",
+}
 
 
 def mission_from_args(args: argparse.Namespace) -> MissionConfig:
     """The mission the flags (or ``--mission FILE``) describe; a bad value raises ConfigError."""
     defaults = MissionConfig()
     if args.mission:
-        given = [f"--{flag.replace('_', '-')}" for flag, key in _FLAG_KEYS.items()
-                 if getattr(args, flag) != getattr(defaults, key)] + (["--set"] if args.set else [])
+        given = [
+            f"--{flag.replace('_', '-')}"
+            for flag, key in _FLAG_KEYS.items()
+            if getattr(args, flag) != getattr(defaults, key)
+        ] + (["--set"] if args.set else [])
         if given:
             raise ConfigError(args.mission, "--mission", f"comes with {', '.join(given)}; give one or the other")
         return read_mission(args.mission)

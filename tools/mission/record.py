@@ -14,8 +14,16 @@ from tools.mission.config import MissionConfig
 SUCCESS_RADIUS_M = 0.5
 
 
-def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], path_m, t_sim_s: float,
-                   messages_dropped: int, wall_s: float, runtime: str) -> dict:
+def compose_record(
+    cfg: MissionConfig,
+    source_xy,
+    reports: list[ReportMessage],
+    path_m,
+    t_sim_s: float,
+    messages_dropped: int,
+    wall_s: float,
+    runtime: str,
+) -> dict:
     """The result record from the robots' reports and the world's account; shared by the batch
     and the swarm runtime, so with the same inputs the two records are the same."""
     reports = sorted(reports, key=lambda r: r.sender)
@@ -51,8 +59,12 @@ def compose_record(cfg: MissionConfig, source_xy, reports: list[ReportMessage], 
         "plume": cfg.plume,
         "faults": cfg.faults,
         "runtime": runtime,
-        "config": {"control_period_s": cfg.control_period_s, "max_time_s": cfg.max_time_s,
-                   "belief_cell_m": cfg.belief_cell_m, "robot": plain(asdict(cfg.robot))},
+        "config": {
+            "control_period_s": cfg.control_period_s,
+            "max_time_s": cfg.max_time_s,
+            "belief_cell_m": cfg.belief_cell_m,
+            "robot": plain(asdict(cfg.robot)),
+        },
     }
 
 

@@ -8,16 +8,46 @@ and the checkpoint reader can be used (and tested) without zenoh (docs/architect
 from __future__ import annotations
 
 from world.node.checkpoint import CheckpointError, checkpoint_mission, read_checkpoint
-from world.node.machine import (Action, CommandIn, Event, PublishClock, PublishResult, Refuse, Reply, ReportIn,
-                                SenseQuery, TokenChanged, WorldMachine, WorldOutcome, WorldTimeouts)
+from world.node.machine import (
+    Action,
+    CommandIn,
+    Event,
+    PublishClock,
+    PublishResult,
+    Refuse,
+    Reply,
+    ReportIn,
+    SenseQuery,
+    TokenChanged,
+    WorldMachine,
+    WorldOutcome,
+    WorldTimeouts,
+)
 
-__all__ = ["Action", "CheckpointError", "CommandIn", "Event", "PublishClock", "PublishResult", "Refuse", "Reply",
-           "ReportIn", "SenseQuery", "TokenChanged", "WorldMachine", "WorldNode", "WorldOutcome", "WorldTimeouts",
-           "checkpoint_mission", "read_checkpoint"]
+__all__ = [
+    "Action",
+    "CheckpointError",
+    "CommandIn",
+    "Event",
+    "PublishClock",
+    "PublishResult",
+    "Refuse",
+    "Reply",
+    "ReportIn",
+    "SenseQuery",
+    "TokenChanged",
+    "WorldMachine",
+    "WorldNode",
+    "WorldOutcome",
+    "WorldTimeouts",
+    "checkpoint_mission",
+    "read_checkpoint",
+]
 
 
 def __getattr__(name: str):
     if name == "WorldNode":
         from world.node.adapter import WorldNode
+
         return WorldNode
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

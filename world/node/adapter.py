@@ -17,8 +17,21 @@ from pathlib import Path
 import zenoh
 
 from swarm.wire import Wire
-from world.node.machine import (Action, CommandIn, Event, PublishClock, PublishResult, Refuse, Reply, ReportIn,
-                                SenseQuery, TokenChanged, WorldMachine, WorldOutcome, WorldTimeouts)
+from world.node.machine import (
+    Action,
+    CommandIn,
+    Event,
+    PublishClock,
+    PublishResult,
+    Refuse,
+    Reply,
+    ReportIn,
+    SenseQuery,
+    TokenChanged,
+    WorldMachine,
+    WorldOutcome,
+    WorldTimeouts,
+)
 from world.simulation import World
 
 __all__ = ["WorldNode", "WorldOutcome", "WorldTimeouts"]
@@ -28,12 +41,35 @@ class WorldNode:
     """Runs ``world`` for a team of ``robots`` robots over an open Zenoh session (the arguments
     after ``session`` are the machine's, :class:`~world.node.machine.WorldMachine`)."""
 
-    def __init__(self, world: World, wire: Wire, session: zenoh.Session, robots: int, control_period_s: float,
-                 max_steps: int, realtime_factor: float | None = None, timeouts: WorldTimeouts = WorldTimeouts(),
-                 log: logging.Logger | None = None, checkpoint: str | Path | None = None,
-                 mission: dict | None = None, resume: dict | None = None):
-        self.machine = WorldMachine(world, wire, robots, control_period_s, max_steps, realtime_factor, timeouts,
-                                    log, checkpoint, mission, resume, clock=time.monotonic)
+    def __init__(
+        self,
+        world: World,
+        wire: Wire,
+        session: zenoh.Session,
+        robots: int,
+        control_period_s: float,
+        max_steps: int,
+        realtime_factor: float | None = None,
+        timeouts: WorldTimeouts = WorldTimeouts(),
+        log: logging.Logger | None = None,
+        checkpoint: str | Path | None = None,
+        mission: dict | None = None,
+        resume: dict | None = None,
+    ):
+        self.machine = WorldMachine(
+            world,
+            wire,
+            robots,
+            control_period_s,
+            max_steps,
+            realtime_factor,
+            timeouts,
+            log,
+            checkpoint,
+            mission,
+            resume,
+            clock=time.monotonic,
+        )
         self.session = session
         self.keys = wire.keys
         self._events: queue.Queue[Event] = queue.Queue()
@@ -55,10 +91,12 @@ class WorldNode:
     # -------------------------------------------------------------------------------- run
     def run(self) -> WorldOutcome:
         s, k, m = self.session, self.keys, self.machine
-        entities = [s.declare_subscriber(k.cmd("*"), self._on_cmd),
-                    s.declare_subscriber(k.report("*"), self._on_report),
-                    s.declare_queryable(k.sense("*"), self._on_query),
-                    s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True)]
+        entities = [
+            s.declare_subscriber(k.cmd("*"), self._on_cmd),
+            s.declare_subscriber(k.report("*"), self._on_report),
+            s.declare_queryable(k.sense("*"), self._on_query),
+            s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True),
+        ]
         self._clock_pub = s.declare_publisher(k.clock, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         self._result_pub = s.declare_publisher(k.world_result, congestion_control=zenoh.CongestionControl.BLOCK)
         try:

@@ -33,15 +33,28 @@ from world.simulation import World
 
 CHECKPOINT_VERSION = 1
 
-__all__ = ["CHECKPOINT_VERSION", "CheckpointError", "CheckpointWriter", "checkpoint_mission", "pack_checkpoint",
-           "read_checkpoint"]
+__all__ = [
+    "CHECKPOINT_VERSION",
+    "CheckpointError",
+    "CheckpointWriter",
+    "checkpoint_mission",
+    "pack_checkpoint",
+    "read_checkpoint",
+]
 
 
-def checkpoint_mission(map_name: str, map_hash: str, seed: int, robots: int, control_period_s: float,
-                       max_steps: int) -> dict:
+def checkpoint_mission(
+    map_name: str, map_hash: str, seed: int, robots: int, control_period_s: float, max_steps: int
+) -> dict:
     """What a checkpoint must match to be resumed by a world."""
-    return {"map": map_name, "map_hash": map_hash, "seed": seed, "robots": robots,
-            "control_period_s": control_period_s, "max_steps": max_steps}
+    return {
+        "map": map_name,
+        "map_hash": map_hash,
+        "seed": seed,
+        "robots": robots,
+        "control_period_s": control_period_s,
+        "max_steps": max_steps,
+    }
 
 
 def pack_checkpoint(meta: dict, snapshot: dict, trajectory: list) -> dict[str, np.ndarray]:
@@ -63,9 +76,9 @@ class CheckpointWriter:
     def __init__(self, path: str | Path, log: logging.Logger):
         self.path = Path(path)
         self.log = log
-        self.copy_s: list[float] = []       # main-thread copy of each checkpoint (measured by the caller)
-        self.wait_s: list[float] = []       # main thread waiting for the previous write
-        self.write_s: list[float] = []      # background write of each checkpoint
+        self.copy_s: list[float] = []  # main-thread copy of each checkpoint (measured by the caller)
+        self.wait_s: list[float] = []  # main thread waiting for the previous write
+        self.write_s: list[float] = []  # background write of each checkpoint
         self._thread: threading.Thread | None = None
         self._to_write: queue.Queue = queue.Queue()
         self._error: OSError | None = None
@@ -79,8 +92,11 @@ class CheckpointWriter:
             self._to_write.join()
         if self._error is not None:
             if not self._failed:
-                self.log.error("cannot write checkpoint %s: %s; the mission goes on (a restart would resume "
-                               "from an older one)", self.path, self._error)
+                self.log.error(
+                    "cannot write checkpoint %s: %s; the mission goes on (a restart would resume from an older one)",
+                    self.path,
+                    self._error,
+                )
             self._failed, self._error = True, None
         return time.perf_counter() - t
 
@@ -90,7 +106,7 @@ class CheckpointWriter:
         if self._thread is None:
             self._thread = threading.Thread(target=self._write_loop, name="checkpoint", daemon=True)
             self._thread.start()
-        self._to_write.put(arrays)      # the writer picks it up once the main thread waits for events
+        self._to_write.put(arrays)  # the writer picks it up once the main thread waits for events
         self.wait_s.append(waited_s)
         self.copy_s.append(copy_s)
 
@@ -105,10 +121,20 @@ class CheckpointWriter:
         if not self.write_s:
             return
         ms, wms, waits = (np.array(v) * 1e3 for v in (self.copy_s, self.write_s, self.wait_s))
-        self.log.info("checkpoint %s written %d times: copy in the main thread median %.3f ms (max %.2f), "
-                      "waiting for the previous write median %.3f ms (max %.2f), background write median "
-                      "%.2f ms (max %.2f), %d bytes", self.path, ms.size, np.median(ms), ms.max(),
-                      np.median(waits), waits.max(), np.median(wms), wms.max(), self.path.stat().st_size)
+        self.log.info(
+            "checkpoint %s written %d times: copy in the main thread median %.3f ms (max %.2f), "
+            "waiting for the previous write median %.3f ms (max %.2f), background write median "
+            "%.2f ms (max %.2f), %d bytes",
+            self.path,
+            ms.size,
+            np.median(ms),
+            ms.max(),
+            np.median(waits),
+            waits.max(),
+            np.median(wms),
+            wms.max(),
+            self.path.stat().st_size,
+        )
 
     def _write_loop(self) -> None:
         tmp = self.path.with_name(self.path.name + ".tmp")
@@ -150,27 +176,47 @@ def read_checkpoint(path: str | Path, mission: dict, world: World) -> dict:
             arrays = {k: z[k] for k in z.files}
         meta = json.loads(arrays.pop("meta").tobytes().decode())
         trajectory = arrays.pop("trajectory")
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, UnicodeDecodeError,
-            io.UnsupportedOperation) as exc:
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        zipfile.BadZipFile,
+        UnicodeDecodeError,
+        io.UnsupportedOperation,
+    ) as exc:
         raise CheckpointError(path, f"not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(path, f"version {meta.get('version') if isinstance(meta, dict) else None!r}, "
-                                    f"this world reads version {CHECKPOINT_VERSION}")
+        raise CheckpointError(
+            path,
+            f"version {meta.get('version') if isinstance(meta, dict) else None!r}, "
+            f"this world reads version {CHECKPOINT_VERSION}",
+        )
     theirs = meta.get("mission", {})
     for key, value in mission.items():
         if theirs.get(key) != value:
-            raise CheckpointError(path, f"{key}: the checkpoint is of {key} {theirs.get(key)!r}, "
-                                        f"this mission has {value!r}")
+            raise CheckpointError(
+                path, f"{key}: the checkpoint is of {key} {theirs.get(key)!r}, this mission has {value!r}"
+            )
     try:
-        snapshot = {"meta": meta["world"], "arrays": {k[len("world/"):]: v for k, v in arrays.items()
-                                                      if k.startswith("world/")}}
+        snapshot = {
+            "meta": meta["world"],
+            "arrays": {k[len("world/") :]: v for k, v in arrays.items() if k.startswith("world/")},
+        }
         state: dict[str, Any]
-        state = {"path": str(path), "tick": int(meta["tick"]), "over": bool(meta["over"]),
-                 "expect": {int(r): tuple(int(s) for s in v) for r, v in meta["expect"].items()},
-                 "live": [int(r) for r in meta["live"]], "left_behind": [int(r) for r in meta["left_behind"]],
-                 "seq": int(meta["seq"]), "malformed": int(meta["malformed"]), "queries": int(meta["queries"]),
-                 "loop_wall_s": float(meta["loop_wall_s"]),
-                 "trajectory": [np.array(p, dtype=float) for p in trajectory]}
+        state = {
+            "path": str(path),
+            "tick": int(meta["tick"]),
+            "over": bool(meta["over"]),
+            "expect": {int(r): tuple(int(s) for s in v) for r, v in meta["expect"].items()},
+            "live": [int(r) for r in meta["live"]],
+            "left_behind": [int(r) for r in meta["left_behind"]],
+            "seq": int(meta["seq"]),
+            "malformed": int(meta["malformed"]),
+            "queries": int(meta["queries"]),
+            "loop_wall_s": float(meta["loop_wall_s"]),
+            "trajectory": [np.array(p, dtype=float) for p in trajectory],
+        }
         if trajectory.ndim != 3 or trajectory.shape[1:] != (world.n_robots, 3) or len(trajectory) != state["tick"] + 1:
             raise ValueError(f"trajectory of shape {trajectory.shape} for tick {state['tick']}")
         world.restore(snapshot)

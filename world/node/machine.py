@@ -47,8 +47,17 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.wire import (WORLD_SENDER, ClockMessage, CommandMessage, ProtocolError, ReportMessage, SenseReply,
-                        SenseRequest, Wire, WorldResult)
+from swarm.wire import (
+    WORLD_SENDER,
+    ClockMessage,
+    CommandMessage,
+    ProtocolError,
+    ReportMessage,
+    SenseReply,
+    SenseRequest,
+    Wire,
+    WorldResult,
+)
 from world.node.checkpoint import CHECKPOINT_VERSION, CheckpointWriter, pack_checkpoint
 from world.simulation import World
 
@@ -59,18 +68,18 @@ PREPARE_AFTER_S = 0.05
 
 @dataclass(frozen=True)
 class WorldTimeouts:
-    start_s: float = 180.0        # every robot to say hello
-    command_s: float = 60.0       # lockstep: a live robot silent this long is left behind
-    report_s: float = 15.0        # final reports after the mission ends
-    republish_s: float = 0.5      # the clock is re-sent this often while the world waits
-    resume_s: float = 10.0        # resuming: the checkpoint's live robots to show their tokens
+    start_s: float = 180.0  # every robot to say hello
+    command_s: float = 60.0  # lockstep: a live robot silent this long is left behind
+    report_s: float = 15.0  # final reports after the mission ends
+    republish_s: float = 0.5  # the clock is re-sent this often while the world waits
+    resume_s: float = 10.0  # resuming: the checkpoint's live robots to show their tokens
 
 
 @dataclass
 class WorldOutcome:
     result: WorldResult
     reports: dict[int, ReportMessage]
-    wall_s: float                 # first tick to the end of the mission
+    wall_s: float  # first tick to the end of the mission
     ticks: int
     malformed: int
     left_behind: list[int] = field(default_factory=list)
@@ -149,11 +158,21 @@ class WorldMachine:
     """Runs ``world`` for a team of ``robots`` robots: the hello phase (or the resume from a
     checkpoint), the lockstep or real-time ticks, the final reports and the result."""
 
-    def __init__(self, world: World, wire: Wire, robots: int, control_period_s: float, max_steps: int,
-                 realtime_factor: float | None = None, timeouts: WorldTimeouts = WorldTimeouts(),
-                 log: logging.Logger | None = None, checkpoint: str | Path | None = None,
-                 mission: dict | None = None, resume: dict | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        world: World,
+        wire: Wire,
+        robots: int,
+        control_period_s: float,
+        max_steps: int,
+        realtime_factor: float | None = None,
+        timeouts: WorldTimeouts = WorldTimeouts(),
+        log: logging.Logger | None = None,
+        checkpoint: str | Path | None = None,
+        mission: dict | None = None,
+        resume: dict | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         if realtime_factor is not None and not realtime_factor > 0:
             raise ValueError(f"realtime factor must be > 0, got {realtime_factor}")
         if realtime_factor is not None and (checkpoint is not None or resume is not None):
@@ -165,8 +184,8 @@ class WorldMachine:
         self.realtime = realtime_factor
         self.timeouts = timeouts
         self.log = log or logging.getLogger("gsl.world")
-        self.mission = dict(mission or {})      # what a checkpoint must match to be resumed
-        self.resume = resume                    # the node state of read_checkpoint(), world restored
+        self.mission = dict(mission or {})  # what a checkpoint must match to be resumed
+        self.resume = resume  # the node state of read_checkpoint(), world restored
         self._clock = clock
         self._writer = None if checkpoint is None else CheckpointWriter(checkpoint, self.log)
         # what the robots see and what the result counts
@@ -178,29 +197,29 @@ class WorldMachine:
         self.queries = 0
         self.outcome: WorldOutcome | None = None
         self._seq = 0
-        self._over = False                      # the result went out: robots leave
-        self._resuming = False                  # no sensor query before the tick's readings are taken
+        self._over = False  # the result went out: robots leave
+        self._resuming = False  # no sensor query before the tick's readings are taken
         # the mission
         self._trajectory: list[np.ndarray] = []
-        self._expect: dict[int, tuple[int, ...]] = {}   # lockstep: the clock's expect (previous tick's sent)
+        self._expect: dict[int, tuple[int, ...]] = {}  # lockstep: the clock's expect (previous tick's sent)
         self._left_behind: set[int] = set()
-        self._cmds: dict[int, CommandMessage] = {}      # lockstep: this tick's commands
-        self._latest: dict[int, CommandMessage] = {}    # real time: each robot's latest command
-        self._readings: dict[int, SenseReply] = {}      # lockstep: this tick's readings, by robot
-        self._sensed: set[int] = set()          # robots that have their sensor reading for this tick
-        self._in_tick = False                   # lockstep: this tick's readings are taken, its commands awaited
-        self._republish = False                 # re-send the clock now (a joiner's reading was added)
-        self._prepared = False                  # the gas of the coming step is advanced
+        self._cmds: dict[int, CommandMessage] = {}  # lockstep: this tick's commands
+        self._latest: dict[int, CommandMessage] = {}  # real time: each robot's latest command
+        self._readings: dict[int, SenseReply] = {}  # lockstep: this tick's readings, by robot
+        self._sensed: set[int] = set()  # robots that have their sensor reading for this tick
+        self._in_tick = False  # lockstep: this tick's readings are taken, its commands awaited
+        self._republish = False  # re-send the clock now (a joiner's reading was added)
+        self._prepared = False  # the gas of the coming step is advanced
         self._last_pub = self._last_progress = 0.0
-        self._cmds_before = 0                   # commands in before the wait for events
-        self._deadline = 0.0                    # of the phase's wait (hello, resume, reports, real-time tick)
-        self._t0 = self._clock()                # the mission's first tick
-        self._rt_t0 = 0.0                       # real time: the clock of tick 0
-        self._wall_before = 0.0                 # loop wall time of the run(s) before a resume
+        self._cmds_before = 0  # commands in before the wait for events
+        self._deadline = 0.0  # of the phase's wait (hello, resume, reports, real-time tick)
+        self._t0 = self._clock()  # the mission's first tick
+        self._rt_t0 = 0.0  # real time: the clock of tick 0
+        self._wall_before = 0.0  # loop wall time of the run(s) before a resume
         self._result: WorldResult | None = None
         self._result_payload = b""
         self._wall = 0.0
-        self._next: Callable[[bool], list[Action]] | None = None   # the state: what poll() does next
+        self._next: Callable[[bool], list[Action]] | None = None  # the state: what poll() does next
         self.wait_s: float | None = None
 
     # ---------------------------------------------------------------------------- interface
@@ -313,23 +332,27 @@ class WorldMachine:
         if reply is None:
             reply = self._reply(rid, self.world.sense(rid))
             if not self.realtime:
-                self._readings[rid] = reply     # a second query in this tick gets the same samples
+                self._readings[rid] = reply  # a second query in this tick gets the same samples
         elif reply.seq == 0:
-            reply = replace(reply, seq=self._next_seq())     # it went out in the clock; this reply is a message
+            reply = replace(reply, seq=self._next_seq())  # it went out in the clock; this reply is a message
         self._sensed.add(rid)
         return Reply(query.ticket, key, self.wire.encode(reply))
 
     # ---------------------------------------------------------------- before the first tick
     def _hello_phase(self, idle: bool) -> list[Action]:
         if set(self.team) <= self.hello:
-            self.log.info("all %d robots ready; mission starts (%s)", len(self.team),
-                          f"real time ×{self.realtime:g}" if self.realtime else "lockstep")
+            self.log.info(
+                "all %d robots ready; mission starts (%s)",
+                len(self.team),
+                f"real time ×{self.realtime:g}" if self.realtime else "lockstep",
+            )
             self._trajectory = [self.world.poses]
             return self._begin_mission(0, over=False)
         left = self._deadline - self._clock()
         if left <= 0:
-            raise TimeoutError(f"robots {sorted(set(self.team) - self.hello)} did not say hello within "
-                               f"{self.timeouts.start_s:.0f} s")
+            raise TimeoutError(
+                f"robots {sorted(set(self.team) - self.hello)} did not say hello within {self.timeouts.start_s:.0f} s"
+            )
         self._go(self._hello_phase, min(left, 1.0))
         return []
 
@@ -341,8 +364,14 @@ class WorldMachine:
         assert r is not None
         self.hello = set(self.team)
         self._resuming = True
-        self.log.info("resuming the mission at tick %d (t_sim %.1f s) from checkpoint %s; waiting up to %.0f s for "
-                      "robots %s", r["tick"], self.world.t_s, r["path"], self.timeouts.resume_s, sorted(r["live"]))
+        self.log.info(
+            "resuming the mission at tick %d (t_sim %.1f s) from checkpoint %s; waiting up to %.0f s for robots %s",
+            r["tick"],
+            self.world.t_s,
+            r["path"],
+            self.timeouts.resume_s,
+            sorted(r["live"]),
+        )
         self._deadline = self._clock() + self.timeouts.resume_s
         self._go(self._resume_phase)
 
@@ -355,8 +384,11 @@ class WorldMachine:
             if left > 0:
                 self._go(self._resume_phase, min(left, 0.5))
                 return []
-            self.log.warning("robots %s did not come back within %.0f s; resuming without them",
-                             sorted(want - self.live), self.timeouts.resume_s)
+            self.log.warning(
+                "robots %s did not come back within %.0f s; resuming without them",
+                sorted(want - self.live),
+                self.timeouts.resume_s,
+            )
         self._resuming = False
         self._seq = max(self._seq, r["seq"])
         self.malformed += r["malformed"]
@@ -371,7 +403,7 @@ class WorldMachine:
         self._t0 = self._clock()
         if self.realtime:
             return self._start_realtime_tick(0) if self.max_steps > 0 else self._end_mission()
-        if over:                                # the checkpoint was written after the last tick
+        if over:  # the checkpoint was written after the last tick
             self.tick = start
             return self._end_mission()
         return self._start_tick(start) if start < self.max_steps else self._end_mission()
@@ -401,27 +433,33 @@ class WorldMachine:
                 return self._end_tick()
             now = self._clock()
             if now - self._last_progress > self.timeouts.command_s:
-                self.log.error("tick %d: robots %s sent no command for %.0f s; going on without them",
-                               self.tick, waiting, self.timeouts.command_s)
+                self.log.error(
+                    "tick %d: robots %s sent no command for %.0f s; going on without them",
+                    self.tick,
+                    waiting,
+                    self.timeouts.command_s,
+                )
                 self._left_behind.update(waiting)
                 return self._end_tick()
-            if not self._prepared and idle and (
-                    self._sensed >= {r for r in self.team if r in self.live} or now - self._last_pub > PREPARE_AFTER_S):
+            if (
+                not self._prepared
+                and idle
+                and (self._sensed >= {r for r in self.team if r in self.live} or now - self._last_pub > PREPARE_AFTER_S)
+            ):
                 # every robot has its reading and thinks about tick k: advance the gas of the
                 # coming step meanwhile (before that, a query would wait for the gas)
                 self.world.prepare_step(self.period_s)
                 self._prepared = True
                 continue
             self._cmds_before = len(self._cmds)
-            self._go(self._after_wait, min(self.timeouts.republish_s,
-                                           self._last_pub + self.timeouts.republish_s - now))
+            self._go(self._after_wait, min(self.timeouts.republish_s, self._last_pub + self.timeouts.republish_s - now))
             return []
 
     def _after_wait(self, idle: bool) -> list[Action]:
         if len(self._cmds) > self._cmds_before:
             self._last_progress = self._clock()
         if self._republish or self._clock() - self._last_pub >= self.timeouts.republish_s:
-            self._republish = False         # a robot that missed the clock (or a joiner) gets it again
+            self._republish = False  # a robot that missed the clock (or a joiner) gets it again
             self._go(self._clock_is_resent)
             return [self._clock_action(self._expect)]
         return self._await_commands(idle)
@@ -458,11 +496,19 @@ class WorldMachine:
             return
         waited = self._writer.flush()
         t = self._clock()
-        meta = {"version": CHECKPOINT_VERSION, "mission": self.mission, "tick": self.tick, "over": over,
-                "expect": {str(r): list(v) for r, v in self._expect.items()},
-                "live": sorted(self.live & set(self.team)), "left_behind": sorted(self._left_behind),
-                "seq": self._seq, "malformed": self.malformed, "queries": self.queries,
-                "loop_wall_s": self._clock() - self._t0 + self._wall_before}
+        meta = {
+            "version": CHECKPOINT_VERSION,
+            "mission": self.mission,
+            "tick": self.tick,
+            "over": over,
+            "expect": {str(r): list(v) for r, v in self._expect.items()},
+            "live": sorted(self.live & set(self.team)),
+            "left_behind": sorted(self._left_behind),
+            "seq": self._seq,
+            "malformed": self.malformed,
+            "queries": self.queries,
+            "loop_wall_s": self._clock() - self._t0 + self._wall_before,
+        }
         arrays = pack_checkpoint(meta, self.world.snapshot(), self._trajectory)
         self._writer.submit(arrays, waited, self._clock() - t)
 
@@ -493,8 +539,16 @@ class WorldMachine:
         if self._writer is not None:
             self._writer.flush()
             self._writer.log_summary()
-        self._result = WorldResult(WORLD_SENDER, self._next_seq(), self.world.t_s, self.tick, self.world.source_xy,
-                                   self.world.path_length_m, self.world.collisions, np.array(self._trajectory))
+        self._result = WorldResult(
+            WORLD_SENDER,
+            self._next_seq(),
+            self.world.t_s,
+            self.tick,
+            self.world.source_xy,
+            self.world.path_length_m,
+            self.world.collisions,
+            np.array(self._trajectory),
+        )
         self._deadline = self._clock() + self.timeouts.report_s
         return self._collect_reports(True)
 
@@ -518,12 +572,18 @@ class WorldMachine:
         if self.live and self._clock() <= self._deadline:
             self._go(self._announce_result, self.timeouts.republish_s)
             return actions
-        self.log.info("mission over after %d ticks, t_sim %.1f s; %d sensor queries answered, %d malformed "
-                      "messages dropped", self.tick, self.world.t_s, self.queries, self.malformed)
+        self.log.info(
+            "mission over after %d ticks, t_sim %.1f s; %d sensor queries answered, %d malformed messages dropped",
+            self.tick,
+            self.world.t_s,
+            self.queries,
+            self.malformed,
+        )
         left_behind = [] if self.realtime else sorted(self._left_behind)
         assert self._result is not None
-        self.outcome = WorldOutcome(self._result, dict(self.reports), self._wall, self.tick, self.malformed,
-                                    left_behind)
+        self.outcome = WorldOutcome(
+            self._result, dict(self.reports), self._wall, self.tick, self.malformed, left_behind
+        )
         self._go(None)
         return actions
 
@@ -531,13 +591,34 @@ class WorldMachine:
     def _clock_action(self, expect: dict, done: bool = False) -> PublishClock:
         mode = "realtime" if self.realtime else "lockstep"
         readings = {} if done else self._readings
-        return PublishClock(self.wire.encode(ClockMessage(WORLD_SENDER, self._next_seq(), self.world.t_s,
-                                                          max(self.tick, 0), mode, expect, done,
-                                                          tuple(sorted(self.live & set(self.team))), readings)))
+        return PublishClock(
+            self.wire.encode(
+                ClockMessage(
+                    WORLD_SENDER,
+                    self._next_seq(),
+                    self.world.t_s,
+                    max(self.tick, 0),
+                    mode,
+                    expect,
+                    done,
+                    tuple(sorted(self.live & set(self.team))),
+                    readings,
+                )
+            )
+        )
 
     def _reply(self, rid: int, s, seq: int | None = None) -> SenseReply:
-        return SenseReply(WORLD_SENDER, self._next_seq() if seq is None else seq, s.t_s, self.tick, rid, s.pose,
-                          s.sample_t_s, s.positions_m, s.concentration_ppm)
+        return SenseReply(
+            WORLD_SENDER,
+            self._next_seq() if seq is None else seq,
+            s.t_s,
+            self.tick,
+            rid,
+            s.pose,
+            s.sample_t_s,
+            s.positions_m,
+            s.concentration_ppm,
+        )
 
     def _all_declared(self, cmds: dict[int, CommandMessage]) -> bool:
         live = [r for r in self.team if r in self.live]
