@@ -9,27 +9,7 @@ import sys
 
 from swarm.errors import GslError
 from tools.batch import run_mission
-from tools.mission import add_mission_arguments, mission_from_args
-
-SUMMARY_KEYS = (
-    "map",
-    "seed",
-    "method",
-    "sensors",
-    "robots",
-    "true_source_xy_m",
-    "declared_xy_m",
-    "error_m",
-    "success",
-    "declared",
-    "iterations",
-    "team_path_m",
-    "t_sim_s",
-    "wall_s",
-    "final_entropy",
-    "bytes_sent",
-    "messages_dropped",
-)
+from tools.mission import add_mission_arguments, mission_from_args, summary_lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,8 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(record))
     else:
-        for key in SUMMARY_KEYS:
-            print(f"{key:18s} {record[key]}")
+        print("\n".join(summary_lines(record)))
     if args.figure:
         print(f"figure             {args.figure}")
     return 0

@@ -22,7 +22,14 @@ import numpy as np
 from swarm.errors import ConfigError, GslError
 from swarm.sensor import load_sensor_params
 from swarm.transport import free_tcp_ports
-from tools.mission import MissionConfig, add_role_arguments, build_knowledge, mission_from_args, write_mission
+from tools.mission import (
+    MissionConfig,
+    add_role_arguments,
+    build_knowledge,
+    mission_from_args,
+    write_mission,
+)
+from tools.mission.record import SUMMARY_KEYS, summary_lines
 from tools.swarm_cli import bad_input, child_argv
 
 TOPOLOGIES = ("peer", "router")
@@ -468,28 +475,9 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
     if as_json:
         print(json.dumps(record), flush=True)
     else:
-        for key in (
-            "map",
-            "seed",
-            "method",
-            "sensors",
-            "robots",
-            "true_source_xy_m",
-            "declared_xy_m",
-            "error_m",
-            "success",
-            "declared",
-            "iterations",
-            "team_path_m",
-            "t_sim_s",
-            "wall_s",
-            "loop_wall_s",
-            "final_entropy",
-            "bytes_sent",
-            "messages_dropped",
-            "messages_malformed",
-        ):
-            print(f"{key:18s} {record.get(key)}", flush=True)
+        wall = SUMMARY_KEYS.index("wall_s") + 1
+        keys = (*SUMMARY_KEYS[:wall], "loop_wall_s", *SUMMARY_KEYS[wall:], "messages_malformed")
+        print("\n".join(summary_lines(record, keys)), flush=True)
         print(f"{'trajectory':18s} {traj_path}", flush=True)
     try:
         from tools.figures import swarm_figure

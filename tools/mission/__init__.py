@@ -25,7 +25,7 @@ from tools.mission.config import (
     read_mission,
     write_mission,
 )
-from tools.mission.record import compose_record, plain
+from tools.mission.record import SUMMARY_KEYS, compose_record, plain, summary_lines
 
 __all__ = [
     "FAULT_KINDS",
@@ -46,6 +46,8 @@ __all__ = [
     "parse_set",
     "parse_value",
     "plain",
+    "summary_lines",
+    "SUMMARY_KEYS",
     "read_mission",
     "trial_source",
     "trial_streams",

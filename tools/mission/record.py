@@ -12,6 +12,31 @@ from swarm.wire import ReportMessage
 from tools.mission.config import MissionConfig
 
 SUCCESS_RADIUS_M = 0.5
+# what the tools print of a record, in this order (gsl-run; swarm-up adds its own)
+SUMMARY_KEYS = (
+    "map",
+    "seed",
+    "method",
+    "sensors",
+    "robots",
+    "true_source_xy_m",
+    "declared_xy_m",
+    "error_m",
+    "success",
+    "declared",
+    "iterations",
+    "team_path_m",
+    "t_sim_s",
+    "wall_s",
+    "final_entropy",
+    "bytes_sent",
+    "messages_dropped",
+)
+
+
+def summary_lines(record: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> list[str]:
+    """One aligned ``key value`` line per key of the record (a missing key prints None)."""
+    return [f"{key:18s} {record.get(key)}" for key in keys]
 
 
 def compose_record(
