@@ -100,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     files = write_variants(out.parent / "sensors", args.sensor)
     for name, path in files.items():
         for response in args.responses.split(","):
+            # the stuck-sensor check (20 bit-identical readings) fires in clean air on a noise-free
+            # variant and silences that robot: a reliability feature, off for the ablation
             argv_ = [
                 "--seeds",
                 args.seeds,
@@ -113,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"sensor_file={path}",
                 "--set",
                 f"robot.response.mode={response}",
+                "--set",
+                "robot.stuck_readings=0",
                 "--tag",
                 f"{name}/{response}",
             ]

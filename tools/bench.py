@@ -391,7 +391,7 @@ def _terminated(signum, frame) -> None:
     raise Terminated()
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gsl-bench", description=__doc__)
     parser.add_argument(
         "--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)"
@@ -429,49 +429,52 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--tag", default="", help="label written into every row; part of a row's identity (ablations)")
     parser.add_argument("--retry-failed", action="store_true", help="re-run rows whose status is not ok")
-    args = parser.parse_args(argv)
-    try:
-        maps = [m.strip() for m in args.maps.split(",") if m.strip()]
-        if not maps:
-            raise ConfigError("<command line>", "--maps", "empty list")
-        for name in maps:
-            resolve_map(name)
-        seeds = parse_seeds(args.seeds)
-        robots = parse_int_list(args.robots, "--robots")
-        methods = parse_name_list(args.methods, METHODS, "--methods")
-        sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
-        plumes = parse_name_list(args.plume, list(PLUME_MODELS), "--plume")
-        if args.jobs < 1:
-            raise ConfigError("<command line>", "--jobs", f"must be >= 1, got {args.jobs}")
-        overrides = parse_set(args.overrides)
-        specs = design(maps, seeds, methods, sensors, robots, args.tag, overrides, plumes)
-        # validate every distinct configuration now, not in a worker an hour into the sweep
-        for n in robots:
-            for method in methods:
-                for sensor in sensors:
-                    for plume in plumes:
-                        mission_config(
-                            RunSpec(maps[0], seeds[0], method, sensor, n, args.tag, tuple(overrides.items()), plume)
-                        )
-        out = Path(args.out)
-        if plumes != [DEFAULT_PLUME_MODEL] and out.exists() and out.stat().st_size:
-            with out.open(newline="") as fh:
-                if "plume" not in next(csv.reader(fh), []):
-                    raise ConfigError(
-                        "--out",
-                        str(out),
-                        "was written without a plume column; its rows would "
-                        "not say which plume model made them (write to a new file)",
+    return parser
+
+
+def _plan(args: argparse.Namespace) -> list[RunSpec]:
+    """The runs the command line asks for, every distinct configuration validated now, not in a
+    worker an hour into the sweep; raises GslError on a bad command line."""
+    maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+    if not maps:
+        raise ConfigError("<command line>", "--maps", "empty list")
+    for name in maps:
+        resolve_map(name)
+    seeds = parse_seeds(args.seeds)
+    robots = parse_int_list(args.robots, "--robots")
+    methods = parse_name_list(args.methods, METHODS, "--methods")
+    sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
+    plumes = parse_name_list(args.plume, list(PLUME_MODELS), "--plume")
+    if args.jobs < 1:
+        raise ConfigError("<command line>", "--jobs", f"must be >= 1, got {args.jobs}")
+    overrides = parse_set(args.overrides)
+    specs = design(maps, seeds, methods, sensors, robots, args.tag, overrides, plumes)
+    for n in robots:
+        for method in methods:
+            for sensor in sensors:
+                for plume in plumes:
+                    mission_config(
+                        RunSpec(maps[0], seeds[0], method, sensor, n, args.tag, tuple(overrides.items()), plume)
                     )
-    except GslError as exc:
-        print(f"gsl-bench: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    done = completed_keys(out, args.retry_failed)
-    todo = [s for s in specs if s.key() not in done]
-    skipped = len(specs) - len(todo)
-    if skipped:
-        print(f"gsl-bench: {skipped} of {len(specs)} runs already in {out}; running {len(todo)}", file=sys.stderr)
+    _check_plume_column(Path(args.out), plumes)
+    return specs
+
+
+def _check_plume_column(out: Path, plumes: list[str]) -> None:
+    """Refuse to append rows of a non-default plume model to a CSV that has no plume column."""
+    if plumes != [DEFAULT_PLUME_MODEL] and out.exists() and out.stat().st_size:
+        with out.open(newline="") as fh:
+            if "plume" not in next(csv.reader(fh), []):
+                raise ConfigError(
+                    "--out",
+                    str(out),
+                    "was written without a plume column; its rows would "
+                    "not say which plume model made them (write to a new file)",
+                )
+
+
+def _sweep(todo: list[RunSpec], args: argparse.Namespace, out: Path) -> int:
+    """Run ``todo`` into ``out`` (serially with --jobs 1, else in a pool); the exit status."""
     writer = RowWriter(out)
     progress = Progress(len(todo))
     previous = signal.signal(signal.SIGTERM, _terminated)  # SIGTERM ends the sweep as Ctrl-C does
@@ -492,6 +495,22 @@ def main(argv: list[str] | None = None) -> int:
     progress.close()
     print(out)
     return 1 if progress.failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        specs = _plan(args)
+    except GslError as exc:
+        print(f"gsl-bench: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    done = completed_keys(out, args.retry_failed)
+    todo = [s for s in specs if s.key() not in done]
+    skipped = len(specs) - len(todo)
+    if skipped:
+        print(f"gsl-bench: {skipped} of {len(specs)} runs already in {out}; running {len(todo)}", file=sys.stderr)
+    return _sweep(todo, args, out)
 
 
 if __name__ == "__main__":

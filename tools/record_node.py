@@ -335,73 +335,11 @@ class Recorder:
         color = _color(r)
         ts = _stamp(stamp_ns)
         label = f"robot {r} · it {msg.iteration}" + (" · declared" if msg.status == "declared" else "")
-        entities = [
-            SceneEntity(
-                timestamp=ts,
-                frame_id=FRAME,
-                id=f"robot/{r}",
-                arrows=[
-                    ArrowPrimitive(
-                        pose=_pose(x, y, th),
-                        shaft_length=0.25,
-                        shaft_diameter=0.08,
-                        head_length=0.12,
-                        head_diameter=0.18,
-                        color=color,
-                    )
-                ],
-                spheres=[SpherePrimitive(pose=_pose(x, y, 0.0), size=Vector3(x=0.25, y=0.25, z=0.25), color=color)],
-                texts=[
-                    TextPrimitive(
-                        pose=_pose(x, y + 0.35, 0.0),
-                        billboard=True,
-                        font_size=14.0,
-                        scale_invariant=True,
-                        color=color,
-                        text=label,
-                    )
-                ],
-            ),
-            SceneEntity(
-                timestamp=ts,
-                frame_id=FRAME,
-                id=f"trajectory/{r}",
-                lines=[
-                    LinePrimitive(
-                        type=LinePrimitiveLineType.LineStrip,
-                        pose=_pose(0.0, 0.0, 0.0),
-                        thickness=0.04,
-                        points=[Point3(x=px, y=py, z=0.0) for px, py in trail],
-                        color=color,
-                    )
-                ],
-            ),
-        ]
+        entities = [_robot_entity(r, x, y, th, label, color, ts), _trajectory_entity(r, trail, color, ts)]
         gx, gy = (float(v) for v in msg.goal_xy[:2])
         deletions = []
         if math.isfinite(gx) and math.isfinite(gy):
-            entities.append(
-                SceneEntity(
-                    timestamp=ts,
-                    frame_id=FRAME,
-                    id=f"goal/{r}",
-                    spheres=[
-                        SpherePrimitive(
-                            pose=_pose(gx, gy, 0.0), size=Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.6)
-                        )
-                    ],
-                    texts=[
-                        TextPrimitive(
-                            pose=_pose(gx, gy + 0.25, 0.0),
-                            billboard=True,
-                            font_size=11.0,
-                            scale_invariant=True,
-                            color=color,
-                            text=f"goal {r}",
-                        )
-                    ],
-                )
-            )
+            entities.append(_goal_entity(r, gx, gy, color, ts))
             self.goals_shown.add(r)
         elif r in self.goals_shown:  # the robot has no goal any more: take its marker away
             self.goals_shown.discard(r)
@@ -503,6 +441,74 @@ def _pose(x: float, y: float, theta: float):
 def _color(r: int, alpha: float = 1.0):
     red, green, blue = _PALETTE[r % len(_PALETTE)]
     return Color(r=red, g=green, b=blue, a=alpha)
+
+
+def _robot_entity(r: int, x: float, y: float, th: float, label: str, color, ts) -> SceneEntity:
+    """Robot ``r`` at pose (x, y, th): an arrow, a sphere and a label."""
+    return SceneEntity(
+        timestamp=ts,
+        frame_id=FRAME,
+        id=f"robot/{r}",
+        arrows=[
+            ArrowPrimitive(
+                pose=_pose(x, y, th),
+                shaft_length=0.25,
+                shaft_diameter=0.08,
+                head_length=0.12,
+                head_diameter=0.18,
+                color=color,
+            )
+        ],
+        spheres=[SpherePrimitive(pose=_pose(x, y, 0.0), size=Vector3(x=0.25, y=0.25, z=0.25), color=color)],
+        texts=[
+            TextPrimitive(
+                pose=_pose(x, y + 0.35, 0.0),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=color,
+                text=label,
+            )
+        ],
+    )
+
+
+def _trajectory_entity(r: int, trail: list[tuple[float, float]], color, ts) -> SceneEntity:
+    """Robot ``r``'s trail as a line strip."""
+    return SceneEntity(
+        timestamp=ts,
+        frame_id=FRAME,
+        id=f"trajectory/{r}",
+        lines=[
+            LinePrimitive(
+                type=LinePrimitiveLineType.LineStrip,
+                pose=_pose(0.0, 0.0, 0.0),
+                thickness=0.04,
+                points=[Point3(x=px, y=py, z=0.0) for px, py in trail],
+                color=color,
+            )
+        ],
+    )
+
+
+def _goal_entity(r: int, gx: float, gy: float, color, ts) -> SceneEntity:
+    """Robot ``r``'s goal at (gx, gy): a translucent sphere and a label."""
+    return SceneEntity(
+        timestamp=ts,
+        frame_id=FRAME,
+        id=f"goal/{r}",
+        spheres=[SpherePrimitive(pose=_pose(gx, gy, 0.0), size=Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.6))],
+        texts=[
+            TextPrimitive(
+                pose=_pose(gx, gy + 0.25, 0.0),
+                billboard=True,
+                font_size=11.0,
+                scale_invariant=True,
+                color=color,
+                text=f"goal {r}",
+            )
+        ],
+    )
 
 
 # ---------------------------------------------------------------------------------- process

@@ -12,8 +12,9 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,10 +57,21 @@ def bad_input(prog: str, exc: Exception) -> int:
 
 
 # ------------------------------------------------------------------------------------- world
-def world_main(argv: list[str] | None = None) -> int:
-    """swarm-world: the simulator; serves sensor queries, takes commands, is the clock."""
-    from swarm import lockstep
-    from world.node import WorldNode, WorldTimeouts, checkpoint_mission, read_checkpoint
+@dataclass(frozen=True)
+class _WorldRun:
+    """What a world run needs, once its flags and mission have been checked."""
+
+    config: Any
+    settings: Any
+    spec: Any
+    world: Any
+    max_steps: int
+    mission: Any
+    resume: Any
+
+
+def _world_parser() -> argparse.ArgumentParser:
+    from world.node import WorldTimeouts
 
     parser = argparse.ArgumentParser(prog="swarm-world", description=world_main.__doc__)
     add_role_arguments(parser)
@@ -88,64 +100,61 @@ def world_main(argv: list[str] | None = None) -> int:
         "corrupt or other mission's checkpoint exits 2",
     )
     parser.add_argument("--log-name", default="world", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    log = setup_logging(args.log_name, args.log_level)
-    t_start = time.perf_counter()
-    resume = None
-    try:
-        if args.realtime is not None and not args.realtime > 0:
-            raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
-        if args.realtime is not None and (args.checkpoint or args.resume):
-            raise ConfigError(
-                "--checkpoint" if args.checkpoint else "--resume",
-                "realtime",
-                "checkpoints are for lockstep runs; drop --realtime",
-            )
-        config = mission_from_args(args)
-        settings = settings_from_args(args)
-        settings.config()  # a bad Zenoh file fails here with exit code 2
-        spec, world = build_world(config, args.cache_dir)
-        max_steps = lockstep.max_steps(config.max_time_s, config.control_period_s)
-        mission = checkpoint_mission(
-            spec.name, spec.content_hash(), config.seed, config.robots, config.control_period_s, max_steps
+    return parser
+
+
+def _prepare_world(args: argparse.Namespace) -> _WorldRun:
+    """Check the flags, build the mission's world (and read the checkpoint to resume from);
+    raises GslError on bad input."""
+    from swarm import lockstep
+    from world.node import checkpoint_mission, read_checkpoint
+
+    if args.realtime is not None and not args.realtime > 0:
+        raise ConfigError("--realtime", "FACTOR", f"must be > 0, got {args.realtime}")
+    if args.realtime is not None and (args.checkpoint or args.resume):
+        raise ConfigError(
+            "--checkpoint" if args.checkpoint else "--resume",
+            "realtime",
+            "checkpoints are for lockstep runs; drop --realtime",
         )
-        if args.resume:
-            resume = read_checkpoint(args.resume, mission, world)
-    except GslError as exc:
-        return bad_input("swarm-world", exc)
-    exit_on_sigterm()
-    log.info(
-        "map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m",
-        spec.name,
-        config.robots,
-        config.method,
-        config.sensors,
-        config.seed,
-        *world.source_xy,
+    config = mission_from_args(args)
+    settings = settings_from_args(args)
+    settings.config()  # a bad Zenoh file fails here with exit code 2
+    spec, world = build_world(config, args.cache_dir)
+    max_steps = lockstep.max_steps(config.max_time_s, config.control_period_s)
+    mission = checkpoint_mission(
+        spec.name, spec.content_hash(), config.seed, config.robots, config.control_period_s, max_steps
     )
+    resume = read_checkpoint(args.resume, mission, world) if args.resume else None
+    return _WorldRun(config, settings, spec, world, max_steps, mission, resume)
+
+
+def _run_world_node(args: argparse.Namespace, run: _WorldRun, log):
+    """Serve the mission over Zenoh until it ends; the node's outcome."""
+    from world.node import WorldNode, WorldTimeouts
+
+    config = run.config
     wire = Wire(None, keys=Keys(args.prefix))  # the world never handles beliefs
-    with open_session(settings, what="swarm-world") as session:
+    with open_session(run.settings, what="swarm-world") as session:
         node = WorldNode(
-            world,
+            run.world,
             wire,
             session,
             config.robots,
             config.control_period_s,
-            max_steps,
+            run.max_steps,
             args.realtime,
             replace(WorldTimeouts(), start_s=args.start_timeout_s),
             log,
             checkpoint=args.checkpoint or None,
-            mission=mission,
-            resume=resume,
+            mission=run.mission,
+            resume=run.resume,
         )
-        outcome = node.run()
-    missing = sorted(set(range(config.robots)) - set(outcome.reports))
-    if missing:
-        log.error("no report from robots %s: the record covers the others", missing)
-    if not outcome.reports:
-        log.error("no robot reported; no result record")
-        return 1
+        return node.run()
+
+
+def _world_record(args: argparse.Namespace, config, outcome, t_start: float, log) -> None:
+    """Compose the result record from the robots' reports, log it, write it (and the trajectory)."""
     reports = list(outcome.reports.values())
     dropped = sum(r.messages_dropped for r in reports)
     record = compose_record(
@@ -178,6 +187,36 @@ def world_main(argv: list[str] | None = None) -> int:
         Path(args.result).write_text(json.dumps(record) + "\n")
     if args.trajectory:
         np.savez_compressed(args.trajectory, poses=outcome.result.trajectories)
+
+
+def world_main(argv: list[str] | None = None) -> int:
+    """swarm-world: the simulator; serves sensor queries, takes commands, is the clock."""
+    args = _world_parser().parse_args(argv)
+    log = setup_logging(args.log_name, args.log_level)
+    t_start = time.perf_counter()
+    try:
+        run = _prepare_world(args)
+    except GslError as exc:
+        return bad_input("swarm-world", exc)
+    exit_on_sigterm()
+    config = run.config
+    log.info(
+        "map %s, %d robots, %s, %s sensors, seed %d; source hidden at (%.2f, %.2f) m",
+        run.spec.name,
+        config.robots,
+        config.method,
+        config.sensors,
+        config.seed,
+        *run.world.source_xy,
+    )
+    outcome = _run_world_node(args, run, log)
+    missing = sorted(set(range(config.robots)) - set(outcome.reports))
+    if missing:
+        log.error("no report from robots %s: the record covers the others", missing)
+    if not outcome.reports:
+        log.error("no robot reported; no result record")
+        return 1
+    _world_record(args, config, outcome, t_start, log)
     return 0
 
 

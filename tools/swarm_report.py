@@ -305,30 +305,39 @@ def _f(v, fmt="{:.2f}") -> str:
     return "–" if v is None else fmt.format(v)
 
 
-def markdown(a: dict, path: str) -> str:
-    run, p = a["run"], a["paper_4_3"]
-    out = [f"# Traffic report: {Path(path).name}", ""]
-    out.append(
+def _md_header(a: dict, path: str) -> list[str]:
+    run, f = a["run"], a["file"]
+    return [
+        f"# Traffic report: {Path(path).name}",
+        "",
         f"Map {run.get('map', '?')}, {run.get('robots', '?')} robots, {run.get('method', '?')}, "
         f"{run.get('sensors', '?')} sensors, seed {run.get('seed', '?')}, codec {run.get('belief_codec', '?')}, "
         f"recorded {run.get('start_time_utc', '?')} (gsl-swarm {run.get('gsl_swarm_version', '?')}, "
-        f"zenoh {run.get('zenoh_version', '?')}, Python {run.get('python_version', '?')})."
-    )
-    f = a["file"]
-    out.append(
+        f"zenoh {run.get('zenoh_version', '?')}, Python {run.get('python_version', '?')}).",
         f"File: {f['bytes']} bytes; {f['raw_messages']} raw messages, {f['raw_payload_bytes']} payload bytes "
         f"over {f['duration_s']:.1f} s; derived: "
         + ", ".join(f"{k} {v['messages']}" for k, v in f["derived"].items())
-        + "."
-    )
-    out += ["", "## Messages per key", "", "| key | kind | messages | bytes | mean bytes |", "|---|---|---:|---:|---:|"]
+        + ".",
+    ]
+
+
+def _md_per_key(a: dict) -> list[str]:
+    out = ["", "## Messages per key", "", "| key | kind | messages | bytes | mean bytes |", "|---|---|---:|---:|---:|"]
     for k, e in a["per_key"].items():
         out.append(f"| `{k}` | {e['kind']} | {e['messages']} | {e['bytes']} | {e['mean_bytes']:.0f} |")
-    out += ["", "## Per robot", "", "| robot | messages | bytes | by kind (messages / bytes) |", "|---:|---:|---:|---|"]
+    return out
+
+
+def _md_per_robot(a: dict) -> list[str]:
+    out = ["", "## Per robot", "", "| robot | messages | bytes | by kind (messages / bytes) |", "|---:|---:|---:|---|"]
     for rid, e in a["per_robot"].items():
         kinds = ", ".join(f"{k} {v['messages']}/{v['bytes']}" for k, v in e["by_kind"].items())
         out.append(f"| {rid} | {e['messages']} | {e['bytes']} | {kinds} |")
-    out += [
+    return out
+
+
+def _md_per_iteration(a: dict) -> list[str]:
+    out = [
         "",
         "## Per iteration (robot-to-robot messages)",
         "",
@@ -340,7 +349,11 @@ def markdown(a: dict, path: str) -> str:
             f"| {it} | {k['belief']['messages']} | {k['belief']['bytes']} | {k['meas']['messages']} | "
             f"{k['meas']['bytes']} | {k['state']['messages']} | {k['state']['bytes']} |"
         )
-    out += [
+    return out
+
+
+def _md_latency(a: dict) -> list[str]:
+    out = [
         "",
         "## Latency (receive − sender stamp)",
         "",
@@ -349,7 +362,11 @@ def markdown(a: dict, path: str) -> str:
     ]
     for k, s in a["latency_ms"].items():
         out.append(f"| {k} | {s['n']} | {_f(s['p50_ms'])} | {_f(s['p99_ms'])} | {_f(s['max_ms'])} |")
-    out += [
+    return out
+
+
+def _md_sequence_gaps(a: dict) -> list[str]:
+    out = [
         "",
         "## Sequence numbers per sender",
         "",
@@ -367,7 +384,12 @@ def markdown(a: dict, path: str) -> str:
             f"| {name} | {g['messages']} | {g['unique']} | {g['first']} | {g['last']} | {g['missing']} | "
             f"{g['duplicates']} | {g['reordered']} |"
         )
-    out += [
+    return out
+
+
+def _md_paper_4_3(a: dict) -> list[str]:
+    p = a["paper_4_3"]
+    out = [
         "",
         "## Belief bytes per iteration vs the analysis (paper §4.3)",
         "",
@@ -401,17 +423,33 @@ def markdown(a: dict, path: str) -> str:
             " (a last partial iteration: the mission ended while some robots were still moving; elsewhere a "
             "missing belief is a lost message)"
         )
-    out += ["", note + "."]
-    if a["reports_cross_check"]:
-        out += [
-            "",
-            "## Cross-check with the robots' reports",
-            "",
-            "| robot | bytes_sent (report) | recorded belief+meas+state bytes × (M−1) |",
-            "|---:|---:|---:|",
-        ]
-        for rid, c in a["reports_cross_check"].items():
-            out.append(f"| {rid} | {c['report_bytes_sent']} | {c['recorded_x_receivers']} |")
+    return out + ["", note + "."]
+
+
+def _md_cross_check(a: dict) -> list[str]:
+    if not a["reports_cross_check"]:
+        return []
+    out = [
+        "",
+        "## Cross-check with the robots' reports",
+        "",
+        "| robot | bytes_sent (report) | recorded belief+meas+state bytes × (M−1) |",
+        "|---:|---:|---:|",
+    ]
+    for rid, c in a["reports_cross_check"].items():
+        out.append(f"| {rid} | {c['report_bytes_sent']} | {c['recorded_x_receivers']} |")
+    return out
+
+
+def markdown(a: dict, path: str) -> str:
+    out = _md_header(a, path)
+    out += _md_per_key(a)
+    out += _md_per_robot(a)
+    out += _md_per_iteration(a)
+    out += _md_latency(a)
+    out += _md_sequence_gaps(a)
+    out += _md_paper_4_3(a)
+    out += _md_cross_check(a)
     return "\n".join(out) + "\n"
 
 

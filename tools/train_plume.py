@@ -18,7 +18,15 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from swarm.errors import ConfigError, GslError
-from tools.plume_dataset import TRAIN, VAL, Dataset, add_dataset_arguments, build_dataset, dataset_params
+from tools.plume_dataset import (
+    TRAIN,
+    VAL,
+    Dataset,
+    DatasetParams,
+    add_dataset_arguments,
+    build_dataset,
+    dataset_params,
+)
 from tools.progress import LineProgress
 from world.ddpm import (
     DEFAULT_CHECKPOINT,
@@ -350,7 +358,7 @@ def _write_ensemble(paths: list[str], out: str) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     t = TrainParams()
     parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -403,26 +411,26 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoints' predictions (same config and dataset)",
     )
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        params = TrainParams(
-            seed=args.seed,
-            max_epochs=args.max_epochs,
-            patience=args.patience,
-            batch=args.batch,
-            lr=args.lr,
-            threads=args.threads,
-            peak_weight=args.peak_weight,
-            near_weight=args.near_weight,
-        )
-        dparams = dataset_params(args)
-    except GslError as exc:
-        print(f"gsl-train-plume: {exc}", file=sys.stderr)
-        return 2
-    t0 = time.perf_counter()
-    if args.ensemble:
-        return _write_ensemble(args.ensemble, args.out)
+    return parser
+
+
+def _train_params(args: argparse.Namespace) -> tuple[TrainParams, DatasetParams]:
+    """The training and dataset parameters of the flags; raises GslError on a bad value."""
+    params = TrainParams(
+        seed=args.seed,
+        max_epochs=args.max_epochs,
+        patience=args.patience,
+        batch=args.batch,
+        lr=args.lr,
+        threads=args.threads,
+        peak_weight=args.peak_weight,
+        near_weight=args.near_weight,
+    )
+    return params, dataset_params(args)
+
+
+def _train_and_save(args: argparse.Namespace, params: TrainParams, dparams: DatasetParams, t0: float) -> int:
+    """Build the dataset, train (from --init's weights, if given), write the checkpoint."""
     dataset = build_dataset(dparams, cache_dir=args.cache_dir)
     init = None
     if args.init:
@@ -447,6 +455,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(path)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        params, dparams = _train_params(args)
+    except GslError as exc:
+        print(f"gsl-train-plume: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    if args.ensemble:
+        return _write_ensemble(args.ensemble, args.out)
+    return _train_and_save(args, params, dparams, t0)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import configs
@@ -60,6 +61,82 @@ def _subject(sid: str, name: str, by: str, interfaces: list[str] | None = None) 
     return s
 
 
+def _rule(rule_id: str, messages, key_exprs: list[str], permission: str = "allow", flows=("ingress",)) -> dict:
+    return {
+        "id": rule_id,
+        "permission": permission,
+        "flows": list(flows),
+        "messages": list(messages),
+        "key_exprs": list(key_exprs),
+    }
+
+
+def _client_rules(k: Callable[[str], str]) -> list[dict]:
+    """What every client may do: read and receive anything under gsl/**."""
+    everything = k("**")
+    return [
+        _rule("clients-read", READ_MESSAGES, [everything]),
+        _rule("clients-receive", ALL_MESSAGES, [everything], flows=["egress"]),
+    ]
+
+
+def _world_rules(k: Callable[[str], str]) -> list[dict]:
+    return [
+        _rule("world-publish", ["put"], [k("world/clock"), k("world/result")]),
+        _rule("world-serve-sense", ["declare_queryable", "reply"], [k("world/sense/**")]),
+    ]
+
+
+def _tool_rules(k: Callable[[str], str]) -> list[dict]:
+    return [_rule("tool-control", ["put", "declare_queryable", "reply"], [k("ctl/**")])]
+
+
+def _not_the_world_rules(k: Callable[[str], str]) -> list[dict]:
+    # explicit denies beat any allow: only the world serves sensor data, publishes the clock and result
+    messages = ["put", "delete", "declare_queryable", "reply", "liveliness_token"]
+    return [_rule("not-the-world", messages, [k("world/**")], permission="deny")]
+
+
+def _robot_acl(
+    rid: int, k: Callable[[str], str], by: str, client_interfaces: list[str] | None
+) -> tuple[list[dict], dict, dict]:
+    """Robot ``rid``'s rules, subject and policy."""
+    name = f"robot{rid}"
+    own = [k(f"belief/{rid}"), k(f"state/{rid}"), k(f"meas/{rid}"), k(f"report/{rid}"), k(f"robot/{rid}/cmd")]
+    rules = [
+        _rule(f"{name}-own", ["put"], own),
+        _rule(f"{name}-alive", ["liveliness_token"], [k(f"alive/{rid}")]),
+        _rule(f"{name}-sense", ["query"], [k(f"world/sense/{rid}"), k("ctl/linkloss")]),
+    ]
+    policy = {
+        "id": name,
+        "rules": ["clients-read", "clients-receive", f"{name}-own", f"{name}-alive", f"{name}-sense"],
+        "subjects": [name],
+    }
+    return rules, _subject(name, name, by, client_interfaces), policy
+
+
+def _router_acl(
+    router_users: list[str] | None, router_cns: list[str] | None, router_interfaces: list[str] | None
+) -> tuple[list[dict], list[dict], list[dict]]:
+    """The other routers' rules, subjects and policies (none when no router subject is given:
+    by default, the username ``router``)."""
+    if router_users is None and router_cns is None and router_interfaces is None:
+        router_users = ["router"]
+    subjects = []
+    for i, name in enumerate(router_users or []):
+        subjects.append({"id": f"router-user-{i}", "usernames": [name]})
+    for i, name in enumerate(router_cns or []):
+        subjects.append({"id": f"router-cn-{i}", "cert_common_names": [name]})
+    if router_interfaces:
+        subjects.append({"id": "router-links", "interfaces": list(router_interfaces)})
+    if not subjects:
+        return [], [], []
+    rules = [_rule("routers-everything", ALL_MESSAGES, ["**"], flows=["ingress", "egress"])]
+    policies = [{"id": "routers", "rules": ["routers-everything"], "subjects": [s["id"] for s in subjects]}]
+    return rules, subjects, policies
+
+
 def access_control(
     robots: int,
     prefix: str = "",
@@ -78,52 +155,7 @@ def access_control(
     def k(rest: str) -> str:
         return _key(prefix, rest)
 
-    everything = k("**")
-    rules = [
-        {
-            "id": "clients-read",
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": list(READ_MESSAGES),
-            "key_exprs": [everything],
-        },
-        {
-            "id": "clients-receive",
-            "permission": "allow",
-            "flows": ["egress"],
-            "messages": list(ALL_MESSAGES),
-            "key_exprs": [everything],
-        },
-        {
-            "id": "world-publish",
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": ["put"],
-            "key_exprs": [k("world/clock"), k("world/result")],
-        },
-        {
-            "id": "world-serve-sense",
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": ["declare_queryable", "reply"],
-            "key_exprs": [k("world/sense/**")],
-        },
-        {
-            "id": "tool-control",
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": ["put", "declare_queryable", "reply"],
-            "key_exprs": [k("ctl/**")],
-        },
-        # explicit denies beat any allow: only the world serves sensor data, publishes the clock and result
-        {
-            "id": "not-the-world",
-            "permission": "deny",
-            "flows": ["ingress"],
-            "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
-            "key_exprs": [k("world/**")],
-        },
-    ]
+    rules = _client_rules(k) + _world_rules(k) + _tool_rules(k) + _not_the_world_rules(k)
     subjects = [_subject("world", "world", by, client_interfaces), _subject("tool", "tool", by, client_interfaces)]
     policies = [
         {
@@ -135,78 +167,16 @@ def access_control(
     ]
     robot_subjects = []
     for rid in range(robots):
-        rules.append(
-            {
-                "id": f"robot{rid}-own",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["put"],
-                "key_exprs": [
-                    k(f"belief/{rid}"),
-                    k(f"state/{rid}"),
-                    k(f"meas/{rid}"),
-                    k(f"report/{rid}"),
-                    k(f"robot/{rid}/cmd"),
-                ],
-            }
-        )
-        rules.append(
-            {
-                "id": f"robot{rid}-alive",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["liveliness_token"],
-                "key_exprs": [k(f"alive/{rid}")],
-            }
-        )
-        rules.append(
-            {
-                "id": f"robot{rid}-sense",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["query"],
-                "key_exprs": [k(f"world/sense/{rid}"), k("ctl/linkloss")],
-            }
-        )
-        subjects.append(_subject(f"robot{rid}", f"robot{rid}", by, client_interfaces))
-        robot_subjects.append(f"robot{rid}")
-        policies.append(
-            {
-                "id": f"robot{rid}",
-                "rules": [
-                    "clients-read",
-                    "clients-receive",
-                    f"robot{rid}-own",
-                    f"robot{rid}-alive",
-                    f"robot{rid}-sense",
-                ],
-                "subjects": [f"robot{rid}"],
-            }
-        )
+        robot_rules, subject, policy = _robot_acl(rid, k, by, client_interfaces)
+        rules += robot_rules
+        subjects.append(subject)
+        robot_subjects.append(subject["id"])
+        policies.append(policy)
     policies.append({"id": "robots-are-not-the-world", "rules": ["not-the-world"], "subjects": robot_subjects})
-    router_subjects = []
-    if router_users is None and router_cns is None and router_interfaces is None:
-        router_users = ["router"]
-    for i, name in enumerate(router_users or []):
-        router_subjects.append({"id": f"router-user-{i}", "usernames": [name]})
-    for i, name in enumerate(router_cns or []):
-        router_subjects.append({"id": f"router-cn-{i}", "cert_common_names": [name]})
-    if router_interfaces:
-        router_subjects.append({"id": "router-links", "interfaces": list(router_interfaces)})
-    if router_subjects:
-        rules.append(
-            {
-                "id": "routers-everything",
-                "permission": "allow",
-                "flows": ["ingress", "egress"],
-                "messages": list(ALL_MESSAGES),
-                "key_exprs": ["**"],
-            }
-        )
-        subjects += router_subjects
-        policies.append(
-            {"id": "routers", "rules": ["routers-everything"], "subjects": [s["id"] for s in router_subjects]}
-        )
+    router_rules, router_subjects, router_policies = _router_acl(router_users, router_cns, router_interfaces)
+    rules += router_rules
+    subjects += router_subjects
+    policies += router_policies
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
@@ -321,7 +291,30 @@ def _csv(values: list[str]) -> list[str]:
     return [e.strip() for v in values for e in v.split(",") if e.strip()]
 
 
-def main(argv: list[str] | None = None) -> int:
+def _add_router_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--listen", action="append", default=[], metavar="EP")
+    p.add_argument("--robots", type=int, default=None, help="write the access control for this team size")
+    p.add_argument("--prefix", default="", help="run prefix of the keys (as swarm --prefix)")
+    p.add_argument(
+        "--by",
+        choices=("username", "cn"),
+        default="username",
+        help="identify robots by username (usrpwd) or by certificate common name (mTLS)",
+    )
+    p.add_argument("--usrpwd-dictionary", default=None, help="file of user:password lines")
+    p.add_argument(
+        "--router-user", action="append", default=None, help="username of the other routers (default: router)"
+    )
+    p.add_argument("--router-cn", action="append", default=None, help="certificate CN of the other routers")
+    p.add_argument(
+        "--router-interface",
+        action="append",
+        default=None,
+        help="network interfaces the other routers are reached on",
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m tools.zenoh_acl", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="role", required=True)
     for role in ("router", "client"):
@@ -342,27 +335,12 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--mtls", action="store_true", help="mutual TLS: both sides present certificates")
         p.add_argument("--lease-ms", type=int, default=None)
         if role == "router":
-            p.add_argument("--listen", action="append", default=[], metavar="EP")
-            p.add_argument("--robots", type=int, default=None, help="write the access control for this team size")
-            p.add_argument("--prefix", default="", help="run prefix of the keys (as swarm --prefix)")
-            p.add_argument(
-                "--by",
-                choices=("username", "cn"),
-                default="username",
-                help="identify robots by username (usrpwd) or by certificate common name (mTLS)",
-            )
-            p.add_argument("--usrpwd-dictionary", default=None, help="file of user:password lines")
-            p.add_argument(
-                "--router-user", action="append", default=None, help="username of the other routers (default: router)"
-            )
-            p.add_argument("--router-cn", action="append", default=None, help="certificate CN of the other routers")
-            p.add_argument(
-                "--router-interface",
-                action="append",
-                default=None,
-                help="network interfaces the other routers are reached on",
-            )
-    args = parser.parse_args(argv)
+            _add_router_arguments(p)
+    return parser
+
+
+def _config_of_args(args: argparse.Namespace) -> dict:
+    """The router or client config the flags ask for; raises GslError on a bad value."""
     common = {
         "connect": _csv(args.connect),
         "user": args.user,
@@ -373,24 +351,23 @@ def main(argv: list[str] | None = None) -> int:
         "mtls": args.mtls,
         "lease_ms": args.lease_ms,
     }
-    try:
-        if args.role == "router":
-            cfg = router_config(
-                listen=_csv(args.listen),
-                robots=args.robots,
-                prefix=args.prefix,
-                by=args.by,
-                usrpwd_dictionary=args.usrpwd_dictionary,
-                router_users=_csv(args.router_user) if args.router_user else None,
-                router_cns=_csv(args.router_cn) if args.router_cn else None,
-                router_interfaces=_csv(args.router_interface) if args.router_interface else None,
-                **common,
-            )
-        else:
-            cfg = client_config(**common)
-    except GslError as exc:
-        print(f"swarm-acl: {exc}", file=sys.stderr)
-        return 2
+    if args.role != "router":
+        return client_config(**common)
+    return router_config(
+        listen=_csv(args.listen),
+        robots=args.robots,
+        prefix=args.prefix,
+        by=args.by,
+        usrpwd_dictionary=args.usrpwd_dictionary,
+        router_users=_csv(args.router_user) if args.router_user else None,
+        router_cns=_csv(args.router_cn) if args.router_cn else None,
+        router_interfaces=_csv(args.router_interface) if args.router_interface else None,
+        **common,
+    )
+
+
+def _header(argv: list[str] | None, args: argparse.Namespace) -> str:
+    """The command line that wrote the file, less its password and output file."""
     shown = list(sys.argv[1:] if argv is None else argv)
     for i, a in enumerate(shown[:-1]):
         if a == "--password" and args.password:
@@ -400,8 +377,17 @@ def main(argv: list[str] | None = None) -> int:
         for i, a in enumerate(shown)
         if a not in ("-o", "--output") and (i == 0 or shown[i - 1] not in ("-o", "--output"))
     ]
-    header = "generated by (see docs/deployment.md):\n  python -m tools.zenoh_acl " + " ".join(shown)
-    text = dumps(cfg, header)
+    return "generated by (see docs/deployment.md):\n  python -m tools.zenoh_acl " + " ".join(shown)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        cfg = _config_of_args(args)
+    except GslError as exc:
+        print(f"swarm-acl: {exc}", file=sys.stderr)
+        return 2
+    text = dumps(cfg, _header(argv, args))
     if args.output == "-":
         sys.stdout.write(text)
     else:

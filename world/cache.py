@@ -16,6 +16,18 @@ log = logging.getLogger(__name__)
 CACHE_ENV = "GSL_SWARM_CACHE"
 
 
+def json_default(v: object) -> object:
+    """``json.dumps(default=...)`` for the project's files and records: numpy scalars as Python
+    numbers, arrays as lists; anything else is an error."""
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(f"{type(v).__name__} is not JSON serialisable")
+
+
 def default_cache_dir(override: str | Path | None = None) -> Path:
     """``override``, else $GSL_SWARM_CACHE, else ~/.cache/gsl-swarm."""
     if override is not None:

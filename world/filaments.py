@@ -232,6 +232,98 @@ def _is_free(dom: _Domain, pts: np.ndarray) -> np.ndarray:
     return inside & ~dom.solid[j, i]
 
 
+def _release(
+    state: FilamentState, dom: _Domain, src: np.ndarray, params: FilamentParams, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int, int, np.ndarray]:
+    """The release stage: drop the oldest filaments over the cap and append this step's new ones.
+
+    Returns (positions, σ², mass, ids, accumulator, n_new, n_cap, remaining), ``remaining`` being
+    the part of the step left after each kept new filament's release instant (one per new filament
+    kept). Draws the jitter of the new filaments (2·n_new uniforms).
+    """
+    dt = params.dt_s
+    pos, s2, mass, ids = state.positions_m, state.sigma2_m2, state.mass_ppm_m2, state.ids
+    acc = state.release_accumulator
+    if not _is_free(dom, src[None, :])[0]:
+        raise ValueError(f"source {tuple(src)} is not in a fluid cell of the map")
+    rate_dt = params.release_rate_hz * dt
+    total = acc + rate_dt
+    n_new = int(math.floor(total + 1e-12))
+    # emission k (1..n_new) happens when the accumulator crosses k: at (k - acc)/rate into the step
+    remaining = dt - (np.arange(1, n_new + 1) - acc) / params.release_rate_hz
+    remaining = np.clip(remaining, 0.0, dt)
+    acc = total - n_new
+    n_new_kept = min(n_new, params.max_filaments)
+    remaining = remaining[n_new - n_new_kept :]
+    excess = pos.shape[0] + n_new_kept - params.max_filaments
+    n_cap = (n_new - n_new_kept) + max(excess, 0)
+    if excess > 0:
+        pos, s2, mass, ids = pos[excess:], s2[excess:], mass[excess:], ids[excess:]
+    if n_new_kept:
+        jitter = rng.uniform(-params.source_jitter_m, params.source_jitter_m, size=(n_new_kept, 2))
+        newp = src[None, :] + jitter
+        bad = ~_is_free(dom, newp)
+        newp[bad] = src
+        first_id = state.n_released + (n_new - n_new_kept)
+        pos = np.concatenate([pos, newp])
+        s2 = np.concatenate([s2, np.full(n_new_kept, params.initial_width_m**2)])
+        mass = np.concatenate([mass, np.full(n_new_kept, params.filament_mass_ppm_m2)])
+        ids = np.concatenate([ids, np.arange(first_id, first_id + n_new_kept, dtype=np.int64)])
+    return pos, s2, mass, ids, acc, n_new, n_cap, remaining
+
+
+def _rotated_wind(dom: _Domain, points: np.ndarray, theta: float) -> np.ndarray:
+    """The bilinear cell-centre wind at ``points`` rotated by the meander angle ``theta``."""
+    v = bilinear(dom.vel, dom.h, points)
+    if theta != 0.0:
+        c, s = math.cos(theta), math.sin(theta)
+        v = np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+    return v
+
+
+def _transport(
+    dom: _Domain,
+    filaments: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    remaining: np.ndarray,
+    theta: float,
+    params: FilamentParams,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Advection, random walk, width growth and the wall/outlet rule for one step.
+
+    ``filaments`` is (positions, σ², mass, ids), the newest ``remaining.size`` of them advanced only
+    for their ``remaining`` time. Returns the survivors and the count removed at an outlet. Draws
+    the walk (N × 2 normals) when there are filaments.
+    """
+    pos, s2, mass, ids = filaments
+    n = pos.shape[0]
+    if not n:
+        return pos, s2, mass, ids, 0
+    tau = np.full(n, params.dt_s)
+    if remaining.size:
+        tau[n - remaining.size :] = remaining
+    vel = _rotated_wind(dom, pos, theta)
+    if params.advection == "midpoint":
+        vel = _rotated_wind(dom, pos + (0.5 * tau)[:, None] * vel, theta)
+    noise = rng.standard_normal((n, 2))
+    disp = tau[:, None] * vel + np.sqrt(2.0 * params.diffusivity_m2ps * tau)[:, None] * noise
+    pos, keep = _move(dom, pos, pos + disp)
+    s2 = s2 + params.width_growth_m2ps * tau
+    removed = 0
+    if not keep.all():
+        removed = int(n - keep.sum())
+        pos, s2, mass, ids = pos[keep], s2[keep], mass[keep], ids[keep]
+    return pos, s2, mass, ids, removed
+
+
+def _meander_update(theta: float, params: FilamentParams, rng: np.random.Generator) -> float:
+    """One exact OU step of the wind-angle meander (1 normal draw); ``theta`` unchanged when off."""
+    if not params.meander_on:
+        return theta
+    a = math.exp(-params.dt_s / params.meander_time_s)
+    return theta * a + params.meander_std_rad * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+
+
 def step(
     state: FilamentState,
     wind: WindField,
@@ -248,70 +340,15 @@ def step(
     normals), the meander (1 normal, when on).
     """
     dom = _domain(wind, grid)
-    dt = params.dt_s
     src = np.asarray(source_xy, dtype=float).reshape(2)
-    pos, s2, mass, ids = state.positions_m, state.sigma2_m2, state.mass_ppm_m2, state.ids
-    acc = state.release_accumulator
-    n_new = 0
-    n_cap = 0
     if release:
-        if not _is_free(dom, src[None, :])[0]:
-            raise ValueError(f"source {tuple(src)} is not in a fluid cell of the map")
-        rate_dt = params.release_rate_hz * dt
-        total = acc + rate_dt
-        n_new = int(math.floor(total + 1e-12))
-        # emission k (1..n_new) happens when the accumulator crosses k: at (k - acc)/rate into the step
-        remaining = dt - (np.arange(1, n_new + 1) - acc) / params.release_rate_hz
-        remaining = np.clip(remaining, 0.0, dt)
-        acc = total - n_new
-        n_new_kept = min(n_new, params.max_filaments)
-        remaining = remaining[n_new - n_new_kept :]
-        excess = pos.shape[0] + n_new_kept - params.max_filaments
-        n_cap = (n_new - n_new_kept) + max(excess, 0)
-        if excess > 0:
-            pos, s2, mass, ids = pos[excess:], s2[excess:], mass[excess:], ids[excess:]
-        if n_new_kept:
-            jitter = rng.uniform(-params.source_jitter_m, params.source_jitter_m, size=(n_new_kept, 2))
-            newp = src[None, :] + jitter
-            bad = ~_is_free(dom, newp)
-            newp[bad] = src
-            first_id = state.n_released + (n_new - n_new_kept)
-            pos = np.concatenate([pos, newp])
-            s2 = np.concatenate([s2, np.full(n_new_kept, params.initial_width_m**2)])
-            mass = np.concatenate([mass, np.full(n_new_kept, params.filament_mass_ppm_m2)])
-            ids = np.concatenate([ids, np.arange(first_id, first_id + n_new_kept, dtype=np.int64)])
-        n_new_live = n_new_kept
+        pos, s2, mass, ids, acc, n_new, n_cap, remaining = _release(state, dom, src, params, rng)
     else:
-        n_new_live = 0
-
-    n = pos.shape[0]
+        pos, s2, mass, ids = state.positions_m, state.sigma2_m2, state.mass_ppm_m2, state.ids
+        acc, n_new, n_cap, remaining = state.release_accumulator, 0, 0, np.zeros(0)
     theta = state.meander_rad if params.meander_on else 0.0
-    removed = 0
-    if n:
-        tau = np.full(n, dt)
-        if n_new_live:
-            tau[n - n_new_live :] = remaining
-        c, s = math.cos(theta), math.sin(theta)
-
-        def wind_at(points):
-            v = bilinear(dom.vel, dom.h, points)
-            if theta != 0.0:
-                v = np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
-            return v
-
-        vel = wind_at(pos)
-        if params.advection == "midpoint":
-            vel = wind_at(pos + (0.5 * tau)[:, None] * vel)
-        noise = rng.standard_normal((n, 2))
-        disp = tau[:, None] * vel + np.sqrt(2.0 * params.diffusivity_m2ps * tau)[:, None] * noise
-        pos, keep = _move(dom, pos, pos + disp)
-        s2 = s2 + params.width_growth_m2ps * tau
-        if not keep.all():
-            removed = int(n - keep.sum())
-            pos, s2, mass, ids = pos[keep], s2[keep], mass[keep], ids[keep]
-    if params.meander_on:
-        a = math.exp(-dt / params.meander_time_s)
-        theta = theta * a + params.meander_std_rad * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+    pos, s2, mass, ids, removed = _transport(dom, (pos, s2, mass, ids), remaining, theta, params, rng)
+    theta = _meander_update(theta, params, rng)
     return FilamentState(
         positions_m=pos,
         sigma2_m2=s2,
@@ -319,7 +356,7 @@ def step(
         ids=ids,
         meander_rad=theta,
         release_accumulator=acc,
-        time_s=state.time_s + dt,
+        time_s=state.time_s + params.dt_s,
         n_released=state.n_released + n_new,
         n_removed_outlet=state.n_removed_outlet + removed,
         n_removed_cap=state.n_removed_cap + n_cap,

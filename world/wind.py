@@ -527,12 +527,11 @@ def _relax(
     return steps, residual, mx, my
 
 
-def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[WindField, WindSolveReport]:
-    """:func:`solve_wind` that also returns what the solve did."""
-    t_start = time.perf_counter()
-    ny, nx = grid.shape
+def _stable_tau(grid: Grid, params: WindParams, u_in: float) -> float:
+    """The BGK relaxation time for the fastest inlet ``u_in``; refuses a grid without an inlet and
+    a τ too close to ½ for a stable run."""
+    ny = grid.shape[0]
     h = grid.cell_size_m
-    u_in = _fastest_inlet_mps(grid)
     if u_in <= 0:
         raise ValueError("the grid has no inlet face: there is no wind to solve for")
     tau = params.tau(u_in, h)
@@ -542,20 +541,21 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
             f"(Re_H {params.reynolds(u_in, ny * h):.0f}); raise eddy_viscosity_m2ps or "
             "lattice_inlet_speed, or set smagorinsky_cs ≈ 0.15"
         )
-    u_lb = params.lattice_inlet_speed
-    scale = u_lb / u_in  # lattice velocity per m/s
-    active = _active_cells(grid)
-    solid = np.ascontiguousarray(grid.solid)
-    links = _link_mask(solid)
-    bnd_cells, bnd_kind, bnd_u = _boundary_cells(grid, scale)
+    return tau
 
-    # start from the potential flow: the jets then only have to form, not travel the domain
+
+def _initial_populations(grid: Grid, scale: float) -> np.ndarray:
+    """Equilibrium populations at ρ = 1 of the potential flow (lattice units): the jets then only
+    have to form, not travel the domain."""
+    ny, nx = grid.shape
     pot = potential_flow(grid)
     vel0 = pot.cell_velocity_mps() * scale
-    f = _equilibrium(np.ones((ny, nx)), vel0[..., 0], vel0[..., 1])
-    g = f.copy()
-    omega0 = 1.0 / tau
-    cs2 = params.smagorinsky_cs**2
+    return _equilibrium(np.ones((ny, nx)), vel0[..., 0], vel0[..., 1])
+
+
+def _log_solve_start(grid: Grid, params: WindParams, u_in: float, tau: float) -> None:
+    ny, nx = grid.shape
+    h = grid.cell_size_m
     log.info(
         "wind solve: %dx%d cells, U_in %.3g m/s, nu_eff %.3g m2/s, Re_H %.0f (H = %.1f m), tau %.4f, "
         "U_lb %.3g, Cs %.3g",
@@ -566,17 +566,16 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
         params.reynolds(u_in, ny * h),
         ny * h,
         tau,
-        u_lb,
+        params.lattice_inlet_speed,
         params.smagorinsky_cs,
     )
 
-    steps, residual, mx, my = _relax(
-        f, g, links, solid, omega0, cs2, (bnd_cells, bnd_kind, bnd_u), u_lb, params, t_start
-    )
-    converged = residual < params.tolerance
-    t_lbm = time.perf_counter()
+
+def _log_relax_outcome(
+    params: WindParams, converged: bool, steps: int, residual: float, reynolds: float, wall_s: float
+) -> None:
     if converged:
-        log.info("wind solve: steady after %d steps, residual %.3g, %.1f s", steps, residual, t_lbm - t_start)
+        log.info("wind solve: steady after %d steps, residual %.3g, %.1f s", steps, residual, wall_s)
     else:
         log.warning(
             "wind solve: NOT steady after %d steps (residual %.3g > tolerance %.3g); the flow "
@@ -584,16 +583,50 @@ def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[Wi
             steps,
             residual,
             params.tolerance,
-            params.reynolds(u_in, ny * h),
+            reynolds,
         )
 
-    cell_u = mx / scale  # momentum ρu in m/s: divergence-free in the steady state
-    cell_v = my / scale
+
+def _faces_from_momentum(
+    grid: Grid, cell_u: np.ndarray, cell_v: np.ndarray, active: np.ndarray
+) -> tuple[WindField, float, float, int]:
+    """The cell momenta (m/s) on MAC faces, projected (outlet backflow closed): (field, max|div|
+    before and after the projection in 1/s, outlet faces closed)."""
+    h = grid.cell_size_m
     u0, v0 = _initial_faces(grid, cell_u, cell_v, active)
     div0 = float(np.abs((np.diff(u0, axis=1) + np.diff(v0, axis=0)) / h).max())
     u, v, n_closed = _project_outflow_only(grid, u0, v0, active)
     field = WindField(cell_size_m=h, solid=grid.solid.copy(), u_face_mps=u, v_face_mps=v)
     div1 = float(np.abs(field.divergence_per_s()).max())
+    return field, div0, div1, n_closed
+
+
+def solve_wind_report(grid: Grid, params: WindParams = WindParams()) -> tuple[WindField, WindSolveReport]:
+    """:func:`solve_wind` that also returns what the solve did."""
+    t_start = time.perf_counter()
+    ny = grid.shape[0]
+    h = grid.cell_size_m
+    u_in = _fastest_inlet_mps(grid)
+    tau = _stable_tau(grid, params, u_in)
+    u_lb = params.lattice_inlet_speed
+    scale = u_lb / u_in  # lattice velocity per m/s
+    active = _active_cells(grid)
+    solid = np.ascontiguousarray(grid.solid)
+    links = _link_mask(solid)
+    boundary = _boundary_cells(grid, scale)
+    f = _initial_populations(grid, scale)
+    g = f.copy()
+    omega0 = 1.0 / tau
+    cs2 = params.smagorinsky_cs**2
+    _log_solve_start(grid, params, u_in, tau)
+
+    steps, residual, mx, my = _relax(f, g, links, solid, omega0, cs2, boundary, u_lb, params, t_start)
+    converged = residual < params.tolerance
+    t_lbm = time.perf_counter()
+    _log_relax_outcome(params, converged, steps, residual, params.reynolds(u_in, ny * h), t_lbm - t_start)
+
+    # momentum ρu in m/s: divergence-free in the steady state
+    field, div0, div1, n_closed = _faces_from_momentum(grid, mx / scale, my / scale, active)
     t_end = time.perf_counter()
     log.info(
         "wind projection: max|div| %.3g -> %.3g 1/s, %d outlet faces with backflow closed, %.2f s; total %.1f s",

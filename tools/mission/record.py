@@ -4,12 +4,14 @@ names are a contract: add fields, never rename."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 
 import numpy as np
 
 from swarm.wire import ReportMessage
 from tools.mission.config import MissionConfig
+from world.cache import json_default
 
 SUCCESS_RADIUS_M = 0.5
 # what the tools print of a record, in this order (gsl-run; swarm-up adds its own)
@@ -93,14 +95,7 @@ def compose_record(
     }
 
 
-def plain(value):
-    """``value`` with numpy scalars and arrays as Python numbers and lists, tuples as lists (JSON)."""
-    if isinstance(value, dict):
-        return {k: plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    return value
+def plain(value: object) -> object:
+    """``value`` as plain JSON values (numpy scalars and arrays as Python numbers and lists,
+    tuples as lists), the way the record is written."""
+    return json.loads(json.dumps(value, default=json_default))

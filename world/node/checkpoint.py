@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from swarm.errors import CheckpointError
+from world.cache import json_default
 from world.simulation import World
 
 CHECKPOINT_VERSION = 1
@@ -63,7 +64,7 @@ def pack_checkpoint(meta: dict, snapshot: dict, trajectory: list) -> dict[str, n
     meta = {**meta, "world": snapshot["meta"]}
     arrays = {f"world/{k}": v for k, v in snapshot["arrays"].items()}
     arrays["trajectory"] = np.array(trajectory)
-    arrays["meta"] = np.frombuffer(json.dumps(meta, default=_plain).encode(), dtype=np.uint8)
+    arrays["meta"] = np.frombuffer(json.dumps(meta, default=json_default).encode(), dtype=np.uint8)
     return arrays
 
 
@@ -150,17 +151,6 @@ class CheckpointWriter:
             finally:
                 self._to_write.task_done()
         self._to_write.task_done()
-
-
-def _plain(v):
-    """json.dumps default: numpy scalars as Python numbers."""
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    raise TypeError(f"{type(v).__name__} is not JSON serialisable")
 
 
 def read_checkpoint(path: str | Path, mission: dict, world: World) -> dict:
