@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import statistics
 import sys
 import tomllib
 from collections import defaultdict
@@ -63,26 +64,26 @@ def write_variants(folder: Path, sensor: str) -> dict[str, Path]:
 
 
 def table(csv_path: Path, command: str) -> list[str]:
-    counts: dict[tuple[str, str, str], list[bool]] = defaultdict(list)
+    """Success (and median error) per sensor model, method and response, from the CSV's tagged rows."""
+    runs: dict[tuple[str, str, str], list[tuple[bool, float]]] = defaultdict(list)
     with csv_path.open(newline="") as fh:
         for row in csv.DictReader(fh):
             if row["status"] == "ok" and "/" in row["tag"]:
                 variant, response = row["tag"].rsplit("/", 1)
-                counts[(row["method"], variant, response)].append(row["success"] == "True")
-    methods = sorted({k[0] for k in counts})
-    responses = sorted({k[2] for k in counts})
+                runs[(row["method"], variant, response)].append((row["success"] == "True", float(row["error_m"])))
+    columns = sorted({(k[0], k[2]) for k in runs})
     lines = [
-        "| sensor model | " + " | ".join(f"{m}, response {r}" for m in methods for r in responses) + " |",
-        "|---|" + "---|" * (len(methods) * len(responses)),
+        "| sensor model | " + " | ".join(f"{m}, response {r}" for m, r in columns) + " |",
+        "|---|" + "---|" * len(columns),
     ]
     for variant in VARIANTS:
         cells = []
-        for m in methods:
-            for r in responses:
-                ok = counts.get((m, variant, r), [])
-                cells.append(f"{sum(ok)}/{len(ok)} = {100 * sum(ok) / len(ok):.0f} %" if ok else "—")
+        for m, r in columns:
+            got = runs.get((m, variant, r), [])
+            ok = sum(s for s, _ in got)
+            cells.append(f"{ok}/{len(got)} (median {statistics.median(e for _, e in got):.2f} m)" if got else "—")
         lines.append(f"| {variant} | " + " | ".join(cells) + " |")
-    return [f"Command: `{command}`", "", *lines]
+    return [f"Command: `{command}`", "", "Success: error ≤ 0.5 m; median localization error in brackets.", "", *lines]
 
 
 def main(argv: list[str] | None = None) -> int:
