@@ -24,7 +24,9 @@ SHARED_KINDS = {BeliefMessage: "belief", MeasurementsMessage: "meas"}
 
 class Reading(Protocol):
     """A sensing as either runtime has it: the world's ``Sensing`` (``t_s``) in memory, a
-    ``SenseReply`` (``t_sim``) on the wire; both carry the pose and the samples."""
+    ``SenseReply`` (``t_sim``) on the wire; both carry the pose and the samples, and the world's
+    wind at each sample as ``wind_mps`` (K, 2) m/s — all NaN from a sender without it. The wind is
+    read with ``getattr`` (None when a reading lacks the attribute), so it is not a member here."""
 
     @property
     def pose(self) -> np.ndarray: ...
@@ -40,13 +42,15 @@ class Reading(Protocol):
 
 
 def observation(reading: Reading, t_s: float) -> Observation:
-    """The robot's observation of one tick: the reading's pose and samples at time ``t_s``."""
+    """The robot's observation of one tick: the reading's pose and samples (the wind at them
+    included, None when the reading has none) at time ``t_s``."""
     return Observation(
         t_s=t_s,
         pose=reading.pose,
         sample_t_s=reading.sample_t_s,
         positions_m=reading.positions_m,
         concentration_ppm=reading.concentration_ppm,
+        wind_mps=getattr(reading, "wind_mps", None),
     )
 
 

@@ -14,6 +14,8 @@ import numpy as np
 
 from swarm import fusion
 from swarm.allocation import Allocation, AllocationParams, allocate
+from swarm.baselines.params import InfotaxisParams, SurgeCastParams
+from swarm.detection import DetectionParams
 from swarm.estimator import EstimatorParams, RankEstimator
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.planner import (
@@ -41,7 +43,11 @@ from swarm.wire import (
 
 BELIEF_SHARING = "belief-sharing"
 MEASUREMENT_AGGREGATION = "measurement-aggregation"
-METHODS = (BELIEF_SHARING, MEASUREMENT_AGGREGATION)
+SURGE_CAST = "surge-cast"
+INFOTAXIS = "infotaxis"
+PAPER_METHODS = (BELIEF_SHARING, MEASUREMENT_AGGREGATION)  # the paper's experiment
+BASELINES = (SURGE_CAST, INFOTAXIS)  # the field's baselines (swarm/baselines/, docs/baselines.md)
+METHODS = PAPER_METHODS + BASELINES
 STOP_RULES = ("entropy", "radius")
 
 MOVING, WAITING, DECLARED = "moving", "waiting", "declared"
@@ -57,6 +63,10 @@ class RobotParams:
     response: ResponseParams = field(default_factory=ResponseParams)
     allocation: AllocationParams = field(default_factory=AllocationParams)
     fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
+    # the baselines (swarm/baselines/): their detector, surge-cast and infotaxis
+    detection: DetectionParams = field(default_factory=DetectionParams)
+    surge: SurgeCastParams = field(default_factory=SurgeCastParams)
+    infotaxis: InfotaxisParams = field(default_factory=InfotaxisParams)
     # when the team declares: "entropy" (the paper) once the fused belief's entropy is below
     # entropy_threshold_nats; "radius" once at least stop_mass of it lies within stop_radius_m of
     # its most probable cell. Either only after min_iterations; max_iterations ends a mission too
@@ -137,13 +147,16 @@ class RobotParams:
 class Observation:
     """What the robot's drivers report since the previous step: the simulated time, the pose
     now, and the true concentration the sensor was exposed to at each world step
-    (sample_t_s (K,), positions_m (K, 2), concentration_ppm (K,))."""
+    (sample_t_s (K,), positions_m (K, 2), concentration_ppm (K,)) and the wind there."""
 
     t_s: float
     pose: np.ndarray
     sample_t_s: np.ndarray
     positions_m: np.ndarray
     concentration_ppm: np.ndarray
+    # the world's wind at each sample (K, 2) m/s, for a robot that carries an anemometer
+    # (swarm.anemometer adds its noise); None when the runtime has none
+    wind_mps: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -240,6 +253,11 @@ class Robot:
 
     # ----------------------------------------------------------------- sensing
     def _sense(self, obs: Observation) -> None:
+        self._sense_readings(obs, self._take)
+
+    def _sense_readings(self, obs: Observation, take) -> None:
+        """Run the sensor over the observation's samples; each reading goes to the health check
+        and then to ``take(t_s, position, value)``, in time order."""
         if len(obs.sample_t_s) == 0:
             return
         self._sensor, readings = sensor_update(
@@ -257,13 +275,17 @@ class Robot:
                 and len({r[3] for r in self.readings[-k:]}) == 1
             ):
                 self.sensor_failed = True
-            value = self._response.feature(float(t_s), float(value))
-            if self.phase != MOVING and not self.params.sense_while_waiting:
-                continue  # a robot waiting at its goal re-samples one point of the plume model
-            if self.params.method == MEASUREMENT_AGGREGATION and self.phase == WAITING:
-                self._held_readings.append((pos, value))
-            else:
-                self._add_reading(pos, value)
+            take(float(t_s), pos, float(value))
+
+    def _take(self, t_s: float, pos: np.ndarray, value: float) -> None:
+        """A reading of the paper's robots: its rank feature, pooled (or held while waiting)."""
+        value = self._response.feature(t_s, value)
+        if self.phase != MOVING and not self.params.sense_while_waiting:
+            return  # a robot waiting at its goal re-samples one point of the plume model
+        if self.params.method == MEASUREMENT_AGGREGATION and self.phase == WAITING:
+            self._held_readings.append((pos, value))
+        else:
+            self._add_reading(pos, value)
 
     def _add_reading(self, pos: np.ndarray, value: float) -> None:
         self.estimator.add(float(value), self.table.predict(pos[None])[0], stream=self.id)

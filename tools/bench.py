@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TextIO
 
 from swarm.errors import ConfigError, GslError
-from swarm.robot import METHODS
+from swarm.robot import METHODS, PAPER_METHODS
 from tools.batch import build_mission, run_mission
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
 from tools.progress import LineProgress
@@ -444,7 +444,11 @@ def _parser() -> argparse.ArgumentParser:
         help="seeds: 'dev' (0-9, the only ones tuned on), 'test' (100-129, reported, never tuned "
         "on), or ranges and lists, e.g. 0-4,7 (default 0-29)",
     )
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list from {', '.join(METHODS)}")
+    parser.add_argument(
+        "--methods",
+        default=",".join(PAPER_METHODS),
+        help=f"comma list from {', '.join(METHODS)}, or 'all' (default: the paper's two)",
+    )
     parser.add_argument(
         "--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}"
     )
@@ -484,6 +488,12 @@ def _parser() -> argparse.ArgumentParser:
         "--preset name, or none (untagged) with the default preset",
     )
     parser.add_argument("--retry-failed", action="store_true", help="re-run rows whose status is not ok")
+    parser.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run on a Dask distributed scheduler, e.g. tcp://host:8786 (docs/cluster.md)",
+    )
     return parser
 
 
@@ -497,7 +507,7 @@ def _plan(args: argparse.Namespace) -> list[RunSpec]:
         resolve_map(name)
     seeds = parse_seeds(args.seeds)
     robots = parse_int_list(args.robots, "--robots")
-    methods = parse_name_list(args.methods, METHODS, "--methods")
+    methods = list(METHODS) if args.methods == "all" else parse_name_list(args.methods, METHODS, "--methods")
     sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
     plumes = parse_name_list(args.plume, list(PLUME_MODELS), "--plume")
     if args.jobs < 1:
@@ -536,7 +546,8 @@ def _check_plume_column(out: Path, plumes: list[str]) -> None:
 
 
 def _sweep(todo: list[RunSpec], args: argparse.Namespace, out: Path) -> int:
-    """Run ``todo`` into ``out`` (serially with --jobs 1, else in a pool); the exit status."""
+    """Run ``todo`` into ``out`` (on a Dask cluster with --cluster, serially with --jobs 1, else in a
+    pool); the exit status."""
     if not todo:
         print(out)
         return 0
@@ -544,7 +555,12 @@ def _sweep(todo: list[RunSpec], args: argparse.Namespace, out: Path) -> int:
     progress = Progress(len(todo))
     previous = signal.signal(signal.SIGTERM, _terminated)  # SIGTERM ends the sweep as Ctrl-C does
     try:
-        if args.jobs == 1:
+        if args.cluster:
+            from tools import cluster  # lazy: a local sweep never imports distributed
+
+            tasks = cluster.SweepTasks(run_one, warm_cache, failed_row, limit_threads, _report_failure)
+            cluster.run_cluster(todo, args.cluster, args.cache_dir, writer, progress, tasks)
+        elif args.jobs == 1:
             # in-process: the same run_one, no pool start-up, and a debugger sees the runs
             run_serial(todo, args.cache_dir, writer, progress)
         else:
@@ -553,6 +569,10 @@ def _sweep(todo: list[RunSpec], args: argparse.Namespace, out: Path) -> int:
         progress.close()
         print(f"gsl-bench: interrupted; finished rows are in {out} and a rerun resumes", file=sys.stderr)
         return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
+    except GslError as exc:  # --cluster: a scheduler unreachable or lost, workers without gsl-swarm
+        progress.close()
+        print(f"gsl-bench: {exc}", file=sys.stderr)
+        return 2
     finally:
         signal.signal(signal.SIGTERM, previous)
         writer.close()

@@ -7,44 +7,26 @@ import csv
 import math
 import sys
 from collections import defaultdict
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
 from swarm.errors import ConfigError, GslError
-
-SUCCESS_RADIUS_M = 0.5
-METHOD_ORDER = ("belief-sharing", "measurement-aggregation")
-METHOD_LABEL = {"belief-sharing": "Belief Sharing", "measurement-aggregation": "Measurement Aggregation"}
-SENSOR_ORDER = ("uncalibrated", "calibrated")
-# world.plume_models' names, DEFAULT_PLUME_MODEL first (not imported: 1.2 s of imports for a CSV
-# tool); rows written before the plume axis are exact
-PLUME_ORDER = ("exact", "ddpm")
-Z_95 = float(stats.norm.ppf(0.975))
-
-
-@dataclass(frozen=True)
-class Run:
-    """One ok row of the CSV, typed."""
-
-    map: str
-    seed: int
-    method: str
-    sensors: str
-    robots: int
-    error_m: float
-    success: bool
-    team_path_m: float
-    iterations: int
-    t_sim_s: float
-    plume: str = PLUME_ORDER[0]
-    tag: str = ""
-    # the fused belief's 90 % credible region (CSVs of an older gsl-bench have neither: None)
-    credible_area_m2: float | None = None
-    credible_contains_source: bool | None = None
-    declared: bool | None = None  # whether the team declared (False: it hit the time budget)
+from tools.runs import (  # noqa: F401 (re-exported: the report's names)
+    METHOD_LABEL,
+    METHOD_ORDER,
+    METHOD_SHORT,
+    PLUME_ORDER,
+    SENSOR_ORDER,
+    SUCCESS_RADIUS_M,
+    Z_95,
+    Run,
+    _Groups,
+    _ordered,
+    wilson_interval,
+)
+from tools.runs import groups as _groups
 
 
 class ReportError(GslError, ValueError):
@@ -54,17 +36,6 @@ class ReportError(GslError, ValueError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
-
-
-def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion; (nan, nan) for n = 0."""
-    if n == 0:
-        return math.nan, math.nan
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def read_runs(paths: Path | list[Path], tag: str | None, tags: tuple[str, ...] | None = None) -> tuple[list[Run], int]:
@@ -137,11 +108,6 @@ def run_from_row(row: dict) -> Run:
         credible_contains_source=_flag(covers) if covers else None,
         declared=_flag(declared) if declared else None,
     )
-
-
-def _ordered(values, preferred) -> list:
-    present = set(values)
-    return [v for v in preferred if v in present] + sorted(present - set(preferred))
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -231,19 +197,6 @@ def paired_statistics(runs: list[Run], a: str = METHOD_ORDER[0], b: str = METHOD
     elif pairs:
         out["mcnemar_p"] = 1.0
     return out
-
-
-# (maps, sensors, methods, team sizes, plume models) of some runs, each in report order
-_Groups = tuple[list[str], list[str], list[str], list[int], list[str]]
-
-
-def _groups(runs: list[Run]) -> _Groups:
-    maps = _ordered([r.map for r in runs], ())
-    sensors = _ordered([r.sensors for r in runs], SENSOR_ORDER)
-    methods = _ordered([r.method for r in runs], METHOD_ORDER)
-    robots = sorted({r.robots for r in runs})
-    plumes = _ordered([r.plume for r in runs], PLUME_ORDER)
-    return maps, sensors, methods, robots, plumes
 
 
 def _scopes(team: list[Run], maps: list[str]):
@@ -368,34 +321,40 @@ def _configuration_section(
 
 
 def _method_pair_sections(team: list[Run], n_robots: int, groups: _Groups, suffix: str = "") -> list[str]:
-    """Belief Sharing − Measurement Aggregation per trial, one table per plume model (none unless
-    both methods are present); ``suffix`` ends the titles (the setting, when settings are compared)."""
+    """Belief Sharing − each other method present, per trial, one table per plume model (none
+    unless Belief Sharing and another method are present); ``suffix`` ends the titles (the setting,
+    when settings are compared)."""
     maps, sensors, methods, _, plumes = groups
     several = len(plumes) > 1
     lines: list[str] = []
-    if not all(m in methods for m in METHOD_ORDER):
+    first = METHOD_ORDER[0]
+    if first not in methods:
         return lines
-    a, b = (METHOD_LABEL[m] for m in METHOD_ORDER)
-    for plume in plumes:
-        rows = [
-            _paired_row(label, [sensor], p)
-            for label, scope in _scopes(team, maps)
-            for sensor in sensors
-            if (p := paired_statistics([r for r in scope if r.sensors == sensor and r.plume == plume]))["pairs"]
-        ]
-        if not rows:
-            continue
-        lines += [
-            f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else "") + suffix,
-            "",
-            f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. {_tests_note('method')}",
-            "",
-            "| map | sensors | pairs | median Δ error (m) | BS lower / MA lower | Wilcoxon p | sign p | "
-            "success BS / MA | BS only | MA only | both | neither | McNemar p |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-            *rows,
-            "",
-        ]
+    for other in [m for m in methods if m != first]:
+        a, b = METHOD_LABEL.get(first, first), METHOD_LABEL.get(other, other)
+        sa, sb = METHOD_SHORT.get(first, first), METHOD_SHORT.get(other, other)
+        for plume in plumes:
+            rows = [
+                _paired_row(label, [sensor], p)
+                for label, scope in _scopes(team, maps)
+                for sensor in sensors
+                if (
+                    p := paired_statistics([r for r in scope if r.sensors == sensor and r.plume == plume], first, other)
+                )["pairs"]
+            ]
+            if not rows:
+                continue
+            lines += [
+                f"## Paired: {a} − {b}, {n_robots} robots" + (f", plume {plume}" if several else "") + suffix,
+                "",
+                f"Per trial (same map, seed and sensors). Δ error < 0 favours {a}. {_tests_note('method')}",
+                "",
+                f"| map | sensors | pairs | median Δ error (m) | {sa} lower / {sb} lower | Wilcoxon p | sign p | "
+                f"success {sa} / {sb} | {sa} only | {sb} only | both | neither | McNemar p |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+                *rows,
+                "",
+            ]
     return lines
 
 
@@ -487,6 +446,9 @@ def summary_markdown(
     sources = [source] if isinstance(source, Path) else list(source)
     credible = has_credible(runs)
     lines = _summary_header(runs, failed, sources, tag, plumes, settings)
+    from tools.methods_figure import methods_table
+
+    lines += methods_table(runs)
     for n_robots in robots:
         team = [r for r in runs if r.robots == n_robots]
         lines += _configuration_section(team, n_robots, groups, settings, credible)
@@ -636,6 +598,10 @@ def main(argv: list[str] | None = None) -> int:
     boxplot(runs, "team_path_m", "team trajectory length (m)", written[1], success_line=False, settings=settings)
     source = sources if len(sources) > 1 else sources[0]
     written[2].write_text(summary_markdown(runs, failed, source, args.tag, settings))
+    from tools.methods_figure import methods_figure
+
+    if methods_figure(runs, out / "methods.png"):
+        written.append(out / "methods.png")
     for path in written:
         print(path)
     return 0

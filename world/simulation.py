@@ -14,7 +14,7 @@ import numpy as np
 
 from world import filaments
 from world.filaments import FilamentParams, FilamentState
-from world.flow import WindField
+from world.flow import WindField, bilinear
 from world.geometry import Grid, rasterize
 from world.kinematics import BodyParams, clearance_m, move_robots
 from world.maps import MapSpec
@@ -31,10 +31,12 @@ class WorldParams:
 
 @dataclass(frozen=True)
 class Sensing:
-    """What one robot's sensing call returns: its pose now and the true concentration at its
-    position at every world step since its last call.
+    """What one robot's sensing call returns: its pose now, and the true concentration and the
+    wind at its position at every world step since its last call.
 
-    pose: (3,) x_m, y_m, heading_rad; t_s (K,); positions_m (K, 2); concentration_ppm (K,).
+    pose: (3,) x_m, y_m, heading_rad; t_s (K,); positions_m (K, 2); concentration_ppm (K,);
+    wind_mps (K, 2) the world's (steady) wind velocity at each sample's position, in m/s in the
+    map frame ((0, 2) when K = 0): what an anemometer on the robot is exposed to.
     """
 
     robot_id: int
@@ -43,6 +45,7 @@ class Sensing:
     sample_t_s: np.ndarray
     positions_m: np.ndarray
     concentration_ppm: np.ndarray
+    wind_mps: np.ndarray
 
 
 class World:
@@ -70,6 +73,8 @@ class World:
         if self.grid.shape != wind.shape:
             raise ValueError(f"wind grid {wind.shape} does not match the map grid {self.grid.shape}")
         self.params = params
+        # the steady wind at the cell centres, once: sense() interpolates it as wind.velocity_at does
+        self._wind_cells = wind.cell_velocity_mps()
         self.source_xy = np.asarray(source_xy, dtype=float).reshape(2)
         poses = np.array(start_poses, dtype=float).reshape(-1, 3)
         for m, p in enumerate(poses):
@@ -169,18 +174,24 @@ class World:
         return stopped
 
     def sense(self, robot_id: int) -> Sensing:
-        """Pose of ``robot_id`` and its concentration samples since its previous call."""
+        """Pose of ``robot_id`` and its concentration and wind samples since its previous call.
+
+        The wind is the steady field at each sample's position, looked up here (no draws): the
+        buffers, and so ``snapshot``/``restore``, hold only times, positions and concentrations."""
         if not 0 <= robot_id < self.n_robots:
             raise ValueError(f"no robot {robot_id} (this world has {self.n_robots})")
         samples = np.array(self._buffers[robot_id], dtype=float).reshape(-1, 4)
         self._buffers[robot_id] = []
+        positions = samples[:, 1:3]
+        wind = bilinear(self._wind_cells, self.wind.cell_size_m, positions)  # = self.wind.velocity_at(positions)
         return Sensing(
             robot_id=robot_id,
             t_s=self.t_s,
             pose=self._poses[robot_id].copy(),
             sample_t_s=samples[:, 0],
-            positions_m=samples[:, 1:3],
+            positions_m=positions,
             concentration_ppm=samples[:, 3],
+            wind_mps=wind.reshape(-1, 2),
         )
 
     # ------------------------------------------------------------------------ checkpoints

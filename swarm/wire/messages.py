@@ -106,7 +106,11 @@ class SenseRequest:
 class SenseReply:
     """The world's answer: the robot's pose at ``t_sim`` and the true concentration at every
     world step since its previous query (sample_t_s (K,), positions_m (K, 2),
-    concentration_ppm (K,))."""
+    concentration_ppm (K,)), with the world's wind there (wind_mps (K, 2) m/s).
+
+    wind_mps is always a (K, 2) array once built: None (the default) becomes all NaN, "no
+    anemometer reading" (an older sender's message, or a world without wind), which the wire
+    sends by leaving the optional ``wind`` field out."""
 
     sender: int
     seq: int
@@ -117,6 +121,12 @@ class SenseReply:
     sample_t_s: np.ndarray
     positions_m: np.ndarray
     concentration_ppm: np.ndarray
+    wind_mps: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.wind_mps is None:
+            k = np.asarray(self.sample_t_s).size
+            object.__setattr__(self, "wind_mps", np.full((k, 2), np.nan))
 
 
 @dataclass(frozen=True, eq=False)

@@ -155,14 +155,37 @@ CMD = MessageSpec(
 
 
 # ---------------------------------------------------------------------- sensor readings
+def _reading_wind() -> Field:
+    """Optional, added to version 1 later (§3, sense): the world's wind at each sample, n × 2
+    float64. Absent — an older sender, or a reading without wind (all NaN) — it decodes as
+    (n, 2) NaN, "no anemometer reading"; present, it is finite like every bin."""
+    inner = optional(f64_array("wind", "wind_mps", lambda got: (got["n"], 2)), None)
+
+    def put(m: SenseReply, w: Any) -> dict:
+        wind = np.asarray(m.wind_mps, dtype=float)
+        missing = np.isnan(wind)
+        if wind.size and missing.all():
+            return {}
+        if missing.any():
+            raise ValueError("wind_mps is NaN in some samples only: a reading carries the wind of all or none")
+        return inner.put(m, w)
+
+    def get(d: dict, c: Context) -> np.ndarray:
+        wind = inner.get(d, c)
+        return np.full((c.got["n"], 2), np.nan) if wind is None else wind
+
+    return Field(inner.name, inner.attr, put, get)
+
+
 READING_FIELDS = (
     vector("pose", 3),
     count("n", lambda m: m.sample_t_s.size, hi=MAX_SAMPLES),
     f64_array("t", "sample_t_s", lambda got: (got["n"],)),
     f64_array("positions", "positions_m", lambda got: (got["n"], 2)),
     f64_array("conc", "concentration_ppm", lambda got: (got["n"],)),
+    _reading_wind(),
 )
-READING_ORDER = ("n", "pose", "t", "positions", "conc")
+READING_ORDER = ("n", "pose", "t", "positions", "conc", "wind")
 """A sensor reading's fields: a ``sense`` reply's, and each entry of a clock's ``readings``."""
 
 
@@ -173,7 +196,9 @@ def _reading(d: dict, c: Context, tick: int, robot: int, where: str) -> SenseRep
         got = check_fields(READING_FIELDS, READING_ORDER, d, inner)
     except ProtocolError as exc:
         raise ProtocolError(c.key, c.sender, f"{where}{exc.problem}") from None
-    return SenseReply(c.sender, c.seq, c.t_sim, tick, robot, got["pose"], got["t"], got["positions"], got["conc"])
+    return SenseReply(
+        c.sender, c.seq, c.t_sim, tick, robot, got["pose"], got["t"], got["positions"], got["conc"], got["wind"]
+    )
 
 
 def _key_robot_field(name: str, attr: str, what: str) -> Field:

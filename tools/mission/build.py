@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm.baselines.registry import robot_class
 from swarm.errors import ConfigError
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.robot import Robot
+from swarm.robot import SURGE_CAST, Robot
 from swarm.sensor import load_sensor_params
 from swarm.wire import Keys, Wire
 from tools.mission.config import MissionConfig
@@ -100,7 +101,13 @@ def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
     elif fault == "poison":
         robot_params = replace(robot_params, poison_xy=tuple(float(v) for v in trial_source(config, knowledge.spec)))
     rng = np.random.default_rng(trial_streams(config)[3 + m])
-    return Robot(m, team, robot_params, knowledge.grid, knowledge.occupancy, knowledge.table, sensor, rng)
+    cls = robot_class(config.method)
+    extra = {}
+    if config.method == SURGE_CAST:
+        from swarm.anemometer import anemometer_rng  # its own stream: the other draws stay as they are
+
+        extra["wind_rng"] = anemometer_rng(config.seed, m)
+    return cls(m, team, robot_params, knowledge.grid, knowledge.occupancy, knowledge.table, sensor, rng, **extra)
 
 
 def trial_source(config: MissionConfig, spec: MapSpec) -> np.ndarray:

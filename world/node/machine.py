@@ -618,6 +618,7 @@ class WorldMachine:
             s.sample_t_s,
             s.positions_m,
             s.concentration_ppm,
+            s.wind_mps,
         )
 
     def _all_declared(self, cmds: dict[int, CommandMessage]) -> bool:
