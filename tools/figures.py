@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm import fusion
+from swarm.baselines.base import BaselineRobot
 
 # the mission figure's size budget and each panel's overheads, in inches
 FIGURE_BUDGET_IN = (14.0, 6.0)  # width, height the maps are scaled to fill
@@ -105,13 +106,16 @@ def _belief_image(ax, grid, spec, log_belief, cmap="Blues"):
 
 def _marks(ax, mission, record):
     ax.plot(*mission.source_xy, marker="*", ms=13, color="gold", mec="k", zorder=8, label="true source")
-    ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label="declared")
+    label = "declared" if record.get("declared", True) else "estimate (not declared)"
+    ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label=label)
 
 
 def _robot_panel(fig, ax, mission, record, m: int) -> None:
     robot, spec = mission.robots[m], mission.spec
     _draw_map(ax, spec)
-    _belief_image(ax, mission.grid, spec, robot.estimator.log_belief())
+    # a baseline keeps its own belief (infotaxis) or none (surge-cast: flat), not the rank estimator's
+    own = robot.final_belief() if isinstance(robot, BaselineRobot) else robot.estimator.log_belief()
+    _belief_image(ax, mission.grid, spec, own)
     if robot.readings:
         r = np.array(robot.readings)
         sc = ax.scatter(r[:, 1], r[:, 2], c=r[:, 3], s=6, cmap="inferno", zorder=5)

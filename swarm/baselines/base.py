@@ -5,7 +5,8 @@ traffic rule, state messages, liveness, report and recovery of lost messages, so
 same worlds over the same wire in both runtimes. What it does with its readings is its own: each
 reading becomes a hit or a miss of the robot's adaptive detector (swarm/detection.py), the team
 shares its hits and misses as measurement batches (the ``meas`` message: positions, and values
-1 = hit, 0 = miss), and a subclass turns them into goals (``think``) and a declaration.
+1 = hit, 0 = miss; infotaxis sends ±c_θ, the threshold each reading was judged by, a value > 0
+being a hit either way), and a subclass turns them into goals (``think``) and a declaration.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class BaselineRobot(Robot):
                 continue  # a recovered copy of a batch already taken
             have.add(msg.iteration)
             for xy, v in zip(msg.positions_m, msg.values):
-                h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0.5))
+                h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0))
                 self.detections.append(h)
                 self.on_detection(h)
 

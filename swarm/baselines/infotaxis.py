@@ -5,8 +5,10 @@ of that belief falls most (docs/baseline-infotaxis.md).
 
 The likelihood of a hit at r for a source at r0 is the Poisson encounter model with the rate
 proportional to the plume model's mean concentration c̄(r|r0), in units of the detection
-threshold c_θ (ppm): p(r|r0) = ε + (1 − 2ε)(1 − exp(−c̄/c_θ)); a miss has 1 − p. Each reading's
-log-likelihood is tempered by a constant weight w (readings 1 s apart are correlated).
+threshold c_θ (ppm): p(r|r0) = ε + (1 − 2ε)(1 − exp(−c̄/c_θ)); a miss has 1 − p. c_θ is the
+threshold the reading was judged by (θ, or the unit's own noise gate, on the type's curve); the
+team's batches carry it, +c_θ for a hit and −c_θ for a miss. Each reading's log-likelihood is
+tempered by a constant weight w (readings 1 s apart are correlated).
 
 A move is one of 8 directions of ``step_m`` (free and reachable), or staying; its value is the
 infotaxis functional
@@ -15,7 +17,8 @@ infotaxis functional
 
 P_F(r') the belief's mass within ``reach_m`` of r' (the source found), P(hit | r') = Σ b(r0) p(r'|r0),
 S_o the entropy of the posterior after one tempered reading o at r'. A move ending within
-``separation_m`` of a peer's pose or goal has its ΔS scaled by distance / separation_m.
+``separation_m`` of a peer's pose or goal has its ΔS scaled by distance / separation_m. A robot
+declares its belief's MAP by the paper's robots' radius rule, or when a peer has declared.
 """
 
 from __future__ import annotations
@@ -83,6 +86,14 @@ class InfotaxisRobot(BaselineRobot):
         self.ip = self.params.infotaxis
         self.c_theta_ppm = self.curve.threshold_ppm(self.params.detection.threshold)  # the nominal c_θ
         n = self.grid.n_candidates
+        ip = self.ip
+        if ip.release_levels == 1:
+            self.releases = np.array([1.0])
+        else:
+            self.releases = np.geomspace(ip.release_min_ppm_m2ps, ip.release_max_ppm_m2ps, ip.release_levels)
+        levels = len(self.releases)
+        # the joint belief over (release level, source cell), uniform; log_belief is its marginal
+        self.log_joint = np.full((levels, n), -math.log(n * levels))
         self.log_belief = np.full(n, -math.log(n))
         self.final_entropy_nats = math.log(n)
         self._centers = self.grid.centers_m()
@@ -119,7 +130,7 @@ class InfotaxisRobot(BaselineRobot):
 
     def _batch(self, t_s: float) -> list[Message]:
         """The base's batch, each value +c_θ for a hit and −c_θ for a miss (the threshold in ppm
-        the reading was judged by; the base's decoding, hit = value > 0.5, still holds)."""
+        the reading was judged by; the base's decoding, hit = value > 0, still holds)."""
         theta, self._own_theta = self._own_theta, []
         out = super()._batch(t_s)
         if not out:
@@ -142,7 +153,7 @@ class InfotaxisRobot(BaselineRobot):
                 continue  # a recovered copy of a batch already taken
             have.add(msg.iteration)
             for xy, v in zip(msg.positions_m, msg.values):
-                h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0.5))
+                h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0))
                 self.detections.append(h)
                 self.observe(h, abs(float(v)))
 
@@ -164,10 +175,20 @@ class InfotaxisRobot(BaselineRobot):
         theta = np.array([c for _, c in self._pending])[:, None]
         self._contributors.update(h.robot for h, _ in self._pending)
         self._pending = []
-        ll = log_likelihood(self.table.predict(pts), hits, theta, self.ip.epsilon)
-        self.log_belief = fusion.normalize_log(self.log_belief + self.ip.weight * ll.sum(axis=0))
+        c = self.table.predict(pts)
+        ll = np.stack([log_likelihood(q * c, hits, theta, self.ip.epsilon).sum(axis=0) for q in self.releases])
+        joint = self.log_joint + self.ip.weight * ll
+        self.log_joint = fusion.normalize_log(joint.ravel()).reshape(joint.shape)
+        self.log_belief = fusion.normalize_log(np.logaddexp.reduce(self.log_joint, axis=0))
         self.final_entropy_nats = fusion.entropy_nats(self.log_belief)
         return True
+
+    def set_belief(self, log_b: np.ndarray) -> None:
+        """Take ``log_b`` (N,) as the belief over cells, with the release levels uniform given a cell."""
+        lb = fusion.normalize_log(np.asarray(log_b, dtype=float))
+        self.log_joint = np.tile(lb, (len(self.releases), 1)) - math.log(len(self.releases))
+        self.log_belief = lb
+        self.final_entropy_nats = fusion.entropy_nats(lb)
 
     def final_belief(self) -> np.ndarray:
         return self.log_belief
@@ -214,9 +235,15 @@ class InfotaxisRobot(BaselineRobot):
 
     def evaluate(self, ends: np.ndarray) -> np.ndarray:
         """ΔS (K,) of the moves ending at ``ends`` (K, 2), discounted near peers."""
-        p = hit_probability(self.table.predict(ends), self.threshold_now_ppm(), self.ip.epsilon)
+        c = self.table.predict(ends)  # (K, N) for a unit release
+        levels = len(self.releases)
+        # over the joint (release level, cell), flattened level-major: its entropy is the one the
+        # search lowers (Hutchinson et al. 2018: the source term, position and rate, together)
+        p = hit_probability(c[:, None, :] * self.releases[None, :, None], self.threshold_now_ppm(), self.ip.epsilon)
         found = np.hypot(*(self._centers[None, :, :] - ends[:, None, :]).transpose(2, 0, 1)) <= self.ip.reach_m
-        delta = expected_entropy_change(self.log_belief, p, found, self.ip.weight)
+        delta = expected_entropy_change(
+            self.log_joint.ravel(), p.reshape(len(ends), -1), np.tile(found, (1, levels)), self.ip.weight
+        )
         # only a decrease is discounted (a tempered update may, rarely, expect a small increase)
         return np.where(delta < 0, delta * self.separation_factor(ends), delta)
 

@@ -98,8 +98,16 @@ class InfotaxisParams:
     entropy decrease scaled by distance / separation_m; decide_period_s: a robot that has not
     reached its goal decides again after this long; stay_s: a robot that chose to stay senses
     there this long before its next decision; min_decisions: decisions before the robot may
-    declare (the radius rule: RobotParams.stop_mass within stop_radius_m of the MAP)."""
+    declare (the radius rule: RobotParams.stop_mass within stop_radius_m of the MAP).
+    release_min_ppm_m2ps, release_max_ppm_m2ps, release_levels: the source's release rate Q is
+    unknown to the robots (the plume model's table is for a unit release; the world's rate is a
+    property of the leak): the belief is over (source cell, Q) with Q on release_levels
+    log-spaced values in [min, max], uniform in log Q, and c̄ = Q × the unit-release table.
+    release_levels 1 = a known unit release (Vergassola et al.'s known emission rate)."""
 
+    release_min_ppm_m2ps: float = 1.0
+    release_max_ppm_m2ps: float = 100.0
+    release_levels: int = 9
     epsilon: float = 0.02
     weight: float = 0.05
     step_m: float = 0.6
@@ -120,5 +128,12 @@ class InfotaxisParams:
                 raise ValueError(f"InfotaxisParams.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.separation_m < inf:
             raise ValueError(f"InfotaxisParams.separation_m must be >= 0, got {self.separation_m!r}")
+        if not 0 < self.release_min_ppm_m2ps <= self.release_max_ppm_m2ps < inf:
+            raise ValueError(
+                "InfotaxisParams.release_min_ppm_m2ps must be > 0 and <= release_max_ppm_m2ps, got "
+                f"{self.release_min_ppm_m2ps!r}, {self.release_max_ppm_m2ps!r}"
+            )
+        if isinstance(self.release_levels, bool) or not isinstance(self.release_levels, int) or self.release_levels < 1:
+            raise ValueError(f"InfotaxisParams.release_levels must be an integer >= 1, got {self.release_levels!r}")
         if isinstance(self.min_decisions, bool) or not isinstance(self.min_decisions, int) or self.min_decisions < 0:
             raise ValueError(f"InfotaxisParams.min_decisions must be an integer >= 0, got {self.min_decisions!r}")

@@ -53,6 +53,22 @@ def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
     assert record["messages_malformed"] == 0 and record["messages_dropped"] == 0
 
 
+@pytest.mark.parametrize("method", ["surge-cast", "infotaxis"])
+def test_a_baseline_swarm_equals_its_batch_run(swarm, wind_cache_dir, method):
+    """The field baselines over Zenoh: their hit batches, the state messages they coordinate on and
+    (surge-cast) the anemometer's wind from the world's sense replies give the batch record."""
+    kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0, max_time_s=60.0)
+    run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0", "--max-time-s", "60")
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    batch_record, mission = _batch(wind_cache_dir, **kw)
+    _same_record(record, batch_record)
+    assert sum(record["measurements"]) > 0 and record["bytes_sent"]["total"] > 0
+    assert np.array_equal(np.load(run.out / "trajectory.npz")["poses"], np.stack(mission.trajectories, axis=1))
+
+
 def test_router_topology_gives_the_same_mission(swarm, wind_cache_dir):
     run = swarm("--topology", "router", "--map", "office", "--seed", "3", "--max-time-s", "30")
     pids = run.child_pids()

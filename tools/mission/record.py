@@ -5,7 +5,7 @@ names are a contract: add fields, never rename."""
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 
@@ -112,7 +112,8 @@ def compose_record(
             "control_period_s": cfg.control_period_s,
             "max_time_s": cfg.max_time_s,
             "belief_cell_m": cfg.belief_cell_m,
-            "robot": plain(asdict(cfg.robot)),
+            # the method the robots flew (cfg.robot's own field is the default's until build_robot sets it)
+            "robot": plain(asdict(replace(cfg.robot, method=cfg.method))),
         },
     }
 
