@@ -87,7 +87,11 @@ class BaselineRobot(Robot):
             for xy, v in zip(msg.positions_m, msg.values):
                 h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0))
                 self.detections.append(h)
-                self.on_detection(h)
+                self.peer_detection(h, float(v))
+
+    def peer_detection(self, h: Hit, value: float) -> None:
+        """A peer's detection arrived (``value``: its batch's value, > 0 for a hit)."""
+        self.on_detection(h)
 
     def _note_lost(self, lost: list[Message]) -> None:
         for msg in lost:

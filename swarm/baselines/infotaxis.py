@@ -141,21 +141,9 @@ class InfotaxisRobot(BaselineRobot):
         signed = np.where(msg.values > 0.5, 1.0, -1.0) * np.asarray(theta, dtype=float)
         return [MeasurementsMessage(msg.sender, msg.seq, msg.t_sim, msg.iteration, msg.positions_m, signed)]
 
-    def _receive(self, inbox: list[Message]) -> None:
-        """The base's receive, with each peer reading's threshold taken from its value."""
-        meas = [m for m in inbox if isinstance(m, MeasurementsMessage)]
-        super()._receive([m for m in inbox if not isinstance(m, MeasurementsMessage)])
-        for msg in meas:
-            if msg.sender == self.id or msg.sender not in self.team:
-                continue
-            have = self._meas_have.setdefault(msg.sender, set())
-            if msg.iteration in have:
-                continue  # a recovered copy of a batch already taken
-            have.add(msg.iteration)
-            for xy, v in zip(msg.positions_m, msg.values):
-                h = Hit(msg.t_sim, np.asarray(xy, dtype=float), msg.sender, bool(v > 0))
-                self.detections.append(h)
-                self.observe(h, abs(float(v)))
+    def peer_detection(self, h: Hit, value: float) -> None:
+        """A peer's reading, judged by the threshold its batch carries (|value|)."""
+        self.observe(h, abs(value))
 
     # ---------------------------------------------------------------- belief
     def observe(self, h: Hit, c_theta_ppm: float) -> None:

@@ -252,11 +252,12 @@ def test_same_seed_same_record(wind_cache_dir):
 
 
 @pytest.mark.slow
-def test_a_calibrated_lab_mission_localizes(wind_cache_dir):
+def test_an_uncalibrated_lab_mission_localizes(wind_cache_dir):
+    """Dev seed 9 (the rate unknown): declared at 237 s within 0.25 m (docs/baselines.md's figure)."""
     from tools.batch import run_mission
     from tools.mission import MissionConfig
 
-    config = MissionConfig(map="lab", seed=LAB_SEED, method="infotaxis", sensors="calibrated", max_time_s=200.0)
+    config = MissionConfig(map="lab", seed=LAB_SEED, method="infotaxis", sensors="uncalibrated", max_time_s=300.0)
     record, mission = run_mission(config, cache_dir=wind_cache_dir)
     assert record["declared"] and record["success"], record["error_m"]
     lead = mission.robots[0]
