@@ -37,8 +37,11 @@ def _same_record(a: dict, b: dict) -> None:
 def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
     """docs/architecture.md, lockstep protocol: lossless links and the lockstep clock give the same
     record and trajectories."""
-    kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0)
-    run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0")
+    # Measurement Aggregation uncalibrated flies the whole 900 s budget: 150 s of it hold several
+    # of its iterations (pooled batches, shared allocations) at a tenth of the test's time
+    limit = 900.0 if method == "belief-sharing" else 150.0
+    kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0, max_time_s=limit)
+    run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0", "--max-time-s", str(limit))
     pids = run.child_pids()
     rc, record = run.finish(timeout_s=240)
     assert rc == 0, "\n".join(run.lines[-40:])
