@@ -267,7 +267,9 @@ TASKS = cluster.SweepTasks(
 
 
 def test_a_worker_without_gsl_swarm_is_refused_and_other_versions_warned(capsys):
-    here = cluster.probe(bench.limit_threads)
+    # not bench.limit_threads: in the test process it would pin numba and the environment to one
+    # thread for every later test (a worker's task is where it belongs)
+    here = cluster.probe(lambda: None)
     broken = {"tcp://a:1": here, "tcp://b:2": ModuleNotFoundError("No module named 'tools'")}
     with pytest.raises(cluster.ClusterError, match=r"--cluster tcp://s:8786: 1 of 2 workers cannot run gsl-swarm"):
         cluster.check_workers(_FakeClient(broken), "tcp://s:8786", TASKS)
