@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.runs import METHOD_LABEL, SUCCESS_RADIUS_M, Run, wilson_interval
+from tools.runs import METHOD_LABEL, SUCCESS_RADIUS_M, Run, styled_boxes, wilson_interval
 from tools.runs import groups as _groups
 
 METRICS = (
@@ -58,13 +58,7 @@ def _box_panel(ax, runs: list[Run], metric: str, maps: list[str], methods: list[
                 data.append(values)
                 positions.append(i + (j - (len(methods) - 1) / 2) * width)
         if data:
-            parts = ax.boxplot(
-                data, positions=positions, widths=width * 0.85, patch_artist=True, showfliers=True, manage_ticks=False
-            )
-            for box in parts["boxes"]:
-                box.set(facecolor=colours[method], alpha=0.6)
-            for median in parts["medians"]:
-                median.set(color="black")
+            styled_boxes(ax, data, positions, width, colours[method])
     ax.set_xticks(range(len(maps)), maps, rotation=30, fontsize="small")
 
 

@@ -24,6 +24,7 @@ from tools.runs import (  # noqa: F401 (re-exported: the report's names)
     Run,
     _Groups,
     _ordered,
+    styled_boxes,
     wilson_interval,
 )
 from tools.runs import groups as _groups
@@ -486,13 +487,7 @@ def _draw_panel(ax, runs: list[Run], metric: str, sensors: list[str], series: li
                 data.append(values)
                 positions.append(i + (j - (len(series) - 1) / 2) * width)
         if data:
-            parts = ax.boxplot(
-                data, positions=positions, widths=width * 0.85, patch_artist=True, showfliers=True, manage_ticks=False
-            )
-            for box in parts["boxes"]:
-                box.set(facecolor=colours[key], alpha=0.6)
-            for median in parts["medians"]:
-                median.set(color="black")
+            styled_boxes(ax, data, positions, width, colours[key])
 
 
 def boxplot(

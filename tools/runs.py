@@ -74,3 +74,14 @@ def groups(runs: list[Run]) -> _Groups:
     robots = sorted({r.robots for r in runs})
     plumes = _ordered([r.plume for r in runs], PLUME_ORDER)
     return maps, sensors, methods, robots, plumes
+
+
+def styled_boxes(ax, data: list, positions: list, width: float, colour) -> None:
+    """One series of box plots in the report's style (gsl-report's box plots and method figure)."""
+    parts = ax.boxplot(
+        data, positions=positions, widths=width * 0.85, patch_artist=True, showfliers=True, manage_ticks=False
+    )
+    for box in parts["boxes"]:
+        box.set(facecolor=colour, alpha=0.6)
+    for median in parts["medians"]:
+        median.set(color="black")
