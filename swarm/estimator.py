@@ -52,7 +52,7 @@ class EstimatorParams:
     temper: str = "autocorr"
     # the learning rate is τ^-temper_exponent: 1 counts N correlated readings as N / τ; below 1
     # trusts them more (the exponent is chosen on the dev seeds for the 90 % region's coverage)
-    temper_exponent: float = 0.5
+    temper_exponent: float = 0.35
 
     def __post_init__(self):
         for name in ("sigma_m2", "sigma_e2"):

@@ -56,13 +56,13 @@ def test_tempering_divides_the_likelihood_by_the_correlation_time_and_keeps_the_
     z, predictions = history(0, 150, 30)
     plain = RankEstimator(30, EstimatorParams(temper="none"))
     tempered = RankEstimator(30, EstimatorParams(temper="autocorr", temper_exponent=1.0))
-    default = RankEstimator(30, EstimatorParams())  # exponent 0.5
+    default = RankEstimator(30, EstimatorParams())  # exponent 0.35
     for estimator in (plain, tempered, default):
         estimator.add_many(z, predictions)
     tau = tempered.correlation_time()
     assert tau > 1.5  # the repeated readings are correlated
     np.testing.assert_allclose(tempered.log_likelihood(), plain.log_likelihood() / tau, rtol=1e-12)
-    np.testing.assert_allclose(default.log_likelihood(), plain.log_likelihood() / np.sqrt(tau), rtol=1e-12)
+    np.testing.assert_allclose(default.log_likelihood(), plain.log_likelihood() / tau**0.35, rtol=1e-12)
     assert np.argmax(tempered.log_belief()) == np.argmax(plain.log_belief())
     assert fusion.entropy_nats(tempered.log_belief()) > fusion.entropy_nats(plain.log_belief())
 
