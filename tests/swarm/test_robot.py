@@ -90,11 +90,17 @@ def _distance_to_source(xy) -> float:
 
 
 def test_lone_robot_iterates_and_declares_the_source():
-    robot = make(0, (0,))
+    # 20 iterations, not the toy's 6: at the default tempering a lone robot's ~20 noise-free readings
+    # after 6 iterations leave its MAP two cells off (0.45 m, declared at the cap); with room for the
+    # radius rule it declares by that rule, after ~70 readings
+    params = replace(PARAMS, max_iterations=20)
+    robot = make(0, (0,), params)
     poses = {0: np.array([0.5, 1.0, 0.0])}
     t = fly([robot], poses)
     assert robot.phase == DECLARED and t < 400.0
-    assert PARAMS.min_iterations <= robot.iteration <= PARAMS.max_iterations
+    assert params.min_iterations <= robot.iteration <= params.max_iterations
+    # the radius rule, not the cap, ended it: 90 % of the last fused belief within 0.5 m of its MAP
+    assert mass_within(robot.history[-1].fused_log_belief, GRID, params.stop_radius_m) >= params.stop_mass
     # the declared cell is a candidate centre, and the toy source's (2.9, 0.1) m or a neighbour of
     # it: a noise-free (calibrated) sensor ranks exactly as the source's predictions do (today it
     # is the source cell itself)
