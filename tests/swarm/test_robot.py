@@ -103,7 +103,7 @@ def test_lone_robot_iterates_and_declares_the_source():
     assert mass_within(robot.history[-1].fused_log_belief, GRID, params.stop_radius_m) >= params.stop_mass
     # the declared cell is a candidate centre, and the toy source's (2.9, 0.1) m or a neighbour of
     # it: a noise-free (calibrated) sensor ranks exactly as the source's predictions do (today it
-    # is the source cell itself)
+    # is the neighbour (2.9, 0.3) m)
     assert any(np.allclose(robot.declared_xy, c) for c in GRID.centers_m())
     assert _distance_to_source(robot.declared_xy) <= GRID.cell_size_m + 1e-9, robot.declared_xy
     assert len(robot.readings) > 10
