@@ -7,13 +7,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm import fusion
 from swarm.estimator import EstimatorParams, RankEstimator, integrated_autocorrelation
 from swarm.grids import BeliefGrid
-from swarm.robot import mass_within
+from swarm.methods.rank import mass_within
 
 GRID = BeliefGrid(cell_size_m=0.2, free=np.ones((20, 50), dtype=bool))
 
@@ -41,7 +42,10 @@ def test_correlation_time_edge_cases():
     # a series that repeats each value k times is worth about 1/k of its readings
     blocks = np.repeat(np.random.default_rng(2).normal(size=400), 10)
     assert 7.0 < integrated_autocorrelation(blocks) < 13.0
-    assert integrated_autocorrelation(np.ones(10) * np.arange(10)) <= 10.0  # never above N
+    # an alternating series has τ ≈ 0 before the clip: never below 1 (one reading is worth one)
+    assert integrated_autocorrelation((-1.0) ** np.arange(10)) == 1.0
+    # by hand for 0 0 0 1 1 1: ρ_1 = 1/2, ρ_2 = 0, ρ_3 = −1/2, so Γ_0 = 3/2, Γ_1 < 0 and τ = −1 + 2·3/2
+    assert integrated_autocorrelation(np.repeat([0.0, 1.0], 3)) == pytest.approx(2.0, rel=1e-12)
 
 
 def history(seed: int, n: int, n_e: int):

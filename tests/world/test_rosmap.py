@@ -303,7 +303,9 @@ def test_unreachable_pocket_is_filled_and_planning_works(tmp_path):
     for goal in grid.centers_m()[:: max(1, len(belief) // 40)]:
         path = plan_path(inflated, robots[0], goal)
         assert path is not None, f"no path to {goal}"
-    assert alloc is not None
+    # the pocket is solid in the belief grid too: one component, every candidate in some robot's region
+    assert not alloc.unreachable.any() and np.all(alloc.labels >= 0)
+    assert sorted(np.unique(alloc.labels).tolist()) == [0, 1, 2]
 
 
 # ------------------------------------------------------------------------------ malformed files
