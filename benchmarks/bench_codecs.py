@@ -58,22 +58,22 @@ class Shared(NamedTuple):
 # ------------------------------------------------------------------------------ collection
 def collect(map_name: str, cell_m: float, seed: int) -> list[Shared]:
     """Fly one batch mission and keep every local belief each robot shares, as its estimator
-    computed it (Robot._share sends it through the codec, so its message holds the quantized
+    computed it (the rank method's _share sends it through the codec, so its message holds the quantized
     version)."""
     config = MissionConfig(map=map_name, seed=seed, belief_cell_m=cell_m)
     mission = build_mission(config)
     raw: dict[int, list[tuple[int, np.ndarray]]] = collections.defaultdict(list)
     for robot in mission.robots:
-        share = robot._share
+        share = robot.method._share
 
         def recording_share(t_s, pose, share=share, robot=robot):
-            log_b = np.array(robot.estimator.log_belief(), dtype=float)
+            log_b = np.array(robot.local_belief(), dtype=float)
             out = share(t_s, pose)
             belief = next(m for m in out if isinstance(m, BeliefMessage))
             raw[robot.id].append((belief.iteration, log_b))
             return out
 
-        robot._share = recording_share
+        robot.method._share = recording_share
     run_mission(config, mission=mission)
     free = mission.grid.free.copy()
     return [

@@ -19,7 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
-from swarm.robot import PAPER_METHODS as METHODS  # noqa: E402
+from swarm.methods import paper_methods  # noqa: E402
+
+METHODS = paper_methods()
 from tools.batch import run_mission  # noqa: E402
 from tools.mission import SENSOR_SETTINGS, MissionConfig  # noqa: E402
 from world.maps import builtin_map_names  # noqa: E402

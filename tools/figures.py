@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 
 from swarm import fusion
-from swarm.baselines.base import BaselineRobot
 
 # the mission figure's size budget and each panel's overheads, in inches
 FIGURE_BUDGET_IN = (14.0, 6.0)  # width, height the maps are scaled to fill
@@ -113,8 +112,8 @@ def _marks(ax, mission, record):
 def _robot_panel(fig, ax, mission, record, m: int) -> None:
     robot, spec = mission.robots[m], mission.spec
     _draw_map(ax, spec)
-    # a baseline keeps its own belief (infotaxis) or none (surge-cast: flat), not the rank estimator's
-    own = robot.final_belief() if isinstance(robot, BaselineRobot) else robot.estimator.log_belief()
+    # the robot's own belief before fusion: the rank estimator's, infotaxis's, or none (surge-cast: flat)
+    own = robot.local_belief()
     _belief_image(ax, mission.grid, spec, own)
     if robot.readings:
         r = np.array(robot.readings)
@@ -131,7 +130,7 @@ def _robot_panel(fig, ax, mission, record, m: int) -> None:
 
 def _fused_panel(ax, mission, record) -> None:
     lead = mission.robots[0]
-    final = lead.history[-1].fused_log_belief if lead.history else lead.estimator.log_belief()
+    final = lead.final_belief()
     _draw_map(ax, mission.spec)
     _belief_image(ax, mission.grid, mission.spec, final, cmap="Greens")
     for m, traj in enumerate(mission.trajectories):

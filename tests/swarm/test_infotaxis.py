@@ -1,4 +1,4 @@
-"""Infotaxis (swarm/baselines/infotaxis.py, docs/baseline-infotaxis.md): the hit likelihood, the
+"""Infotaxis (swarm/methods/infotaxis.py, docs/baseline-infotaxis.md): the hit likelihood, the
 expected-entropy functional against a hand computation, moves that never enter a wall, the stop
 rule on a diffuse belief, the team's shared readings, and short lab missions (determinism, one
 localization)."""
@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from swarm import fusion
-from swarm.baselines.base import Hit
-from swarm.baselines.infotaxis import InfotaxisRobot, expected_entropy_change, hit_probability, log_likelihood
-from swarm.baselines.params import InfotaxisParams
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.robot import DECLARED, Observation, RobotParams
+from swarm.methods.detecting import Hit
+from swarm.methods.infotaxis import Infotaxis, InfotaxisParams, expected_entropy_change, hit_probability, log_likelihood
+from swarm.methods.rank import mass_within
+from swarm.params import RobotParams
+from swarm.robot import DECLARED, Observation, Robot
 from swarm.sensor import SensorParams
 from swarm.wire import MeasurementsMessage, StateMessage
 
@@ -38,10 +39,15 @@ def disc_table(radius_m: float = 0.6, ppm: float = 5.0) -> PredictionTable:
 TABLE = disc_table()
 
 
-def toy_robot(robot_id: int = 0, team=(0,), **infotaxis) -> InfotaxisRobot:
-    params = RobotParams(method="infotaxis", infotaxis=InfotaxisParams(**infotaxis))
+def toy_robot(robot_id: int = 0, team=(0,), **infotaxis) -> Infotaxis:
+    """An infotaxis robot's method (its robot: ``.robot``)."""
+    params = RobotParams(infotaxis=InfotaxisParams(**infotaxis))
     sensor = SensorParams(calibrated=True)
-    return InfotaxisRobot(robot_id, tuple(team), params, GRID, OCC, TABLE, sensor, np.random.default_rng(robot_id))
+    robot = Robot(
+        robot_id, tuple(team), params, GRID, OCC, TABLE, sensor, np.random.default_rng(robot_id), method="infotaxis"
+    )
+    assert isinstance(robot.method, Infotaxis)
+    return robot.method
 
 
 def near(xy, radius_m: float = 0.6) -> np.ndarray:
@@ -161,9 +167,9 @@ def test_the_chosen_goal_is_free_and_reachable_whatever_the_belief():
     for _ in range(20):
         robot.set_belief(rng.normal(0.0, 3.0, GRID.n_candidates))
         robot.decide(Observation(0.0, pose, np.zeros(0), np.zeros((0, 2)), np.zeros(0)))
-        assert robot._goal is not None and robot.is_free(robot._goal)
-        if robot._path is not None:
-            assert all(_segment_clear(a, b) for a, b in zip(robot._path[:-1], robot._path[1:]))
+        assert robot.robot.goal is not None and robot.is_free(robot.robot.goal)
+        if robot.robot._path is not None:
+            assert all(_segment_clear(a, b) for a, b in zip(robot.robot._path[:-1], robot.robot._path[1:]))
         assert robot.last_delta_s is not None and np.all(np.isfinite(robot.last_delta_s))
 
 
@@ -173,7 +179,7 @@ def test_a_peer_near_a_move_discounts_it():
     ends = robot.candidate_moves(here)
     assert np.all(robot.separation_factor(ends) == 1.0)
     peer_goal = ends[1]
-    robot._receive([StateMessage(1, 1, 0.0, 0, np.array([2.5, 0.5, 0.0]), peer_goal.copy(), "searching")])
+    robot.robot._receive([StateMessage(1, 1, 0.0, 0, np.array([2.5, 0.5, 0.0]), peer_goal.copy(), "searching")])
     f = robot.separation_factor(ends)
     assert f[1] == 0.0 and np.all((f >= 0) & (f <= 1))
     d = np.hypot(*(ends - peer_goal).T)
@@ -198,7 +204,7 @@ def test_the_robot_never_declares_on_a_diffuse_belief():
     for k in range(300):
         t = 0.2 * (k + 1)
         obs = Observation(t, pose, np.array([t]), pose[None, :2], np.array([0.0]))
-        out = robot.step(obs, [])
+        out = robot.robot.step(obs, [])
         pose = pose + np.array(
             [out.command[0] * 0.2 * math.cos(pose[2]), out.command[0] * 0.2 * math.sin(pose[2]), 0.0]
         )
@@ -209,8 +215,6 @@ def test_the_robot_never_declares_on_a_diffuse_belief():
 
 
 def mass_of_map(robot) -> float:
-    from swarm.robot import mass_within
-
     return mass_within(robot.final_belief(), GRID, robot.params.stop_radius_m)
 
 
@@ -223,11 +227,11 @@ def test_a_peer_batch_gives_the_same_belief_as_the_readings_own():
     for k in range(40):
         t = 1.0 * (k + 1)
         obs = Observation(t, pose, np.array([t]), pose[None, :2], np.array([3.0 if k % 3 else 0.0]))
-        sent += [m for m in a.step(obs, []).outbox if isinstance(m, MeasurementsMessage)]
-    sent += a._batch(1e9)  # the last readings' batch
+        sent += [m for m in a.robot.step(obs, []).outbox if isinstance(m, MeasurementsMessage)]
+    sent += a.batch(1e9)  # the last readings' batch
     a.absorb()
     assert sent and all(np.all(np.abs(m.values) == pytest.approx(a.c_theta_ppm)) for m in sent)
-    b._receive(sent + sent[:1])  # a recovered duplicate is taken once
+    b.robot._receive(sent + sent[:1])  # a recovered duplicate is taken once
     b.absorb()
     own = [h for h in a.detections if h.robot == 0]
     assert [h.hit for h in b.detections] == [h.hit for h in own]
@@ -248,7 +252,7 @@ def test_same_seed_same_record(wind_cache_dir):
     b, _ = run_mission(config, cache_dir=wind_cache_dir)
     strip = ("wall_s", "loop_wall_s")
     assert {k: v for k, v in a.items() if k not in strip} == {k: v for k, v in b.items() if k not in strip}
-    assert a["team_path_m"] > 0 and all(r.decisions > 0 for r in mission.robots)
+    assert a["team_path_m"] > 0 and all(r.method.decisions > 0 for r in mission.robots)
 
 
 @pytest.mark.slow

@@ -9,8 +9,10 @@ from test_robot import GRID, OCC, SENSOR, TABLE
 
 from swarm import fusion, lockstep
 from swarm.linkloss import parse_partitions
+from swarm.methods import MEASUREMENT_AGGREGATION
+from swarm.params import RobotParams
 from swarm.recovery import History, RecoveryLinks, RecoveryRequest, recovery_rng
-from swarm.robot import MEASUREMENT_AGGREGATION, WAITING, Observation, Robot, RobotParams
+from swarm.robot import WAITING, Observation, Robot
 from swarm.wire import BeliefMessage, LinkLossSpec, MeasurementsMessage, RecoverRequest, StateMessage, Wire
 
 TEAM = (0, 1, 2)
@@ -91,9 +93,9 @@ def test_a_partition_cuts_recovery_both_ways_while_it_lasts():
 
 
 # --------------------------------------------------------------------------------- robot
-def waiting_robot(**params) -> Robot:
+def waiting_robot(method: str = "belief-sharing", **params) -> Robot:
     """Robot 0 of three, which has shared iteration 0 and waits for its peers' beliefs."""
-    robot = Robot(0, TEAM, RobotParams(**params), GRID, OCC, TABLE, SENSOR, np.random.default_rng(0))
+    robot = Robot(0, TEAM, RobotParams(**params), GRID, OCC, TABLE, SENSOR, np.random.default_rng(0), method=method)
     robot.step(obs(0.0), [])
     assert robot.phase == WAITING
     return robot
@@ -165,7 +167,7 @@ def test_a_robot_fuses_its_peers_beliefs_of_its_own_iteration():
     robot.step(obs(5.4), [b2_0])
     first = robot.history[0]
     assert first.iteration == 0 and first.peers_used == (0, 1, 2)
-    own = robot._own_share.log_belief  # its share of iteration 0: it has not shared since
+    own = robot.method._own_share.log_belief  # its share of iteration 0: it has not shared since
     want, _ = fusion.fuse_with([own, old, old], robot.params.fusion, ())
     newer, _ = fusion.fuse_with([own, new, old], robot.params.fusion, ())
     assert not np.allclose(want, newer)
@@ -177,10 +179,10 @@ def test_measurement_aggregation_pools_a_recovered_batch_once():
     peer = next(r for r in robot.team if r != robot.id)
     batch = MeasurementsMessage(peer, 5, 0.0, 0, np.full((3, 2), 0.5), np.array([1.0, 2.0, 3.0]))
     robot.step(obs(0.2), [batch])
-    n = robot.estimator.n_samples
+    n = robot.method.estimator.n_samples
     assert n == 3
     robot.step(obs(0.4), [batch])  # the original arrived after all, and the copy too
-    assert robot.estimator.n_samples == n
+    assert robot.method.estimator.n_samples == n
 
 
 def test_recovery_times_are_checked():
@@ -204,12 +206,12 @@ def test_with_recovery_a_robot_waits_for_the_belief_of_its_iteration_not_a_newer
     out = robot.step(obs(0.2), [b1_1, b2_0], lost=[b1_0])
     assert robot.phase == WAITING and [(r.peer, r.iteration) for r in out.requests] == [(1, 0)]
     robot.step(obs(0.4), [b1_0])  # the reply
-    own = robot._own_share.log_belief
+    own = robot.method._own_share.log_belief
     want, _ = fusion.fuse_with([own, flat, flat], robot.params.fusion, ())
     assert robot.history and np.allclose(robot.history[0].fused_log_belief, want)
     paper = waiting_robot(recovery=False)
     paper.step(obs(0.2), [b1_1, b2_0], lost=[b1_0])
-    newer, _ = fusion.fuse_with([paper._own_share.log_belief, peaked, flat], paper.params.fusion, ())
+    newer, _ = fusion.fuse_with([paper.method._own_share.log_belief, peaked, flat], paper.params.fusion, ())
     assert paper.history and np.allclose(paper.history[0].fused_log_belief, newer)
 
 

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from swarm.estimator import rank_counts
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.params import RobotParams
 from swarm.response import ResponseInverter, ResponseParams, SensorType, resistance_ohm
-from swarm.robot import Observation, Robot, RobotParams
+from swarm.robot import Observation, Robot
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 
 PARAMS = SensorParams()
@@ -99,14 +100,22 @@ def test_mode_none_passes_readings_through_and_calibrated_readings_are_never_inv
     occupancy = OccupancyGrid(cell_size_m=0.05, solid=np.zeros((20, 40), dtype=bool))
     table = PredictionTable(cell_size_m=0.5, shape=(2, 4), values=np.eye(8, dtype=np.float32))
     robot = Robot(
-        0, (0,), RobotParams(), grid, occupancy, table, SensorParams(calibrated=True), np.random.default_rng(0)
+        0,
+        (0,),
+        RobotParams(),
+        grid,
+        occupancy,
+        table,
+        SensorParams(calibrated=True),
+        np.random.default_rng(0),
+        method="belief-sharing",
     )
     assert robot.params.response.mode == "invert"
     conc = np.array([3.0, 0.5, 7.25, 1.0, 2.0])
     times = np.arange(1, 6, dtype=float)
     pose = np.array([0.3, 0.3, 0.0])
     robot.step(Observation(5.0, pose, times, np.tile(pose[:2], (5, 1)), conc), [])
-    np.testing.assert_array_equal(robot.estimator.measurements, conc)
+    np.testing.assert_array_equal(robot.method.estimator.measurements, conc)
     with pytest.raises(ValueError, match="response mode"):
         ResponseParams(mode="deconvolve")
     with pytest.raises(ValueError, match="window"):

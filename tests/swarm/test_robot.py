@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.robot import DECLARED, MOVING, WAITING, Observation, Robot, RobotParams, mass_within
+from swarm.methods.rank import mass_within
+from swarm.params import RobotParams
+from swarm.robot import DECLARED, MOVING, WAITING, Observation, Robot
 from swarm.sensor import SensorParams
 from swarm.wire import BeliefMessage, StateMessage, Wire
 
@@ -81,8 +83,8 @@ PARAMS = RobotParams(
 )
 
 
-def make(robot_id, team, params=PARAMS, seed=0):
-    return Robot(robot_id, team, params, GRID, OCC, TABLE, SENSOR, np.random.default_rng(seed))
+def make(robot_id, team, params=PARAMS, seed=0, method="belief-sharing"):
+    return Robot(robot_id, team, params, GRID, OCC, TABLE, SENSOR, np.random.default_rng(seed), method=method)
 
 
 def _distance_to_source(xy) -> float:
@@ -183,7 +185,7 @@ def test_robot_publishes_its_state_and_waits_while_sharing():
     assert BeliefMessage in kinds and StateMessage in kinds
     assert robot.phase == WAITING and np.array_equal(out.command, np.zeros(2))
     # the peer's iteration-0 belief arrives: the team decides and the robot starts moving
-    peer = BeliefMessage(1, 1, 0.0, 0, np.array([0.5, 0.3, 0.0]), robot.estimator.log_belief())
+    peer = BeliefMessage(1, 1, 0.0, 0, np.array([0.5, 0.3, 0.0]), robot.local_belief())
     out = robot.step(replace(obs, t_s=0.2, sample_t_s=np.array([0.2])), [peer])
     assert robot.phase == MOVING and robot.iteration == 1
 

@@ -84,7 +84,7 @@ def test_a_stuck_sensor_is_detected_and_its_robot_shares_the_prior(wind_cache_di
     )
     stuck, healthy = mission.robots[1], mission.robots[0]
     assert stuck.sensor_failed and not healthy.sensor_failed and not mission.robots[2].sensor_failed
-    assert np.allclose(stuck._own_share.log_belief, stuck._own_share.log_belief[0])  # uniform
+    assert np.allclose(stuck.method._own_share.log_belief, stuck.method._own_share.log_belief[0])  # uniform
 
 
 def test_robust_leaves_out_an_expert_that_vetoes_the_consensus():

@@ -1,4 +1,4 @@
-"""Surge-cast (swarm/baselines/surgecast.py, docs/baseline-surge-cast.md): the state machine on
+"""Surge-cast (swarm/methods/surge_cast.py, docs/baseline-surge-cast.md): the state machine on
 scripted gas and a constant wind (explore → surge upwind → cast to alternating sides with growing
 amplitude → a second track from the tip → park, or → explore), surge goals that never lie in a
 wall, recruitment to a peer's hit, the team's declaration only when every live robot has
@@ -12,11 +12,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from swarm.baselines.params import SurgeCastParams
-from swarm.baselines.surgecast import CAST, EXPLORE, PARK, RECRUITED, SURGE, SurgeCastRobot
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.methods.surge_cast import CAST, EXPLORE, PARK, RECRUITED, SURGE, SurgeCast, SurgeCastParams
+from swarm.params import RobotParams
 from swarm.planner import segment_is_free
-from swarm.robot import DECLARED, Observation, RobotParams
+from swarm.robot import DECLARED, Observation, Robot
 from swarm.sensor import SensorParams
 from swarm.wire import MeasurementsMessage, StateMessage
 
@@ -30,20 +30,32 @@ WEST = np.array([-0.5, 0.0])  # the wind blows west: upwind is +x
 DT = 0.2
 
 
-def toy_robot(robot_id: int = 0, team=(0,), **surge) -> SurgeCastRobot:
-    params = RobotParams(method="surge-cast", surge=SurgeCastParams(**surge))
+def toy_robot(robot_id: int = 0, team=(0,), **surge) -> SurgeCast:
+    """A surge-cast robot's method (its robot: ``.robot``)."""
+    params = RobotParams(surge=SurgeCastParams(**surge))
     sensor = SensorParams(calibrated=True)  # reads the true ppm: a hit is > 0.7 ppm (swarm/detection.py)
     rng = np.random.default_rng(np.random.SeedSequence(7, spawn_key=(4, robot_id)))
-    return SurgeCastRobot(
-        robot_id, tuple(team), params, GRID, OCC, TABLE, sensor, np.random.default_rng(robot_id), wind_rng=rng
+    robot = Robot(
+        robot_id,
+        tuple(team),
+        params,
+        GRID,
+        OCC,
+        TABLE,
+        sensor,
+        np.random.default_rng(robot_id),
+        method="surge-cast",
+        wind_rng=rng,
     )
+    assert isinstance(robot.method, SurgeCast)
+    return robot.method
 
 
 class Flight:
     """One robot stepped through a scripted world: gas(t, xy) in ppm, a constant wind, unicycle
     motion from its commands; ``log`` holds (t, state, goal) after every step."""
 
-    def __init__(self, robot: SurgeCastRobot, xy, gas, wind=WEST):
+    def __init__(self, robot: SurgeCast, xy, gas, wind=WEST):
         self.robot, self.gas, self.wind = robot, gas, np.asarray(wind, dtype=float)
         self.pose = np.array([xy[0], xy[1], 0.0])
         self.t = 0.0
@@ -57,12 +69,12 @@ class Flight:
         xy = np.tile(self.pose[:2], (2, 1))
         c = np.array([self.gas(t, self.pose[:2]) for t in ts])
         obs = Observation(self.t, self.pose.copy(), ts, xy, c, np.tile(self.wind, (2, 1)))
-        out = self.robot.step(obs, self.inbox, alive=self.alive)
+        out = self.robot.robot.step(obs, self.inbox, alive=self.alive)
         self.inbox = []
         v, w = out.command
         x, y, th = self.pose
         self.pose = np.array([x + v * math.cos(th) * DT, y + v * math.sin(th) * DT, th + w * DT])
-        goal = None if self.robot._goal is None else self.robot._goal.copy()
+        goal = None if self.robot.robot.goal is None else self.robot.robot.goal.copy()
         self.log.append((self.t, self.robot.state, goal))
 
     def until(self, done, t_max: float) -> None:
@@ -70,7 +82,7 @@ class Flight:
             self.step()
 
 
-def states(robot: SurgeCastRobot) -> list[str]:
+def states(robot: SurgeCast) -> list[str]:
     """The robot's states in order, repeats (a surge extended) merged."""
     out: list[str] = []
     for _, s in robot.transitions:
@@ -103,7 +115,7 @@ def test_explore_surge_cast_then_explore_when_the_tip_has_no_gas():
     fl.until(lambda: robot.state == SURGE, 10.0)
     assert robot.state == SURGE
     start = fl.pose[:2].copy()
-    goal = robot._goal
+    goal = robot.robot.goal
     assert goal is not None and goal[0] - start[0] == pytest.approx(1.0, abs=0.06) and abs(goal[1] - start[1]) < 0.06
     fl.until(lambda: robot.state == CAST, 30.0)
     # lost: lost_s after the last hit (the last reading in gas is at t = 13)
@@ -150,7 +162,7 @@ def test_calm_air_gives_no_surge():
 # ---------------------------------------------------------------------------------- walls
 def test_surge_goals_never_lie_in_a_wall():
     robot = toy_robot()
-    inflated = robot._inflated
+    inflated = robot.robot.inflated
     rng = np.random.default_rng(3)
     checked = 0
     while checked < 300:
@@ -170,9 +182,9 @@ def test_a_surge_into_the_wall_stops_before_it_and_a_corner_ends_the_track():
     robot = toy_robot(explore_m=0.01)
     fl = Flight(robot, (5.5, 1.5), lambda t, xy: 5.0)
     fl.until(lambda: robot.state == SURGE, 10.0)
-    goal = robot._goal
+    goal = robot.robot.goal
     assert goal is not None and robot.is_free(goal)
-    assert 5.5 < goal[0] < 6.0 - robot.params.radius_m and abs(goal[1] - fl.pose[1]) < 0.05
+    assert 5.5 < goal[0] < 6.0 - robot.robot.radius_m and abs(goal[1] - fl.pose[1]) < 0.05
     assert fl.pose[0] + robot.params.surge.surge_m > 6.0  # the line met the wall
     # in the corner the wall makes with the south side, the wind out of the corner: blocked
     # upwind (and 30° and 60° either side) while in gas ends the track at once
@@ -199,7 +211,7 @@ def test_an_exploring_robot_is_recruited_to_the_latest_peer_hit():
     fl.inbox = [MeasurementsMessage(1, 5, fl.t, 1, positions, np.array([1.0, 1.0, 0.0]))]
     fl.step()
     assert robot.state == RECRUITED
-    assert np.allclose(robot._goal, [2.5, 4.2])  # the latest hit of the batch, not its miss
+    assert np.allclose(robot.robot.goal, [2.5, 4.2])  # the latest hit of the batch, not its miss
     fl.until(lambda: robot.state != RECRUITED, 60.0)
     assert robot.state == CAST and np.hypot(*(fl.pose[:2] - [2.5, 4.2])) < 0.2  # it got there, and casts
 

@@ -24,9 +24,10 @@ import pytest
 from mcap.reader import make_reader
 from swarm_helpers import wait_gone
 
+from knowledge.build import belief_grid
 from swarm import fusion
 from swarm.allocation import allocate
-from swarm.robot import RobotParams
+from swarm.params import RobotParams
 from swarm.transport import free_tcp_ports
 from swarm.wire import (
     TOOL_SENDER,
@@ -43,7 +44,7 @@ from swarm.wire import (
     decode_log_belief,
 )
 from tools.batch import run_mission
-from tools.mission import MissionConfig, belief_grid, build_knowledge, mission_wire
+from tools.mission import MissionConfig, mission_knowledge, mission_wire
 from tools.record_node import belief_probabilities
 from tools.swarm_report import analyse, load, report_main
 from world.maps import resolve_map
@@ -203,7 +204,7 @@ def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
 @pytest.fixture(scope="module")
 def recordings(wind_cache_dir, tmp_path_factory):
     """One recorded mission per topology (office, seed 3, 30 s)."""
-    build_knowledge(MissionConfig(map="office"), wind_cache_dir)
+    mission_knowledge(MissionConfig(map="office"), wind_cache_dir)
     base = tmp_path_factory.mktemp("recordings")
     runs = {}
     for topology in ("peer", "router"):

@@ -24,14 +24,20 @@ declares its belief's MAP by the paper's robots' radius rule, or when a peer has
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm import fusion
-from swarm.baselines.base import BaselineRobot, Hit
+from swarm.methods.base import IterationRecord
+from swarm.methods.detecting import DetectingMethod, Hit
+from swarm.methods.rank import mass_within
 from swarm.planner import segment_is_free
-from swarm.robot import IterationRecord, Observation, mass_within
 from swarm.wire import MeasurementsMessage, Message
+
+if TYPE_CHECKING:
+    from swarm.robot import Observation, Robot
 
 _STAY = 0  # the first candidate move is staying where the robot is
 
@@ -78,11 +84,68 @@ def expected_entropy_change(log_b: np.ndarray, p_hit: np.ndarray, found: np.ndar
     return -p_found * s + (1.0 - p_found) * info
 
 
-class InfotaxisRobot(BaselineRobot):
-    """A robot that flies infotaxis on the team's pooled hits and misses."""
+@dataclass(frozen=True)
+class InfotaxisParams:
+    """Infotaxis (swarm/baselines/infotaxis.py, docs/baseline-infotaxis.md).
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    epsilon: the false-alarm / miss floor of the hit likelihood, p = ε + (1 − 2ε)(1 − e^(−c̄/c_θ));
+    weight: each reading's log-likelihood is multiplied by it (readings 1 s apart are correlated;
+    chosen on the dev seeds); step_m: the length of a move (8 directions, or stay); reach_m: the
+    source counts as found by a move whose end lies this close to it (the −P·S term);
+    separation_m: a move ending within this distance of a peer's pose or goal has its expected
+    entropy decrease scaled by distance / separation_m; decide_period_s: a robot that has not
+    reached its goal decides again after this long; stay_s: a robot that chose to stay senses
+    there this long before its next decision; min_decisions: decisions before the robot may
+    declare (the radius rule: RobotParams.stop_mass within stop_radius_m of the MAP).
+    release_min_ppm_m2ps, release_max_ppm_m2ps, release_levels: the source's release rate Q is
+    unknown to the robots (the plume model's table is for a unit release; the world's rate is a
+    property of the leak): the belief is over (source cell, Q) with Q on release_levels
+    log-spaced values in [min, max], uniform in log Q, and c̄ = Q × the unit-release table.
+    release_levels 1 = a known unit release (Vergassola et al.'s known emission rate)."""
+
+    release_min_ppm_m2ps: float = 1.0
+    release_max_ppm_m2ps: float = 100.0
+    release_levels: int = 9
+    epsilon: float = 0.02
+    weight: float = 0.05
+    step_m: float = 0.6
+    reach_m: float = 0.2
+    separation_m: float = 1.0
+    decide_period_s: float = 10.0
+    stay_s: float = 2.0
+    min_decisions: int = 10
+
+    def __post_init__(self):
+        inf = float("inf")
+        if not 0 < self.epsilon < 0.5:
+            raise ValueError(f"InfotaxisParams.epsilon must be in (0, 0.5), got {self.epsilon!r}")
+        if not 0 < self.weight <= 1:
+            raise ValueError(f"InfotaxisParams.weight must be in (0, 1], got {self.weight!r}")
+        for name in ("step_m", "reach_m", "decide_period_s", "stay_s"):
+            if not 0 < getattr(self, name) < inf:
+                raise ValueError(f"InfotaxisParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.separation_m < inf:
+            raise ValueError(f"InfotaxisParams.separation_m must be >= 0, got {self.separation_m!r}")
+        if not 0 < self.release_min_ppm_m2ps <= self.release_max_ppm_m2ps < inf:
+            raise ValueError(
+                "InfotaxisParams.release_min_ppm_m2ps must be > 0 and <= release_max_ppm_m2ps, got "
+                f"{self.release_min_ppm_m2ps!r}, {self.release_max_ppm_m2ps!r}"
+            )
+        if isinstance(self.release_levels, bool) or not isinstance(self.release_levels, int) or self.release_levels < 1:
+            raise ValueError(f"InfotaxisParams.release_levels must be an integer >= 1, got {self.release_levels!r}")
+        if isinstance(self.min_decisions, bool) or not isinstance(self.min_decisions, int) or self.min_decisions < 0:
+            raise ValueError(f"InfotaxisParams.min_decisions must be an integer >= 0, got {self.min_decisions!r}")
+
+
+class Infotaxis(DetectingMethod):
+    """Infotaxis on the team's pooled hits and misses (module docstring)."""
+
+    name = "infotaxis"
+    label = "Infotaxis"
+    short = "IT"
+
+    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+        super().__init__(robot, wind_rng)
         self.ip = self.params.infotaxis
         self.c_theta_ppm = self.curve.threshold_ppm(self.params.detection.threshold)  # the nominal c_θ
         n = self.grid.n_candidates
@@ -115,7 +178,7 @@ class InfotaxisRobot(BaselineRobot):
         drop = d.threshold if self.curve.calibrated else max(d.threshold, d.noise_k * self.detector.noise_level())
         return self.curve.threshold_ppm(drop)
 
-    def _detect(self, t_s: float, pos: np.ndarray, value: float) -> None:
+    def take(self, t_s: float, pos: np.ndarray, value: float) -> None:
         # the base's, with the threshold in effect kept with each reading; a reading before the
         # detector may call a hit (min_readings) is no evidence either way and is left out
         hit, _ = self.detector.update(t_s, value)
@@ -128,11 +191,11 @@ class InfotaxisRobot(BaselineRobot):
         self._own_theta.append(c_theta)
         self.observe(h, c_theta)
 
-    def _batch(self, t_s: float) -> list[Message]:
+    def batch(self, t_s: float) -> list[Message]:
         """The base's batch, each value +c_θ for a hit and −c_θ for a miss (the threshold in ppm
         the reading was judged by; the base's decoding, hit = value > 0, still holds)."""
         theta, self._own_theta = self._own_theta, []
-        out = super()._batch(t_s)
+        out = super().batch(t_s)
         if not out:
             self._own_theta = theta
             return out
@@ -194,7 +257,7 @@ class InfotaxisRobot(BaselineRobot):
         swarm.planner.segment_is_free). A robot pushed into the inflation by a wall or a peer is
         checked from where its segment leaves its own cell."""
         here = np.asarray(xy, dtype=float).reshape(2)
-        occ = self._inflated
+        occ = self.robot.inflated
         h = occ.cell_size_m
         out = [here]
         for k in range(8):
@@ -210,7 +273,7 @@ class InfotaxisRobot(BaselineRobot):
         the nearest peer's pose or goal (from the peers' state messages)."""
         sep = self.ip.separation_m
         marks = []
-        for r, st in sorted(self._peer_states.items()):
+        for r, st in sorted(self.robot.peer_states.items()):
             if r == self.id:
                 continue
             marks.append(np.asarray(st.pose[:2], dtype=float))
@@ -253,8 +316,7 @@ class InfotaxisRobot(BaselineRobot):
                 chosen = ends[k]
                 break
         if chosen is None:  # stay: sense here for stay_s, parked at the pose
-            self._goal, self._path = pose[:2].copy(), None
-            self._holding = self._diverted = False
+            self.robot.park(pose[:2])
             self._stay_until_s = obs.t_s + self.ip.stay_s
         self._record(obs.t_s, None if chosen is None else np.asarray(chosen, dtype=float).copy())
 
@@ -273,7 +335,7 @@ class InfotaxisRobot(BaselineRobot):
 
     def think(self, obs: Observation, arrived: bool) -> None:
         changed = self.absorb()
-        peer_declared = any(st.status == "declared" for r, st in self._peer_states.items() if r != self.id)
+        peer_declared = any(st.status == "declared" for r, st in self.robot.peer_states.items() if r != self.id)
         if peer_declared or (changed and self.converged()):
             # the radius rule, or a peer's declaration: the team's search is over (Masson et al.:
             # the search ends when one searcher finds the source); declare this belief's MAP

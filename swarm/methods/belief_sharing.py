@@ -1,0 +1,31 @@
+"""Belief Sharing, the paper's method: every robot ranks its own readings into a local belief,
+shares it when it reaches its goal, and the team fuses the beliefs of an iteration by product of
+experts (or the robust fusion of swarm/fusion.py, ``robot.fusion``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm import fusion
+from swarm.methods.rank import RankSearch
+from swarm.wire import BeliefMessage
+
+
+class BeliefSharing(RankSearch):
+    name = "belief-sharing"
+    label = "Belief Sharing"
+    short = "BS"
+    paper = True
+
+    def __init__(self, robot, wind_rng=None):
+        super().__init__(robot, wind_rng)
+        self.rejected: tuple[int, ...] = ()  # experts the last robust fusion left out
+        self._distrusted: set[int] = set()  # every expert robust fusion ever left out
+
+    def fused(self, shares: dict[int, BeliefMessage], used: tuple[int, ...]) -> np.ndarray:
+        p = self.params.fusion
+        distrusted = [k for k, r in enumerate(used) if r in self._distrusted] if p.sticky else ()
+        fused, kept = fusion.fuse_with([shares[r].log_belief for r in used], p, distrusted)
+        self.rejected = tuple(r for k, r in enumerate(used) if k not in kept)
+        self._distrusted.update(self.rejected)
+        return fused

@@ -1,0 +1,274 @@
+"""The paper's iteration, shared by its two methods: readings become ranks of the rank-based
+estimator (swarm/estimator.py), each robot shares, waits for its peers, decides on the team's
+evidence, allocates the active belief into one region per robot and drives to its region's
+belief-weighted centroid (docs/robot-core.md).
+
+``RankSearch`` is that iteration; what its two methods do differently is theirs
+(belief_sharing.py: the robots share local beliefs and fuse them by product of experts;
+measurement_aggregation.py: they share their readings and rank them as one set).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import abstractmethod
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from swarm import fusion
+from swarm.allocation import allocate
+from swarm.estimator import RankEstimator
+from swarm.grids import BeliefGrid
+from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Method, Want
+from swarm.planner import far_goal, region_goal
+from swarm.response import ResponseInverter, ResponseParams, SensorType
+from swarm.wire import BeliefMessage, Message, roundtrip_log_belief
+
+if TYPE_CHECKING:
+    from swarm.robot import Observation, Robot
+
+
+class RankSearch(Method):
+    """The paper's share–wait–decide–move iteration over a rank estimator; a method built on it
+    says how it shares (``shares``), what it takes from a peer (``receive``) and what the team's
+    belief of an iteration is (``fused``)."""
+
+    regions = True
+    KEEP_SHARES = 4  # a peer's beliefs kept by iteration
+
+    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+        super().__init__(robot, wind_rng)
+        self.grid = robot.grid
+        sensor = robot.sensor_params
+        self.estimator = RankEstimator(robot.grid.n_candidates, self.params.estimator)
+        # the inversion knows the sensor's type and board, never its unit's R0 (swarm/response.py)
+        self._response = ResponseInverter(
+            self.params.response if not sensor.calibrated else ResponseParams(mode="none"),
+            SensorType(sensor.tau_rise_s, sensor.tau_decay_s, sensor.load_ohm, sensor.supply_v),
+        )
+        self.phase = WAITING
+        self._phase_start_s = 0.0
+        self._started = False
+        self._latest: dict[int, BeliefMessage] = {}
+        self._shares: dict[int, dict[int, BeliefMessage]] = {}  # per peer, its last beliefs by iteration
+        self._own_share: BeliefMessage | None = None
+        self._held_readings: list[tuple[np.ndarray, float]] = []  # readings taken while waiting, held back
+
+    # ----------------------------------------------------------------- sensing
+    def take(self, t_s: float, pos: np.ndarray, value: float) -> None:
+        """A reading of the paper's robots: its rank feature, pooled (or held while waiting)."""
+        value = self._response.feature(t_s, value)
+        if self.phase != MOVING and not self.params.sense_while_waiting:
+            return  # a robot waiting at its goal re-samples one point of the plume model
+        if self.holds_while_waiting() and self.phase == WAITING:
+            self._held_readings.append((pos, value))
+        else:
+            self.add_reading(pos, value)
+
+    def holds_while_waiting(self) -> bool:
+        """Whether readings taken while waiting wait for the next iteration."""
+        return False
+
+    def add_reading(self, pos: np.ndarray, value: float) -> None:
+        """A reading of the robot's own into its estimator."""
+        self.estimator.add(float(value), self.robot.table.predict(pos[None])[0], stream=self.robot.id)
+
+    # --------------------------------------------------------------- messages
+    def receive(self, msg: Message) -> bool:
+        if isinstance(msg, BeliefMessage):
+            if msg.log_belief.shape != (self.grid.n_candidates,):
+                return False
+            prev = self._latest.get(msg.sender)
+            if prev is None or msg.iteration >= prev.iteration:
+                self._latest[msg.sender] = msg
+            kept = self._shares.setdefault(msg.sender, {})
+            kept[msg.iteration] = msg
+            for old in sorted(kept)[: -self.KEEP_SHARES]:
+                del kept[old]
+        return True
+
+    def lost(self, msg: Message) -> Want | None:
+        if isinstance(msg, BeliefMessage):
+            return (msg.sender, "belief", msg.iteration)
+        return None
+
+    def has(self, want: Want) -> bool:
+        peer, kind, iteration = want
+        return kind == "belief" and iteration in self._shares.get(peer, {})
+
+    def waited_for(self) -> Sequence[Want]:
+        """What a waiting robot lacks to decide this iteration: each peer's belief of it. A peer
+        still on its way has nothing to give yet: the safety-net poll."""
+        if self.phase != WAITING:
+            return []
+        return [(r, "belief", self.iteration) for r in self._peers_to_wait_for()]
+
+    def shares(self, t_s: float) -> list[Message]:
+        """What the robot shares besides its belief when it reaches its goal (before the belief)."""
+        return []
+
+    def _share(self, t_s: float, pose: np.ndarray) -> list[Message]:
+        robot = self.robot
+        out = self.shares(t_s)
+        log_b = self.estimator.log_belief() if not robot.sensor_failed else self.estimator.log_prior()
+        if robot.poison is not None:
+            near = np.hypot(*(self.grid.centers_m() - np.asarray(robot.poison.xy)).T) <= robot.poison.radius_m
+            if not near.all():
+                log_b = np.where(near, -np.inf, log_b)
+        # peers get the wire's decoding of log_b; the robot fuses exactly that version of its own
+        # (quantizing the quantized belief again is not the identity for every codec)
+        belief = BeliefMessage(
+            robot.id,
+            robot.next_seq(),
+            t_s,
+            self.iteration,
+            np.asarray(pose, dtype=float).copy(),
+            np.asarray(log_b, dtype=float).copy(),
+        )
+        self._own_share = replace(belief, log_belief=roundtrip_log_belief(log_b, robot.belief_codec))
+        out.append(belief)
+        return out
+
+    # ---------------------------------------------------------------- planning
+    def _peers_to_wait_for(self) -> list[int]:
+        return [r for r in self.robot.live_team() if r != self.robot.id and not self._declared_before(r)]
+
+    def _ready_to_decide(self, t_s: float) -> bool:
+        """Every peer's belief of this iteration is in — with recovery, the belief *of* this
+        iteration, as the rest of the team fuses it (a newer one does not do); without recovery
+        (the paper) any belief at least as new. A peer that declared at an earlier iteration
+        shares no more: it is not waited for."""
+        have = all(
+            self.has((r, "belief", self.iteration))
+            or (not self.params.recovery and r in self._latest and self._latest[r].iteration >= self.iteration)
+            for r in self._peers_to_wait_for()
+        )
+        if not have and t_s - self._phase_start_s >= self.params.share_timeout_s:
+            self.share_timeouts += 1
+            return True
+        return have
+
+    def _declared_before(self, peer: int) -> bool:
+        """Whether ``peer``'s state says it declared at an iteration before this robot's."""
+        st = self.robot.peer_states.get(peer)
+        return self.params.recovery and st is not None and st.status == "declared" and st.iteration < self.iteration
+
+    @abstractmethod
+    def fused(self, shares: dict[int, BeliefMessage], used: tuple[int, ...]) -> np.ndarray:
+        """The team's (N_e,) log belief of this iteration, from every robot's share of it."""
+
+    def _decide(self, t_s: float) -> None:
+        robot = self.robot
+        own = self._own_share
+        assert own is not None  # the robot shared before it waits on the team
+        shares = {robot.id: own}
+        for r, msg in self._latest.items():
+            # the peer's belief of this very iteration, as every robot fuses it, even when a newer
+            # one arrived while this robot waited for a late peer (then the team would disagree)
+            shares[r] = self._shares.get(r, {}).get(self.iteration, msg)
+        used = tuple(sorted(shares))
+        team_iteration = max(msg.iteration for msg in shares.values())
+        if not self.history and team_iteration > self.iteration:
+            # a robot that restarted mid-mission joins the team's iteration; its own history is
+            # lost, so its belief restarts from the prior and the peers' beliefs carry the team
+            self.iteration = team_iteration
+        fused = self.fused(shares, used)
+        entropy = fusion.entropy_nats(fused)
+        self.final_entropy_nats = entropy
+        last = self.iteration + 1 >= self.params.max_iterations
+        converged = self.iteration >= self.params.min_iterations and self._converged(fused, entropy)
+        if converged or last:
+            self.declared_xy = self.grid.centers_m()[fusion.map_index(fused)]
+            self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, None, None, used))
+            self.phase = DECLARED
+            return
+        # every robot allocates over the same (live) team list and the poses the robots shared, so
+        # the allocation is the same whichever robot computes it; a dead robot's last belief is
+        # still fused (its readings stay valid) but it gets no region
+        team = robot.live_team()
+        poses = np.array([shares[r].pose[:2] if r in shares else own.pose[:2] for r in team])
+        alloc = allocate(fusion.probabilities(fused), self.grid, poses, self.params.allocation)
+        me = team.index(robot.id)
+        belief = fusion.probabilities(fused)
+        goal = np.asarray(region_goal(belief, alloc.labels, me, self.grid), dtype=float)
+        if self._stalled(entropy) and math.hypot(*(goal - own.pose[:2])) < self.params.min_leg_m:
+            far = far_goal(belief, alloc.labels, me, self.grid, own.pose[:2], self.params.min_leg_m)
+            goal = goal if far is None else np.asarray(far, dtype=float)
+        self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, alloc, goal, used))
+        robot.go_to(own.pose, goal)
+        self.iteration += 1
+        self.phase = MOVING
+        self._phase_start_s = t_s
+        for pos, value in self._held_readings:
+            self.add_reading(pos, value)
+        self._held_readings = []
+
+    def _stalled(self, entropy: float) -> bool:
+        """Whether the last iteration taught the team too little (its fused entropy fell by less
+        than ``stall_nats``): then a goal a few cells away would only re-sample the same spot."""
+        if self.params.min_leg_m <= 0 or not self.history:
+            return False
+        return self.history[-1].entropy_nats - entropy < self.params.stall_nats
+
+    def _converged(self, fused: np.ndarray, entropy: float) -> bool:
+        """Whether the fused belief is certain enough to declare (``stop_rule``)."""
+        if self.params.stop_rule == "entropy":
+            return entropy < self.params.entropy_threshold_nats
+        return mass_within(fused, self.grid, self.params.stop_radius_m) >= self.params.stop_mass
+
+    # -------------------------------------------------------------------- step
+    def advance(self, obs: Observation, rejoined: frozenset[int]) -> tuple[np.ndarray, list[Message]]:
+        robot = self.robot
+        outbox: list[Message] = []
+        if rejoined and self._own_share is not None:
+            # a peer (re)joined: it lost what we shared, so share our latest belief again
+            own = self._own_share
+            outbox.append(BeliefMessage(robot.id, robot.next_seq(), obs.t_s, own.iteration, own.pose, own.log_belief))
+        if not self._started:
+            # iteration 0: share the prior and the start pose so the team can allocate
+            self._started = True
+            self._phase_start_s = obs.t_s
+            outbox += self._share(obs.t_s, obs.pose)
+        outbox += robot.periodic_state(obs)
+        stop = np.zeros(2)
+        if self.phase == DECLARED:
+            return stop, outbox
+        if self.phase == WAITING:
+            if self._ready_to_decide(obs.t_s):
+                self._decide(obs.t_s)
+                if self.phase == DECLARED:
+                    outbox.append(robot.state_message(obs))
+            if self.phase != MOVING:
+                # parked at the goal, but still giving way to a robot that needs to pass
+                robot.traffic(obs)
+                command, _ = robot.drive(obs) if robot.giving_way() else (stop, True)
+                return command, outbox
+        # MOVING
+        robot.traffic(obs)
+        command, arrived = robot.drive(obs)
+        if arrived or obs.t_s - self._phase_start_s >= self.params.goal_timeout_s:
+            outbox += self._share(obs.t_s, obs.pose)
+            self.phase = WAITING
+            self._phase_start_s = obs.t_s
+            robot.park(obs.pose[:2])  # parked here until the team decides
+            command = stop
+        return command, outbox
+
+    # ---------------------------------------------------------------- estimate
+    def final_belief(self) -> np.ndarray:
+        """The last fused belief, or the local one before any fusion."""
+        return self.history[-1].fused_log_belief if self.history else self.estimator.log_belief()
+
+    def local_belief(self) -> np.ndarray:
+        return self.estimator.log_belief()
+
+
+def mass_within(log_b: np.ndarray, grid: BeliefGrid, radius_m: float) -> float:
+    """The probability that the source lies within ``radius_m`` of the belief's MAP cell centre."""
+    centers = grid.centers_m()
+    p = fusion.probabilities(log_b)
+    near = np.hypot(*(centers - centers[fusion.map_index(log_b)]).T) <= radius_m + 1e-9
+    return float(p[near].sum())
