@@ -75,6 +75,7 @@ from swarm import fusion
 from swarm.allocation import AllocationParams, allocate
 from swarm.errors import GslError
 from swarm.grids import BeliefGrid
+from swarm.methods import method_class
 from swarm.transport import add_zenoh_arguments, open_session, settings_from_args, setup_logging
 from swarm.wire import BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult, peek_fields
 
@@ -543,7 +544,7 @@ def record_main(argv: list[str] | None = None) -> int:
         writer.start(profile="", library=LIBRARY)
         writer.add_metadata("run", metadata)
         try:
-            regions = config.method == "belief-sharing"  # the robots' allocation, redone here
+            regions = method_class(config.method).regions  # the robots' allocation, redone here
             rec = Recorder(
                 writer,
                 wire,
@@ -599,7 +600,8 @@ def _record_parser() -> argparse.ArgumentParser:
 
 def _mission_of(args: argparse.Namespace):
     """(mission config, Zenoh settings, keys, belief grid) from the flags; raises GslError."""
-    from tools.mission import belief_grid, mission_from_args
+    from knowledge.build import belief_grid
+    from tools.mission import mission_from_args
     from world.maps import resolve_map
 
     config = mission_from_args(args)

@@ -16,6 +16,7 @@ class BeliefSharing(RankSearch):
     label = "Belief Sharing"
     short = "BS"
     paper = True
+    regions = True  # its allocation can be redone from the beliefs on the wire (the recorder)
 
     def __init__(self, robot, wind_rng=None):
         super().__init__(robot, wind_rng)

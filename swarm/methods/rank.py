@@ -36,7 +36,6 @@ class RankSearch(Method):
     says how it shares (``shares``), what it takes from a peer (``receive``) and what the team's
     belief of an iteration is (``fused``)."""
 
-    regions = True
     KEEP_SHARES = 4  # a peer's beliefs kept by iteration
 
     def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):

@@ -95,6 +95,32 @@ def test_per_reading_thresholds_weigh_the_same_hit_differently():
     assert ll[0, 0] > ll[1, 0]  # a hit of a sensitive detector is likelier where c̄ = 1 ppm
 
 
+@pytest.mark.parametrize("weight", [0.05, 1.0])
+def test_the_update_is_the_tempered_posterior_over_cell_and_release_by_hand(weight):
+    """Three readings (two hits, one miss, each with its own c_θ) into a uniform joint belief over
+    3 release levels × 36 cells: log b(q, i) = w · Σ_k log P(o_k | q·ĉ_k,i) + const, by hand, then
+    the cell marginal; the tempering weight w shows in the result."""
+    robot = toy_robot(release_levels=3, release_min_ppm_m2ps=0.5, release_max_ppm_m2ps=2.0, weight=weight)
+    readings = [((0.75, 2.25), True, 0.7), ((1.0, 2.0), True, 2.0), ((2.4, 0.6), False, 0.9)]
+    for k, (xy, hit, theta) in enumerate(readings):
+        robot.observe(Hit(float(k), np.array(xy), 0, hit), theta)
+    assert robot.absorb()
+    eps = robot.params.infotaxis.epsilon
+    releases = np.array([0.5, 1.0, 2.0])
+    np.testing.assert_allclose(robot.releases, releases)
+    want = np.zeros((3, GRID.n_candidates))
+    for q_i, q in enumerate(releases):
+        for i in range(GRID.n_candidates):
+            for xy, hit, theta in readings:
+                c = TABLE.predict(np.array([xy]))[0, i] * q
+                p_hit = eps + (1 - 2 * eps) * (1 - math.exp(-c / theta))
+                want[q_i, i] += weight * math.log(p_hit if hit else 1 - p_hit)
+    want -= np.logaddexp.reduce(want.ravel())
+    np.testing.assert_allclose(robot.log_joint, want, atol=1e-9)
+    marginal = np.logaddexp.reduce(want, axis=0)
+    np.testing.assert_allclose(robot.final_belief(), marginal - np.logaddexp.reduce(marginal), atol=1e-9)
+
+
 # ------------------------------------------------------------------------------------ functional
 def _entropy(q):
     return -sum(x * math.log(x) for x in q if x > 0)

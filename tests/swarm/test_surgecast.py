@@ -195,6 +195,33 @@ def test_a_surge_into_the_wall_stops_before_it_and_a_corner_ends_the_track():
     assert robot.candidate is not None and np.hypot(*(robot.candidate - [5.82, 0.18])) < 0.1
 
 
+def test_a_hit_during_a_cast_sends_the_robot_back_to_surge_upwind():
+    """Scripted: gas, then none (the robot casts), then gas again while it casts: the next hit
+    ends the cast at once and the robot surges upwind from where it is."""
+    robot = toy_robot()
+    back_s: list[float] = []
+
+    def gas(t, xy):
+        if 6.0 <= t < 10.0:
+            return 5.0
+        if robot.state == CAST and not back_s:
+            back_s.append(t)  # the first reading in the cast: gas again
+        return 5.0 if back_s and t >= back_s[0] else 0.0
+
+    fl = Flight(robot, (1.0, 3.0), gas)
+    fl.until(lambda: robot.state == CAST, 30.0)
+    assert robot.state == CAST and states(robot) == [EXPLORE, SURGE, CAST]
+    fl.until(lambda: robot.state != CAST, fl.t + 5.0)
+    # the detector needs its readings to call the new hit; well within a leg, the robot surges
+    assert robot.state == SURGE, states(robot)
+    assert states(robot) == [EXPLORE, SURGE, CAST, SURGE]
+    t_surge, _ = robot.transitions[-1]
+    assert t_surge - back_s[0] < 2.0
+    goal = robot.robot.goal
+    assert goal is not None and goal[0] - fl.pose[0] > 0.5  # upwind (+x), about surge_m ahead
+    assert abs(goal[1] - fl.pose[1]) < 0.1
+
+
 # ------------------------------------------------------------------------------------- team
 def peer_state(sender: int, t: float, xy, goal=None, status: str = "searching", seq: int = 1) -> StateMessage:
     pose = np.array([xy[0], xy[1], 0.0])
