@@ -86,7 +86,7 @@ def expected_entropy_change(log_b: np.ndarray, p_hit: np.ndarray, found: np.ndar
 
 @dataclass(frozen=True)
 class InfotaxisParams:
-    """Infotaxis (swarm/baselines/infotaxis.py, docs/baseline-infotaxis.md).
+    """Infotaxis (this module, docs/baseline-infotaxis.md).
 
     epsilon: the false-alarm / miss floor of the hit likelihood, p = ε + (1 − 2ε)(1 − e^(−c̄/c_θ));
     weight: each reading's log-likelihood is multiplied by it (readings 1 s apart are correlated;

@@ -83,7 +83,7 @@ class _PeerGoal:
 
 @dataclass(frozen=True)
 class SurgeCastParams:
-    """Surge-cast plume tracking (swarm/baselines/surgecast.py, docs/baseline-surge-cast.md).
+    """Surge-cast plume tracking (this module, docs/baseline-surge-cast.md).
 
     Wind: anemometer, the robot's instrument (swarm.anemometer); wind_window_s, the running wind
     estimate averages its readings of the last wind_window_s; min_wind_mps, a slower mean has no
