@@ -30,6 +30,7 @@ __all__ = [
     "LinkLossSpec",
     "Partition",
     "ReceiverLinks",
+    "link_robot_ids",
     "parse_partitions",
     "parse_burst",
     "parse_links",
@@ -92,7 +93,8 @@ class ReceiverLinks:
 
 def parse_links(items: str | list[str]) -> dict[str, float]:
     """``"0->2=0.5,*->1=1"`` (or a list of such texts; ``,`` and ``;`` separate) →
-    {"0->2": 0.5, "*->1": 1.0}; raises ValueError naming the item."""
+    {"0->2": 0.5, "*->1": 1.0}; raises ValueError naming the item (a bad form, a self-link ``1->1``,
+    a probability outside [0, 1]). The mission config checks the ids against its team."""
     texts = [items] if isinstance(items, str) else list(items)
     out: dict[str, float] = {}
     for item in (t.strip() for text in texts for t in text.replace(";", ",").split(",") if t.strip()):
@@ -101,10 +103,20 @@ def parse_links(items: str | list[str]) -> dict[str, float]:
             src, dst = link.split("->")
             if not ((src == "*" or src.isdigit()) and (dst == "*" or dst.isdigit())) or src == dst == "*":
                 raise ValueError
-            out[f"{src}->{dst}"] = float(p)
+            key, loss = f"{src}->{dst}", float(p)
         except ValueError:
             raise ValueError(f"link {item!r} must look like 0->2=0.5 (ids or *, probability)") from None
+        if src == dst:
+            raise ValueError(f"link {item!r} is a self-link; a robot never receives from itself")
+        if not 0.0 <= loss <= 1.0:
+            raise ValueError(f"link {item!r}: the loss must be a probability in [0, 1], got {loss}")
+        out[key] = loss
     return out
+
+
+def link_robot_ids(link: str) -> tuple[int, ...]:
+    """The robot ids a link key names: ``"0->2"`` → (0, 2), ``"*->1"`` → (1,)."""
+    return tuple(int(end) for end in link.split("->") if end != "*")
 
 
 def parse_partitions(text: str) -> tuple[Partition, ...]:

@@ -139,11 +139,22 @@ def parse_name_list(text: str, allowed: list[str] | tuple[str, ...], key: str) -
     return list(dict.fromkeys(names))
 
 
+# the hint a refused --set key gives (tools/mission/config.py apply_overrides): gsl-bench's flags
+BENCH_FLAGS = {
+    "map": "--maps",
+    "seed": "--seeds",
+    "method": "--methods",
+    "sensors": "--sensors",
+    "robots": "--robots",
+    "plume": "--plume",
+}
+
+
 def mission_config(spec: RunSpec) -> MissionConfig:
     base = MissionConfig(
         map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed, plume=spec.plume
     )
-    return apply_overrides(base, spec.overrides)
+    return apply_overrides(base, spec.overrides, flags=BENCH_FLAGS)
 
 
 def design(

@@ -52,8 +52,8 @@ class LinkLossSpec:
             raise ValueError(f"default loss must be in [0, 1], got {self.default!r}")
         for k, v in self.links.items():
             src, _, dst = k.partition("->")
-            if not ((src == "*" or src.isdigit()) and (dst == "*" or dst.isdigit())):
-                raise ValueError(f"link {k!r} must be i->j, *->j or i->*")
+            if not ((src == "*" or src.isdigit()) and (dst == "*" or dst.isdigit())) or src == dst:
+                raise ValueError(f"link {k!r} must be i->j (i != j), *->j or i->*")
             if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
                 raise ValueError(f"link {k} loss must be in [0, 1], got {v!r}")
 

@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 
 from swarm.errors import ConfigError
-from swarm.linkloss import parse_burst, parse_links, parse_partitions
+from swarm.linkloss import link_robot_ids, parse_burst, parse_links, parse_partitions
 from swarm.robot import METHODS, RobotParams
 from swarm.sensor import builtin_sensor_file
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, LinkLossSpec
@@ -49,6 +52,10 @@ class MissionConfig:
         def bad(key, problem):
             return ConfigError("<mission>", key, problem)
 
+        for f in fields(self):  # frozen dataclasses do not check their annotations; --set and files do (_coerce)
+            value, expected = getattr(self, f.name), _FIELD_TYPES.get(f.type)
+            if expected is not None and (isinstance(value, bool) or not isinstance(value, expected[0])):
+                raise bad(f.name, f"expects {expected[1]}, got {value!r}")
         for key, allowed in (
             ("method", METHODS),
             ("sensors", SENSOR_SETTINGS),
@@ -59,8 +66,14 @@ class MissionConfig:
                 raise bad(key, f"must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
         if self.robots < 1:
             raise bad("robots", f"must be >= 1, got {self.robots}")
+        if self.seed < 0:
+            raise bad("seed", f"must be >= 0 (a numpy SeedSequence seed), got {self.seed}")
+        for key in ("control_period_s", "max_time_s", "belief_cell_m"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise bad(key, f"must be a positive, finite number, got {value}")
         if not 0.0 <= self.link_loss <= 1.0:
-            raise bad("link_loss", f"must be in [0, 1], got {self.link_loss}")
+            raise bad("link_loss", f"must be a probability in [0, 1], got {self.link_loss}")
         parsed = {}
         for key, parse in (
             ("link_links", parse_links),
@@ -72,11 +85,20 @@ class MissionConfig:
                 parsed[key] = parse(getattr(self, key))
             except ValueError as exc:
                 raise bad(key, str(exc)) from None
-        if not self.control_period_s > 0 or not self.max_time_s > 0:
-            raise bad("control_period_s", "control_period_s and max_time_s must be positive")
+        # every robot id a specification names must be one of the team (the * wildcard stays allowed)
+        team = f"the team's ids are 0..{self.robots - 1}"
+        for link in parsed["link_links"]:
+            outside = sorted(r for r in link_robot_ids(link) if r >= self.robots)
+            if outside:
+                raise bad("link_links", f"link {link!r} names robot {outside[0]}; {team}")
+        for part in parsed["link_partition"]:
+            outside = sorted(r for r in part.robots if r >= self.robots)
+            if outside:
+                raise bad("link_partition", f"partition {part.robots} names robot {outside[0]}; {team}")
         if any(not 0 <= r < self.robots for r in parsed["faults"]):
             raise bad("faults", f"robot ids must be in [0, {self.robots - 1}], got {sorted(parsed['faults'])}")
-        # the specifications are strings in the config (and the record); parsed once, here
+        # the specifications stay strings in the config (the record, the mission file); they are
+        # parsed once, here, and every user takes the typed values: fault_map() and link_spec()
         object.__setattr__(self, "_faults", parsed["faults"])
         try:
             link_spec = LinkLossSpec(
@@ -105,7 +127,21 @@ class MissionConfig:
         version = data.pop("schema_version", None)
         if version != MISSION_SCHEMA_VERSION:
             raise ConfigError(source, "schema_version", f"is {version!r}; this build reads {MISSION_SCHEMA_VERSION}")
-        return apply_overrides(MissionConfig(), _flatten(data), source=source, axes_allowed=True)
+        flat = _flatten(data)
+        for key in OWNED_ELSEWHERE.keys() & flat.keys():
+            # an older file: nothing to apply at the value it was written with; any other is an error below
+            if flat[key] == _OWNED_AS_WRITTEN[key]:
+                del flat[key]
+        hints = {f.name: f"the mission's {f.name}" for f in fields(cls)}
+        return apply_overrides(MissionConfig(), flat, source=source, axes_allowed=True, flags=hints)
+
+
+# the annotation (a string: this module has ``from __future__ import annotations``) → (types, words)
+_FIELD_TYPES = {
+    "int": (numbers.Integral, "an integer"),
+    "float": (numbers.Real, "a number"),
+    "str": (str, "a string"),
+}
 
 
 def parse_faults(text: str) -> dict[int, str]:
@@ -116,6 +152,8 @@ def parse_faults(text: str) -> dict[int, str]:
         rid, _, kind = item.partition(":")
         if not rid.isdigit() or kind not in FAULT_KINDS:
             raise ValueError(f"fault {item!r} must look like 1:stuck (kinds: {', '.join(FAULT_KINDS)})")
+        if int(rid) in out:
+            raise ValueError(f"robot {int(rid)} is given two faults ({out[int(rid)]}, {kind})")
         out[int(rid)] = kind
     return out
 
@@ -156,16 +194,55 @@ def preset_overrides(name: str) -> dict[str, object]:
 
 
 # ------------------------------------------------------------------------------------- overrides
-# the design's axes have their own flags; setting them through --set would make rows lie about their identity
-AXIS_KEYS = {
-    "map": "--maps",
-    "seed": "--seeds",
-    "method": "--methods",
-    "sensors": "--sensors",
+# the design's axes: a trial's identity (a bench row's key, a record's header), so each tool sets
+# them with its own flag, never with --set, or rows and records would lie about what they are
+AXIS_KEYS = ("map", "seed", "method", "sensors", "robots", "plume")
+
+# mission key → the flag that sets it in the tools of add_mission_arguments (gsl-run, swarm-up,
+# the swarm roles); the hint a refused --set key gives. gsl-bench passes its own (tools/bench.py).
+MISSION_FLAGS: dict[str, str] = {
+    "map": "--map",
     "robots": "--robots",
-    "robot.method": "--methods",
+    "method": "--method",
+    "sensors": "--sensors",
+    "seed": "--seed",
     "plume": "--plume",
+    "max_time_s": "--max-time-s",
+    "belief_codec": "--codec",
+    "link_loss": "--link-loss",
+    "link_links": "--links",
+    "link_partition": "--partition",
+    "link_burst": "--burst",
+    "faults": "--faults",
+    "sensor_file": "--sensor-file",
 }
+
+# keys of the robot's parameters that the build sets from elsewhere (tools/mission/build.py
+# build_robot replaces them): a --set of one would be accepted, written into the record and then
+# overridden. key → (the mission key that owns it, or None for a fixed value; where it comes from).
+# Checked by name before the dataclass walk, so the message stays right once a field is removed.
+OWNED_ELSEWHERE: dict[str, tuple[str | None, str]] = {
+    "robot.method": ("method", "the mission's method"),
+    "robot.belief_codec": ("belief_codec", "the mission's belief codec"),
+    "robot.radius_m": (None, "the robot body of the world physics (world/physics.py world_params)"),
+    "robot.poison_xy": ("faults", "the trial's true source for a robot given the poison fault"),
+    "robot.poison_radius_m": (None, "the poison fault (swarm/robot.py BeliefPoison.radius_m)"),
+}
+# what mission files written while these were fields of RobotParams hold for them: the defaults,
+# which the build replaced (or, for the poison radius, never varied)
+_OWNED_AS_WRITTEN = {
+    "robot.method": "belief-sharing",
+    "robot.belief_codec": DEFAULT_BELIEF_CODEC,
+    "robot.radius_m": 0.07,
+    "robot.poison_xy": None,
+    "robot.poison_radius_m": 0.5,
+}
+
+
+def _owner_hint(owner: str | None, flags: Mapping[str, str]) -> str:
+    if owner is None:
+        return "it is fixed (docs/settings.md)"
+    return f"use {flags[owner]}" if owner in flags else f"use --set {owner}"
 
 
 def parse_value(text: str) -> object:
@@ -256,14 +333,23 @@ def _flatten(tree: dict, prefix: str = "") -> dict[str, object]:
 
 
 def apply_overrides(
-    config: MissionConfig, overrides: dict[str, object] | tuple, source: str = "--set", axes_allowed: bool = False
+    config: MissionConfig,
+    overrides: dict[str, object] | tuple,
+    source: str = "--set",
+    axes_allowed: bool = False,
+    flags: Mapping[str, str] = MISSION_FLAGS,
 ) -> MissionConfig:
     """Apply dotted-key overrides (``robot.estimator.lag_aware``) to a config; every change at one
-    level is made in one ``replace`` so validators that relate two fields see both new values."""
+    level is made in one ``replace`` so validators that relate two fields see both new values.
+    A design axis (unless ``axes_allowed``, as a mission file is) and a key the build sets from
+    elsewhere are errors whose hint names the owner's flag in ``flags``, the calling tool's table."""
     tree: dict = {}
     for key, value in dict(overrides).items():
         if key in AXIS_KEYS and not axes_allowed:
-            raise ConfigError(source, key, f"is a design axis; use {AXIS_KEYS[key]}")
+            raise ConfigError(source, key, f"is a design axis; {_owner_hint(key, flags)}")
+        if key in OWNED_ELSEWHERE:
+            owner, origin = OWNED_ELSEWHERE[key]
+            raise ConfigError(source, key, f"is set by the build from {origin}; {_owner_hint(owner, flags)}")
         parts = key.split(".")
         if any(not p for p in parts):
             raise ConfigError(source, key, "empty path component")
@@ -335,26 +421,13 @@ def add_role_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--log-level", default="INFO")
 
 
-_FLAG_KEYS = {
-    "map": "map",
-    "robots": "robots",
-    "method": "method",
-    "sensors": "sensors",
-    "seed": "seed",
-    "plume": "plume",
-    "max_time_s": "max_time_s",
-    "codec": "belief_codec",
-    "link_loss": "link_loss",
-    "links": "link_links",
-    "partition": "link_partition",
-    "burst": "link_burst",
-    "faults": "faults",
-    "sensor_file": "sensor_file",
-}
+# argparse destination → mission key, for every flag of MISSION_FLAGS
+_FLAG_KEYS = {flag.removeprefix("--").replace("-", "_"): key for key, flag in MISSION_FLAGS.items()}
 
 
 def mission_from_args(args: argparse.Namespace) -> MissionConfig:
-    """The mission the flags (or ``--mission FILE``) describe; a bad value raises ConfigError."""
+    """The mission the flags (or ``--mission FILE``) describe; a bad value raises ConfigError
+    naming the flag and the mission key."""
     defaults = MissionConfig()
     if args.mission:
         given = (
@@ -369,8 +442,14 @@ def mission_from_args(args: argparse.Namespace) -> MissionConfig:
         if given:
             raise ConfigError(args.mission, "--mission", f"comes with {', '.join(given)}; give one or the other")
         return read_mission(args.mission)
-    config = MissionConfig(**{key: getattr(args, flag) for flag, key in _FLAG_KEYS.items()})
+    try:
+        config = MissionConfig(**{key: getattr(args, flag) for flag, key in _FLAG_KEYS.items()})
+    except ConfigError as exc:
+        raise ConfigError(MISSION_FLAGS.get(exc.key, exc.path), exc.key, exc.problem) from None
     overrides = {**preset_overrides(args.preset), **parse_set(args.set)}
+    for key in overrides.keys() & (MISSION_FLAGS.keys() - set(AXIS_KEYS)):
+        if getattr(config, key) != getattr(defaults, key):  # the flag was given: one of the two would be lost
+            raise ConfigError("--set", key, f"is given with {MISSION_FLAGS[key]} too; give one or the other")
     return apply_overrides(config, overrides) if overrides else config
 
 
