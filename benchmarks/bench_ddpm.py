@@ -17,12 +17,14 @@ from collections import defaultdict
 import numpy as np
 from scipy.stats import spearmanr
 
-from tools.mission import belief_grid
+from knowledge.build import belief_grid
+from knowledge.ddpm import DEFAULT_CHECKPOINT, encode_layout, load_checkpoint, predict_log, table_from_log
+from knowledge.mixing import matched_diffusivity_m2ps
+from knowledge.plume import PlumeModel, PlumeParams
+from tools.mission import assumed_mixing
 from tools.plume_dataset import TEST, TRAIN, VAL, build_dataset
-from world.ddpm import DEFAULT_CHECKPOINT, encode_layout, load_checkpoint, predict_log, table_from_log
 from world.maps import builtin_map_names, resolve_map
-from world.physics import matched_diffusivity_m2ps, world_params
-from world.plume import PlumeModel, PlumeParams
+from world.physics import world_params
 from world.wind import load_wind
 
 
@@ -87,7 +89,7 @@ def timing(ckpt, name: str) -> tuple[float, float, int]:
     cands = belief_grid(spec, 0.2).centers_m()
     t0 = time.perf_counter()
     params = PlumeParams()
-    k = matched_diffusivity_m2ps(wind, world_params(spec).gas, params)
+    k = matched_diffusivity_m2ps(wind, assumed_mixing(world_params(spec).gas), params)
     PlumeModel(wind, params, diffusivity_m2ps=k).table(cands)
     t1 = time.perf_counter()
     torch.set_num_threads(1)

@@ -1,4 +1,4 @@
-"""Benchmark of the exact plume model (world/plume.py) on the built-in maps.
+"""Benchmark of the exact plume model (knowledge/plume.py) on the built-in maps.
 
 Times, per map, on the 0.1 m plume grid: assembly of A, the splu factorization, one forward
 solve, one adjoint solve, the batched forward table for all candidates of the 0.2 m belief
@@ -29,9 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import median_time  # noqa: E402
 
+from knowledge.plume import PlumeModel, PlumeParams  # noqa: E402
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
-from world.plume import PlumeModel, PlumeParams  # noqa: E402
 from world.wind import potential_flow  # noqa: E402
 
 BELIEF_CELL_M = 0.2

@@ -24,11 +24,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
+from knowledge.plume import PlumeModel, PlumeParams, eddy_diffusivity_m2ps  # noqa: E402
 from world import filaments  # noqa: E402
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
 from world.physics import world_params  # noqa: E402
-from world.plume import PlumeModel, PlumeParams, eddy_diffusivity_m2ps  # noqa: E402
 from world.wind import load_wind  # noqa: E402
 
 

@@ -27,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_swarm import swarm_up  # noqa: E402
 from tables import emit, median_time  # noqa: E402
 
+from knowledge.build import belief_grid  # noqa: E402
 from swarm import fusion  # noqa: E402
 from swarm.allocation import allocate  # noqa: E402
 from swarm.wire import BeliefMessage, Wire  # noqa: E402
-from tools.mission import belief_grid  # noqa: E402
 from world.maps import resolve_map  # noqa: E402
 
 CELLS = {1000: 0.2, 4000: 0.1, 16000: 0.05}  # N_e (grid cells of the 10 m × 4 m map) → cell size

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables import emit  # noqa: E402
 
 from tools.batch import run_mission  # noqa: E402
-from tools.mission import MissionConfig, build_knowledge  # noqa: E402
+from tools.mission import MissionConfig, mission_knowledge  # noqa: E402
 
 
 def children_cpu_s() -> float:
@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     maps = args.maps.split(",")
     teams = [int(v) for v in args.teams.split(",") if v]
     for name in {*maps, args.topology_map}:
-        build_knowledge(MissionConfig(map=name))  # warm the caches outside the timings
+        mission_knowledge(MissionConfig(map=name))  # warm the caches outside the timings
 
     cmd = "benchmarks/bench_swarm.py" + (f" --out {args.out}" if args.out else "")
     lines = [

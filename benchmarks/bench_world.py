@@ -21,8 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tables import emit  # noqa: E402
 
+from knowledge.mixing import matched_plume_model  # noqa: E402
+from tools.mission import assumed_mixing  # noqa: E402
 from world.maps import builtin_map_names, resolve_map  # noqa: E402
-from world.physics import matched_plume_model, world_params  # noqa: E402
+from world.physics import world_params  # noqa: E402
 from world.scenario import draw_source, draw_starts  # noqa: E402
 from world.simulation import World  # noqa: E402
 from world.wind import load_wind  # noqa: E402
@@ -83,7 +85,7 @@ def main(argv=None) -> int:
         wind = load_wind(spec)
         t_wind = time.perf_counter() - t0
         t0 = time.perf_counter()
-        matched_plume_model(spec, wind)
+        matched_plume_model(wind, assumed_mixing(world_params(spec).gas))
         t_plume = time.perf_counter() - t0
         r = trial(spec, wind, args.seed, args.duration_s)
         lines.append(

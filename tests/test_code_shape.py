@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("swarm", "world", "tools", "configs")
+PACKAGES = ("swarm", "world", "knowledge", "tools", "configs")
 MAX_FUNCTION_LINES = 80
 
 

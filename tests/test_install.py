@@ -106,11 +106,13 @@ def installed(tmp_path_factory, wind_cache_dir) -> Installed:
 
 def test_the_installed_package_is_the_wheel_with_its_data(installed):
     probe = (
-        "import json, configs, swarm, tools, world\n"
+        "import json, configs, knowledge, swarm, tools, world\n"
+        "from knowledge.ddpm import DEFAULT_CHECKPOINT\n"
         "from world.maps import builtin_map_names\n"
         "from swarm.sensor import builtin_sensor_file\n"
         "from tools.zenoh_acl import builtin_zenoh_config_names\n"
-        "print(json.dumps({'files': [m.__file__ for m in (configs, swarm, tools, world)],\n"
+        "print(json.dumps({'files': [m.__file__ for m in (configs, knowledge, swarm, tools, world)],\n"
+        "                  'checkpoint': str(DEFAULT_CHECKPOINT),\n"
         "                  'maps': builtin_map_names(), 'sensor': str(builtin_sensor_file()),\n"
         "                  'zenoh': builtin_zenoh_config_names()}))\n"
     )
@@ -119,6 +121,7 @@ def test_the_installed_package_is_the_wheel_with_its_data(installed):
     assert all(f.startswith(site) for f in out["files"]), out["files"]
     assert out["maps"] == ["lab", "office", "warehouse", "wind_tunnel"]
     assert out["sensor"].startswith(site) and Path(out["sensor"]).is_file()
+    assert out["checkpoint"].startswith(site) and Path(out["checkpoint"]).is_file()  # the DDPM's weights
     assert {"peer", "router", "client", "router-acl"} <= set(out["zenoh"])
 
 

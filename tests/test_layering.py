@@ -1,13 +1,15 @@
 """The layering rules of docs/architecture.md as a test, checked on the import graph TRANSITIVELY
 (module A imports B, B imports C: A depends on C):
 
-1. ``swarm/`` never imports ``world/`` — nor ``tools/``, which imports world.
+1. ``swarm/`` never imports ``world/`` nor ``knowledge/`` — nor ``tools/``, which imports both.
 2. ``world/`` imports, of the other project packages, only ``swarm.wire`` (and its submodules),
    ``swarm.errors`` and the data package ``configs`` (the ``swarm`` package's ``__init__`` runs on
-   the way and is followed like any module).
-3. The world and robot cores — every module of ``swarm/`` and ``world/`` that is not a node
-   adapter — import no ``zenoh``: not themselves (not even inside a function), and not through
-   the modules they import at import time, so a core can be imported (and tested) without zenoh.
+   the way and is followed like any module); so never ``knowledge/``: the truth does not depend
+   on what the robots believe.
+3. The world, robot and knowledge cores — every module of ``swarm/``, ``world/`` and
+   ``knowledge/`` that is not a node adapter — import no ``zenoh``: not themselves (not even
+   inside a function), and not through the modules they import at import time, so a core can be
+   imported (and tested) without zenoh.
    A deferred import of an adapter (inside a function body) is allowed: it is how a package
    offers its adapter lazily (``swarm/node/__init__.py``'s ``RobotNode``). A node adapter is
    ``swarm/transport.py`` (or a ``transport`` package), a module of a ``node/`` package named
@@ -23,9 +25,15 @@
 6. ``importlib.import_module("x")`` and ``__import__("x")`` with a literal name are imports like
    any other; a dynamic import whose name is not a literal cannot be checked and is itself a
    violation.
+7. ``knowledge/`` (what the robots believe) imports no module of the ground truth's state: of
+   ``world/`` only the shared descriptions and solvers (:data:`WORLD_SHARED`: the map, its
+   geometry, the wind and its solver, the cache, the map readers), of ``swarm/`` only the grids
+   it builds and the errors, and no ``tools/``. Every module of ``world/`` is either shared or
+   truth (:data:`WORLD_TRUTH`), and a shared module imports only shared modules, so the rule holds
+   through them.
 
-Imports are read from the AST of every ``.py`` file of the four packages — relative imports
-resolved, imports inside functions and ``if``/``try`` blocks included (rules 1, 2 and 5 count
+Imports are read from the AST of every ``.py`` file of the five packages — relative imports
+resolved, imports inside functions and ``if``/``try`` blocks included (rules 1, 2, 5 and 7 count
 every import; rule 3 follows only import-time ones from module to module) — and importing
 ``a.b.c`` counts as importing ``a`` and ``a.b`` too (their ``__init__`` runs first), as does
 importing a module of a package."""
@@ -39,9 +47,33 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("swarm", "world", "tools", "configs")
-CODE = ("swarm", "world", "tools")  # configs/ is data
+PACKAGES = ("swarm", "world", "knowledge", "tools", "configs")
+CODE = ("swarm", "world", "knowledge", "tools")  # configs/ is data
+CORES = ("swarm", "world", "knowledge", "configs")  # no zenoh, not even through an import
 WORLD_MAY_IMPORT = ("swarm.wire", "swarm.errors")
+# world/ as two kinds of module. Shared: descriptions of the environment and the solvers that turn
+# a description into fields — the truth builds its world from them and the robots' model its own
+# belief, each from its own description. Truth: the ground truth's state (the gas, the bodies, the
+# simulation, the trial's draws and its default physics, the world node).
+WORLD_SHARED = (
+    "world",  # the package's __init__
+    "world.maps",
+    "world.rosmap",
+    "world.gaden",
+    "world.geometry",
+    "world.flow",
+    "world.wind",
+    "world.cache",
+)
+WORLD_TRUTH = (
+    "world.filaments",
+    "world.kinematics",
+    "world.simulation",
+    "world.scenario",
+    "world.physics",
+    "world.node",
+)
+KNOWLEDGE_MAY_IMPORT = ("swarm", "swarm.grids", "swarm.errors", *WORLD_SHARED)  # "swarm": the package's __init__
 ZENOH_TOOLS = ("swarm_cli",)  # tools/ modules besides *_node.py that may import zenoh
 
 
@@ -224,23 +256,44 @@ def _listed(chains: dict[str, list[str]], bad: list[str]) -> str:
     return "; ".join(f"{t}{_via(chains, t)}" for t in first if not any(o.startswith(t + ".") for o in first))
 
 
-def _forbidden(package: str, name: str) -> bool:
-    """Whether a module of ``package`` may not depend on ``name`` (rules 1, 2 and 5)."""
+def _within(name: str, modules: tuple[str, ...]) -> bool:
+    return any(name == m or name.startswith(m + ".") for m in modules)
+
+
+def _allowed_for_knowledge(name: str) -> bool:
     top = name.split(".")[0]
-    if package == "swarm":
-        return top in ("world", "tools")
-    if package == "world":
-        return not _allowed_for_world(name)
-    if package == "configs":
+    if top in ("knowledge", "configs") or top not in PACKAGES:
+        return True
+    if top in ("world", "swarm"):  # exact names: a shared module's submodules are not shared by that
+        return name in KNOWLEDGE_MAY_IMPORT
+    return False
+
+
+def _forbidden(mod: Module, name: str) -> bool:
+    """Whether module ``mod`` may not depend on ``name`` (rules 1, 2, 5 and 7)."""
+    top = name.split(".")[0]
+    if mod.package == "swarm":
+        return top in ("world", "knowledge", "tools")
+    if mod.package == "world":
+        if mod.name in WORLD_SHARED and top == "world":
+            return name not in WORLD_SHARED  # a shared module stays shared: it imports no truth
+        return not _allowed_for_world(name)  # (so no knowledge/ either: rule 2)
+    if mod.package == "knowledge":
+        return not _allowed_for_knowledge(name)
+    if mod.package == "configs":
         return top in CODE
     return False
 
 
-RULE = {
-    "swarm": "swarm/ imports {}",
-    "world": "world/ imports {} (only swarm.wire and swarm.errors and configs are allowed)",
-    "configs": "configs/ (data) imports {}",
-}
+def rule(mod: Module, bad: list[str]) -> str:
+    if mod.package == "world" and mod.name in WORLD_SHARED and all(t.startswith("world") for t in bad):
+        return "world/ shared module imports {} (a shared description or solver imports only shared world modules)"
+    return {
+        "swarm": "swarm/ imports {}",
+        "world": "world/ imports {} (only swarm.wire and swarm.errors and configs are allowed)",
+        "knowledge": "knowledge/ imports {} (only the shared world modules, swarm.grids, swarm.errors and configs)",
+        "configs": "configs/ (data) imports {}",
+    }[mod.package]
 
 
 def violations(root: Path) -> list[str]:
@@ -251,11 +304,11 @@ def violations(root: Path) -> list[str]:
         rel = mod.rel.as_posix()
         found += [f"{rel}: {problem}" for problem in mod.problems]
         chains = reach(modules, name)
-        if bad := [t for t in sorted(chains) if _forbidden(mod.package, t)]:
-            found.append(f"{rel}: " + RULE[mod.package].format(_listed(chains, bad)))
+        if bad := [t for t in sorted(chains) if _forbidden(mod, t)]:
+            found.append(f"{rel}: " + rule(mod, bad).format(_listed(chains, bad)))
         if mod.is_adapter:
             continue
-        if mod.package in ("swarm", "world", "configs"):
+        if mod.package in CORES:
             # a core imports no zenoh itself (not even in a function) and nothing that imports it
             # when imported; a deferred import of an adapter is how a package offers it lazily
             at_import = reach(modules, name, eager=True)
@@ -277,11 +330,25 @@ def test_the_project_checker_sees_the_real_graph():
     """Guards against a checker that passes because it reads nothing: today's tree has these edges."""
     modules = scan(ROOT)
     zenoh_users = {n for n, m in modules.items() if "zenoh" in m.imports}
-    assert {n.split(".")[0] for n in zenoh_users} == set(CODE), zenoh_users  # the node adapters
+    assert {n.split(".")[0] for n in zenoh_users} == {"swarm", "world", "tools"}, zenoh_users  # the node adapters
     assert all(modules[n].is_adapter for n in zenoh_users)
     assert any("swarm.wire" in reach(modules, n) for n in modules if n.startswith("world."))  # the world node
     assert {"world.simulation", "swarm.robot"} <= set(reach(modules, "tools.batch"))
     assert not modules["swarm.robot"].is_adapter and not modules["world.simulation"].is_adapter
+    # the robots' model is built on the shared solvers, and the mission builder sees both sides
+    assert {"world.wind", "world.maps", "swarm.grids", "knowledge.plume_models"} <= set(
+        reach(modules, "knowledge.build")
+    )
+    assert {"knowledge.build", "world.simulation"} <= set(reach(modules, "tools.mission.build"))
+
+
+def test_every_world_module_is_shared_or_truth():
+    """A new world module must be classified, so rule 7 knows whether the robots' model may use it."""
+    world = [n for n in scan(ROOT) if n.split(".")[0] == "world"]
+    unclassified = [n for n in world if n not in WORLD_SHARED and not _within(n, WORLD_TRUTH)]
+    assert unclassified == [], f"add these to WORLD_SHARED or WORLD_TRUTH: {unclassified}"
+    assert not set(WORLD_SHARED) & {n for n in world if _within(n, WORLD_TRUTH)}
+    assert set(WORLD_SHARED) | set(WORLD_TRUTH) <= set(world)  # no stale names
 
 
 def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
@@ -304,6 +371,16 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
         ({"swarm/bad.py": "from tools.batch import build_world\n"}, "swarm/bad.py: swarm/ imports tools"),
         ({"world/bad.py": "from swarm.estimator import rank\n"}, "only swarm.wire and swarm.errors"),
         ({"world/bad.py": "import tools.batch\n"}, "world/bad.py: world/ imports tools"),
+        # the robots' model and the truth (rule 7)
+        ({"swarm/bad.py": "from knowledge.plume import PlumeModel\n"}, "swarm/bad.py: swarm/ imports knowledge"),
+        ({"world/bad.py": "from knowledge import plume\n"}, "world/bad.py: world/ imports knowledge"),
+        ({"knowledge/bad.py": "from world.simulation import World\n"}, "knowledge/ imports world.simulation"),
+        ({"knowledge/bad.py": "import world.filaments\n"}, "knowledge/ imports world.filaments"),
+        ({"knowledge/bad.py": "def f():\n    from world.node import machine\n"}, "knowledge/ imports world.node"),
+        ({"knowledge/bad.py": "from swarm.robot import Robot\n"}, "knowledge/ imports swarm.robot"),
+        ({"knowledge/bad.py": "import tools.mission\n"}, "knowledge/ imports tools.mission"),
+        ({"knowledge/bad.py": "import zenoh\n"}, "knowledge/bad.py: imports zenoh outside"),
+        ({"world/maps.py": "from world.physics import world_params\n"}, "world/ shared module imports world.physics"),
         (
             {"configs/__init__.py": "from world.maps import MapSpec\n"},
             "configs/__init__.py: configs/ (data) imports world",
@@ -382,6 +459,22 @@ def test_layering_check_catches_violations(tmp_path, files, expected):
             "swarm/sub/a.py",
             "swarm/ imports world.maps (via swarm.helper)",
         ),
+        # knowledge -> a shared world module -> a truth module: the model reaches the truth through it
+        (
+            {"knowledge/a.py": "from world.wind import load_wind\n", "world/wind.py": "import world.scenario\n"},
+            "knowledge/a.py",
+            "knowledge/ imports world.scenario (via world.wind)",
+        ),
+        # knowledge -> tools -> world.simulation
+        (
+            {
+                "knowledge/a.py": "from . import b\n",
+                "knowledge/b.py": "from tools import batch\n",
+                "tools/batch.py": "import world.simulation\n",
+            },
+            "knowledge/a.py",
+            "knowledge/ imports tools.batch (via knowledge.b)",
+        ),
         # world -> swarm.wire -> swarm.grids: the wire may not pull in the rest of swarm for world
         (
             {
@@ -449,6 +542,14 @@ def test_layering_allows_the_permitted_imports(tmp_path):
             "world/node/machine.py": "from world.simulation import World\nfrom world.node.checkpoint import read\n",
             "world/node/checkpoint.py": "import numpy\n",
             "world/world_node.py": "import zenoh\n",
+            # the robots' model on the shared descriptions and solvers; the tools see both sides
+            "knowledge/__init__.py": "",
+            "knowledge/plume.py": "from world.flow import WindField\nfrom world.cache import content_key\n",
+            "knowledge/build.py": "from . import plume\nfrom world.wind import load_wind\n"
+            "from world.geometry import rasterize\nfrom world.maps import MapSpec\nimport world.rosmap, world.gaden\n"
+            "from swarm.grids import BeliefGrid\nfrom swarm.errors import MapError\nimport configs\nimport scipy\n",
+            "world/wind.py": "from world.maps import MapSpec\nfrom world.flow import WindField\n",
+            "tools/mission.py": "from knowledge.build import build\nfrom world.simulation import World\n",
             "tools/ok.py": "import world.maps\nimport swarm.fusion\nimport importlib\n"
             "importlib.import_module('world.maps')\n",
             # tools may import node modules, so they reach zenoh through them

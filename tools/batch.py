@@ -16,7 +16,7 @@ from swarm.recovery import History, RecoveryLinks, RecoveryRequest, recovery_rng
 from swarm.robot import DECLARED, Robot
 from swarm.sensor import SensorParams
 from swarm.wire import BeliefMessage, LinkLossSpec, Message
-from tools.mission import MissionConfig, build_knowledge, build_robot, build_world, compose_record, mission_wire
+from tools.mission import MissionConfig, build_robot, build_world, compose_record, mission_knowledge, mission_wire
 from world.maps import MapSpec
 from world.simulation import World
 
@@ -59,7 +59,7 @@ def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) ->
     """Draw the trial from the seed and set up the world and the robots (tools.mission.build;
     the streams are laid out in ``trial_streams``)."""
     spec, world = build_world(config, cache_dir)
-    knowledge = build_knowledge(config, cache_dir)
+    knowledge = mission_knowledge(config, cache_dir)
     robots = [build_robot(config, m, knowledge) for m in range(config.robots)]
     return Mission(
         config,

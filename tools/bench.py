@@ -15,13 +15,13 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import TextIO
 
+from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError, GslError
 from swarm.robot import METHODS, PAPER_METHODS
 from tools.batch import build_mission, run_mission
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
 from tools.progress import LineProgress
 from world.maps import builtin_map_names, resolve_map
-from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")

@@ -25,8 +25,8 @@ from swarm.transport import free_tcp_ports
 from tools.mission import (
     MissionConfig,
     add_role_arguments,
-    build_knowledge,
     mission_from_args,
+    mission_knowledge,
     write_mission,
 )
 from tools.mission.record import SUMMARY_KEYS, summary_lines
@@ -111,7 +111,7 @@ def up_main(argv: list[str] | None = None) -> int:
         # solve (or load) the wind and the plume table once here, so the N + 1 children only read the cache
         t_prep = time.perf_counter()
         load_sensor_params(config.sensor_file)  # a bad sensor file fails here, not in N robots
-        build_knowledge(config, args.cache_dir)
+        mission_knowledge(config, args.cache_dir)
         print(
             f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
             "(cached on disk)",

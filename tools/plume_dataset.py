@@ -20,14 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
+from knowledge.build import belief_grid
+from knowledge.ddpm import DDPM_VERSION, DDPMConfig, log_target
+from knowledge.plume import PLUME_VERSION, PlumeParams
+from knowledge.plume_models import ExactPlume
 from swarm.errors import ConfigError, GslError
-from tools.mission import belief_grid
+from tools.mission import assumed_mixing
 from tools.progress import LineProgress
 from world.cache import _digest, content_key, default_cache_dir, load_arrays, save_arrays
-from world.ddpm import DDPM_VERSION, DDPMConfig, log_target
 from world.maps import MapSpec, builtin_map_names, parse_map, resolve_map
-from world.plume import PLUME_VERSION, PlumeParams
-from world.plume_models import ExactPlume
+from world.physics import world_params
 from world.wind import SOLVER_VERSION, WindSolveError, load_wind
 
 DATASET_VERSION = "ddpm-data-1"
@@ -167,7 +169,9 @@ def _layout_data(
     cands = belief_grid(spec, BELIEF_CELL_M).centers_m()
     if role != "builtin" and len(cands) > params.sources_per_random_layout:
         cands = cands[np.sort(rng.choice(len(cands), params.sources_per_random_layout, replace=False))]
-    table = ExactPlume(PlumeParams()).table(spec, wind, cands, cache_dir=cache_dir)
+    # the targets: the exact model matched to the gas the world releases on this layout
+    mixing = assumed_mixing(world_params(spec).gas)
+    table = ExactPlume(PlumeParams()).table(spec, wind, cands, mixing, cache_dir=cache_dir)
     ny, nx = wind.coarsen(round(config.cell_size_m / wind.cell_size_m)).shape
     targets = log_target(table.T.reshape(len(cands), ny, nx), config)
     if role == "test":

@@ -11,12 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
+from knowledge.mixing import matched_plume_model
 from swarm.errors import GslError
 from tools.figures import draw_solid_mask
+from tools.mission import assumed_mixing
 from world import filaments
 from world.geometry import rasterize
 from world.maps import MapSpec, builtin_map_names, resolve_map
-from world.physics import matched_plume_model, world_params
+from world.physics import world_params
 from world.wind import load_wind
 
 log = logging.getLogger("world-render")
@@ -199,8 +201,8 @@ def render_gas(spec, wind, source_xy, seed: int, average_s: float, out: Path) ->
 
 
 def render_plume(spec, wind, source_xy, path: Path) -> None:
-    model = matched_plume_model(spec, wind)
     params = world_params(spec)
+    model = matched_plume_model(wind, assumed_mixing(params.gas))
     field = model.forward(source_xy, params.gas.release_ppm_m2ps)
     field = np.where(model.wind.solid, np.nan, field)
     fig, ax, draw = _axes(spec, f"{spec.name}: plume model (steady ADE, {model.h:.2f} m cells) for the source")

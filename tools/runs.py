@@ -19,7 +19,7 @@ METHOD_LABEL = {
 }
 METHOD_SHORT = {"belief-sharing": "BS", "measurement-aggregation": "MA", "surge-cast": "SC", "infotaxis": "IT"}
 SENSOR_ORDER = ("uncalibrated", "calibrated")
-# world.plume_models' names, DEFAULT_PLUME_MODEL first (not imported: 1.2 s of imports for a CSV
+# knowledge.plume_models' names, DEFAULT_PLUME_MODEL first (not imported: 1.2 s of imports for a CSV
 # tool); rows written before the plume axis are exact
 PLUME_ORDER = ("exact", "ddpm")
 Z_95 = float(stats.norm.ppf(0.975))

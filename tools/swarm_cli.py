@@ -31,11 +31,11 @@ from swarm.transport import (
 from swarm.wire import Keys, Wire
 from tools.mission import (
     add_role_arguments,
-    build_knowledge,
     build_robot,
     build_world,
     compose_record,
     mission_from_args,
+    mission_knowledge,
     mission_wire,
 )
 
@@ -239,7 +239,7 @@ def robot_main(argv: list[str] | None = None) -> int:
             raise ConfigError("--id", "id", f"must be in [0, {config.robots - 1}] for a team of {config.robots}")
         settings = settings_from_args(args)
         settings.config()  # a bad Zenoh file fails here with exit code 2
-        knowledge = build_knowledge(config, args.cache_dir)
+        knowledge = mission_knowledge(config, args.cache_dir)
         robot = build_robot(config, args.id, knowledge)
     except GslError as exc:
         return bad_input("swarm-robot", exc)

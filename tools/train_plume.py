@@ -1,4 +1,4 @@
-"""gsl-train-plume: train the DDPM (world/ddpm.py) on a gsl-plume-dataset dataset, seeded and
+"""gsl-train-plume: train the DDPM (knowledge/ddpm.py) on a gsl-plume-dataset dataset, seeded and
 deterministic on the CPU, with early stopping on the validation sources; writes a checkpoint.
 
 Training is reproducible bit for bit for the same dataset, seed and ``--threads`` (torch's
@@ -17,6 +17,16 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from knowledge.ddpm import (
+    DEFAULT_CHECKPOINT,
+    Checkpoint,
+    DDPMConfig,
+    encode_layout,
+    ensemble,
+    load_checkpoint,
+    save_checkpoint,
+    source_channel,
+)
 from swarm.errors import ConfigError, GslError
 from tools.plume_dataset import (
     TRAIN,
@@ -28,16 +38,6 @@ from tools.plume_dataset import (
     dataset_params,
 )
 from tools.progress import LineProgress
-from world.ddpm import (
-    DEFAULT_CHECKPOINT,
-    Checkpoint,
-    DDPMConfig,
-    encode_layout,
-    ensemble,
-    load_checkpoint,
-    save_checkpoint,
-    source_channel,
-)
 from world.wind import load_wind
 
 
@@ -284,7 +284,7 @@ def train(
     initialisation. ``cache_dir``: where the layouts' winds are cached (wind channels only)."""
     import torch
 
-    from world.ddpm import build_network
+    from knowledge.ddpm import build_network
 
     saved_threads = torch.get_num_threads()
     saved_det = torch.are_deterministic_algorithms_enabled()

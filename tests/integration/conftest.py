@@ -5,14 +5,14 @@ from __future__ import annotations
 import pytest
 from swarm_helpers import SwarmUp
 
-from tools.mission import MissionConfig, build_knowledge
+from tools.mission import MissionConfig, mission_knowledge
 
 
 @pytest.fixture(scope="session")
 def warm_cache(wind_cache_dir):
     """Wind fields and plume tables of the maps used here, solved once in this process."""
     for name in ("wind_tunnel", "office"):
-        build_knowledge(MissionConfig(map=name), wind_cache_dir)
+        mission_knowledge(MissionConfig(map=name), wind_cache_dir)
     return wind_cache_dir
 
 

@@ -32,7 +32,7 @@ import pytest
 
 from tools.batch import run_mission
 from tools.launcher import _die_with_parent
-from tools.mission import MissionConfig, build_knowledge
+from tools.mission import MissionConfig, mission_knowledge
 from tools.zenoh_acl import client_config, router_config, write
 
 pytestmark = pytest.mark.zenoh
@@ -165,7 +165,7 @@ class Proc:
 @pytest.fixture(scope="module")
 def warm_office(wind_cache_dir):
     """The office's wind field and plume table solved once here: the children only read the cache."""
-    build_knowledge(MissionConfig(map="office"), wind_cache_dir)
+    mission_knowledge(MissionConfig(map="office"), wind_cache_dir)
     return wind_cache_dir
 
 

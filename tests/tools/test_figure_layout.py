@@ -12,8 +12,8 @@ import pytest
 
 matplotlib.use("Agg")
 
+from knowledge.build import belief_grid  # noqa: E402
 from tools.figures import draw_solid_mask, mission_figure, panel_grid  # noqa: E402
-from tools.mission.build import belief_grid  # noqa: E402
 from tools.render import _axes, _figsize  # noqa: E402
 from world.maps import load_map  # noqa: E402
 

@@ -219,8 +219,8 @@ def test_an_altered_wind_file_is_refused_on_load(tmp_path):
 
 
 def test_gas_and_plume_model_run_on_the_imported_wind(tmp_path):
+    from knowledge.plume import PlumeModel, PlumeParams
     from world.filaments import FilamentParams, concentration, warm_up
-    from world.plume import PlumeModel, PlumeParams
 
     _, out = run_import(tmp_path, scenario(tmp_path, obstacle=True, v_amp=0.1))
     spec = load_map(out)

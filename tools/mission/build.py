@@ -1,26 +1,29 @@
 """What a mission is made of, built from its config the same way in both runtimes: the trial's
-seed streams, the world, the robots' prior knowledge (map, candidate cells, plume table), each
-robot with its sensor and generator, and the mission's wire."""
+seed streams, the world, the robots' model description (by default copies of the truth's values)
+and the prior knowledge built from it (knowledge/build.py: map, candidate cells, plume table),
+each robot with its sensor and generator, and the mission's wire. This module sees both the
+truth and the robots' model; neither sees the other."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from knowledge.build import Knowledge, ModelDescription, build_knowledge
+from knowledge.mixing import TurbulentMixing
+from knowledge.plume import PlumeParams
 from swarm.baselines.registry import robot_class
 from swarm.errors import ConfigError
-from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.grids import BeliefGrid
 from swarm.robot import SURGE_CAST, Robot
 from swarm.sensor import load_sensor_params
 from swarm.wire import Keys, Wire
 from tools.mission.config import MissionConfig
-from world.geometry import rasterize
+from world.filaments import FilamentParams
 from world.maps import MapSpec, resolve_map
 from world.physics import world_params
-from world.plume import PlumeParams
-from world.plume_models import plume_model
 from world.scenario import draw_source, draw_starts
 from world.simulation import World
 from world.wind import load_wind
@@ -28,32 +31,10 @@ from world.wind import load_wind
 PAPER_BASELINES_OHM = (100.0, 500.0, 1500.0)
 
 
-@dataclass(frozen=True, eq=False)
-class Knowledge:
-    """What every robot knows before it starts: the map it plans on, the candidate cells and the
-    plume model's prediction table (built from the map, never from the world's ground truth)."""
-
-    spec: MapSpec
-    grid: BeliefGrid
-    occupancy: OccupancyGrid
-    table: PredictionTable
-    robot_radius_m: float
-
-
 def trial_streams(config: MissionConfig) -> list[np.random.SeedSequence]:
     """The seed streams of a trial: trial draws, gas, link model, then one per robot — so the four
     configurations of a trial (method × sensors) share the source, the starts and the gas field."""
     return np.random.SeedSequence(config.seed).spawn(3 + config.robots)
-
-
-def belief_grid(spec: MapSpec, cell_size_m: float) -> BeliefGrid:
-    """Candidate cells of ``cell_size_m`` whose centre is in free space."""
-    nx = round(spec.width_m / cell_size_m)
-    ny = round(spec.height_m / cell_size_m)
-    xs = (np.arange(nx) + 0.5) * cell_size_m
-    ys = (np.arange(ny) + 0.5) * cell_size_m
-    free = np.array([[spec.is_free(x, y) for x in xs] for y in ys])
-    return BeliefGrid(cell_size_m=cell_size_m, free=free)
 
 
 def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, World]:
@@ -68,18 +49,32 @@ def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> t
     return spec, World(spec, wind, source, starts, gas_rng, params)
 
 
-def build_knowledge(config: MissionConfig, cache_dir: str | Path | None = None) -> Knowledge:
-    """The map, belief grid and plume table the robots of this mission use."""
+def assumed_mixing(gas: FilamentParams) -> TurbulentMixing:
+    """The truth's filament mixing as the model's own parameters: each field of TurbulentMixing
+    copied from the FilamentParams field of the same name."""
+    return TurbulentMixing(**{f.name: getattr(gas, f.name) for f in fields(TurbulentMixing)})
+
+
+def model_description(config: MissionConfig) -> ModelDescription:
+    """The environment the robots of this mission assume: by default the truth's — its map, and
+    copies of its filament mixing and robot radius (``world_params``) — so the knowledge matches
+    the world without being built from it."""
     spec = resolve_map(config.map)
-    wind = load_wind(spec, cache_dir=cache_dir)
-    params = world_params(spec)
-    grid = belief_grid(spec, config.belief_cell_m)
-    plume = PlumeParams()
-    values = plume_model(config.plume).table(spec, wind, grid.centers_m(), cache_dir=cache_dir)
-    coarse_shape = (round(spec.height_m / plume.cell_size_m), round(spec.width_m / plume.cell_size_m))
-    table = PredictionTable(cell_size_m=plume.cell_size_m, shape=coarse_shape, values=values)
-    occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
-    return Knowledge(spec, grid, occupancy, table, params.robot.radius_m)
+    truth = world_params(spec)
+    return ModelDescription(
+        spec=spec,
+        mixing=assumed_mixing(truth.gas),
+        plume=PlumeParams(),
+        plume_model=config.plume,
+        belief_cell_m=config.belief_cell_m,
+        robot_radius_m=truth.robot.radius_m,
+    )
+
+
+def mission_knowledge(config: MissionConfig, cache_dir: str | Path | None = None) -> Knowledge:
+    """The map, belief grid and plume table the robots of this mission use (knowledge.build, from
+    the mission's model description)."""
+    return build_knowledge(model_description(config), cache_dir)
 
 
 def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:

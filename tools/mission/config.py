@@ -12,13 +12,13 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 
+from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError
 from swarm.linkloss import link_robot_ids, parse_burst, parse_links, parse_partitions
 from swarm.robot import METHODS, RobotParams
 from swarm.sensor import builtin_sensor_file
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, LinkLossSpec
 from world.maps import builtin_map_names
-from world.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 
 SENSOR_SETTINGS = ("uncalibrated", "calibrated")
 FAULT_KINDS = ("stuck", "reversed", "poison")
@@ -38,7 +38,7 @@ class MissionConfig:
     control_period_s: float = 0.2
     max_time_s: float = 900.0
     belief_cell_m: float = 0.2
-    plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (world.plume_models registry)
+    plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (knowledge.plume_models registry)
     link_loss: float = 0.0
     link_links: str = ""  # per-link losses, "0->2=0.5,*->1=0.2"
     link_partition: str = ""  # robots cut off for a while, "1@60-120" (simulated seconds)

@@ -9,9 +9,9 @@ from dataclasses import asdict, replace
 
 import numpy as np
 
+from knowledge.build import belief_grid
 from swarm.grids import BeliefGrid
 from swarm.wire import ReportMessage
-from tools.mission.build import belief_grid
 from tools.mission.config import MissionConfig
 from world.cache import json_default
 from world.maps import resolve_map

@@ -34,11 +34,11 @@ from typing import Any, cast
 import numpy as np
 from scipy import ndimage
 
+from knowledge.plume import PlumeParams
 from swarm.errors import ConfigError, DDPMCheckpointError  # the tools import DDPMCheckpointError from here
 from world.flow import WindField
 from world.geometry import INLET, OUTLET, WALL, rasterize
 from world.maps import MapSpec
-from world.plume import PlumeParams
 
 DDPM_VERSION = "ddpm-unetex-1"
 CHECKPOINT_FORMAT = 1
@@ -62,7 +62,7 @@ class DDPMConfig:
     wind_channels: also feed the wind (u, v in m/s on the plume grid) as two input channels; the
         table then needs the map's wind. False is the seed authors' inputs.
     source_skip: the network adds a learned multiple of max(log10 s, −1) of its source channel s to
-        its output (world/ddpm_net.py): keeps the plume's peak at the source. False: plain UNetEx.
+        its output (knowledge/ddpm_net.py): keeps the plume's peak at the source. False: plain UNetEx.
     """
 
     filters: tuple[int, ...] = (8, 16, 32, 32)
@@ -247,7 +247,7 @@ def log_target(fields: np.ndarray, config: DDPMConfig = DDPMConfig()) -> np.ndar
 
 def build_network(config: DDPMConfig):
     """A fresh UNetEx for ``config`` (torch imported here)."""
-    from world.ddpm_net import UNetEx
+    from knowledge.ddpm_net import UNetEx
 
     return UNetEx(
         config.in_channels, 1, config.kernel_size, tuple(config.filters), config.layers, source_skip=config.source_skip
@@ -301,7 +301,7 @@ class Checkpoint:
             nets.append(net)
         if len(nets) == 1:
             return nets[0]
-        from world.ddpm_net import ClippedMean
+        from knowledge.ddpm_net import ClippedMean
 
         return ClippedMean(nets, self.config.log_floor, 0.0).eval()
 

@@ -15,12 +15,12 @@ from typing import Protocol
 
 import numpy as np
 
+from knowledge.mixing import TurbulentMixing, matched_diffusivity_m2ps
+from knowledge.plume import PlumeParams, _array_digest, load_plume_table
 from swarm.errors import UnknownNameError
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
 from world.maps import MapSpec
-from world.physics import matched_diffusivity_m2ps, world_params
-from world.plume import PlumeParams, _array_digest, load_plume_table
 
 log = logging.getLogger(__name__)
 
@@ -30,15 +30,24 @@ class PlumeTableModel(Protocol):
 
     name: str
 
+    params: PlumeParams  # the plume grid (``params.cell_size_m``) the table is on
+
     def table(
-        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+        self,
+        spec: MapSpec,
+        wind: WindField,
+        candidates_xy: np.ndarray,
+        mixing: TurbulentMixing,
+        *,
+        cache_dir: str | Path | None = None,
     ) -> np.ndarray:
-        """(ny·nx, N_e) float32 on the plume grid of ``PlumeParams().cell_size_m``."""
+        """(ny·nx, N_e) float32 on the plume grid of ``params.cell_size_m``, for the map, wind and
+        turbulent mixing the robots assume (a model that learnt its own mixing ignores ``mixing``)."""
         ...
 
 
 class ExactPlume:
-    """The finite-volume steady ADE (world/plume.py) with K matched to the world's filaments."""
+    """The finite-volume steady ADE (knowledge/plume.py) with K matched to the assumed mixing."""
 
     name = "exact"
 
@@ -46,9 +55,15 @@ class ExactPlume:
         self.params = params
 
     def table(
-        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+        self,
+        spec: MapSpec,
+        wind: WindField,
+        candidates_xy: np.ndarray,
+        mixing: TurbulentMixing,
+        *,
+        cache_dir: str | Path | None = None,
     ) -> np.ndarray:
-        k = matched_diffusivity_m2ps(wind, world_params(spec).gas, self.params)
+        k = matched_diffusivity_m2ps(wind, mixing, self.params)
         return load_plume_table(
             wind,
             candidates_xy,
@@ -62,7 +77,7 @@ class ExactPlume:
 
 
 class DDPMPlume:
-    """The trained U-Net (world/ddpm.py); by default the committed checkpoint of the built-in maps.
+    """The trained U-Net (knowledge/ddpm.py); by default the committed checkpoint of the built-in maps.
 
     The seed authors' inputs read only the map (labels, distances, inlet speeds) and the candidates;
     a checkpoint with wind channels also reads the map's wind. The table is cached under a key of
@@ -71,17 +86,33 @@ class DDPMPlume:
 
     name = "ddpm"
 
-    def __init__(self, checkpoint: str | Path | None = None, batch: int = 64, threads: int = 1):
-        from world.ddpm import DEFAULT_CHECKPOINT
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        batch: int = 64,
+        threads: int = 1,
+        params: PlumeParams = PlumeParams(),
+    ):
+        from knowledge.ddpm import DEFAULT_CHECKPOINT
+
+        self.params = params  # the checkpoint must predict on this grid (checked when it is read)
 
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.batch = batch
         self.threads = threads
 
     def table(
-        self, spec: MapSpec, wind: WindField, candidates_xy: np.ndarray, *, cache_dir: str | Path | None = None
+        self,
+        spec: MapSpec,
+        wind: WindField,
+        candidates_xy: np.ndarray,
+        mixing: TurbulentMixing | None = None,
+        *,
+        cache_dir: str | Path | None = None,
     ) -> np.ndarray:
-        from world.ddpm import DDPM_VERSION, DDPMCheckpointError, ddpm_table, file_sha256, load_checkpoint
+        """The table the checkpoint predicts; ``mixing`` is not read (the network learnt the
+        mixing of its training data)."""
+        from knowledge.ddpm import DDPM_VERSION, DDPMCheckpointError, ddpm_table, file_sha256, load_checkpoint
 
         if not self.checkpoint.exists():
             raise DDPMCheckpointError(self.checkpoint, "no such checkpoint (retrain with gsl-train-plume)")
@@ -108,7 +139,13 @@ class DDPMPlume:
         saved = torch.get_num_threads()
         torch.set_num_threads(self.threads)  # one core by default: missions run beside other work
         try:
-            table = ddpm_table(load_checkpoint(self.checkpoint), spec, cands, self.batch, wind=wind)
+            ckpt = load_checkpoint(self.checkpoint)
+            if ckpt.config.cell_size_m != self.params.cell_size_m:
+                raise DDPMCheckpointError(
+                    self.checkpoint,
+                    f"predicts on a {ckpt.config.cell_size_m} m grid, the plume grid is {self.params.cell_size_m} m",
+                )
+            table = ddpm_table(ckpt, spec, cands, self.batch, wind=wind)
         finally:
             torch.set_num_threads(saved)
         save_arrays(path, key, {"table": table})

@@ -1,4 +1,4 @@
-"""The exact plume model (world/plume.py): accuracy against the closed-form 2-D solution,
+"""The exact plume model (knowledge/plume.py): accuracy against the closed-form 2-D solution,
 positivity, conservation, forward/adjoint duality, the relative floor, the table and its cache."""
 
 from __future__ import annotations
@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 from scipy.special import k0
 
-from world.cache import load_arrays, save_arrays
-from world.flow import WindField
-from world.geometry import rasterize
-from world.maps import parse_map
-from world.plume import (
+from knowledge.plume import (
     PlumeModel,
     PlumeParams,
     eddy_diffusivity_m2ps,
     load_plume_table,
     plume_table_key,
 )
+from world.cache import load_arrays, save_arrays
+from world.flow import WindField
+from world.geometry import rasterize
+from world.maps import parse_map
 from world.wind import potential_flow
 
 

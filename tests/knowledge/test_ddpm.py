@@ -1,4 +1,4 @@
-"""The DDPM (world/ddpm.py, world/plume_models.py): input encoding, checkpoints, deterministic
+"""The DDPM (knowledge/ddpm.py, knowledge/plume_models.py): input encoding, checkpoints, deterministic
 training, and the committed checkpoint's tables against the exact solver."""
 
 from __future__ import annotations
@@ -10,10 +10,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from tools.mission import belief_grid  # noqa: E402
-from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
-from tools.train_plume import TrainParams, cell_weights, train, widen_state  # noqa: E402
-from world.ddpm import (  # noqa: E402
+from knowledge.build import belief_grid  # noqa: E402
+from knowledge.ddpm import (  # noqa: E402
     DEFAULT_CHECKPOINT,
     FLUID,
     INLET_CELL,
@@ -30,11 +28,16 @@ from world.ddpm import (  # noqa: E402
     source_channel,
     table_from_log,
 )
+from knowledge.plume_models import PLUME_MODELS, plume_model  # noqa: E402
+from tools.mission import assumed_mixing  # noqa: E402
+from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
+from tools.train_plume import TrainParams, cell_weights, train, widen_state  # noqa: E402
 from world.geometry import rasterize  # noqa: E402
 from world.maps import builtin_map_names, parse_map, resolve_map  # noqa: E402
-from world.plume_models import PLUME_MODELS, plume_model  # noqa: E402
+from world.physics import world_params  # noqa: E402
 
 TINY = DDPMConfig(filters=(4, 8), layers=1, kernel_size=3)
+MIXING = assumed_mixing(world_params().gas)  # the exact model matched to the world's filament defaults
 
 # Spearman rank correlation of the committed checkpoint's table with the exact table (log values,
 # pooled over the fluid cells of every 23rd candidate of each built-in map); measured for the
@@ -52,7 +55,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_network_is_the_seed_authors_unetex():
-    from world.ddpm_net import UNetEx
+    from knowledge.ddpm_net import UNetEx
 
     assert sum(p.numel() for p in UNetEx(3).parameters()) == 380_497  # the seed's DDPM.pt
     net = UNetEx(DDPMConfig().in_channels)
@@ -146,7 +149,7 @@ def _tiny_dataset(winds, cache_dir) -> Dataset:
     for name in ("office", "warehouse"):
         spec = resolve_map(name)
         cands = belief_grid(spec, 0.2).centers_m()[::150][:6]
-        table = plume_model("exact").table(spec, winds[name], cands, cache_dir=cache_dir)
+        table = plume_model("exact").table(spec, winds[name], cands, MIXING, cache_dir=cache_dir)
         targets = log_target(table.T.reshape(len(cands), 40, 100))
         split = np.array([TRAIN] * 5 + [VAL], dtype=np.int8)
         layouts.append(Layout(spec, {"builtin": name}, "builtin", cands, targets, split))
@@ -237,7 +240,7 @@ def test_cell_weights_favour_the_plume():
 
 
 def test_source_skip_adds_a_cusp_at_the_source():
-    from world.ddpm_net import UNetEx
+    from knowledge.ddpm_net import UNetEx
 
     plain = UNetEx(TINY.in_channels, 1, 3, (4, 8), 1)
     skip = UNetEx(TINY.in_channels, 1, 3, (4, 8), 1, source_skip=True)
@@ -246,7 +249,7 @@ def test_source_skip_adds_a_cusp_at_the_source():
     spec = resolve_map("office")
     enc = encode_layout(spec, TINY)
     src = np.array([[5.05, 2.05]])  # a plume cell's centre
-    from world.ddpm import network_input
+    from knowledge.ddpm import network_input
 
     x = network_input(enc, src, TINY)
     with torch.no_grad():
@@ -294,8 +297,8 @@ def test_widening_keeps_the_function_and_training_then_uses_the_wind(
 
 
 def test_an_ensemble_is_the_mean_of_its_clipped_members(tiny_dataset, tmp_path):
+    from knowledge.ddpm import ensemble, predict_log
     from tools.train_plume import main
-    from world.ddpm import ensemble, predict_log
 
     a = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4), progress=False)
     b = train(tiny_dataset, TINY, TrainParams(max_epochs=1, batch=4, seed=1), progress=False)
@@ -330,8 +333,8 @@ def test_registry_models_give_the_same_table_layout(tmp_path, builtin_winds, win
     spec = resolve_map("wind_tunnel")
     wind = builtin_winds["wind_tunnel"]
     cands = belief_grid(spec, 0.2).centers_m()[::97]
-    exact = plume_model("exact").table(spec, wind, cands, cache_dir=wind_cache_dir)
-    ddpm = plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path)
+    exact = plume_model("exact").table(spec, wind, cands, MIXING, cache_dir=wind_cache_dir)
+    ddpm = plume_model("ddpm").table(spec, wind, cands, MIXING, cache_dir=tmp_path)
     assert exact.shape == ddpm.shape == (4000, len(cands))
     assert exact.dtype == ddpm.dtype == np.float32
     solid = encode_layout(spec).solid.ravel()
@@ -343,7 +346,7 @@ def test_registry_models_give_the_same_table_layout(tmp_path, builtin_winds, win
         plume_model("cnn")
 
 
-# the committed model was trained on 10 × 4 m east-to-west layouts (world.ddpm random layouts);
+# the committed model was trained on 10 × 4 m east-to-west layouts (knowledge.ddpm random layouts);
 # the lab (7 × 5.6 m, north inlet) is outside its training distribution (docs/plume-model.md)
 TRAINED_LIKE = [name for name in builtin_map_names() if name != "lab"]
 
@@ -355,8 +358,8 @@ def test_committed_checkpoint_ranks_like_the_exact_solver(name, tmp_path, builti
     spec = resolve_map(name)
     wind = builtin_winds[name]
     cands = belief_grid(spec, 0.2).centers_m()[::23]
-    exact = plume_model("exact").table(spec, wind, cands, cache_dir=wind_cache_dir)
-    ddpm = plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path)
+    exact = plume_model("exact").table(spec, wind, cands, MIXING, cache_dir=wind_cache_dir)
+    ddpm = plume_model("ddpm").table(spec, wind, cands, MIXING, cache_dir=tmp_path)
     fluid = ~encode_layout(spec).solid.ravel()
     rho = spearman(np.log10(np.maximum(exact[fluid], 1e-7)).ravel(), np.log10(np.maximum(ddpm[fluid], 1e-7)).ravel())
     assert rho > MIN_SPEARMAN

@@ -1,6 +1,6 @@
 """The DDPM's network: DeepCFD's UNetEx (Ribeiro et al. 2020), the U-Net the seed authors trained.
 
-Imported only by :mod:`world.ddpm` when a DDPM is built, so the rest of the project never pays
+Imported only by :mod:`knowledge.ddpm` when a DDPM is built, so the rest of the project never pays
 torch's import cost.
 """
 
