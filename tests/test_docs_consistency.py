@@ -524,3 +524,70 @@ def test_every_quoted_p_value_is_a_probability():
     text = (RESULTS / "README.md").read_text()
     values = [float(v) for v in re.findall(r"McNemar\s+p = ([\d.e-]+[\d])", text)]
     assert values and all(0.0 < v <= 1.0 and not math.isnan(v) for v in values)
+
+
+def test_the_sensor_factor_table_and_its_quotes(results_readme):
+    where = "docs/results/sensor-factors/README.md"
+    text = (RESULTS / "sensor-factors" / "README.md").read_text()
+    rows = rows_of("sensor-factors/results.csv")
+    table = table_rows(text, "| sensor model |")
+    columns = [(m, response) for m in (BS, MA) for response in ("invert", "none")]
+    variants = ("static", "+lag", "+noise", "+drift", "full")
+    assert {label for label, _ in table} == set(variants)
+    for (variant, first), rest in table.items():
+        for (method, response), cell in zip(columns, [first, *rest]):
+            sel = pick(rows, tag=f"{variant}/{response}", method=method)
+            assert cell == f"{count(sel)}/{len(sel)} (median {median(sel, 'error_m'):.2f} m)", (
+                variant,
+                method,
+                response,
+            )
+    cell = {(v, m, r): count(pick(rows, tag=f"{v}/{r}", method=m)) for v in variants for m, r in columns}
+    static, low, high = quoted(
+        results_readme,
+        r"heterogeneity alone holds Measurement Aggregation at (\d+)/40, and in the full sensor model the lag "
+        r"inversion lifts it from (\d+)/40 \(28 %, the level issue 16 saw before the inversion existed\) to (\d+)/40",
+        where,
+    )
+    assert (int(static), int(low), int(high)) == (
+        cell[("static", MA, "none")],
+        cell[("full", MA, "none")],
+        cell[("full", MA, "invert")],
+    )
+    assert cell[("static", MA, "invert")] == cell[("static", MA, "none")]  # τ = 0.01 s: the inversion is the identity
+
+
+def test_the_history_tables_success_cells(results_readme):
+    """The seeds 0–29 design's table (docs/results/README.md, History): successes, Wilson
+    intervals and median errors per method and sensor setting, and the paired counts."""
+    where = "docs/results/README.md, against the paper's findings"
+    rows = rows_of("history/results-seeds0-29.csv")
+    got = quoted(
+        results_readme,
+        r"\| \*\*uncalibrated\*\*, all maps \| \*\*(\d+)/(\d+) = (\d+) %\*\* \[(\d+), (\d+)\], median error ([\d.]+) m "
+        r"\(office (\d+), warehouse (\d+), wind_tunnel (\d+) of 30\) \| "
+        r"\*\*(\d+)/(\d+) = (\d+) %\*\* \[(\d+), (\d+)\], median error ([\d.]+) m \| "
+        r"BS lower error in (\d+) of (\d+) trials; success BS-only (\d+) vs MA-only (\d+)",
+        where,
+    )
+    bs, ma = pick(rows, method=BS, sensors="uncalibrated"), pick(rows, method=MA, sensors="uncalibrated")
+
+    def cell(sel) -> tuple:
+        k, n = count(sel), len(sel)
+        return (k, n, int(pct(k, n)), *wilson_pct(k, n), f"{median(sel, 'error_m'):.2f}")
+
+    by_trial = {(r["map"], r["seed"]): float(r["error_m"]) for r in ma}
+    lower = sum(float(r["error_m"]) < by_trial[(r["map"], r["seed"])] for r in bs)
+    bs_only, ma_only, _ = paired(bs, ma)
+    want = (
+        *cell(bs)[:5],
+        cell(bs)[5],
+        *(count(pick(bs, map=m)) for m in ("office", "warehouse", "wind_tunnel")),
+        *cell(ma)[:5],
+        cell(ma)[5],
+        lower,
+        len(bs),
+        bs_only,
+        ma_only,
+    )
+    assert tuple(int(g) if g.isdigit() else g for g in got) == want
