@@ -27,6 +27,7 @@ not seen by a subscriber: they are not in the file.
 from __future__ import annotations
 
 import argparse
+import base64
 import contextlib
 import importlib.metadata
 import json
@@ -107,6 +108,19 @@ def _version(dist: str) -> str:
         return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
         return "unknown"
+
+
+CANDIDATES_FORMAT = "packbits-msb-base64"
+"""How ``run.belief_candidates`` writes the candidate mask (docs/traffic.md, metadata)."""
+
+
+def candidate_mask_text(free: np.ndarray) -> str:
+    """The (ny, nx) candidate mask as ``run.belief_candidates``: its cells in row-major order,
+    8 to a byte with the first in the most significant bit (numpy ``packbits``), the last byte
+    padded with 0 bits, in standard base64 with padding — ceil(ny·nx / 8) bytes, so a reader
+    gets the candidates without the map or our code."""
+    bits = np.packbits(np.asarray(free, dtype=bool).reshape(-1), bitorder="big")
+    return base64.b64encode(bits.tobytes()).decode("ascii")
 
 
 def peek_header(payload: bytes) -> dict | None:
@@ -637,6 +651,9 @@ def _run_metadata(config, grid: BeliefGrid, prefix: str, keys: Keys, settings, s
         "belief_codec": config.belief_codec,
         "belief_shape": json.dumps(list(grid.shape)),
         "belief_cell_m": repr(grid.cell_size_m),
+        "belief_candidates": candidate_mask_text(grid.free),
+        "belief_candidates_format": CANDIDATES_FORMAT,
+        "belief_candidates_count": str(grid.n_candidates),
         "prefix": prefix,
         "subscribed": keys.everything,
         "start_time_ns": str(start_ns),
