@@ -17,53 +17,16 @@ from typing import TextIO
 
 from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError, GslError
-from swarm.robot import METHODS, PAPER_METHODS
+from swarm.methods import method_names, paper_methods
 from tools.batch import build_mission, run_mission
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
+from tools.mission.record import COLUMNS, ResultRecord, csv_cells
 from tools.progress import LineProgress
 from world.maps import builtin_map_names, resolve_map
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume")
-COLUMNS = (
-    "status",
-    "tag",
-    "map",
-    "seed",
-    "method",
-    "sensors",
-    "robots",
-    "link_loss",
-    "true_x_m",
-    "true_y_m",
-    "declared_x_m",
-    "declared_y_m",
-    "error_m",
-    "success",
-    "declared",
-    "team_path_m",
-    "iterations",
-    "t_sim_s",
-    "wall_s",
-    "final_entropy",
-    "bytes_sent_total",
-    "bytes_sent_per_robot",
-    "messages_dropped",
-    "measurements_total",
-    "overrides",
-    "failure",
-    "plume",
-    # appended after plume, so the columns of older files keep their order
-    "credible_area_m2",
-    "credible_contains_source",
-    # recovery of lost messages (docs/protocol.md §5.1)
-    "recovery_requests",
-    "recovery_replies",
-    "recovery_bytes",
-    "share_timeouts",
-    "belief_bytes",
-)
 
 
 @dataclass(frozen=True)
@@ -203,48 +166,21 @@ def warm_cache(spec: RunSpec, cache_dir: str | None) -> str:
 
 
 def row_from_record(spec: RunSpec, record: dict) -> dict:
-    true_xy = record["true_source_xy_m"]
-    declared_xy = record["declared_xy_m"]
-    return {
-        "status": "ok",
-        "tag": spec.tag,
-        "map": record["map"],
-        "seed": record["seed"],
-        "method": record["method"],
-        "sensors": record["sensors"],
-        "robots": record["robots"],
-        "link_loss": record.get("link_loss", ""),
-        "true_x_m": true_xy[0],
-        "true_y_m": true_xy[1],
-        "declared_x_m": declared_xy[0],
-        "declared_y_m": declared_xy[1],
-        "error_m": record["error_m"],
-        "success": record["success"],
-        "declared": record.get("declared", ""),
-        "team_path_m": record["team_path_m"],
-        "iterations": record["iterations"],
-        "t_sim_s": record["t_sim_s"],
-        "wall_s": record["wall_s"],
-        "final_entropy": record["final_entropy"],
-        "bytes_sent_total": record["bytes_sent"]["total"],
-        "bytes_sent_per_robot": json.dumps(record["bytes_sent"]["per_robot"]),
-        "messages_dropped": record["messages_dropped"],
-        "measurements_total": sum(record.get("measurements", [])),
-        "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
-        "failure": "",
-        "plume": record.get("plume", spec.plume),
-        "credible_area_m2": _blank_none(record.get("credible_area_m2")),
-        "credible_contains_source": _blank_none(record.get("credible_contains_source")),
-        # blank for a record from before issue 19 (or another runtime) that lacks them
-        **{f"recovery_{k}": _blank_none(record.get("recovery", {}).get(k)) for k in ("requests", "replies", "bytes")},
-        "share_timeouts": _blank_none(record.get("share_timeouts")),
-        "belief_bytes": _blank_none(record["bytes_sent"].get("belief")),
-    }
-
-
-def _blank_none(value: object) -> object:
-    """A record's value as a CSV cell: None (no credible region) as an empty cell."""
-    return "" if value is None else value
+    """The CSV row of a run from its JSON record: the record's columns (tools.mission.record,
+    CSV_COLUMNS) and the run's own (status, tag, overrides, failure); RecordError on a record of an
+    unknown schema version."""
+    row = {name: "" for name in COLUMNS}
+    row.update(csv_cells(ResultRecord.from_json(record)))
+    row.update(
+        {
+            "status": "ok",
+            "tag": spec.tag,
+            "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
+            # a record from before the plume axis flew the run's model
+            "plume": row["plume"] if row["plume"] != "" else spec.plume,
+        }
+    )
+    return row
 
 
 def failed_row(spec: RunSpec, message: str) -> dict:
@@ -457,8 +393,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--methods",
-        default=",".join(PAPER_METHODS),
-        help=f"comma list from {', '.join(METHODS)}, or 'all' (default: the paper's two)",
+        default=",".join(paper_methods()),
+        help=f"comma list from {', '.join(method_names())}, or 'all' (default: the paper's two)",
     )
     parser.add_argument(
         "--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}"
@@ -518,7 +454,9 @@ def _plan(args: argparse.Namespace) -> list[RunSpec]:
         resolve_map(name)
     seeds = parse_seeds(args.seeds)
     robots = parse_int_list(args.robots, "--robots")
-    methods = list(METHODS) if args.methods == "all" else parse_name_list(args.methods, METHODS, "--methods")
+    methods = (
+        list(method_names()) if args.methods == "all" else parse_name_list(args.methods, method_names(), "--methods")
+    )
     sensors = parse_name_list(args.sensors, SENSOR_SETTINGS, "--sensors")
     plumes = parse_name_list(args.plume, list(PLUME_MODELS), "--plume")
     if args.jobs < 1:

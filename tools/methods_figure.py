@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.runs import METHOD_LABEL, SUCCESS_RADIUS_M, Run, styled_boxes, wilson_interval
+from tools.mission.record import SUCCESS_RADIUS_M
+from tools.runs import METHOD_LABEL, Run, styled_boxes, wilson_interval
 from tools.runs import groups as _groups
 
 METRICS = (

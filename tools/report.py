@@ -7,23 +7,25 @@ import csv
 import math
 import sys
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
 from swarm.errors import ConfigError, GslError
+from tools.mission.record import COLUMNS, SUCCESS_RADIUS_M
 from tools.runs import (  # noqa: F401 (re-exported: the report's names)
     METHOD_LABEL,
     METHOD_ORDER,
     METHOD_SHORT,
     PLUME_ORDER,
     SENSOR_ORDER,
-    SUCCESS_RADIUS_M,
     Z_95,
     Run,
     _Groups,
     _ordered,
+    run_from_row,
     styled_boxes,
     wilson_interval,
 )
@@ -49,7 +51,9 @@ def read_runs(paths: Path | list[Path], tag: str | None, tags: tuple[str, ...] |
     rows = []
     for p in paths:
         with p.open(newline="") as fh:
-            rows += list(csv.DictReader(fh))
+            reader = csv.DictReader(fh)
+            rows += list(reader)
+        check_header(p, reader.fieldnames or [])
     present = sorted({row.get("tag", "") or "" for row in rows})
     if tags is not None:
         rows = [row for row in rows if (row.get("tag", "") or "") in tags]
@@ -79,36 +83,16 @@ def read_runs(paths: Path | list[Path], tag: str | None, tags: tuple[str, ...] |
     return runs, failed
 
 
-def _flag(text: str) -> bool:
-    value = text.strip().lower()
-    if value not in ("true", "1", "false", "0"):
-        raise ValueError(f"{text!r} is not true or false")
-    return value in ("true", "1")
-
-
-def run_from_row(row: dict) -> Run:
-    """One ok CSV row as a Run (KeyError or ValueError on a missing or bad field); the credible
-    columns are optional: absent (an older file) or empty (no region) reads as None."""
-    area = (row.get("credible_area_m2") or "").strip()
-    covers = (row.get("credible_contains_source") or "").strip()
-    declared = (row.get("declared") or "").strip()
-    return Run(
-        map=row["map"],
-        seed=int(row["seed"]),
-        method=row["method"],
-        sensors=row["sensors"],
-        robots=int(row["robots"]),
-        error_m=float(row["error_m"]),
-        success=row["success"].strip().lower() in ("true", "1"),
-        team_path_m=float(row["team_path_m"]),
-        iterations=int(float(row["iterations"])),
-        t_sim_s=float(row["t_sim_s"]),
-        plume=row.get("plume") or PLUME_ORDER[0],
-        tag=row.get("tag", "") or "",
-        credible_area_m2=float(area) if area else None,
-        credible_contains_source=_flag(covers) if covers else None,
-        declared=_flag(declared) if declared else None,
-    )
+def check_header(path: Path, header: Sequence[str]) -> None:
+    """Refuse a CSV with a column this gsl-report does not know: a file of a newer gsl-bench, whose
+    record this version cannot read. Columns are appended only, so every older file's are known."""
+    unknown = [name for name in header if name not in COLUMNS]
+    if unknown:
+        raise ReportError(
+            path,
+            f"unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} (not a column of this "
+            "gsl-bench's result record, tools.mission.record.CSV_COLUMNS: a file of a newer version?)",
+        )
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -298,7 +282,7 @@ def _configuration_section(
         "| map | sensors | method | " + "".join(f"{c} | " for c in extra) + "n | median error (m) | "
         "IQR error (m) | success | success rate [95 % CI] | median team path (m) | median iterations | "
         "median t_sim (s) |"
-        + (" credible cover | median credible area (m²) | declared within 0.5 m |" if credible else ""),
+        + (f" credible cover | median credible area (m²) | declared within {SUCCESS_RADIUS_M} m |" if credible else ""),
         "|---|---|---|"
         + "---|" * len(extra)
         + "---:|---:|---:|---:|---|---:|---:|---:|"

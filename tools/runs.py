@@ -1,24 +1,24 @@
-"""The runs of a gsl-bench CSV as the report tools see them: their fields, the order and names of
-methods, sensors and plume models, and the Wilson interval (tools.report, tools.methods_figure)."""
+"""The runs of a gsl-bench CSV as the report tools see them: their fields (a view of the result
+record, tools.mission.record), the order and names of methods, sensors and plume models, and the
+Wilson interval (tools.report, tools.methods_figure)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import typing
+from dataclasses import MISSING, dataclass, fields
 
 from scipy import stats
 
-SUCCESS_RADIUS_M = 0.5
-# swarm.robot's METHODS (not imported: a CSV tool), the paper's two first
-METHOD_ORDER = ("belief-sharing", "measurement-aggregation", "surge-cast", "infotaxis")
-METHOD_LABEL = {
-    "belief-sharing": "Belief Sharing",
-    "measurement-aggregation": "Measurement Aggregation",
-    "surge-cast": "Surge-cast",
-    "infotaxis": "Infotaxis",
-}
-METHOD_SHORT = {"belief-sharing": "BS", "measurement-aggregation": "MA", "surge-cast": "SC", "infotaxis": "IT"}
-SENSOR_ORDER = ("uncalibrated", "calibrated")
+from swarm.methods import method_class, method_names
+from tools.mission.config import SENSOR_SETTINGS
+from tools.mission.record import ResultRecord
+
+# the method registry's order (the paper's two first) and names
+METHOD_ORDER = method_names()
+METHOD_LABEL = {name: method_class(name).label for name in METHOD_ORDER}
+METHOD_SHORT = {name: method_class(name).short for name in METHOD_ORDER}
+SENSOR_ORDER = SENSOR_SETTINGS
 # knowledge.plume_models' names, DEFAULT_PLUME_MODEL first (not imported: 1.2 s of imports for a CSV
 # tool); rows written before the plume axis are exact
 PLUME_ORDER = ("exact", "ddpm")
@@ -27,7 +27,9 @@ Z_95 = float(stats.norm.ppf(0.975))
 
 @dataclass(frozen=True)
 class Run:
-    """One ok row of the CSV, typed."""
+    """One ok row of the CSV, typed: every field but ``tag`` (the run's, not its record's) is the
+    result record's field of that name, read from the CSV column of that name (a test checks both).
+    A field with a default is a column an older gsl-bench did not write."""
 
     map: str
     seed: int
@@ -41,10 +43,63 @@ class Run:
     t_sim_s: float
     plume: str = PLUME_ORDER[0]
     tag: str = ""
-    # the fused belief's 90 % credible region (CSVs of an older gsl-bench have neither: None)
+    # the fused belief's credible region (CSVs of an older gsl-bench have neither: None)
     credible_area_m2: float | None = None
     credible_contains_source: bool | None = None
     declared: bool | None = None  # whether the team declared (False: it hit the time budget)
+
+
+def run_from_record(record: ResultRecord, tag: str = "") -> Run:
+    """The run of a result record, as its CSV row reads back (:func:`run_from_row`)."""
+    values = {f.name: getattr(record, f.name) for f in fields(Run) if f.name != "tag"}
+    if values["plume"] is None:
+        values["plume"] = PLUME_ORDER[0]
+    return Run(**values, tag=tag)
+
+
+def run_from_row(row: dict) -> Run:
+    """One ok CSV row as a Run, each column parsed as its field's type (KeyError on a missing
+    column, ValueError on a bad value); a column of a field with a default may be absent (a file
+    of an older gsl-bench) or empty, and reads as the default (the credible region: None, no region)."""
+    hints = typing.get_type_hints(Run)
+    values: dict[str, typing.Any] = {}
+    for f in fields(Run):
+        text = row.get(f.name)
+        if (text is None or not text.strip()) and f.default is not MISSING:
+            continue
+        if text is None:
+            raise KeyError(f.name)
+        values[f.name] = _cell_value(hints[f.name], text)
+    return Run(**values)
+
+
+def _cell_value(hint: object, text: str) -> object:
+    kind = next((a for a in typing.get_args(hint) if a is not type(None)), hint)  # X | None: X
+    if kind is bool:
+        return flag(text)
+    if kind is int:
+        return _integer(text)
+    if kind is float:
+        return float(text)
+    return text
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        number = float(text)  # "12.0", as a float column once held
+        if not number.is_integer():
+            raise ValueError(f"{text!r} is not an integer") from None
+        return int(number)
+
+
+def flag(text: str) -> bool:
+    """A CSV cell as a bool: true/1 or false/0, any case (ValueError otherwise)."""
+    value = text.strip().lower()
+    if value not in ("true", "1", "false", "0"):
+        raise ValueError(f"{text!r} is not true or false")
+    return value in ("true", "1")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:

@@ -1,22 +1,270 @@
-"""The result record of a mission (docs/architecture.md, the result record): one JSON object
-composed the same way by both runtimes from the robots' reports and the world's account. Field
-names are a contract: add fields, never rename."""
+"""The result record of a mission (docs/architecture.md §7): one typed record, :class:`ResultRecord`,
+composed the same way by both runtimes from the robots' reports and the world's account, and the
+views of it: its JSON object (versioned, ``schema_version``) and gsl-bench's CSV columns
+(:data:`CSV_COLUMNS`). Field names are a contract: add fields, never rename."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, replace
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass
 
 import numpy as np
 
 from knowledge.build import belief_grid
+from swarm.errors import GslError
 from swarm.grids import BeliefGrid
 from swarm.wire import ReportMessage
 from tools.mission.config import MissionConfig
 from world.cache import json_default
 from world.maps import resolve_map
 
-SUCCESS_RADIUS_M = 0.5
+RECORD_SCHEMA_VERSION = 1  # the record's "schema_version"; records written before the field existed are version 1
+SUCCESS_RADIUS_M = 0.5  # a mission succeeds when its estimate lies within this of the true source
+
+
+class RecordError(GslError, ValueError):
+    """A result record that cannot be read: an unknown schema version, or a field missing or of the
+    wrong shape; names the field."""
+
+    def __init__(self, key: str, problem: str):
+        self.key = key
+        self.problem = problem
+        super().__init__(f"result record: {key}: {problem}")
+
+
+# A field with this metadata is added by one runtime after compose_record (the swarm's world,
+# swarm-up) and is absent from the JSON while None. A field with a default may be absent from a
+# record of an older gsl-swarm and reads as the default.
+_AFTER_COMPOSE = {"after_compose": True}
+
+
+@dataclass(frozen=True, kw_only=True)
+class BytesSent:
+    """Encoded bytes each robot published, times its peers (full mesh)."""
+
+    per_robot: tuple[int, ...]
+    total: int
+    belief: int | None = None  # the beliefs' part of the total (None: a record from before issue 19)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Recovery:
+    """Recovery of lost messages (docs/protocol.md §5.1), summed over the robots."""
+
+    requests: int
+    replies: int
+    bytes: int
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordConfig:
+    """The runtime's settings of the mission and the whole ``RobotParams`` as plain values."""
+
+    control_period_s: float
+    max_time_s: float
+    belief_cell_m: float
+    robot: Mapping[str, object]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ResultRecord:
+    """The result record of one mission (docs/architecture.md §7), typed. Its JSON form
+    (:meth:`to_json`, :meth:`from_json`) is what the tools print and write; gsl-bench's CSV row
+    (:data:`CSV_COLUMNS`) and the report's ``tools.runs.Run`` are views of its fields."""
+
+    schema_version: int = RECORD_SCHEMA_VERSION
+    map: str
+    seed: int
+    method: str
+    sensors: str
+    robots: int
+    true_source_xy_m: tuple[float, float]
+    declared_xy_m: tuple[float, float]  # the lead's declared cell centre (its fused MAP if it never declared)
+    error_m: float
+    success: bool  # error_m <= SUCCESS_RADIUS_M
+    declared: bool | None = None  # whether the lead declared (False: the mission hit max_time_s)
+    team_path_m: float
+    iterations: int
+    t_sim_s: float
+    wall_s: float
+    final_entropy: float
+    # the lead's final belief's credible region (swarm.robot.CREDIBLE_MASS); None if it sent none
+    credible_area_m2: float | None = None
+    credible_contains_source: bool | None = None
+    bytes_sent: BytesSent
+    messages_dropped: int
+    messages_malformed: int | None = None
+    measurements: tuple[int, ...] = ()
+    link_loss: float | None = None
+    link_links: str | None = None
+    link_partition: str | None = None
+    link_burst: str | None = None
+    # per robot id, [[t_sim, specification], ...] as the link-loss tool's specifications were applied
+    link_loss_tool: Mapping[str, list] = field(default_factory=dict)
+    share_timeouts: int | None = None
+    recovery: Recovery | None = None
+    belief_codec: str | None = None
+    plume: str | None = None
+    faults: str | None = None
+    runtime: str | None = None
+    config: RecordConfig | None = None
+    loop_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)
+    robots_reported: tuple[int, ...] | None = field(default=None, metadata=_AFTER_COMPOSE)  # swarm only
+    belief_latency_ms: Mapping[str, list] | None = field(default=None, metadata=_AFTER_COMPOSE)  # swarm only
+    messages_late: int | None = field(default=None, metadata=_AFTER_COMPOSE)  # swarm only
+    launcher_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)  # swarm-up only
+
+    def to_json(self) -> dict:
+        """The record as the JSON object the tools print and write (plain values, lists for tuples)."""
+        return _to_plain(self)
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, object]) -> ResultRecord:
+        """The typed record of a JSON object; RecordError on an unknown schema version, an unknown
+        or missing field, or a part of the wrong shape."""
+        version = record.get("schema_version", RECORD_SCHEMA_VERSION)
+        if type(version) is not int or version != RECORD_SCHEMA_VERSION:
+            raise RecordError(
+                "schema_version",
+                f"{version!r} is not a version this gsl-swarm reads (it reads {RECORD_SCHEMA_VERSION}); "
+                "the record was written by another version of the tools",
+            )
+        return _from_plain(cls, record, "")
+
+
+def _to_plain(part: object) -> dict:
+    """A record or one of its parts as a JSON object, in field order."""
+    out: dict = {}
+    for f in fields(part):  # type: ignore[arg-type]
+        value = getattr(part, f.name)
+        if value is None and f.metadata.get("after_compose"):
+            continue
+        if is_dataclass(value):
+            value = _to_plain(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        elif isinstance(value, Mapping):
+            value = dict(value)
+        out[f.name] = value
+    return out
+
+
+def _from_plain(cls: type, data: Mapping[str, object], prefix: str):
+    """``cls`` (the record or one of its parts) from a JSON object; ``prefix`` names the part."""
+    if not isinstance(data, Mapping):
+        raise RecordError(prefix.rstrip(".") or "<record>", f"expects an object, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise RecordError(prefix + unknown[0], f"is not a field of the record (fields: {', '.join(sorted(known))})")
+    values = {}
+    for f in fields(cls):
+        if f.name not in data:
+            if f.default is MISSING and f.default_factory is MISSING:
+                raise RecordError(prefix + f.name, "is missing")
+            continue
+        values[f.name] = _value(hints[f.name], data[f.name], prefix + f.name)
+    return cls(**values)
+
+
+# a scalar field's JSON types (a float field takes an integer; a bool is no number here)
+_SCALARS: dict[object, tuple[type, ...]] = {int: (int,), float: (int, float), str: (str,), bool: (bool,)}
+
+
+def _value(hint: object, value: object, key: str) -> object:
+    """One field's JSON value as the type ``hint`` names (RecordError when its shape differs)."""
+    args = typing.get_args(hint)
+    if value is None:
+        if type(None) not in args:
+            raise RecordError(key, "is null")
+        return None
+    if type(None) in args:  # X | None
+        (hint,) = (a for a in args if a is not type(None))
+    if is_dataclass(hint):
+        return _from_plain(hint, value, key + ".")  # type: ignore[arg-type]
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise RecordError(key, f"expects a list, got {value!r}")
+        return tuple(value)
+    expected = _SCALARS.get(hint)
+    if expected is not None and (not isinstance(value, expected) or (hint is not bool and isinstance(value, bool))):
+        raise RecordError(key, f"expects {getattr(hint, '__name__', hint)}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class CsvColumn:
+    """One column of gsl-bench's CSV row: its name, the record field it shows (dotted into a part;
+    None for a column of the run, not of its record: status, tag, overrides, failure) and how the
+    cell is made from the record (default: the field's value, None as an empty cell)."""
+
+    name: str
+    field: str | None
+    cell: Callable[[ResultRecord], object] | None = None
+
+    def value(self, record: ResultRecord) -> object:
+        """The cell of this column for ``record``."""
+        if self.cell is not None:
+            return self.cell(record)
+        if self.field is None:
+            raise ValueError(f"{self.name} is a column of the run, not of its record")
+        value: object = record
+        for part in self.field.split("."):
+            value = None if value is None else getattr(value, part)
+        return "" if value is None else value
+
+
+# gsl-bench's CSV, in its column order; columns are appended only, so a file of an older gsl-bench
+# holds a subset of them (and is still read)
+CSV_COLUMNS = (
+    CsvColumn("status", None),
+    CsvColumn("tag", None),
+    CsvColumn("map", "map"),
+    CsvColumn("seed", "seed"),
+    CsvColumn("method", "method"),
+    CsvColumn("sensors", "sensors"),
+    CsvColumn("robots", "robots"),
+    CsvColumn("link_loss", "link_loss"),
+    CsvColumn("true_x_m", "true_source_xy_m", lambda r: r.true_source_xy_m[0]),
+    CsvColumn("true_y_m", "true_source_xy_m", lambda r: r.true_source_xy_m[1]),
+    CsvColumn("declared_x_m", "declared_xy_m", lambda r: r.declared_xy_m[0]),
+    CsvColumn("declared_y_m", "declared_xy_m", lambda r: r.declared_xy_m[1]),
+    CsvColumn("error_m", "error_m"),
+    CsvColumn("success", "success"),
+    CsvColumn("declared", "declared"),
+    CsvColumn("team_path_m", "team_path_m"),
+    CsvColumn("iterations", "iterations"),
+    CsvColumn("t_sim_s", "t_sim_s"),
+    CsvColumn("wall_s", "wall_s"),
+    CsvColumn("final_entropy", "final_entropy"),
+    CsvColumn("bytes_sent_total", "bytes_sent.total"),
+    CsvColumn("bytes_sent_per_robot", "bytes_sent.per_robot", lambda r: json.dumps(list(r.bytes_sent.per_robot))),
+    CsvColumn("messages_dropped", "messages_dropped"),
+    CsvColumn("measurements_total", "measurements", lambda r: sum(r.measurements)),
+    CsvColumn("overrides", None),
+    CsvColumn("failure", None),
+    CsvColumn("plume", "plume"),
+    # appended after plume, so the columns of older files keep their order
+    CsvColumn("credible_area_m2", "credible_area_m2"),
+    CsvColumn("credible_contains_source", "credible_contains_source"),
+    # recovery of lost messages (docs/protocol.md §5.1)
+    CsvColumn("recovery_requests", "recovery.requests"),
+    CsvColumn("recovery_replies", "recovery.replies"),
+    CsvColumn("recovery_bytes", "recovery.bytes"),
+    CsvColumn("share_timeouts", "share_timeouts"),
+    CsvColumn("belief_bytes", "bytes_sent.belief"),
+)
+COLUMNS = tuple(c.name for c in CSV_COLUMNS)
+
+
+def csv_cells(record: ResultRecord) -> dict[str, object]:
+    """The cells of gsl-bench's CSV row that come from the record (every column with a field)."""
+    return {c.name: c.value(record) for c in CSV_COLUMNS if c.field is not None}
+
+
 # what the tools print of a record, in this order (gsl-run; swarm-up adds its own)
 SUMMARY_KEYS = (
     "map",
@@ -56,79 +304,99 @@ def compose_record(
     wall_s: float,
     runtime: str,
 ) -> dict:
-    """The result record from the robots' reports and the world's account; shared by the batch
-    and the swarm runtime, so with the same inputs the two records are the same."""
+    """The result record (its JSON object) from the robots' reports and the world's account; shared
+    by the batch and the swarm runtime, so with the same inputs the two records are the same."""
+    return result_record(cfg, source_xy, reports, path_m, t_sim_s, messages_dropped, wall_s, runtime).to_json()
+
+
+def result_record(
+    cfg: MissionConfig,
+    source_xy,
+    reports: list[ReportMessage],
+    path_m,
+    t_sim_s: float,
+    messages_dropped: int,
+    wall_s: float,
+    runtime: str,
+) -> ResultRecord:
+    """The typed result record (:func:`compose_record`'s arguments)."""
     reports = sorted(reports, key=lambda r: r.sender)
     lead = next((r for r in reports if r.declared), reports[0])
     declared = np.asarray(lead.estimate_xy, dtype=float)
     error = float(np.hypot(*(declared - np.asarray(source_xy, dtype=float))))
-    per_robot = [int(r.bytes_sent) for r in reports]
-    return {
-        "map": cfg.map,
-        "seed": cfg.seed,
-        "method": cfg.method,
-        "sensors": cfg.sensors,
-        "robots": cfg.robots,
-        "true_source_xy_m": [round(float(v), 4) for v in source_xy],
-        "declared_xy_m": [round(float(v), 4) for v in declared],
-        "error_m": round(error, 4),
-        "success": bool(error <= SUCCESS_RADIUS_M),
-        "declared": bool(lead.declared),
-        "team_path_m": round(float(np.sum(path_m)), 3),
-        "iterations": int(max(r.iteration for r in reports)),
-        "t_sim_s": round(float(t_sim_s), 3),
-        "wall_s": round(wall_s, 3),
-        "final_entropy": round(float(lead.final_entropy), 4),
-        **credible_fields(cfg, lead, source_xy),
-        "bytes_sent": {
-            "per_robot": per_robot,
-            "total": int(sum(per_robot)),
-            "belief": int(sum(r.belief_bytes for r in reports)),
-        },
-        "messages_dropped": int(messages_dropped),
-        "messages_malformed": int(sum(r.messages_malformed for r in reports)),
-        "measurements": [int(r.measurements) for r in reports],
-        "link_loss": cfg.link_loss,
-        "link_links": cfg.link_links,
-        "link_partition": cfg.link_partition,
-        "link_burst": cfg.link_burst,
+    per_robot = tuple(int(r.bytes_sent) for r in reports)
+    area, covers = credible_region(cfg, lead, source_xy)
+    tx, ty = (round(float(v), 4) for v in source_xy)
+    dx, dy = (round(float(v), 4) for v in declared)
+    return ResultRecord(
+        map=cfg.map,
+        seed=cfg.seed,
+        method=cfg.method,
+        sensors=cfg.sensors,
+        robots=cfg.robots,
+        true_source_xy_m=(tx, ty),
+        declared_xy_m=(dx, dy),
+        error_m=round(error, 4),
+        success=bool(error <= SUCCESS_RADIUS_M),
+        declared=bool(lead.declared),
+        team_path_m=round(float(np.sum(path_m)), 3),
+        iterations=int(max(r.iteration for r in reports)),
+        t_sim_s=round(float(t_sim_s), 3),
+        wall_s=round(wall_s, 3),
+        final_entropy=round(float(lead.final_entropy), 4),
+        credible_area_m2=area,
+        credible_contains_source=covers,
+        bytes_sent=BytesSent(
+            per_robot=per_robot, total=int(sum(per_robot)), belief=int(sum(r.belief_bytes for r in reports))
+        ),
+        messages_dropped=int(messages_dropped),
+        messages_malformed=int(sum(r.messages_malformed for r in reports)),
+        measurements=tuple(int(r.measurements) for r in reports),
+        link_loss=cfg.link_loss,
+        link_links=cfg.link_links,
+        link_partition=cfg.link_partition,
+        link_burst=cfg.link_burst,
         # specifications the link-loss tool sent during the mission, as each robot applied them
-        "link_loss_tool": {
+        link_loss_tool={
             str(r.sender): [[round(float(t), 3), plain(asdict(sp))] for t, sp in r.linkloss_applied]
             for r in reports
             if r.linkloss_applied
         },
-        "share_timeouts": int(sum(r.share_timeouts for r in reports)),
-        "recovery": {
-            "requests": int(sum(r.recovery_requests for r in reports)),
-            "replies": int(sum(r.recovery_replies for r in reports)),
-            "bytes": int(sum(r.recovery_bytes for r in reports)),
-        },
-        "belief_codec": cfg.belief_codec,
-        "plume": cfg.plume,
-        "faults": cfg.faults,
-        "runtime": runtime,
-        "config": {
-            "control_period_s": cfg.control_period_s,
-            "max_time_s": cfg.max_time_s,
-            "belief_cell_m": cfg.belief_cell_m,
-            # the method the robots flew (cfg.robot's own field is the default's until build_robot sets it)
-            "robot": plain(asdict(replace(cfg.robot, method=cfg.method))),
-        },
-    }
+        share_timeouts=int(sum(r.share_timeouts for r in reports)),
+        recovery=Recovery(
+            requests=int(sum(r.recovery_requests for r in reports)),
+            replies=int(sum(r.recovery_replies for r in reports)),
+            bytes=int(sum(r.recovery_bytes for r in reports)),
+        ),
+        belief_codec=cfg.belief_codec,
+        plume=cfg.plume,
+        faults=cfg.faults,
+        runtime=runtime,
+        config=RecordConfig(
+            control_period_s=cfg.control_period_s,
+            max_time_s=cfg.max_time_s,
+            belief_cell_m=cfg.belief_cell_m,
+            # with the method the robots flew (RobotParams itself has no method: the mission names it)
+            robot={**plain(asdict(cfg.robot)), "method": cfg.method},  # type: ignore[dict-item]
+        ),
+    )
 
 
 def credible_fields(cfg: MissionConfig, report: ReportMessage, source_xy) -> dict:
-    """The 90 % credible region of the estimate's belief: its area and whether the source lies in
-    one of its cells (a report with no region, or one naming cells the grid lacks, gives None)."""
+    """The record's two credible-region fields (:func:`credible_region`) by name."""
+    area, covers = credible_region(cfg, report, source_xy)
+    return {"credible_area_m2": area, "credible_contains_source": covers}
+
+
+def credible_region(cfg: MissionConfig, report: ReportMessage, source_xy) -> tuple[float | None, bool | None]:
+    """The credible region (``CREDIBLE_MASS``) of the estimate's belief: its area and whether the
+    source lies in one of its cells (a report with no region, or one naming cells the grid lacks,
+    gives None, None)."""
     grid = belief_grid(resolve_map(cfg.map), cfg.belief_cell_m)
     cells = np.asarray(report.credible_cells, dtype=np.int64)
     if cells.size == 0 or cells.max() >= grid.n_candidates:
-        return {"credible_area_m2": None, "credible_contains_source": None}
-    return {
-        "credible_area_m2": round(float(cells.size * grid.cell_size_m**2), 4),
-        "credible_contains_source": bool(source_cell(grid, source_xy) in set(cells.tolist())),
-    }
+        return None, None
+    return round(float(cells.size * grid.cell_size_m**2), 4), bool(source_cell(grid, source_xy) in set(cells.tolist()))
 
 
 def source_cell(grid: BeliefGrid, source_xy) -> int:
