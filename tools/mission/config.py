@@ -15,7 +15,8 @@ from pathlib import Path
 from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError
 from swarm.linkloss import link_robot_ids, parse_burst, parse_links, parse_partitions
-from swarm.robot import METHODS, RobotParams
+from swarm.methods import method_names
+from swarm.params import RobotParams
 from swarm.sensor import builtin_sensor_file
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, LinkLossSpec
 from world.maps import builtin_map_names
@@ -57,7 +58,7 @@ class MissionConfig:
             if expected is not None and (isinstance(value, bool) or not isinstance(value, expected[0])):
                 raise bad(f.name, f"expects {expected[1]}, got {value!r}")
         for key, allowed in (
-            ("method", METHODS),
+            ("method", method_names()),
             ("sensors", SENSOR_SETTINGS),
             ("plume", PLUME_MODELS),
             ("belief_codec", BELIEF_CODECS),
@@ -372,7 +373,7 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("mission (every process of a run must get the same values)")
     g.add_argument("--map", default=d.map, help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path")
     g.add_argument("--robots", type=int, default=d.robots, help="team size M")
-    g.add_argument("--method", choices=METHODS, default=d.method)
+    g.add_argument("--method", choices=method_names(), default=d.method)
     g.add_argument("--sensors", choices=SENSOR_SETTINGS, default=d.sensors)
     g.add_argument("--seed", type=int, default=d.seed)
     g.add_argument("--plume", default=d.plume, help=f"the estimator's plume model: {' or '.join(PLUME_MODELS)}")
