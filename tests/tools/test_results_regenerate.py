@@ -1,55 +1,110 @@
-"""The committed results are reproducible: a sample of docs/results/results.csv rows (every map,
-both methods, both sensor settings) regenerates field for field from the current code — a
-restructure that changed behaviour, or a default that moved without regenerating the table,
-fails here."""
+"""The committed results are reproducible: a seeded random sample of the rows of every results CSV
+that the current code should reproduce (docs/results/README.md: the design, the field's
+baselines, the link-loss experiment, the second sensor type, the paper's preset) regenerates
+field for field — a restructure that changed behaviour, or a default that moved without
+regenerating a table, fails here.
+
+Each row is flown again from its own identity and settings (its ``tag`` and ``overrides`` columns,
+as gsl-bench and benchmarks/bench_linkloss.py wrote them) through tools.bench.run_one, as gsl-bench
+flies it. The sample is stratified: each CSV's settings (tag, method, sensors) are visited in a
+seeded random order, one random row from each in turn, so that a CSV's few rows spread over its
+settings. Rows whose mission took more than MAX_ROW_WALL_S when committed are left out of the
+draw, to keep the test's cost bounded (the sample's committed wall time is checked below)."""
 
 from __future__ import annotations
 
 import csv
+import json
+import random
 from pathlib import Path
 
 import pytest
 
 from tools.bench import RunSpec, run_one
 
-RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results" / "results.csv"
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "docs" / "results"
+# the CSVs at the current defaults, and how many of their rows to regenerate
+CSVS = {
+    "results.csv": 4,  # the design: one row of each method × sensors setting
+    "methods/baselines.csv": 4,  # surge-cast and infotaxis, each sensor setting
+    "linkloss/linkloss.csv": 3,
+    "tgs2600/results.csv": 2,
+    "paper-preset/results.csv": 2,
+}
+SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
-SETTINGS = [
-    ("belief-sharing", "uncalibrated"),
-    ("measurement-aggregation", "calibrated"),
-    ("belief-sharing", "calibrated"),
-    ("measurement-aggregation", "uncalibrated"),
-]
+MAX_ROW_WALL_S = 8.0  # a committed row's wall time, above which it is not drawn
+BUDGET_WALL_S = 60.0  # the whole sample's committed wall time (on 2 cores)
 
 
-def committed_rows() -> list[dict]:
-    with RESULTS.open(newline="") as fh:
-        return [row for row in csv.DictReader(fh) if row["tag"] == "" and row["status"] == "ok"]
+def committed_rows(name: str) -> list[dict]:
+    with (RESULTS / name).open(newline="") as fh:
+        return [row for row in csv.DictReader(fh) if row["status"] == "ok"]
 
 
-def sample() -> list[dict]:
-    """Two settings per map, in turn, so that every map, both methods and both sensor settings are
-    covered; in each, the committed trial with the shortest mission (the test stays short)."""
-    rows, out = committed_rows(), []
-    for i, map_name in enumerate(sorted({row["map"] for row in rows})):
-        for method, sensors in (SETTINGS[(2 * i) % 4], SETTINGS[(2 * i + 1) % 4]):
-            group = [r for r in rows if (r["map"], r["method"], r["sensors"]) == (map_name, method, sensors)]
-            if group:
-                out.append(min(group, key=lambda r: (float(r["t_sim_s"]), int(r["seed"]))))
-    return out
+def setting(row: dict) -> tuple[str, str, str]:
+    return row["tag"], row["method"], row["sensors"]
 
 
-def test_the_sample_covers_every_map_method_and_sensor_setting():
-    rows, picked = committed_rows(), sample()
-    for column in ("map", "method", "sensors"):
-        assert {r[column] for r in picked} == {r[column] for r in rows}
+def sample() -> list[tuple[str, dict]]:
+    """(CSV, committed row) pairs, the same on every run: one random.Random(SEED) draws them all."""
+    rng = random.Random(SEED)
+    picked = []
+    for name, k in CSVS.items():
+        rows = [r for r in committed_rows(name) if float(r["wall_s"]) <= MAX_ROW_WALL_S]
+        by_setting: dict[tuple[str, str, str], list[dict]] = {}
+        for row in rows:
+            by_setting.setdefault(setting(row), []).append(row)
+        order = sorted(by_setting)
+        rng.shuffle(order)
+        for i in range(k):
+            pool = by_setting[order[i % len(order)]]
+            picked.append((name, pool.pop(rng.randrange(len(pool)))))
+    return picked
+
+
+def spec_of(row: dict) -> RunSpec:
+    overrides = tuple(sorted(json.loads(row["overrides"] or "{}").items()))
+    return RunSpec(
+        row["map"],
+        int(row["seed"]),
+        row["method"],
+        row["sensors"],
+        int(row["robots"]),
+        tag=row["tag"],
+        overrides=overrides,
+        plume=row["plume"] or "exact",
+    )
+
+
+def _id(pair: tuple[str, dict]) -> str:
+    name, r = pair
+    tag = f"-{r['tag']}" if r["tag"] else ""
+    return f"{name.split('/')[0].removesuffix('.csv')}-{r['map']}-{r['seed']}-{r['method']}-{r['sensors']}{tag}"
+
+
+def test_the_sample_draws_from_every_csv_and_its_settings_within_the_budget():
+    picked = sample()
+    assert picked == sample()  # seeded: the same rows every run
+    for name, k in CSVS.items():
+        rows = [r for n, r in picked if n == name]
+        settings = {setting(r) for r in committed_rows(name)}
+        assert len(rows) == k and len({(r["map"], r["seed"], setting(r)) for r in rows}) == k
+        # as many settings as rows where the CSV has them: the design's and the baselines' four each
+        assert len({setting(r) for r in rows}) == min(k, len(settings))
+    assert sum(float(r["wall_s"]) for _, r in picked) <= BUDGET_WALL_S
+    # every committed row's settings rebuild the spec it was flown from
+    for _, row in picked:
+        assert json.loads(json.dumps(dict(spec_of(row).overrides), sort_keys=True)) == json.loads(row["overrides"])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("want", sample(), ids=lambda r: f"{r['map']}-{r['seed']}-{r['method']}-{r['sensors']}")
-def test_a_committed_row_regenerates(want, wind_cache_dir, builtin_winds):
-    map_name, seed, method, sensors = want["map"], int(want["seed"]), want["method"], want["sensors"]
-    got = run_one(RunSpec(map_name, seed, method, sensors, int(want["robots"]), tag=""), str(wind_cache_dir))
+@pytest.mark.parametrize("pair", sample(), ids=_id)
+def test_a_committed_row_regenerates(pair, wind_cache_dir, builtin_winds, monkeypatch):
+    name, want = pair
+    monkeypatch.chdir(ROOT)  # overrides name files relative to the repository (sensor_file=configs/...)
+    got = run_one(spec_of(want), str(wind_cache_dir))
     assert got["status"] == "ok", got["failure"]
-    differ = {k: (want[k], str(got[k])) for k in want if k not in MACHINE_DEPENDENT and str(got[k]) != want[k]}
-    assert not differ, f"{map_name} seed {seed} {method} {sensors}: committed vs now {differ}"
+    differ = {k: (want[k], str(got.get(k))) for k in want if k not in MACHINE_DEPENDENT and str(got.get(k)) != want[k]}
+    assert not differ, f"{_id(pair)} in {name}: committed vs now {differ}"
