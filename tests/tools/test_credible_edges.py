@@ -12,12 +12,12 @@ import pytest
 
 from swarm import fusion
 from swarm.grids import BeliefGrid
-from tools.mission import MissionConfig
-from tools.mission.build import belief_grid
+from tools.mission import MissionConfig, record
 from tools.mission.record import credible_fields, source_cell
 from world.maps import resolve_map
 
 H = 0.5
+belief_grid = record.belief_grid  # the very grid credible_fields builds (wherever it is defined)
 
 
 def cell_index(grid: BeliefGrid, j: int, i: int) -> int:
