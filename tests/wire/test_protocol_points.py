@@ -261,7 +261,8 @@ def test_the_path_is_measured_per_gas_step_along_the_arc():
 
 # ------------------------------------------------------------- 3, 8, 10, 11: the doc's words
 def test_the_doc_states_counters_the_end_the_recording_and_the_prefix():
-    """The recorded side of these is tests/integration/test_independent_reader.py."""
+    """The recorded side of these (and of a result's ``steps``) is
+    tests/integration/test_independent_reader.py."""
     assert "increasing per sender and stream" not in WORDS
     assert "increasing per sender and **counter**" in WORDS
     assert "the result's `seq` is lower than theirs though it is published after them" in WORDS
@@ -269,3 +270,4 @@ def test_the_doc_states_counters_the_end_the_recording_and_the_prefix():
     assert "**no recovery requests or replies** (`gsl/recover/<id>`" in WORDS
     assert "not the recovery requests and replies" in TRAFFIC
     assert "How a reader learns the prefix" in WORDS
+    assert "S = ticks + 2 when the mission ran out of time" in WORDS  # found by the reader's test
