@@ -17,7 +17,7 @@ import numpy as np
 
 from knowledge.mixing import TurbulentMixing, matched_diffusivity_m2ps
 from knowledge.plume import PlumeParams, _array_digest, load_plume_table
-from swarm.errors import UnknownNameError
+from swarm.errors import DDPMCheckpointError, UnknownNameError
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
 from world.maps import MapSpec
@@ -95,7 +95,7 @@ class DDPMPlume:
     ):
         from knowledge.ddpm import DEFAULT_CHECKPOINT
 
-        self.params = params  # the checkpoint must predict on this grid (checked when it is read)
+        self.params = params  # the checkpoint must predict on this grid (checked on every table)
 
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.batch = batch
@@ -112,7 +112,7 @@ class DDPMPlume:
     ) -> np.ndarray:
         """The table the checkpoint predicts; ``mixing`` is not read (the network learnt the
         mixing of its training data)."""
-        from knowledge.ddpm import DDPM_VERSION, DDPMCheckpointError, ddpm_table, file_sha256, load_checkpoint
+        from knowledge.ddpm import DDPM_VERSION, ddpm_table, file_sha256, load_checkpoint
 
         if not self.checkpoint.exists():
             raise DDPMCheckpointError(self.checkpoint, "no such checkpoint (retrain with gsl-train-plume)")
@@ -134,20 +134,15 @@ class DDPMPlume:
         path = default_cache_dir(cache_dir) / "plume" / f"{spec.name}-ddpm-{key[:16]}.npz"
         cached = load_arrays(path, key)
         if cached is not None and "table" in cached:
-            return cached["table"]
+            return self._on_grid(cached["table"], spec)
         t0 = time.perf_counter()
         saved = torch.get_num_threads()
         torch.set_num_threads(self.threads)  # one core by default: missions run beside other work
         try:
-            ckpt = load_checkpoint(self.checkpoint)
-            if ckpt.config.cell_size_m != self.params.cell_size_m:
-                raise DDPMCheckpointError(
-                    self.checkpoint,
-                    f"predicts on a {ckpt.config.cell_size_m} m grid, the plume grid is {self.params.cell_size_m} m",
-                )
-            table = ddpm_table(ckpt, spec, cands, self.batch, wind=wind)
+            table = ddpm_table(load_checkpoint(self.checkpoint), spec, cands, self.batch, wind=wind)
         finally:
             torch.set_num_threads(saved)
+        self._on_grid(table, spec)
         save_arrays(path, key, {"table": table})
         log.info(
             "ddpm table %s built (%d x %d) in %.1f s and cached at %s",
@@ -156,6 +151,15 @@ class DDPMPlume:
             time.perf_counter() - t0,
             path,
         )
+        return table
+
+    def _on_grid(self, table: np.ndarray, spec: MapSpec) -> np.ndarray:
+        """``table``, once its rows are the cells of the plume grid ``params`` names (the key of a
+        cached table does not hold the grid, the checkpoint's config does)."""
+        ny, nx = round(spec.height_m / self.params.cell_size_m), round(spec.width_m / self.params.cell_size_m)
+        if table.shape[0] != ny * nx:
+            grid = f"the {self.params.cell_size_m} m plume grid of {spec.name}"
+            raise DDPMCheckpointError(self.checkpoint, f"its table has {table.shape[0]} rows, {grid} has {ny * nx}")
         return table
 
 

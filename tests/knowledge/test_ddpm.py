@@ -28,6 +28,7 @@ from knowledge.ddpm import (  # noqa: E402
     source_channel,
     table_from_log,
 )
+from knowledge.plume import PlumeParams  # noqa: E402
 from knowledge.plume_models import PLUME_MODELS, plume_model  # noqa: E402
 from tools.mission import assumed_mixing  # noqa: E402
 from tools.plume_dataset import TRAIN, VAL, Dataset, Layout, random_layout_dict  # noqa: E402
@@ -342,6 +343,9 @@ def test_registry_models_give_the_same_table_layout(tmp_path, builtin_winds, win
     assert np.all(ddpm >= 0) and np.any(ddpm == 0)
     # a second call comes from the cache (same array)
     assert np.array_equal(plume_model("ddpm").table(spec, wind, cands, cache_dir=tmp_path), ddpm)
+    # a plume grid the checkpoint does not predict on is refused, cached table or not
+    with pytest.raises(DDPMCheckpointError, match="plume grid of wind_tunnel has 1000"):
+        plume_model("ddpm", params=PlumeParams(cell_size_m=0.2)).table(spec, wind, cands, cache_dir=tmp_path)
     with pytest.raises(KeyError, match="unknown plume model 'cnn'"):
         plume_model("cnn")
 
