@@ -40,17 +40,18 @@ def test_the_reader_imports_no_module_of_the_project():
     assert roots - {"__future__"} - set(sys.stdlib_module_names) == THIRD_PARTY
 
 
-@pytest.fixture(scope="module")
-def recording(wind_cache_dir, tmp_path_factory):
-    """swarm-up --record of a 20 s office mission, router topology, 20 % link loss, a run prefix."""
+@pytest.fixture(scope="module", params=["lockstep", "realtime"])
+def recording(request, wind_cache_dir, tmp_path_factory):
+    """swarm-up --record of a 20 s office mission, router topology, 20 % link loss, a run prefix;
+    in lockstep, and in real time at 2× (the case the issue's reader saw)."""
     mission_knowledge(MissionConfig(map="office"), wind_cache_dir)
-    out = tmp_path_factory.mktemp("independent-reader")
+    out = tmp_path_factory.mktemp(f"independent-reader-{request.param}")
     mcap = out / "run.mcap"
     env = dict(os.environ, GSL_SWARM_CACHE=str(wind_cache_dir), PYTHONUNBUFFERED="1")
     argv = [sys.executable, "-m", "tools.launcher", "--json", "--quiet", "--out", str(out), "--record", str(mcap)]
     t0 = time.perf_counter()
     proc = subprocess.Popen(
-        [*argv, *MISSION, "--prefix", PREFIX],
+        [*argv, *MISSION, "--prefix", PREFIX, *(["--realtime", "2"] if request.param == "realtime" else [])],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -65,7 +66,7 @@ def recording(wind_cache_dir, tmp_path_factory):
     m = re.search(r"swarm-up: started (.*)", stderr)
     left = wait_gone([int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else [])
     assert proc.returncode == 0 and not left, stderr[-3000:]
-    print(f"recorded the mission in {time.perf_counter() - t0:.1f} s of wall time")
+    print(f"recorded the {request.param} mission in {time.perf_counter() - t0:.1f} s of wall time")
     return mcap
 
 
@@ -130,7 +131,9 @@ def check_the_end(raw, msgs: list[dict], grid) -> None:
     assert sum(rep["dropped"] for rep in reports.values()) > 0  # the 20 % loss dropped something
     traj = result["trajectories"]
     declared = all(c["status"] == "declared" for c in last_commands(msgs).values())
-    assert traj.shape[0] == result["ticks"] + (1 if declared else 2)  # §3 result: steps
+    if done[0]["mode"] == "lockstep":  # in real time a command may reach the recorder, not the world
+        assert traj.shape[0] == result["ticks"] + (1 if declared else 2)  # §3 result: steps
+    assert traj.shape[0] in (result["ticks"] + 1, result["ticks"] + 2)
     per_tick = np.hypot(*np.diff(traj[:, :, :2], axis=0).transpose(2, 0, 1)).sum(axis=0)
     assert np.all(result["path"] >= per_tick - 1e-9)
 
