@@ -4,8 +4,9 @@ A robot asks a peer again for each belief (or, for Measurement Aggregation, meas
 its runtime's link model dropped, at once and then with back-off until it is in, and — the safety
 net — for a peer's belief it has waited ``recover_poll_s`` for (``RecoveryRequest``; the rule is
 ``Robot._recovery``). Its runtime fetches it from the
-peer's ``History`` of published payloads — in the swarm a Zenoh ``get`` on ``gsl/recover/<peer>``,
-answered by the peer's queryable; in the batch runtime a lookup — and hands the reply to the core
+peer's ``History`` of published payloads — a ``get`` on ``gsl/recover/<peer>``, which the peer's
+node machine answers as one of its events (over Zenoh in the swarm, over the in-process bus in the
+batch runtime, tools/bus.py) — and hands the reply to the core
 with the next tick's messages. A peer serves only what it published before the tick the request
 was made in, so the answer does not depend on which process stepped first; a peer still on its
 way has nothing to give yet, and the robot asks again. A recovery exchange crosses the
@@ -20,7 +21,6 @@ when the peer answered, its reply, each once (a directed exchange, not a broadca
 
 from __future__ import annotations
 
-import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -49,40 +49,35 @@ def recovery_rng(seed: int, robot: int) -> np.random.Generator:
 
 class History:
     """The payloads a robot published, by kind and iteration (the latest one of each, with the
-    simulated time it was published at), for ``HISTORY_ITERATIONS`` iterations back. Thread-safe:
-    the swarm's queryable reads it from Zenoh's threads while the robot's loop writes it."""
+    simulated time it was published at), for ``HISTORY_ITERATIONS`` iterations back. Only its
+    robot's node machine reads and writes it, on the machine's own loop (a peer's query is an event
+    of that loop), so it holds no lock."""
 
     def __init__(self, iterations: int = HISTORY_ITERATIONS):
         self.iterations = int(iterations)
-        self._lock = threading.Lock()
         self._store: dict[str, OrderedDict[int, tuple[float, bytes]]] = {k: OrderedDict() for k in RECOVER_KINDS}
 
     def record(self, kind: str, iteration: int, t_sim: float, payload: bytes) -> None:
         if kind not in self._store:
             return  # states and commands are not served again: a newer one supersedes them
-        with self._lock:
-            store = self._store[kind]
-            store.pop(iteration, None)
-            store[iteration] = (float(t_sim), payload)
-            while len(store) > self.iterations:
-                store.popitem(last=False)
+        store = self._store[kind]
+        store.pop(iteration, None)
+        store[iteration] = (float(t_sim), payload)
+        while len(store) > self.iterations:
+            store.popitem(last=False)
 
     def lookup(self, kind: str, iteration: int, before_s: float, or_later: bool = False) -> bytes | None:
         """The payload of (kind, iteration) published before simulated time ``before_s``; with
         ``or_later``, when that iteration is not kept, the next later one kept (the asker fuses
         what its peers fused whenever it can); None when there is none."""
-        with self._lock:
-            store = self._store.get(kind, OrderedDict())
-            found = [
-                (i, p)
-                for i, (t, p) in store.items()
-                if t < before_s and (i == iteration or (or_later and i > iteration))
-            ]
+        store = self._store.get(kind, OrderedDict())
+        found = [
+            (i, p) for i, (t, p) in store.items() if t < before_s and (i == iteration or (or_later and i > iteration))
+        ]
         return min(found)[1] if found else None
 
     def __len__(self) -> int:
-        with self._lock:
-            return sum(len(s) for s in self._store.values())
+        return sum(len(s) for s in self._store.values())
 
 
 class RecoveryLinks:

@@ -11,6 +11,8 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -123,6 +125,21 @@ def open_session(settings: ZenohSettings, deadline_s: float = 30.0, what: str = 
                 ) from None
             time.sleep(delay)  # retry back-off while the router comes up, not a synchronisation sleep
             delay = min(delay * 2, 0.5)
+
+
+@contextmanager
+def subscription(
+    settings: ZenohSettings, key: str, on_payload: Callable[[bytes], None], deadline_s: float = 30.0, what: str = "watcher"
+) -> Iterator[None]:
+    """A session of its own with one subscriber on ``key`` while the block runs: ``on_payload``
+    gets every sample's bytes on Zenoh's thread, so it must only record (set a flag), never block.
+    How swarm-up learns from the world's first clock that the mission started."""
+    with open_session(settings, deadline_s, what) as session:
+        sub = session.declare_subscriber(key, lambda sample: on_payload(sample.payload.to_bytes()))
+        try:
+            yield
+        finally:
+            sub.undeclare()
 
 
 def exit_on_sigterm() -> None:

@@ -1,8 +1,10 @@
-"""Batch runtime: the world and M robots in one process, lockstep, with the robots' messages routed
-in memory through a link model — the same core the Zenoh swarm runs, without processes."""
+"""Batch runtime: the world and M robots in one process — the swarm's world and robot node machines
+on the in-process bus (tools/bus.py) instead of Zenoh, so delivery, lockstep, recovery and the
+record are the swarm's by construction, without processes."""
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -12,13 +14,19 @@ import numpy as np
 from swarm import lockstep
 from swarm.grids import BeliefGrid, PredictionTable
 from swarm.linkloss import ReceiverLinks, receiver_rng
-from swarm.recovery import History, RecoveryLinks, RecoveryRequest, recovery_rng
-from swarm.robot import DECLARED, Robot
+from swarm.node.machine import RobotMachine
+from swarm.recovery import RecoveryLinks, recovery_rng
+from swarm.robot import Robot
 from swarm.sensor import SensorParams
-from swarm.wire import BeliefMessage, LinkLossSpec, Message
+from swarm.wire import LinkLossSpec
+from tools.bus import Bus, RobotPort, SharedDecodes, SimClock, WorldPort, run_on_bus
 from tools.mission import MissionConfig, build_robot, build_world, compose_record, mission_knowledge, mission_wire
 from world.maps import MapSpec
+from world.node.machine import WorldMachine
 from world.simulation import World
+
+_LOG = logging.getLogger("gsl.batch")
+_LOG.setLevel(logging.WARNING)  # the machines' progress lines are the swarm's; a batch run prints none
 
 
 class LinkModel:
@@ -80,82 +88,52 @@ def run_mission(
     """Fly one mission to its declaration (or ``max_time_s``); returns the result record
     (docs/architecture.md, the result record) and the mission with its recordings.
 
-    Every message goes through the wire codec (encoded once, decoded for the receivers), so
-    peers' beliefs are quantized exactly as on the network and ``bytes_sent`` counts the
-    encoded bytes times the receivers, as a full mesh carries them (swarm.lockstep)."""
+    The world's and the robots' node machines — the swarm's — run over the in-process bus
+    (tools/bus.py): every message goes through the wire codec (encoded once, decoded for the
+    receivers), so peers' beliefs are quantized exactly as on the network and ``bytes_sent``
+    counts the encoded bytes times the receivers, as a full mesh carries them (swarm.lockstep)."""
     t0 = time.perf_counter()
     mission = build_mission(config, cache_dir) if mission is None else mission
-    world, robots = mission.world, mission.robots
-    wire = mission_wire(config, mission.grid)
-    n = len(robots)
-    inboxes: list[list[Message]] = [[] for _ in robots]
-    recovered: list[list[Message]] = [[] for _ in robots]  # replies, for the next step
-    histories = [History() for _ in robots]
-    bytes_sent = np.zeros(n, dtype=np.int64)
-    mission.recovery_bytes = np.zeros(n, dtype=np.int64)
-    mission.belief_bytes = np.zeros(n, dtype=np.int64)
-    mission.recovery_replies = np.zeros(n, dtype=np.int64)
-    dropped = 0
-    mission.trajectories = [[world.poses[m].copy()] for m in range(n)]
+    wire = SharedDecodes(mission_wire(config, mission.grid))
+    n = len(mission.robots)
+    clock = SimClock()
+    bus = Bus()
+    world = WorldMachine(
+        mission.world,
+        wire,
+        n,
+        config.control_period_s,
+        lockstep.max_steps(config.max_time_s, config.control_period_s),
+        log=_LOG.getChild("world"),
+        clock=clock,
+    )
+    machines = [
+        RobotMachine(
+            robot,
+            wire,
+            links=mission.link.receivers[m],
+            seed=config.seed,
+            now=clock,
+            recovery_links=mission.link.recovery[m],
+        )
+        for m, robot in enumerate(mission.robots)
+    ]
+    world_port = WorldPort(world, bus)
+    robot_ports = [RobotPort(machine, bus, _LOG.getChild(f"robot{m}")) for m, machine in enumerate(machines)]
     t_loop = time.perf_counter()
-    for _ in range(lockstep.max_steps(config.max_time_s, config.control_period_s)):
-        commands = np.zeros((n, 2))
-        outboxes = []
-        for m, robot in enumerate(robots):
-            obs = lockstep.observation(world.sense(m), world.t_s)
-            # the receiver's link model decides as the robot takes its messages — where and when
-            # the swarm's robots decide
-            inbox, lost = lockstep.deliver(inboxes[m], mission.link.receivers[m])
-            dropped += len(lost)
-            asked = robot.recovery_requests
-            out = robot.step(obs, inbox + recovered[m], lost=lockstep.lost_shares(lost))
-            inboxes[m], recovered[m] = [], []
-            commands[m] = out.command
-            outboxes.append((out.outbox, out.requests, asked))
-        for m, (outbox, _, _) in enumerate(outboxes):
-            for msg in outbox:
-                payload = wire.encode(msg)
-                bytes_sent[m] += lockstep.mesh_bytes(payload, n)
-                if isinstance(msg, BeliefMessage):
-                    mission.belief_bytes[m] += lockstep.mesh_bytes(payload, n)
-                lockstep.record_share(histories[m], msg, payload)
-                received = wire.decode(wire.key_for(msg), payload)
-                for r in range(n):
-                    if r != m:
-                        inboxes[r].append(received)
-        for m, (_, requests, asked) in enumerate(outboxes):
-            recovered[m] = _recover(mission, m, requests, asked, histories, wire)
-        if all(r.phase == DECLARED for r in robots):
-            break
-        world.step(commands, config.control_period_s)
-        for m in range(n):
-            mission.trajectories[m].append(world.poses[m].copy())
-    mission.bytes_sent = bytes_sent
-    mission.messages_dropped = dropped
+    run_on_bus(world_port, robot_ports, clock)
+    t_end = time.perf_counter()
+    assert world.outcome is not None
+    poses = world.outcome.result.trajectories  # (ticks + 1, M, 3)
+    mission.trajectories = [[p.copy() for p in poses[:, m]] for m in range(n)]
+    mission.bytes_sent = np.array([m.bytes_sent for m in machines], dtype=np.int64)
+    mission.recovery_bytes = np.array([m.recovery_bytes for m in machines], dtype=np.int64)
+    mission.belief_bytes = np.array([m.belief_bytes for m in machines], dtype=np.int64)
+    mission.recovery_replies = np.array([m.recovery_replies for m in machines], dtype=np.int64)
+    mission.messages_dropped = sum(m.messages_dropped for m in machines)
     record = result_record(mission, time.perf_counter() - t0)
-    record["loop_wall_s"] = round(time.perf_counter() - t_loop, 3)
+    record["loop_wall_s"] = round(t_end - t_loop, 3)
     return record, mission
-
-
-def _recover(
-    mission: Mission, m: int, requests: list[RecoveryRequest], asked: int, histories: list[History], wire
-) -> list[Message]:
-    """Robot ``m``'s recovery requests of this tick, served from the peers' histories through the
-    recovery links (swarm.lockstep, the rules the swarm's queries follow); the replies that came back."""
-    t_sim = mission.world.t_s
-    out = []
-    plan = lockstep.recovery_plan(requests, mission.link.recovery[m], t_sim)
-    for i, (req, reached, back) in enumerate(plan):
-        request = lockstep.request_message(m, asked + i + 1, t_sim, req)
-        mission.recovery_bytes[m] += len(wire.encode(request))
-        reply = lockstep.serve(histories[req.peer], wire, req.peer, request) if reached else None
-        if reply is None:
-            continue
-        mission.recovery_bytes[m] += len(reply)
-        if back:
-            mission.recovery_replies[m] += 1
-            out.append(lockstep.recovered_message(wire, req, reply))
-    return out
 
 
 def result_record(mission: Mission, wall_s: float) -> dict:

@@ -21,7 +21,8 @@ import numpy as np
 
 from swarm.errors import ConfigError, GslError
 from swarm.sensor import load_sensor_params
-from swarm.transport import free_tcp_ports
+from swarm.transport import ZenohSettings, free_tcp_ports, subscription
+from swarm.wire import Keys, ProtocolError, Wire
 from tools.mission import (
     MissionConfig,
     add_role_arguments,
@@ -291,12 +292,31 @@ class Launch:
         self.t0 = time.perf_counter()
 
     def on_line(self, child: Child, line: str) -> None:
-        if "mission starts" in line:
-            self.ready = True
-            self.wake.set()
         if not self.args.quiet:
             with self.lock:
                 print(f"[{child.name:>8}] {line}", file=sys.stderr, flush=True)
+
+    @property
+    def _keys(self) -> Keys:
+        return Keys(getattr(self.args, "prefix", "") or "")
+
+    def _next_to_world(self) -> ZenohSettings:
+        """A client session of the launcher's own on the world's endpoint (peer topology) or the
+        router (router topology), to hear the world's clock."""
+        argv = self.plan.world_argv
+        flag = "--listen" if "--listen" in argv else "--connect"
+        return ZenohSettings(mode="client", connect=(argv[argv.index(flag) + 1].split(",")[0],))
+
+    def _on_clock(self, payload: bytes) -> None:
+        """On Zenoh's thread: a clock of the world (its first is published once every robot has said
+        hello) is the readiness message — the mission runs (docs/protocol.md §5)."""
+        try:
+            Wire(None, keys=self._keys).decode(self._keys.clock, payload)
+        except ProtocolError:
+            return
+        if not self.ready:
+            self.ready = True
+            self.wake.set()
 
     def on_signal(self, signum, frame) -> None:
         self.signal = signum
@@ -307,8 +327,11 @@ class Launch:
         self.t0 = time.perf_counter()
         try:
             self._start()
-            return self._watch()
-        except RuntimeError as exc:
+            with subscription(
+                self._next_to_world(), self._keys.clock, self._on_clock, self.args.start_timeout_s, "swarm-up"
+            ):
+                return self._watch()
+        except (RuntimeError, ConnectionError) as exc:
             print(f"swarm-up: {exc}", file=sys.stderr)
             return 1
         finally:

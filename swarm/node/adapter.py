@@ -4,13 +4,15 @@ It declares the subscribers (peers' belief / state / meas, the clock, the world'
 link-loss specification, liveliness with history), the publishers and the liveliness token, and
 queries the link-loss tool once. Callbacks only append events to a queue (peer payloads bounded:
 ``QUEUE_LIMIT`` undecoded ones, counting those the machine holds; overflow is counted), so a slow
-step never stalls the session's receive path. The loop hands the queued events to the machine —
-or, when none came by the machine's ``wake_at``, tells it that time passed — and carries out its
-actions: publications, log lines, sensor queries (a ``get`` on ``gsl/world/sense/<id>``
-whose replies go back to the machine as they come) and recovery queries (a ``get`` on a peer's
-``gsl/recover/<id>``). Its own ``gsl/recover/<id>`` queryable answers peers from the machine's
-history of shares, on Zenoh's threads. Everything the robot decides is in
-swarm/node/machine.py.
+step never stalls the session's receive path; a peer's query on this robot's ``gsl/recover/<id>``
+is queued too, with the Zenoh query as its ticket, and answered from the loop when the machine
+returns its ``RecoverReply``. The loop hands the queued events to the machine — or, when none came
+by the machine's ``wake_at``, tells it that time passed — and carries out its actions:
+publications, log lines, replies, sensor queries (a ``get`` on ``gsl/world/sense/<id>``) and
+recovery queries (a ``get`` on a peer's ``gsl/recover/<id>``). A ``get`` runs on a thread of its
+own that only queues its replies and its end as events, so the loop never blocks on a peer that
+may be asking this robot at the same time. Everything the robot decides is in
+swarm/node/machine.py; nothing of it runs on Zenoh's threads.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from swarm.node.machine import (
     QueryDone,
     Recover,
     Recovered,
+    RecoverQuery,
+    RecoverReply,
     ResultSeen,
     RobotMachine,
     SenseFailed,
@@ -115,12 +119,7 @@ class RobotNode:
         self._push(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     def _on_recover(self, query) -> None:
-        payload = self.machine.serve_recovery(query.payload.to_bytes() if query.payload is not None else b"")
-        with query:
-            if payload is None:
-                query.reply_err("not kept, or not a recovery request")
-            else:
-                query.reply(query.key_expr, payload)
+        self._push(RecoverQuery(query.payload.to_bytes() if query.payload is not None else b"", ticket=query))
 
     # ----------------------------------------------------------------------- main loop
     def run(self) -> int:
@@ -174,38 +173,42 @@ class RobotNode:
         return self._take_events()
 
     def _carry_out(self, actions: list[Action]) -> None:
-        todo = collections.deque(actions)
-        while todo:
-            action = todo.popleft()
+        for action in actions:
             if isinstance(action, Publish):
                 self._pubs[action.kind].put(action.payload)
             elif isinstance(action, Log):
                 self.log.log(action.level, action.msg, *action.args)
+            elif isinstance(action, RecoverReply):
+                query = action.ticket
+                with query:  # answered, then dropped: the asker's get ends
+                    if action.payload is None:
+                        query.reply_err("not kept, or not a recovery request")
+                    else:
+                        query.reply(query.key_expr, action.payload)
             elif isinstance(action, Query):
-                todo.extendleft(reversed(self._query(action)))
+                self._in_background(self._query, action)
             elif isinstance(action, Recover):
-                todo.extendleft(reversed(self._recover(action)))
+                self._in_background(self._recover, action)
 
-    def _recover(self, r: Recover) -> list[Action]:
-        """Run a recovery query to its end (milliseconds: the peer answers from memory); the
-        machine takes the first good reply with the events queued meanwhile."""
+    def _in_background(self, run, action) -> None:
+        threading.Thread(target=run, args=(action,), name=f"gsl-robot{self.id}-get", daemon=True).start()
+
+    def _recover(self, r: Recover) -> None:
+        """A recovery query to its end (milliseconds: the peer answers from memory), on its own
+        thread: the first good reply, or None, goes to the machine as ``Recovered``."""
         payload = None
         for reply in self.session.get(r.key, payload=r.payload, timeout=r.timeout_s):
             if reply.ok is not None and payload is None:
                 payload = reply.ok.payload.to_bytes()
-        return self.machine.handle(*self._take_events(), Recovered(r.query, payload))
+        self._push(Recovered(r.query, payload))
 
-    def _query(self, q: Query) -> list[Action]:
-        """Run a sensor query: each reply goes to the machine (with the events queued meanwhile)
-        until it stops waiting for this query; the actions it then returns are for the caller."""
+    def _query(self, q: Query) -> None:
+        """A sensor query to its end, on its own thread: each reply, then the end, go to the
+        machine as events (it ignores those of a query it no longer waits for)."""
         for reply in self.session.get(q.key, payload=q.payload, timeout=q.timeout_s):
-            event = (
+            self._push(
                 SenseReplied(q.query, reply.ok.payload.to_bytes())
                 if reply.ok is not None
                 else SenseFailed(q.query, reply.err.payload.to_string())
             )
-            actions = self.machine.handle(*self._take_events(), event)
-            if self.machine.awaiting_query != q.query:
-                return actions
-            self._carry_out(actions)  # log lines only: the machine still waits for this query
-        return self.machine.handle(*self._take_events(), QueryDone(q.query))
+        self._push(QueryDone(q.query))

@@ -17,7 +17,12 @@ Events (``handle(*events)``; each one is stored, then the machine goes as far as
 - ``SenseReplied(query, payload)`` / ``SenseFailed(query, error)`` / ``QueryDone(query)``: a reply
   to the sensor query ``query`` (a ``Query`` action), an error reply, the end of its replies.
 - ``Recovered(query, payload)``: the end of recovery query ``query`` (a ``Recover`` action), with
-  the peer's reply or None (docs/protocol.md §5.1).
+  the peer's reply or None (docs/protocol.md §5.1);
+- ``RecoverQuery(payload, ticket)``: a peer's recovery query on this robot's ``gsl/recover/<id>``,
+  answered by a ``RecoverReply`` carrying the ticket back (the history it is served from is the
+  machine's, so it is served on the machine's loop, never on a transport's thread) once this robot
+  has stepped the request's tick — at once if it has, else right after that step — so the history
+  it is served from is the same whichever robot stepped first (docs/protocol.md §5.1, rule 3).
 
 Time passing: ``handle()`` with no event. The machine reads the clock it was given (``now``,
 monotonic seconds) only inside ``handle``; ``wake_at`` says when it next needs a ``handle()``
@@ -27,7 +32,10 @@ and never sleeps.
 Actions (returned by ``handle``, to carry out in order): ``Publish(kind, payload)`` on this
 robot's key of that kind (belief, meas, state, cmd, report), ``Query(query, key, payload,
 timeout_s)`` — a sensor query whose replies come back as the events above, ``Recover(query, key,
-payload, timeout_s)`` — a recovery query on a peer's key, and ``Log(level, msg, args)``.
+payload, timeout_s)`` — a recovery query on a peer's key, whose end comes back as ``Recovered``
+(the adapter must not block on it: the peer may be asking this robot at the same time),
+``RecoverReply(ticket, payload)`` — the answer to a ``RecoverQuery`` (None: answer with an
+error), and ``Log(level, msg, args)``.
 ``exit_code`` is set once the mission is over: 0 when the world ended it, 3 when the
 world was lost.
 
@@ -35,7 +43,8 @@ Phases (``phase``): ``peers`` (every peer's token, or a running clock) → ``hel
 command every 0.5 s until a clock) → for each clock: ``clock`` (the next clock of a later tick;
 a repeat of a handled tick re-sends its command) → ``barrier`` (lockstep: the expected messages
 of the peers) → ``sense`` (the reading from the clock, else by query) → the core steps, the
-machine publishes its messages and command → ``clock`` … → ``report`` (until the world's result)
+machine publishes its messages → ``recover`` (the step's recovery queries, if any, to their end,
+so the world cannot start the next tick before the exchange is over) → the command → ``clock`` … → ``report`` (until the world's result)
 → ``done``. docs/protocol.md §5 has the protocol, swarm/lockstep.py the rules the batch runtime
 shares.
 """
@@ -43,7 +52,6 @@ shares.
 from __future__ import annotations
 
 import collections
-import copy
 import logging
 import time
 from collections.abc import Callable
@@ -62,6 +70,7 @@ from swarm.wire import (
     LinkLossSpec,
     MeasurementsMessage,
     ProtocolError,
+    RecoverRequest,
     SenseReply,
     SenseRequest,
     StateMessage,
@@ -69,13 +78,14 @@ from swarm.wire import (
 )
 
 KIND = {BeliefMessage: "belief", MeasurementsMessage: "meas", StateMessage: "state"}
-NEW, PEERS, HELLO, CLOCK, BARRIER, SENSE, REPORT, DONE = (
+NEW, PEERS, HELLO, CLOCK, BARRIER, SENSE, RECOVER, REPORT, DONE = (
     "new",
     "peers",
     "hello",
     "clock",
     "barrier",
     "sense",
+    "recover",
     "report",
     "done",
 )
@@ -166,6 +176,15 @@ class Recovered:
     payload: bytes | None
 
 
+@dataclass(frozen=True)
+class RecoverQuery:
+    """A peer's recovery query on this robot's ``gsl/recover/<id>``; ``ticket`` is the transport's
+    handle, carried back by the ``RecoverReply`` that answers it."""
+
+    payload: bytes
+    ticket: object = None
+
+
 Event = (
     Start
     | PeerSample
@@ -177,6 +196,7 @@ Event = (
     | SenseFailed
     | QueryDone
     | Recovered
+    | RecoverQuery
 )
 
 
@@ -216,7 +236,16 @@ class Recover:
     timeout_s: float
 
 
-Action = Publish | Query | Recover | Log
+@dataclass(frozen=True)
+class RecoverReply:
+    """Answer the recovery query of ``ticket`` with ``payload`` (None: with an error — malformed,
+    or nothing kept to serve)."""
+
+    ticket: object
+    payload: bytes | None
+
+
+Action = Publish | Query | Recover | RecoverReply | Log
 
 
 class RobotMachine:
@@ -227,7 +256,8 @@ class RobotMachine:
     HELLO_PERIOD_S = 0.5
     REPORT_PERIOD_S = 0.5
     SENSE_RETRY_S = 0.1  # back-off between sensor queries (a resuming world refuses them)
-    RECOVER_TIMEOUT_S = 1.0  # one recovery query (the peer answers from memory)
+    RECOVER_TIMEOUT_S = 5.0  # one recovery query (the peer answers from memory once it has stepped the tick)
+    RECOVER_WAIT_S = 6.0  # the command waits this long at most for the step's recovery queries
 
     def __init__(
         self,
@@ -237,6 +267,7 @@ class RobotMachine:
         links: ReceiverLinks | None = None,
         seed: int = 0,
         now: Callable[[], float] = time.monotonic,
+        recovery_links: RecoveryLinks | None = None,
     ):
         self.robot = robot
         self.id = robot.id
@@ -257,11 +288,11 @@ class RobotMachine:
             CLOCK: self._in_clock,
             BARRIER: self._in_barrier,
             SENSE: self._in_sense,
+            RECOVER: self._in_recover,
             REPORT: self._in_report,
             DONE: lambda: False,
         }
         self._out: list[Action] = []
-        # what the transport delivered, kept until the phase that uses it
         self._raw: list[tuple[str, bytes, int]] = []
         self._clock_raw: bytes | None = None
         self._linkloss_raw: bytes | None = None
@@ -283,10 +314,11 @@ class RobotMachine:
         self.latencies_ns: list[int] = []
         # recovery (swarm.recovery): what this robot serves, what it asked and got back
         self.history = History()
-        self._serve_wire = copy.copy(wire)  # the queryable decodes on Zenoh's threads
-        self._recovery_links: RecoveryLinks | None = None
+        self._recovery_links = recovery_links  # None: made from the link spec at the first request
         self._recovering: dict[int, tuple[RecoveryRequest, bool]] = {}  # query -> (request, reply kept)
-        self._recovered: list = []  # replies, for the next step
+        self._recovered: dict[int, object] = {}  # query -> reply, for the next step (in query order)
+        self._held_cmd: CommandMessage | None = None  # recover: the command, once the queries end
+        self._queries: list[tuple[RecoverRequest, object]] = []  # peers' queries held until a step
         self._lost: list = []  # shares the link model dropped at this tick's delivery
         self.recovery_bytes = 0
         self.belief_bytes = 0
@@ -328,7 +360,7 @@ class RobotMachine:
     def wake_at(self) -> float | None:
         """When (``now`` time) the machine needs a ``handle()`` if no event comes; None: it waits
         for an event only (a sensor query's end, or the mission is over)."""
-        if self.phase in (PEERS, BARRIER):
+        if self.phase in (PEERS, BARRIER, RECOVER):
             return self._deadline
         if self.phase in (HELLO, REPORT):
             return self._next_at
@@ -383,6 +415,8 @@ class RobotMachine:
                 self._next_at = now + self.SENSE_RETRY_S
             case Recovered(query, payload) if query in self._recovering:
                 self._take_recovered(query, payload)
+            case RecoverQuery(payload, ticket):
+                self._take_query(payload, ticket)
             case Start():
                 if self.phase == NEW:
                     self.phase, self._deadline = PEERS, self._now() + self.timeouts.start_s
@@ -399,20 +433,37 @@ class RobotMachine:
         if not kept:
             return  # the link model lost the reply on its way back
         try:
-            self._recovered.append(lockstep.recovered_message(self.wire, req, payload))
+            self._recovered[query] = lockstep.recovered_message(self.wire, req, payload)
             self.recovery_replies += 1
         except ProtocolError as exc:
             self.messages_malformed += 1
             self._log(logging.WARNING, "dropped a malformed recovery reply of robot %d: %s", req.peer, exc)
 
-    def serve_recovery(self, payload: bytes) -> bytes | None:
-        """The reply to a peer's recovery query (called on Zenoh's threads): the share it asks for
-        from this robot's history, or None (malformed, or no longer kept)."""
+    def _take_query(self, payload: bytes, ticket: object) -> None:
+        """A peer's recovery query: refused if malformed; served now if this robot has stepped the
+        request's tick (or will step no more), else held until it has."""
         try:
-            req = self._serve_wire.decode(self.keys.recover(self.id), payload)
-        except ProtocolError:
-            return None
-        return lockstep.serve(self.history, self._serve_wire, self.id, req)
+            req = self.wire.decode(self.keys.recover(self.id), payload)
+        except ProtocolError as exc:
+            self.messages_malformed += 1
+            self._log(logging.WARNING, "refused a malformed recovery query: %s", exc)
+            self._out.append(RecoverReply(ticket, None))
+            return
+        self._queries.append((req, ticket))
+        self._serve_queries()
+
+    def _serve_queries(self) -> None:
+        """Answer the held recovery queries of the ticks this robot has stepped: from its history
+        as it was right after that step (which, 16 iterations back, drops what a later share
+        displaced), the same in every runtime whichever robot stepped first."""
+        over = self.phase in (REPORT, DONE)
+        held = []
+        for req, ticket in self._queries:
+            if over or (self.tick >= 0 and req.t_sim <= self.t_sim):
+                self._out.append(RecoverReply(ticket, lockstep.serve(self.history, self.wire, self.id, req)))
+            else:
+                held.append((req, ticket))
+        self._queries = held
 
     def _take_alive(self, key: str, present: bool) -> None:
         rid = self.keys.robot_id(key)
@@ -718,7 +769,8 @@ class RobotMachine:
         inbox, dropped = lockstep.deliver(due, self.links)
         self.messages_dropped += len(dropped)
         self._lost = lockstep.lost_shares(dropped)
-        inbox, self._recovered = inbox + self._recovered, []
+        inbox += [self._recovered[q] for q in sorted(self._recovered)]  # in request order
+        self._recovered = {}
         return inbox
 
     def _step(self, clock: ClockMessage, s: SenseReply) -> None:
@@ -738,27 +790,48 @@ class RobotMachine:
             if isinstance(msg, BeliefMessage):
                 self.belief_bytes += lockstep.mesh_bytes(payload, len(self.team))
             sent.append(msg.seq)
+        self._serve_queries()
         self._ask(out.requests, asked, s.t_sim)
-        payload = self._publish_cmd(
-            CommandMessage(
-                self.id,
-                self._next_seq(),
-                s.t_sim,
-                clock.tick,
-                out.command,
-                lockstep.command_status(self.robot),
-                tuple(sent),
-            )
+        cmd = CommandMessage(
+            self.id,
+            self._next_seq(),
+            s.t_sim,
+            clock.tick,
+            out.command,
+            lockstep.command_status(self.robot),
+            tuple(sent),
         )
-        self._sent_cmds = {t: p for t, p in self._sent_cmds.items() if t == clock.tick - 1}
-        self._sent_cmds[clock.tick] = payload
+        self._log_progress(iteration, phase, s.t_sim)
+        if self._recovering:
+            self._held_cmd = cmd
+            self.phase, self._deadline = RECOVER, self._now() + self.RECOVER_WAIT_S
+            return
+        self._send_cmd(cmd)
+
+    def _in_recover(self) -> bool:
+        """The step's recovery queries to their end (or ``RECOVER_WAIT_S``), then the command."""
+        if self._recovering and self._deadline - self._now() > 0:
+            return False
+        self._recovering = {}  # a query still open now is given up
+        assert self._held_cmd is not None
+        cmd, self._held_cmd = self._held_cmd, None
+        self._send_cmd(cmd)
+        return True
+
+    def _send_cmd(self, cmd: CommandMessage) -> None:
+        payload = self._publish_cmd(cmd)
+        self._sent_cmds = {t: p for t, p in self._sent_cmds.items() if t == cmd.tick - 1}
+        self._sent_cmds[cmd.tick] = payload
+        self._await_clock()
+
+    def _log_progress(self, iteration: int, phase: str, t_sim: float) -> None:
         if self.robot.iteration != iteration and self.robot.history:
             h = self.robot.history[-1]
             self._log(
                 logging.INFO,
                 "iteration %d at t_sim %.1f s: fused entropy %.2f nats over robots %s, regions for robots %s, goal %s",
                 h.iteration,
-                s.t_sim,
+                t_sim,
                 h.entropy_nats,
                 list(h.peers_used),
                 list(self.robot.live_team()),
@@ -772,10 +845,9 @@ class RobotMachine:
                 xy[0],
                 xy[1],
                 self.robot.iteration,
-                s.t_sim,
+                t_sim,
                 self.robot.final_entropy_nats,
             )
-        self._await_clock()
 
     def _ask(self, requests: list[RecoveryRequest], asked: int, t_sim: float) -> None:
         """The step's recovery queries (swarm.lockstep: the same draws and bytes as the batch runtime)."""
@@ -809,6 +881,7 @@ class RobotMachine:
         )
         self._report_payload = self.wire.encode(report)
         self.phase, self._deadline = REPORT, self._now() + self.timeouts.report_s
+        self._serve_queries()  # no more steps: what is kept is all there is
         self._publish("report", self._report_payload)
         self._next_at = self._now() + self.REPORT_PERIOD_S
 

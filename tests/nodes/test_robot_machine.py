@@ -23,6 +23,8 @@ from swarm.node import (
     QueryDone,
     Recover,
     Recovered,
+    RecoverQuery,
+    RecoverReply,
     ResultSeen,
     RobotMachine,
     SenseFailed,
@@ -565,7 +567,7 @@ def test_a_request_of_the_core_becomes_a_query_whose_reply_reaches_the_next_step
     rig.start()
     handled_tick(rig, 0)
     n = len(rig.actions)
-    handled_tick(rig, 1)
+    rig.feed(rig.clock(1, readings=(ME,)))
     asked = recovers(rig, n)
     assert [a.key for a in asked] == [rig.keys.recover(0), rig.keys.recover(2)]
     reqs = [rig.wire.decode(a.key, a.payload) for a in asked]
@@ -574,11 +576,13 @@ def test_a_request_of_the_core_becomes_a_query_whose_reply_reaches_the_next_step
         (ME, 2, "meas", 1, 0.2),
     ]
     assert [r.seq for r in reqs] == [1, 2]  # numbered by the core's count, as in the batch runtime
-    cmd_at = next(i for i, a in enumerate(rig.actions[n:]) if isinstance(a, Publish) and a.kind == "cmd")
-    assert all(rig.actions[n:].index(a) < cmd_at for a in asked)  # answered before the world moves on
-    assert rig.m.wake_at is not None or rig.m.phase == "clock"
+    # the command waits for the exchanges' end, so the world cannot move on before it
+    assert rig.m.phase == "recover" and [c.tick for c in rig.commands()] == [-1, 0]
     belief = BeliefMessage(0, 44, 0.0, 0, np.zeros(3), LOG_B)
-    rig.feed(Recovered(asked[0].query, rig.wire.encode(belief)), Recovered(asked[1].query, None))
+    rig.feed(Recovered(asked[0].query, rig.wire.encode(belief)))
+    assert rig.m.phase == "recover"
+    rig.feed(Recovered(asked[1].query, None))
+    assert rig.m.phase == "clock" and rig.commands()[-1].tick == 1
     handled_tick(rig, 2)
     assert rig.robot.steps[-1][1] == [(0, 44)]  # the recovered belief, after the tick's own messages
     assert rig.m.recovery_replies == 1
@@ -599,10 +603,11 @@ def test_a_reply_the_link_model_loses_is_counted_but_never_delivered():
             rig.wire.encode(LinkLossMessage(TOOL_SENDER, 1, 0.0, LinkLossSpec(links={"0->1": 1.0, "1->2": 1.0})))
         )
     )
-    handled_tick(rig, 1)
+    rig.feed(rig.clock(1, readings=(ME,)))
     (lost_back,) = recovers(rig)  # robot 0 got the request; its reply cannot come back
     payload = rig.wire.encode(BeliefMessage(0, 44, 0.0, 0, np.zeros(3), LOG_B))
     rig.feed(Recovered(lost_back.query, payload))
+    assert rig.commands()[-1].tick == 1
     n = len(rig.actions)
     handled_tick(rig, 2)
     assert rig.robot.steps[-1][1] == [] and rig.m.recovery_replies == 0
@@ -619,14 +624,63 @@ def test_the_queryable_serves_this_robots_shares_from_before_the_requests_tick()
     handled_tick(rig, 1)
     handled_tick(rig, 2)
     shared = rig.sent("belief")
-    ask = lambda it, t: rig.m.serve_recovery(rig.wire.encode(RecoverRequest(0, 9, t, ME, "belief", it)))  # noqa: E731
+
+    def serve(payload: bytes, ticket: object = "t") -> bytes | None:
+        (reply,) = [a for a in rig.feed(RecoverQuery(payload, ticket)) if not isinstance(a, Log)]
+        assert isinstance(reply, RecoverReply) and reply.ticket == ticket  # an event in, its answer out
+        return reply.payload
+
+    ask = lambda it, t: serve(rig.wire.encode(RecoverRequest(0, 9, t, ME, "belief", it)))  # noqa: E731
     assert rig.wire.decode(rig.keys.belief(ME), ask(0, 0.2)).seq == shared[0].seq
-    assert rig.wire.decode(rig.keys.belief(ME), ask(0, 0.6)).seq == shared[0].seq  # the iteration asked
+    assert rig.wire.decode(rig.keys.belief(ME), ask(0, 0.4)).seq == shared[0].seq  # the iteration asked
     assert ask(1, 0.4) is None  # shared in the request's own tick: not served yet
-    assert rig.wire.decode(rig.keys.belief(ME), ask(1, 0.6)).seq == shared[1].seq
-    assert ask(2, 9.0) is None
-    assert rig.m.serve_recovery(b"garbage") is None
-    assert rig.m.serve_recovery(rig.wire.encode(RecoverRequest(0, 9, 1.0, 2, "belief", 0))) is None  # not ours
+    assert serve(b"garbage") is None
+    assert serve(rig.wire.encode(RecoverRequest(0, 9, 1.0, 2, "belief", 0))) is None  # not ours
+    assert rig.m.messages_malformed == 2 and rig.m.phase == "clock"  # serving never moves the machine
+    # a request of a tick this robot has not stepped yet (it is faster than this robot) waits for
+    # that step, so it is served from the history as it is then, whoever stepped first
+    n = len(rig.actions)
+    assert rig.feed(RecoverQuery(rig.wire.encode(RecoverRequest(0, 10, 0.6, ME, "belief", 1)), "later")) == []
+    handled_tick(rig, 3)
+    (reply,) = [a for a in rig.actions[n:] if isinstance(a, RecoverReply)]
+    assert reply.ticket == "later" and rig.wire.decode(rig.keys.belief(ME), reply.payload).seq == shared[1].seq
+    assert rig.feed(RecoverQuery(rig.wire.encode(RecoverRequest(2, 11, 9.0, ME, "belief", 2)), "end")) == []
+    rig.feed(rig.clock(4, done=True))  # no more steps: what is kept is all there is
+    (reply,) = [a for a in rig.actions if isinstance(a, RecoverReply) and a.ticket == "end"]
+    assert reply.payload is None
+
+
+def test_replies_reach_the_core_in_request_order_whatever_order_they_end_in():
+    robot = FakeRobot()
+    robot.requests = {2: [RecoveryRequest(0, "belief", 0), RecoveryRequest(2, "belief", 0)]}
+    rig = Rig(robot=robot)
+    rig.start()
+    handled_tick(rig, 0)
+    rig.feed(rig.clock(1, readings=(ME,)))
+    first, second = recovers(rig)
+    b0 = rig.wire.encode(BeliefMessage(0, 40, 0.0, 0, np.zeros(3), LOG_B))
+    b2 = rig.wire.encode(BeliefMessage(2, 42, 0.0, 0, np.zeros(3), LOG_B))
+    rig.feed(Recovered(second.query, b2), Recovered(first.query, b0))  # the later query ends first
+    handled_tick(rig, 2)
+    assert rig.robot.steps[-1][1] == [(0, 40), (2, 42)]
+
+
+def test_a_recovery_query_that_never_ends_holds_the_command_at_most_recover_wait_s():
+    robot = FakeRobot()
+    robot.requests = {2: [RecoveryRequest(0, "belief", 0)]}
+    rig = Rig(robot=robot)
+    rig.start()
+    handled_tick(rig, 0)
+    rig.feed(rig.clock(1, readings=(ME,)))
+    (asked,) = recovers(rig)
+    assert rig.m.wake_at == pytest.approx(rig.now() + RobotMachine.RECOVER_WAIT_S)
+    rig.wait(RobotMachine.RECOVER_WAIT_S / 2)
+    assert rig.commands()[-1].tick == 0
+    rig.wait(RobotMachine.RECOVER_WAIT_S / 2)
+    assert rig.commands()[-1].tick == 1 and rig.m.phase == "clock"
+    rig.feed(Recovered(asked.query, rig.wire.encode(BeliefMessage(0, 44, 0.0, 0, np.zeros(3), LOG_B))))
+    handled_tick(rig, 2)
+    assert rig.robot.steps[-1][1] == []  # given up: a reply that comes after is not taken
 
 
 # ------------------------------------------------------------------------------ the end

@@ -20,6 +20,7 @@ from world.node import (
     Reply,
     ReportIn,
     SenseQuery,
+    Start,
     TokenChanged,
     WorldMachine,
     WorldTimeouts,
@@ -76,27 +77,33 @@ class FakeTransport:
             elif isinstance(a, Refuse):
                 self.answers[a.ticket] = a.reason
 
-    def settle(self, idle: bool = True) -> None:
-        """Poll while the machine has work to do at once (it just handed out a clock)."""
-        while self.m.outcome is None and self.m.wait_s is None:
-            self.carry_out(self.m.poll(idle))
+    @property
+    def wait_s(self) -> float:
+        """How long the machine waits for an event before it wants a ``handle()`` (0: at once)."""
+        assert self.m.wake_at is not None
+        return self.m.wake_at - self.clock.t
+
+    def settle(self) -> None:
+        """``handle()`` while the machine has work to do at once (it just handed out a clock)."""
+        while self.m.outcome is None and self.m.wake_at is not None and self.m.wake_at <= self.clock.t:
+            self.carry_out(self.m.handle())
 
     def start(self) -> None:
-        self.carry_out(self.m.start())
+        self.carry_out(self.m.handle(Start()))
         self.settle()
 
     def send(self, *events, idle: bool = True) -> None:
-        """Events that arrived during the machine's wait: handled in order, then the machine goes on."""
-        assert self.m.wait_s is not None, "the adapter hands over events only while the machine waits"
-        for e in events:
-            self.carry_out(self.m.handle(e))
-        self.carry_out(self.m.poll(idle))
-        self.settle(idle)
+        """Events that arrived together: handled in order, then the machine goes on; ``idle``: no
+        event comes after them (the adapter then calls ``handle()`` at once if the machine is due),
+        else more are queued and go first."""
+        self.carry_out(self.m.handle(*events))
+        if idle:
+            self.settle()
 
     def wait(self, seconds: float | None = None) -> None:
         """The machine's wait runs out (or ``seconds`` pass) with no event."""
-        self.clock.t += self.m.wait_s if seconds is None else seconds
-        self.carry_out(self.m.poll(True))
+        self.clock.t += self.wait_s if seconds is None else seconds
+        self.carry_out(self.m.handle())
         self.settle()
 
     # ------------------------------------------------------------------ what robots send
@@ -156,7 +163,7 @@ def test_the_hello_phase_then_tick_0s_clock_with_every_live_robots_reading(world
     clock, wire = FakeClock(), Wire(None)
     t = FakeTransport(WorldMachine(world, wire, 3, PERIOD, 100, clock=clock), clock, wire)
     t.start()
-    assert 0 < t.m.wait_s <= 1.0 and t.clocks == []
+    assert 0 < t.wait_s <= 1.0 and t.clocks == []
     t.send(*(t.token(r) for r in TEAM), t.hello(0), t.hello(1), t.hello(1))
     t.wait()
     assert t.clocks == []  # robot 2 has not said hello
@@ -169,7 +176,7 @@ def test_the_hello_phase_then_tick_0s_clock_with_every_live_robots_reading(world
     for r, reading in c.readings.items():
         assert reading.robot_id == r and reading.tick == 0 and reading.seq == c.seq  # the clock's number
         assert np.array_equal(reading.pose, poses[r])
-    assert 0 < t.m.wait_s <= WorldTimeouts.republish_s
+    assert 0 < t.wait_s <= WorldTimeouts.republish_s
 
 
 def test_a_team_that_does_not_say_hello_in_time_is_an_error(world):
@@ -203,7 +210,7 @@ def test_the_clock_is_resent_every_republish_s_while_the_world_waits(world):
     t = machine_for(world)
     waited = 0.0
     while len(t.clocks) < 3:
-        waited += t.m.wait_s
+        waited += t.wait_s
         t.wait()
     assert waited == pytest.approx(2 * WorldTimeouts.republish_s)
     assert [c.tick for c in t.clocks] == [0, 0, 0] and len({c.seq for c in t.clocks}) == 3
@@ -357,7 +364,7 @@ def test_real_time_applies_each_robots_latest_command(world):
     t = machine_for(world, realtime_factor=2.0)
     c = t.clocks[0]
     assert (c.tick, c.mode, c.expect, c.readings) == (0, "realtime", {}, {})
-    assert t.m.wait_s == pytest.approx(PERIOD / 2.0)
+    assert t.wait_s == pytest.approx(PERIOD / 2.0)
     t.send(t.command(0, 0, cmd=(0.3, 0.0)), t.command(0, 0, cmd=(0.2, 0.1)), t.command(1, 1, cmd=(0.3, 0.0)))
     assert len(t.clocks) == 1  # the wall clock, not the commands, sets the pace
     t.wait()

@@ -2,9 +2,11 @@
 world's state machine (world/node/machine.py; docs/architecture.md, lockstep protocol).
 
 It declares the subscribers (robot commands and reports), the sensor queryable, the liveliness
-subscriber and the clock and result publishers. The Zenoh callbacks only queue events; the main
-loop hands them to the machine and carries out the actions it returns (publish, reply to a
-query). Everything the world decides is in the machine.
+subscriber and the clock and result publishers. The Zenoh callbacks only queue events (a sensor
+query is queued with the Zenoh query as its ticket and answered later, from the loop); the main
+loop hands them to the machine, or tells it that time passed once its ``wake_at`` is due, and
+carries out the actions it returns (publish, reply to a query). Everything the world decides is in
+the machine; nothing of it runs on Zenoh's threads.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from world.node.machine import (
     Reply,
     ReportIn,
     SenseQuery,
+    Start,
     TokenChanged,
     WorldMachine,
     WorldOutcome,
@@ -100,29 +103,26 @@ class WorldNode:
         self._clock_pub = s.declare_publisher(k.clock, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         self._result_pub = s.declare_publisher(k.world_result, congestion_control=zenoh.CongestionControl.BLOCK)
         try:
-            self._carry_out(m.start())
+            self._carry_out(m.handle(Start()))
             while m.outcome is None:
-                if m.wait_s is not None:
-                    self._pump(m.wait_s)
-                self._carry_out(m.poll(idle=self._events.empty()))
+                self._carry_out(m.handle(*self._wait_events(m.wake_at)))
             return m.outcome
         finally:
             m.close()
             for e in entities:
                 e.undeclare()
 
-    def _pump(self, timeout: float) -> None:
-        """Hand every queued event to the machine, waiting up to ``timeout`` for the first."""
+    def _wait_events(self, wake_at: float | None) -> list[Event]:
+        """Every queued event, waiting for the first at most until ``wake_at`` (monotonic)."""
+        events: list[Event] = []
         try:
-            event = self._events.get(timeout=max(timeout, 0.0))
+            timeout = 0.0 if wake_at is None else wake_at - time.monotonic()
+            events.append(self._events.get(timeout=timeout) if timeout > 0 else self._events.get_nowait())
+            while True:
+                events.append(self._events.get_nowait())
         except queue.Empty:
-            return
-        while True:
-            self._carry_out(self.machine.handle(event))
-            try:
-                event = self._events.get_nowait()
-            except queue.Empty:
-                return
+            pass
+        return events
 
     def _carry_out(self, actions: list[Action]) -> None:
         for a in actions:

@@ -2,31 +2,30 @@
 lockstep and real-time state, takes events and returns actions. No Zenoh here; the adapter
 (world/node/adapter.py) only moves bytes between the session and this machine.
 
-Events (``handle``): a robot's liveliness token appeared or was withdrawn (``TokenChanged``), a
-command (``CommandIn``) or a report (``ReportIn``) payload on its key, a sensor query
-(``SenseQuery``: key, payload and an opaque ticket the answer carries back). Time passing
-(``poll``: a wait ran out, or events were handled): the machine reads the clock it was given
-(``clock``, seconds, monotonic) only in ``start`` and ``poll``, so a test drives it with a fake
-clock and never sleeps.
+The same idiom as the robot's machine (swarm/node/machine.py): ``handle(*events)`` takes the
+events, goes as far as it can and returns the actions to carry out, in order; ``handle()`` with
+no event says that time passed. Events: ``Start`` (begin: the hello phase, or the resume from a
+checkpoint), a robot's liveliness token appeared or was withdrawn (``TokenChanged``), a command
+(``CommandIn``) or a report (``ReportIn``) payload on its key, a sensor query (``SenseQuery``:
+key, payload and an opaque ticket the answer carries back). The machine reads the clock it was
+given (``clock``, seconds, monotonic) only inside ``handle``, so a test drives it with a fake clock
+and never sleeps; ``wake_at`` says when it next needs a ``handle()`` if no event comes (None: the
+mission is over).
 
-Actions (returned by ``handle`` and ``poll``): ``PublishClock`` and ``PublishResult`` (the
-payload for ``gsl/world/clock`` and ``gsl/world/result``), ``Reply`` / ``Refuse`` (answer the
-query of a ticket with a payload or an error). Log lines go to the logger it was given.
+Actions: ``PublishClock`` and ``PublishResult`` (the payload for ``gsl/world/clock`` and
+``gsl/world/result``), ``Reply`` / ``Refuse`` (answer the query of a ticket with a payload or an
+error). Log lines go to the logger it was given.
 
-The driving loop (the adapter's, and the tests' fake transport's)::
+The driving loop (the Zenoh adapter's, the in-process bus's, and the tests' fake transport's)::
 
-    carry out machine.start()
+    carry out machine.handle(Start())
     while machine.outcome is None:
-        if machine.wait_s is not None:
-            wait up to wait_s for an event; hand it and every other queued one to handle(),
-            carrying out what each returns
-        carry out machine.poll(idle=<no event is queued>)
+        wait for events until machine.wake_at at most; carry out machine.handle(*the queued events)
 
-``wait_s`` is None when the machine has more to do at once: it just handed out a clock, which
-must go out before it goes on; then ``poll`` is called again without waiting for events. Events
-are handed over only while the machine waits (``wait_s`` not None). ``idle`` says whether no
-event is queued: the gas of the coming step is advanced (``World.prepare_step``, tens of ms) only
-then, so it never delays an answer (docs/protocol.md §5 has the protocol).
+``wake_at`` is now when the machine has more to do at once: it just handed out a clock, which
+must go out before it goes on, or it has work for a moment when no event is queued. The gas of
+the coming step is advanced (``World.prepare_step``, tens of ms) only in a ``handle()`` without
+events, so it never delays an answer (docs/protocol.md §5 has the protocol).
 
 Lockstep: tick k → k+1 only once every live robot has sent its command for tick k (the live
 set comes from the robots' liveliness tokens), so a run is deterministic. Real time
@@ -120,7 +119,12 @@ class SenseQuery:
     ticket: object = None
 
 
-Event = TokenChanged | CommandIn | ReportIn | SenseQuery
+@dataclass(frozen=True)
+class Start:
+    """Begin: the hello phase, or (resuming) the wait for the checkpoint's live robots."""
+
+
+Event = Start | TokenChanged | CommandIn | ReportIn | SenseQuery
 
 
 # ----------------------------------------------------------------------------------- actions
@@ -219,30 +223,36 @@ class WorldMachine:
         self._result: WorldResult | None = None
         self._result_payload = b""
         self._wall = 0.0
-        self._next: Callable[[bool], list[Action]] | None = None  # the state: what poll() does next
-        self.wait_s: float | None = None
+        self._next: Callable[[bool], list[Action]] | None = None  # the state: what handle() does next
+        self.wake_at: float | None = None  # when the state wants a handle() without events
 
     # ---------------------------------------------------------------------------- interface
-    def start(self) -> list[Action]:
-        """Begin: the hello phase, or (resuming) the wait for the checkpoint's live robots."""
+    def handle(self, *events: Event) -> list[Action]:
+        """Take the events (none: time passed), then go on if an event came or ``wake_at`` is due;
+        the actions to carry out, in order. Raises TimeoutError if the team did not say hello in
+        time."""
+        actions: list[Action] = []
+        for event in events:
+            actions += self._take(event)
+        if self._next is not None and (events or self.wake_at is None or self._clock() >= self.wake_at):
+            actions += self._next(not events)  # idle: no event is waiting to be handled
+        return actions
+
+    def _start(self) -> None:
+        if self._next is not None or self.outcome is not None:
+            return  # started already
         if self.resume is None:
             self.log.info("waiting for %d robots to say hello (up to %.0f s)", len(self.team), self.timeouts.start_s)
             self._deadline = self._clock() + self.timeouts.start_s
             self._go(self._hello_phase)
         else:
             self._start_resume()
-        return []
 
-    def poll(self, idle: bool = True) -> list[Action]:
-        """Time passed (the wait of ``wait_s`` ended, or it was None): go on. ``idle``: no event
-        is queued. Raises TimeoutError if the team did not say hello in time."""
-        if self._next is None:
-            return []
-        return self._next(idle)
-
-    def handle(self, event: Event) -> list[Action]:
-        """One event from the network; returns the answer to a query, if any."""
-        if isinstance(event, TokenChanged):
+    def _take(self, event: Event) -> list[Action]:
+        """One event from the network; the answer to a query, if any."""
+        if isinstance(event, Start):
+            self._start()
+        elif isinstance(event, TokenChanged):
             self._on_token(event)
         elif isinstance(event, CommandIn):
             self._on_command(event)
@@ -252,6 +262,8 @@ class WorldMachine:
                 self.reports[msg.sender] = msg
         elif isinstance(event, SenseQuery):
             return [self._answer(event)]
+        else:
+            raise TypeError(f"not an event of the world node: {event!r}")
         return []
 
     def close(self) -> None:
@@ -259,8 +271,10 @@ class WorldMachine:
         if self._writer is not None:
             self._writer.close()
 
-    def _go(self, state: Callable[[bool], list[Action]] | None, wait_s: float | None = None) -> None:
-        self._next, self.wait_s = state, wait_s
+    def _go(self, state: Callable[[bool], list[Action]] | None, wait_s: float = 0.0) -> None:
+        """Go on with ``state`` at the next event, or ``wait_s`` from now without one (0: at once)."""
+        self._next = state
+        self.wake_at = None if state is None else self._clock() + max(wait_s, 0.0)
 
     # ------------------------------------------------------------------------------ events
     def _on_token(self, event: TokenChanged) -> None:
@@ -441,18 +455,18 @@ class WorldMachine:
                 )
                 self._left_behind.update(waiting)
                 return self._end_tick()
-            if (
-                not self._prepared
-                and idle
-                and (self._sensed >= {r for r in self.team if r in self.live} or now - self._last_pub > PREPARE_AFTER_S)
-            ):
+            prepare = not self._prepared and (
+                self._sensed >= {r for r in self.team if r in self.live} or now - self._last_pub > PREPARE_AFTER_S
+            )
+            if prepare and idle:
                 # every robot has its reading and thinks about tick k: advance the gas of the
                 # coming step meanwhile (before that, a query would wait for the gas)
                 self.world.prepare_step(self.period_s)
                 self._prepared = True
                 continue
             self._cmds_before = len(self._cmds)
-            self._go(self._after_wait, min(self.timeouts.republish_s, self._last_pub + self.timeouts.republish_s - now))
+            wait_s = min(self.timeouts.republish_s, self._last_pub + self.timeouts.republish_s - now)
+            self._go(self._after_wait, 0.0 if prepare else wait_s)  # prepare: once no event is queued
             return []
 
     def _after_wait(self, idle: bool) -> list[Action]:
