@@ -12,6 +12,7 @@ import pytest
 
 from swarm.errors import ConfigError
 from tools import bench, report
+from tools.batch import run_mission
 from tools.mission import PRESETS
 
 OLD_COLUMNS = tuple(c for c in bench.COLUMNS if c not in ("credible_area_m2", "credible_contains_source", "plume"))
@@ -311,7 +312,15 @@ def test_appending_to_a_csv_without_the_new_columns_is_refused(tmp_path, monkeyp
 
 
 @pytest.mark.slow
-def test_a_real_mission_fills_the_credible_columns(tmp_path, wind_cache_dir, builtin_winds):
+def test_a_real_mission_fills_the_credible_columns(tmp_path, wind_cache_dir, builtin_winds, monkeypatch):
+    flown = []
+
+    def run_and_keep(config, cache_dir=None):
+        record, mission = run_mission(config, cache_dir=cache_dir)
+        flown.append(mission)
+        return record, mission
+
+    monkeypatch.setattr(bench, "run_mission", run_and_keep)
     out = tmp_path / "r.csv"
     argv = ["--seeds", "0", "--set", "max_time_s=30", "--preset", "paper", "--cache-dir", str(wind_cache_dir)]
     assert _bench(out, *argv) == 0
@@ -319,9 +328,17 @@ def test_a_real_mission_fills_the_credible_columns(tmp_path, wind_cache_dir, bui
     assert row["status"] == "ok" and row["tag"] == "paper"
     assert json.loads(row["overrides"])["max_time_s"] == 30
     assert json.loads(row["overrides"])["robot.fusion.mode"] == PRESETS["paper"]["robot.fusion.mode"]
-    # a fused belief after a 30 s mission has a 90 % region (warehouse seed 0: about 3.5 m², the source outside it)
-    assert float(row["credible_area_m2"]) > 0
-    assert row["credible_contains_source"] in ("True", "False")
+    # the columns are those of the lead robot's 90 % region, worked out here from the flown mission:
+    # its cell count times the cell area, and whether the source's cell (floor of x/h, y/h) is one
+    (mission,) = flown
+    lead = next((r for r in mission.robots if r.estimate()[1]), mission.robots[0])
+    cells = set(lead.credible_cells().tolist())
+    h = mission.grid.cell_size_m
+    x, y = (float(v) for v in mission.world.source_xy)
+    source = int(mission.grid.index_grid()[int(y // h), int(x // h)])
+    assert cells and source >= 0  # the source lies in a candidate cell
+    assert float(row["credible_area_m2"]) == pytest.approx(len(cells) * h * h, abs=1e-4)
+    assert row["credible_contains_source"] == str(source in cells)
     # the recovery columns of a real record (the paper preset: recovery off, nothing asked)
     assert (row["recovery_requests"], row["recovery_bytes"], row["share_timeouts"]) == ("0", "0", "0")
     assert int(row["belief_bytes"]) > 0
