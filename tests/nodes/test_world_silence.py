@@ -9,9 +9,8 @@ import logging
 
 import numpy as np
 
-import world.node as world_node
 from swarm.wire import CommandMessage, Wire
-from world.node import CommandIn, PublishClock, TokenChanged, WorldMachine, WorldTimeouts
+from world.node import CommandIn, PublishClock, Start, TokenChanged, WorldMachine, WorldTimeouts
 from world.simulation import Sensing
 
 TEAM = (0, 1, 2)
@@ -43,11 +42,8 @@ class StandInWorld:
 
 
 class Driver:
-    """Carries the machine's actions out and keeps the ticks of the clocks it published.
-
-    It speaks both driving idioms of the machine, ``handle(*events)`` with a ``Start`` event and
-    ``wake_at`` (the node machines' shared idiom), and the older ``start`` / ``handle(event)`` /
-    ``poll`` with ``wait_s``, so that this test does not depend on which one the tree has."""
+    """Carries the machine's actions out and keeps the ticks of the clocks it published, and when
+    each first went out."""
 
     def __init__(self):
         self.now_s = 1000.0
@@ -65,9 +61,7 @@ class Driver:
         self.ticks: list[int] = []
         self.first_at: dict[int, float] = {}
         self.seq = 0
-        self.wake_idiom = hasattr(self.machine, "wake_at")
-        self.carry_out(self.machine.handle(world_node.Start()) if self.wake_idiom else self.machine.start())
-        self.settle()
+        self.send(Start())
         self.send(*(TokenChanged(self.wire.keys.alive(r), True) for r in TEAM), *(self.command(r, -1) for r in TEAM))
         assert self.ticks == [0]
 
@@ -78,21 +72,11 @@ class Driver:
                 self.ticks.append(tick)
                 self.first_at.setdefault(tick, self.now_s)
 
-    def due_s(self) -> float | None:
-        """Seconds until the machine wants to go on without an event (0: at once; None: never)."""
-        if self.machine.outcome is not None:
-            return None
-        if self.wake_idiom:
-            return None if self.machine.wake_at is None else max(self.machine.wake_at - self.now_s, 0.0)
-        return 0.0 if self.machine.wait_s is None else self.machine.wait_s
-
-    def go_on(self) -> None:
-        self.carry_out(self.machine.handle() if self.wake_idiom else self.machine.poll(True))
-
     def settle(self) -> None:
-        """Let the machine go on while it has work to do at once (it just handed out a clock)."""
-        while self.due_s() == 0.0 and (self.wake_idiom or self.machine.wait_s is None):
-            self.go_on()
+        """``handle()`` while the machine has work to do at once (it just handed out a clock)."""
+        m = self.machine
+        while m.outcome is None and m.wake_at is not None and m.wake_at <= self.now_s:
+            self.carry_out(m.handle())
 
     def command(self, r: int, tick: int) -> CommandIn:
         self.seq += 1
@@ -100,13 +84,8 @@ class Driver:
         return CommandIn(self.wire.keys.cmd(r), self.wire.encode(msg))
 
     def send(self, *events) -> None:
-        """Events that arrived together during a wait, then the machine goes on."""
-        if self.wake_idiom:
-            self.carry_out(self.machine.handle(*events))
-        else:
-            for e in events:
-                self.carry_out(self.machine.handle(e))
-            self.go_on()
+        """Events that arrived together, then the machine goes on."""
+        self.carry_out(self.machine.handle(*events))
         self.settle()
 
     def wait_until(self, t_s: float) -> None:
@@ -114,8 +93,8 @@ class Driver:
         machine's own waits."""
         end = 1000.0 + t_s
         while self.now_s < end - 1e-9 and self.machine.outcome is None:
-            self.now_s = min(self.now_s + self.due_s(), end)
-            self.go_on()
+            self.now_s = min(max(self.machine.wake_at, self.now_s), end)
+            self.carry_out(self.machine.handle())
             self.settle()
 
     def first_clock_s(self, tick: int) -> float:
