@@ -14,10 +14,11 @@ import numpy as np
 from knowledge.build import Knowledge, ModelDescription, build_knowledge
 from knowledge.mixing import TurbulentMixing
 from knowledge.plume import PlumeParams
-from swarm.baselines.registry import robot_class
+from swarm.anemometer import anemometer_rng
 from swarm.errors import ConfigError
 from swarm.grids import BeliefGrid
-from swarm.robot import SURGE_CAST, Robot
+from swarm.methods import method_class
+from swarm.robot import BeliefPoison, Robot
 from swarm.sensor import load_sensor_params
 from swarm.wire import Keys, Wire
 from tools.mission.config import MissionConfig
@@ -83,26 +84,36 @@ def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
     if not 0 <= m < config.robots:
         raise ConfigError("<mission>", "robot id", f"must be in [0, {config.robots - 1}], got {m}")
     team = tuple(range(config.robots))
-    robot_params = replace(
-        config.robot, method=config.method, radius_m=knowledge.robot_radius_m, belief_codec=config.belief_codec
-    )
     baseline = PAPER_BASELINES_OHM[m % len(PAPER_BASELINES_OHM)]
     sensor = load_sensor_params(config.sensor_file, baseline_ohm=baseline)
     if config.sensors == "calibrated":
         sensor = replace(sensor, calibrated=True)
     fault = config.fault_map().get(m)
+    poison = None
     if fault in ("stuck", "reversed"):
         sensor = replace(sensor, fault=fault)
     elif fault == "poison":
-        robot_params = replace(robot_params, poison_xy=tuple(float(v) for v in trial_source(config, knowledge.spec)))
+        # an adversary that knows the truth: the source drawn on the truth's map, not the robots' model
+        poison = BeliefPoison(tuple(float(v) for v in trial_source(config, resolve_map(config.map))))
     rng = np.random.default_rng(trial_streams(config)[3 + m])
-    cls = robot_class(config.method)
-    extra = {}
-    if config.method == SURGE_CAST:
-        from swarm.anemometer import anemometer_rng  # its own stream: the other draws stay as they are
-
-        extra["wind_rng"] = anemometer_rng(config.seed, m)
-    return cls(m, team, robot_params, knowledge.grid, knowledge.occupancy, knowledge.table, sensor, rng, **extra)
+    # a robot with an anemometer draws its noise from the anemometer's own stream, so adding one
+    # to a method changes no other draw
+    wind_rng = anemometer_rng(config.seed, m) if method_class(config.method).needs_anemometer else None
+    return Robot(
+        m,
+        team,
+        config.robot,
+        knowledge.grid,
+        knowledge.occupancy,
+        knowledge.table,
+        sensor,
+        rng,
+        method=config.method,
+        belief_codec=config.belief_codec,
+        radius_m=knowledge.robot_radius_m,
+        poison=poison,
+        wind_rng=wind_rng,
+    )
 
 
 def trial_source(config: MissionConfig, spec: MapSpec) -> np.ndarray:
