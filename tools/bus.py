@@ -8,10 +8,15 @@ processes run, with the same keys, payloads and query paths (sensor queries on
 barrier, recovery and the record are written once, in the machines. A port does what a Zenoh
 adapter does (``*/node/adapter.py``): the bus's callbacks only queue events for its machine; the
 scheduler hands a port its queued events (or, once its ``wake_at`` is due, none: time passed) and
-the port carries out the actions the machine returns. Every message is encoded by its sender and
-decoded by its receivers through the wire codec, as on the network; a payload that reaches several
-receivers is decoded once and the message shared (``SharedDecodes``), as the batch runtime always
-did, since a decoded message is never changed by its receiver.
+the port carries out the actions the machine returns. Every message is encoded by its sender, and
+every message between robots (belief, meas, state, a recovery reply) is decoded by its receivers
+through the wire codec, as on the network — a belief's decoding is its quantization; a payload
+that reaches several receivers is decoded once and the message shared (``SharedDecodes``), as the
+batch runtime always did, since a decoded message is never changed by its receiver. The world's
+clock and the robots' commands hold only exact values (float64 readings and commands, integers,
+strings), so their decoding would give back the sender's message: the bus hands the receivers that
+message (``SharedDecodes.remember``) and spares the validating decode, which would otherwise be
+most of the bus's cost (docs/benchmarks-batch-runtime.md).
 
 Order (docs/protocol.md §5): the scheduler turns the world, then the robots by id, again and again
 while any port has events or is due; the bus delivers in publication order. Which robot steps a
@@ -145,6 +150,12 @@ class SharedDecodes:
     def __getattr__(self, name: str):
         return getattr(self._wire, name)
 
+    def remember(self, key: str, payload: bytes, msg: object) -> None:
+        """``payload`` on ``key`` decodes to ``msg`` (a lossless message its sender encoded)."""
+        self._memo[id(payload)] = (payload, key, msg, 0)
+        if len(self._memo) > self.MEMO:
+            self._memo.popitem(last=False)
+
     def decode(self, key: str, payload: bytes):
         hit = self._memo.get(id(payload))
         if hit is not None and hit[0] is payload and hit[1] == key:
@@ -179,6 +190,7 @@ class RobotPort:
         self.log = log or logging.getLogger(f"gsl.bus.robot{self.id}")
         self._keys = {kind: getattr(k, kind)(self.id) for kind in ("belief", "meas", "state", "cmd", "report")}
         self._own = set(self._keys.values())
+        self._remember = getattr(machine.wire, "remember", None)
         self._alive = k.alive(self.id)
         peer = self._on_peer
         for pattern in (k.belief("*"), k.state("*"), k.meas("*")):
@@ -207,7 +219,10 @@ class RobotPort:
         events, self.events = tuple(self.events), deque()
         for action in self.machine.handle(*events):
             if isinstance(action, Publish):
-                self.bus.put(self._keys[action.kind], action.payload)
+                key = self._keys[action.kind]
+                if action.message is not None and self._remember is not None:
+                    self._remember(key, action.payload, action.message)
+                self.bus.put(key, action.payload)
             elif isinstance(action, RecoverReply):
                 action.ticket(action.payload)
             elif isinstance(action, Recover):
@@ -232,6 +247,7 @@ class WorldPort:
         self.machine, self.bus = machine, bus
         k = machine.keys
         self._clock_key, self._result_key = k.clock, k.world_result
+        self._remember = getattr(machine.wire, "remember", None)
         self.events: deque = deque()
         bus.subscribe(k.cmd("*"), lambda key, p: self.events.append(CommandIn(key, p)))
         bus.subscribe(k.report("*"), lambda key, p: self.events.append(ReportIn(key, p)))
@@ -249,6 +265,8 @@ class WorldPort:
         events, self.events = tuple(self.events), deque()
         for action in self.machine.handle(*events):
             if isinstance(action, PublishClock):
+                if action.message is not None and self._remember is not None:
+                    self._remember(self._clock_key, action.payload, action.message)
                 self.bus.put(self._clock_key, action.payload)
             elif isinstance(action, PublishResult):
                 self.bus.put(self._result_key, action.payload)

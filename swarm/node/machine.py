@@ -55,7 +55,7 @@ import collections
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -205,6 +205,9 @@ Event = (
 class Publish:
     kind: str  # belief, meas, state, cmd or report: this robot's key of that kind
     payload: bytes
+    # a command encoded, for an in-process transport that hands it to the world as it would
+    # decode it (tools/bus.py); a transport that sends bytes ignores it
+    message: CommandMessage | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -922,7 +925,7 @@ class RobotMachine:
 
     def _publish_cmd(self, cmd: CommandMessage) -> bytes:
         payload = self.wire.encode(cmd)
-        self._publish("cmd", payload)
+        self._out.append(Publish("cmd", payload, cmd))
         return payload
 
     def _log(self, level: int, msg: str, *args) -> None:

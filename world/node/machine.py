@@ -131,6 +131,9 @@ Event = Start | TokenChanged | CommandIn | ReportIn | SenseQuery
 @dataclass(frozen=True)
 class PublishClock:
     payload: bytes
+    # the clock encoded, for an in-process transport that hands it to its receivers as they would
+    # decode it (tools/bus.py); a transport that sends bytes ignores it
+    message: ClockMessage | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -604,22 +607,19 @@ class WorldMachine:
     # ------------------------------------------------------------------------------ helpers
     def _clock_action(self, expect: dict, done: bool = False) -> PublishClock:
         mode = "realtime" if self.realtime else "lockstep"
-        readings = {} if done else self._readings
-        return PublishClock(
-            self.wire.encode(
-                ClockMessage(
-                    WORLD_SENDER,
-                    self._next_seq(),
-                    self.world.t_s,
-                    max(self.tick, 0),
-                    mode,
-                    expect,
-                    done,
-                    tuple(sorted(self.live & set(self.team))),
-                    readings,
-                )
-            )
+        readings = {} if done else dict(self._readings)  # a joiner's reading goes in the next clock only
+        clock = ClockMessage(
+            WORLD_SENDER,
+            self._next_seq(),
+            self.world.t_s,
+            max(self.tick, 0),
+            mode,
+            dict(expect),
+            done,
+            tuple(sorted(self.live & set(self.team))),
+            readings,
         )
+        return PublishClock(self.wire.encode(clock), clock)
 
     def _reply(self, rid: int, s, seq: int | None = None) -> SenseReply:
         return SenseReply(
