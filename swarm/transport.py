@@ -129,7 +129,11 @@ def open_session(settings: ZenohSettings, deadline_s: float = 30.0, what: str = 
 
 @contextmanager
 def subscription(
-    settings: ZenohSettings, key: str, on_payload: Callable[[bytes], None], deadline_s: float = 30.0, what: str = "watcher"
+    settings: ZenohSettings,
+    key: str,
+    on_payload: Callable[[bytes], None],
+    deadline_s: float = 30.0,
+    what: str = "watcher",
 ) -> Iterator[None]:
     """A session of its own with one subscriber on ``key`` while the block runs: ``on_payload``
     gets every sample's bytes on Zenoh's thread, so it must only record (set a flag), never block.

@@ -15,8 +15,9 @@ that reaches several receivers is decoded once and the message shared (``SharedD
 batch runtime always did, since a decoded message is never changed by its receiver. The world's
 clock and the robots' commands hold only exact values (float64 readings and commands, integers,
 strings), so their decoding would give back the sender's message: the bus hands the receivers that
-message (``SharedDecodes.remember``) and spares the validating decode, which would otherwise be
-most of the bus's cost (docs/benchmarks-batch-runtime.md).
+message (``ClockSample.message``, ``CommandIn.message``) and neither encodes nor decodes them,
+which would otherwise be most of the bus's cost (docs/benchmarks-batch-runtime.md); a transport
+that sends bytes encodes them (``PublishClock.payload``, ``PublishCommand.payload``).
 
 Order (docs/protocol.md §5): the scheduler turns the world, then the robots by id, again and again
 while any port has events or is due; the bus delivers in publication order. Which robot steps a
@@ -40,6 +41,7 @@ from swarm.node.machine import (
     Log,
     PeerSample,
     Publish,
+    PublishCommand,
     Query,
     QueryDone,
     Recover,
@@ -66,7 +68,7 @@ from world.node.machine import (
 )
 from world.node.machine import Start as WorldStart
 
-Deliver = Callable[[str, bytes], None]
+Deliver = Callable[[str, object], None]  # bytes; the clock's and a command's message itself
 Answer = Callable[[bytes | None], None]  # a reply payload, or None for an error reply
 
 
@@ -92,7 +94,9 @@ class Bus:
         self._subs.append((tuple(pattern.split("/")), deliver))
         self._routes.clear()
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: object) -> None:
+        """Deliver ``payload`` — bytes, or on the clock and command keys the message itself — to
+        every subscriber of ``key``, in declaration order."""
         route = self._routes.get(key)
         if route is None:
             parts = tuple(key.split("/"))
@@ -150,12 +154,6 @@ class SharedDecodes:
     def __getattr__(self, name: str):
         return getattr(self._wire, name)
 
-    def remember(self, key: str, payload: bytes, msg: object) -> None:
-        """``payload`` on ``key`` decodes to ``msg`` (a lossless message its sender encoded)."""
-        self._memo[id(payload)] = (payload, key, msg, 0)
-        if len(self._memo) > self.MEMO:
-            self._memo.popitem(last=False)
-
     def decode(self, key: str, payload: bytes):
         hit = self._memo.get(id(payload))
         if hit is not None and hit[0] is payload and hit[1] == key:
@@ -190,12 +188,11 @@ class RobotPort:
         self.log = log or logging.getLogger(f"gsl.bus.robot{self.id}")
         self._keys = {kind: getattr(k, kind)(self.id) for kind in ("belief", "meas", "state", "cmd", "report")}
         self._own = set(self._keys.values())
-        self._remember = getattr(machine.wire, "remember", None)
         self._alive = k.alive(self.id)
         peer = self._on_peer
         for pattern in (k.belief("*"), k.state("*"), k.meas("*")):
             bus.subscribe(pattern, peer)
-        bus.subscribe(k.clock, lambda key, p: self.events.append(ClockSample(p)))
+        bus.subscribe(k.clock, lambda key, clock: self.events.append(ClockSample(b"", clock)))
         bus.subscribe(k.world_result, lambda key, p: self.events.append(ResultSeen()))
         bus.declare_queryable(k.recover(self.id), self._on_recover)
         bus.subscribe_liveliness(k.alive("*"), lambda key, present: self.events.append(AliveChange(key, present)))
@@ -219,10 +216,9 @@ class RobotPort:
         events, self.events = tuple(self.events), deque()
         for action in self.machine.handle(*events):
             if isinstance(action, Publish):
-                key = self._keys[action.kind]
-                if action.message is not None and self._remember is not None:
-                    self._remember(key, action.payload, action.message)
-                self.bus.put(key, action.payload)
+                self.bus.put(self._keys[action.kind], action.payload)
+            elif isinstance(action, PublishCommand):
+                self.bus.put(self._keys["cmd"], action.message)  # the world takes the message itself
             elif isinstance(action, RecoverReply):
                 action.ticket(action.payload)
             elif isinstance(action, Recover):
@@ -247,9 +243,8 @@ class WorldPort:
         self.machine, self.bus = machine, bus
         k = machine.keys
         self._clock_key, self._result_key = k.clock, k.world_result
-        self._remember = getattr(machine.wire, "remember", None)
         self.events: deque = deque()
-        bus.subscribe(k.cmd("*"), lambda key, p: self.events.append(CommandIn(key, p)))
+        bus.subscribe(k.cmd("*"), lambda key, cmd: self.events.append(CommandIn(key, b"", cmd)))
         bus.subscribe(k.report("*"), lambda key, p: self.events.append(ReportIn(key, p)))
         bus.declare_queryable(k.sense("*"), lambda key, p, answer: self.events.append(SenseQuery(key, p, answer)))
         bus.subscribe_liveliness(k.alive("*"), lambda key, present: self.events.append(TokenChanged(key, present)))
@@ -265,9 +260,7 @@ class WorldPort:
         events, self.events = tuple(self.events), deque()
         for action in self.machine.handle(*events):
             if isinstance(action, PublishClock):
-                if action.message is not None and self._remember is not None:
-                    self._remember(self._clock_key, action.payload, action.message)
-                self.bus.put(self._clock_key, action.payload)
+                self.bus.put(self._clock_key, action.message)  # the robots take the message itself
             elif isinstance(action, PublishResult):
                 self.bus.put(self._result_key, action.payload)
             elif isinstance(action, Reply):

@@ -35,6 +35,7 @@ from swarm.node.machine import (
     NodeTimeouts,
     PeerSample,
     Publish,
+    PublishCommand,
     Query,
     QueryDone,
     Recover,
@@ -176,6 +177,8 @@ class RobotNode:
         for action in actions:
             if isinstance(action, Publish):
                 self._pubs[action.kind].put(action.payload)
+            elif isinstance(action, PublishCommand):
+                self._pubs["cmd"].put(action.payload)
             elif isinstance(action, Log):
                 self.log.log(action.level, action.msg, *action.args)
             elif isinstance(action, RecoverReply):

@@ -9,7 +9,8 @@ Events (``handle(*events)``; each one is stored, then the machine goes as far as
 - ``PeerSample(key, payload, recv_ns)``: a belief / meas / state payload of a peer, with its
   wall-clock receive time (for the belief latency); held undecoded, at most ``QUEUE_LIMIT`` of
   them, until the next delivery decodes them;
-- ``ClockSample(payload)``: the world's clock; only the latest one is kept, as the robot handles
+- ``ClockSample(payload, message)``: the world's clock (``message``: the clock itself, from the
+  in-process bus, which does not encode it); only the latest one is kept, as the robot handles
   the newest clock;
 - ``AliveChange(key, present)``: a liveliness token appeared or went;
 - ``LinkLossSample(payload)``: a link-loss specification of the tool, applied at the next delivery;
@@ -30,7 +31,8 @@ if nothing happens (None: only an event can move it on), so a test drives it wit
 and never sleeps.
 
 Actions (returned by ``handle``, to carry out in order): ``Publish(kind, payload)`` on this
-robot's key of that kind (belief, meas, state, cmd, report), ``Query(query, key, payload,
+robot's key of that kind (belief, meas, state, report, a re-sent cmd), ``PublishCommand(message)``
+— a command on its cmd key, encoded (``payload``) when a transport asks, ``Query(query, key, payload,
 timeout_s)`` — a sensor query whose replies come back as the events above, ``Recover(query, key,
 payload, timeout_s)`` — a recovery query on a peer's key, whose end comes back as ``Recovered``
 (the adapter must not block on it: the peer may be asking this robot at the same time),
@@ -44,9 +46,9 @@ command every 0.5 s until a clock) → for each clock: ``clock`` (the next clock
 a repeat of a handled tick re-sends its command) → ``barrier`` (lockstep: the expected messages
 of the peers) → ``sense`` (the reading from the clock, else by query) → the core steps, the
 machine publishes its messages → ``recover`` (the step's recovery queries, if any, to their end,
-so the world cannot start the next tick before the exchange is over) → the command → ``clock`` … → ``report`` (until the world's result)
-→ ``done``. docs/protocol.md §5 has the protocol, swarm/lockstep.py the rules the batch runtime
-shares.
+so the world cannot start the next tick before the exchange is over) → the command → ``clock``
+… → ``report`` (until the world's result) → ``done``. docs/protocol.md §5 has the protocol,
+swarm/lockstep.py the rules shared with the batch runtime (which runs this machine on tools/bus.py).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -69,6 +72,7 @@ from swarm.wire import (
     CommandMessage,
     LinkLossSpec,
     MeasurementsMessage,
+    Message,
     ProtocolError,
     RecoverRequest,
     SenseReply,
@@ -132,6 +136,7 @@ class PeerSample:
 @dataclass(frozen=True)
 class ClockSample:
     payload: bytes
+    message: ClockMessage | None = None  # the clock itself, from an in-process transport (tools/bus.py)
 
 
 @dataclass(frozen=True)
@@ -203,11 +208,22 @@ Event = (
 # ----------------------------------------------------------------------------------- actions
 @dataclass(frozen=True)
 class Publish:
-    kind: str  # belief, meas, state, cmd or report: this robot's key of that kind
+    kind: str  # belief, meas, state or report: this robot's key of that kind (a re-sent cmd too)
     payload: bytes
-    # a command encoded, for an in-process transport that hands it to the world as it would
-    # decode it (tools/bus.py); a transport that sends bytes ignores it
-    message: CommandMessage | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class PublishCommand:
+    """Publish ``message`` on this robot's cmd key. ``payload``, its encoding, is made when first
+    asked for: a transport that sends bytes asks; the in-process bus hands the world the command
+    itself (exact values only, so decoding its bytes would give it back; tools/bus.py)."""
+
+    message: CommandMessage
+    encode: Callable[[CommandMessage], bytes] = field(compare=False, repr=False)
+
+    @cached_property
+    def payload(self) -> bytes:
+        return self.encode(self.message)
 
 
 @dataclass(frozen=True)
@@ -248,7 +264,7 @@ class RecoverReply:
     payload: bytes | None
 
 
-Action = Publish | Query | Recover | RecoverReply | Log
+Action = Publish | PublishCommand | Query | Recover | RecoverReply | Log
 
 
 class RobotMachine:
@@ -297,7 +313,8 @@ class RobotMachine:
         }
         self._out: list[Action] = []
         self._raw: list[tuple[str, bytes, int]] = []
-        self._clock_raw: bytes | None = None
+        self._clock_raw: ClockSample | None = None
+        self._own_keys = {getattr(self.keys, kind)(self.id) for kind in KIND.values()}  # peers' samples only
         self._linkloss_raw: bytes | None = None
         self._result_seen = False
         self._alive: set[int] = set()
@@ -319,7 +336,7 @@ class RobotMachine:
         self.history = History()
         self._recovery_links = recovery_links  # None: made from the link spec at the first request
         self._recovering: dict[int, tuple[RecoveryRequest, bool]] = {}  # query -> (request, reply kept)
-        self._recovered: dict[int, object] = {}  # query -> reply, for the next step (in query order)
+        self._recovered: dict[int, Message] = {}  # query -> reply, for the next step (in query order)
         self._held_cmd: CommandMessage | None = None  # recover: the command, once the queries end
         self._queries: list[tuple[RecoverRequest, object]] = []  # peers' queries held until a step
         self._lost: list = []  # shares the link model dropped at this tick's delivery
@@ -329,7 +346,7 @@ class RobotMachine:
         self.linkloss_applied: list[tuple[float, LinkLossSpec]] = []  # the tool's, when applied
         # lockstep: the encoded commands of the last two ticks handled, to re-send when the clock
         # of one of them comes again (a restarted world lost them; docs/protocol.md §5)
-        self._sent_cmds: dict[int, bytes] = {}
+        self._sent_cmds: dict[int, PublishCommand] = {}
         self._resent_at: dict[int, float] = {}
         self.commands_resent = 0
         self._world_back = False  # the world was silent, and is back: say so if it repeats a tick
@@ -387,14 +404,14 @@ class RobotMachine:
     def _take(self, event: Event) -> None:
         match event:
             case PeerSample(key, payload, recv_ns):
-                if self.keys.robot_id(key) == self.id:
+                if key in self._own_keys:
                     return
                 if len(self._raw) >= self.QUEUE_LIMIT:
                     self.queue_overflows += 1
                     return
                 self._raw.append((key, payload, recv_ns))
-            case ClockSample(payload):
-                self._clock_raw = payload
+            case ClockSample():
+                self._clock_raw = event
             case LinkLossSample(payload):
                 self._linkloss_raw = payload
             case ResultSeen():
@@ -550,7 +567,7 @@ class RobotMachine:
             return False
         self._last_heard = now
         try:
-            clock = self.wire.decode(self.keys.clock, raw)
+            clock = self._decode_clock(raw)
         except ProtocolError as exc:
             self.messages_malformed += 1
             self._log(logging.WARNING, "dropped a malformed clock: %s", exc)
@@ -574,12 +591,12 @@ class RobotMachine:
         """A clock for a tick already handled: the world is waiting for that tick's command —
         it restarted from a checkpoint and lost it, or the command was lost — so publish the
         same bytes again (the world keeps one command per robot and tick). Never steps again."""
-        payload = self._sent_cmds.get(tick)
+        sent = self._sent_cmds.get(tick)
         now = self._now()
-        if payload is None or now - self._resent_at.get(tick, -1e9) < self.RESEND_MIN_S:
+        if sent is None or now - self._resent_at.get(tick, -1e9) < self.RESEND_MIN_S:
             return
         self._resent_at = {tick: now}
-        self._publish("cmd", payload)
+        self._publish("cmd", sent.payload)
         self.commands_resent += 1
         if self._world_back:
             self._world_back = False
@@ -702,7 +719,7 @@ class RobotMachine:
         if raw is None:
             return None
         try:
-            clock = self.wire.decode(self.keys.clock, raw)
+            clock = self._decode_clock(raw)
         except ProtocolError:
             return None  # the clock phase drops and counts it
         if clock.done:
@@ -737,6 +754,10 @@ class RobotMachine:
             self._pending[msg.sender].append(msg)
             if isinstance(msg, BeliefMessage):
                 self.latencies_ns.append(recv_ns - self.wire.last_stamp_ns)
+
+    def _decode_clock(self, sample: ClockSample) -> ClockMessage:
+        """The clock of a sample (ProtocolError if its payload is malformed)."""
+        return sample.message if sample.message is not None else self.wire.decode(self.keys.clock, sample.payload)
 
     def _update_links(self) -> None:
         raw, self._linkloss_raw = self._linkloss_raw, None
@@ -822,9 +843,9 @@ class RobotMachine:
         return True
 
     def _send_cmd(self, cmd: CommandMessage) -> None:
-        payload = self._publish_cmd(cmd)
+        sent = self._publish_cmd(cmd)
         self._sent_cmds = {t: p for t, p in self._sent_cmds.items() if t == cmd.tick - 1}
-        self._sent_cmds[cmd.tick] = payload
+        self._sent_cmds[cmd.tick] = sent
         self._await_clock()
 
     def _log_progress(self, iteration: int, phase: str, t_sim: float) -> None:
@@ -923,10 +944,10 @@ class RobotMachine:
     def _publish(self, kind: str, payload: bytes) -> None:
         self._out.append(Publish(kind, payload))
 
-    def _publish_cmd(self, cmd: CommandMessage) -> bytes:
-        payload = self.wire.encode(cmd)
-        self._out.append(Publish("cmd", payload, cmd))
-        return payload
+    def _publish_cmd(self, cmd: CommandMessage) -> PublishCommand:
+        action = PublishCommand(cmd, self.wire.encode)
+        self._out.append(action)
+        return action
 
     def _log(self, level: int, msg: str, *args) -> None:
         self._out.append(Log(level, msg, args))

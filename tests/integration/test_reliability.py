@@ -86,7 +86,7 @@ def _checkpoint_of(tmp_path, cache_dir, seed=3):
 
     from swarm.lockstep import max_steps
     from swarm.wire import CommandMessage, Wire
-    from world.node import CommandIn, WorldMachine, checkpoint_mission
+    from world.node import CommandIn, Start, WorldMachine, checkpoint_mission
 
     config = MissionConfig(map="office", seed=seed, max_time_s=40.0)
     spec, world = build_world(config, cache_dir)
@@ -102,11 +102,9 @@ def _checkpoint_of(tmp_path, cache_dir, seed=3):
         checkpoint=path,
         mission=checkpoint_mission(spec.name, spec.content_hash(), seed, config.robots, config.control_period_s, steps),
     )
-    machine.start()
-    for r in range(config.robots):
-        hello = CommandMessage(r, 1, 0.0, -1, np.zeros(2), "searching")
-        machine.handle(CommandIn(wire.keys.cmd(r), wire.encode(hello)))
-    machine.poll()
+    machine.handle(Start())
+    hellos = [CommandMessage(r, 1, 0.0, -1, np.zeros(2), "searching") for r in range(config.robots)]
+    machine.handle(*(CommandIn(wire.keys.cmd(r), wire.encode(h)) for r, h in enumerate(hellos)))  # tick 0 begins
     machine.close()
     return path
 

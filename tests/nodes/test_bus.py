@@ -9,7 +9,7 @@ import pytest
 from swarm.wire import BeliefMessage, Keys, Wire
 from tools.batch import build_mission, run_mission
 from tools.bus import Bus, SharedDecodes
-from tools.mission import MissionConfig, mission_wire
+from tools.mission import MissionConfig
 
 LOG_B = np.log(np.full(6, 1 / 6))
 FREE = np.array([[True, True, True], [True, True, True]])
@@ -83,9 +83,7 @@ def _recording(mission):
 
 
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
-def test_the_bus_delivers_in_tick_k_the_peers_messages_of_tick_k_minus_1_in_sender_seq_order(
-    wind_cache_dir, method
-):
+def test_the_bus_delivers_in_tick_k_the_peers_messages_of_tick_k_minus_1_in_sender_seq_order(wind_cache_dir, method):
     config = MissionConfig(map="wind_tunnel", robots=3, method=method, seed=0, max_time_s=30.0)
     mission = build_mission(config, wind_cache_dir)
     log = _recording(mission)

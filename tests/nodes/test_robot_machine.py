@@ -19,6 +19,7 @@ from swarm.node import (
     NodeTimeouts,
     PeerSample,
     Publish,
+    PublishCommand,
     Query,
     QueryDone,
     Recover,
@@ -195,7 +196,7 @@ class Rig:
         return [
             self.wire.decode(getattr(self.keys, kind)(ME), a.payload)
             for a in self.actions[since:]
-            if isinstance(a, Publish) and a.kind == kind
+            if (isinstance(a, Publish) and a.kind == kind) or (kind == "cmd" and isinstance(a, PublishCommand))
         ]
 
     def commands(self, since: int = 0) -> list[CommandMessage]:
@@ -451,7 +452,7 @@ def test_a_repeated_clock_resends_the_same_command_bytes_rate_limited_and_never_
     rig.start()
     for tick in range(4):
         handled_tick(rig, tick)
-    cmds = {a.payload: None for a in rig.actions if isinstance(a, Publish) and a.kind == "cmd"}
+    cmds = {a.payload: None for a in rig.actions if isinstance(a, PublishCommand)}
     n = len(rig.actions)
     rig.feed(rig.clock(3, readings=(ME,)))
     rig.feed(rig.clock(3, readings=(ME,)))  # within 0.2 s: not again

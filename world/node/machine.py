@@ -42,6 +42,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -95,10 +96,12 @@ class TokenChanged:
 
 @dataclass(frozen=True)
 class CommandIn:
-    """A payload on a robot's command key."""
+    """A payload on a robot's command key; ``message``: the command itself, from an in-process
+    transport that does not encode it (tools/bus.py), else None."""
 
     key: str
     payload: bytes
+    message: CommandMessage | None = None
 
 
 @dataclass(frozen=True)
@@ -130,10 +133,16 @@ Event = Start | TokenChanged | CommandIn | ReportIn | SenseQuery
 # ----------------------------------------------------------------------------------- actions
 @dataclass(frozen=True)
 class PublishClock:
-    payload: bytes
-    # the clock encoded, for an in-process transport that hands it to its receivers as they would
-    # decode it (tools/bus.py); a transport that sends bytes ignores it
-    message: ClockMessage | None = field(default=None, compare=False, repr=False)
+    """Publish ``message`` on gsl/world/clock. ``payload``, its encoding, is made when first asked
+    for: a transport that sends bytes asks; the in-process bus hands the receivers the message
+    itself (it holds exact values only, so decoding its bytes would give it back; tools/bus.py)."""
+
+    message: ClockMessage
+    encode: Callable[[ClockMessage], bytes] = field(compare=False, repr=False)
+
+    @cached_property
+    def payload(self) -> bytes:
+        return self.encode(self.message)
 
 
 @dataclass(frozen=True)
@@ -296,7 +305,7 @@ class WorldMachine:
                 self.log.warning("robot %d is gone (liveliness token withdrawn); lockstep goes on without it", rid)
 
     def _on_command(self, event: CommandIn) -> None:
-        msg = self._decode(event.key, event.payload)
+        msg = event.message if event.message is not None else self._decode(event.key, event.payload)
         if msg is None:
             return
         if msg.sender not in self.team:
@@ -619,7 +628,7 @@ class WorldMachine:
             tuple(sorted(self.live & set(self.team))),
             readings,
         )
-        return PublishClock(self.wire.encode(clock), clock)
+        return PublishClock(clock, self.wire.encode)
 
     def _reply(self, rid: int, s, seq: int | None = None) -> SenseReply:
         return SenseReply(
