@@ -19,32 +19,17 @@ import numpy as np
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.methods import method_class
-from swarm.methods.base import CREDIBLE_MASS, DECLARED, MOVING, WAITING, IterationRecord, Method, Want
+from swarm.methods.base import CREDIBLE_MASS, DECLARED, MOVING, WAITING, BeliefPoison, IterationRecord, Method, Want
+from swarm.observation import Observation
 from swarm.params import RobotParams
 from swarm.planner import Manoeuvre, WaypointController, inflate, plan_among_robots, plan_path
 from swarm.recovery import RecoveryRequest
 from swarm.sensor import SensorParams, sensor_init, sensor_update
 from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Message, ReportMessage, StateMessage
 
-__all__ = ["DECLARED", "MOVING", "WAITING", "IterationRecord", "Observation", "Robot", "StepOutput"]
+__all__ = ["BeliefPoison", "DECLARED", "MOVING", "WAITING", "IterationRecord", "Observation", "Robot", "StepOutput"]
 
 DEFAULT_RADIUS_M = 0.07  # a Khepera IV; the build passes the world's robot body (world.kinematics)
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the robot's drivers report since the previous step: the simulated time, the pose
-    now, and the true concentration the sensor was exposed to at each world step
-    (sample_t_s (K,), positions_m (K, 2), concentration_ppm (K,)) and the wind there."""
-
-    t_s: float
-    pose: np.ndarray
-    sample_t_s: np.ndarray
-    positions_m: np.ndarray
-    concentration_ppm: np.ndarray
-    # the world's wind at each sample (K, 2) m/s, for a robot that carries an anemometer
-    # (swarm.anemometer adds its noise); None when the runtime has none
-    wind_mps: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -53,15 +38,6 @@ class StepOutput:
     outbox: list[Message]
     # peers' messages to fetch again (swarm.recovery); the runtime hands the replies to the next step
     requests: list[RecoveryRequest] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class BeliefPoison:
-    """A fault (docs/reliability.md): the robot shares a belief that is zero within ``radius_m`` of
-    ``xy`` — an adversary that knows the true source."""
-
-    xy: tuple[float, float]
-    radius_m: float = 0.5
 
 
 class Robot:

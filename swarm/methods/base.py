@@ -19,17 +19,17 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar, Protocol
 
 import numpy as np
 
 from swarm import fusion
 from swarm.allocation import Allocation
-from swarm.wire import Message
-
-if TYPE_CHECKING:  # the robot imports this module; a method only holds the robot it runs on
-    from swarm.params import RobotParams
-    from swarm.robot import Observation, Robot
+from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from swarm.observation import Observation
+from swarm.params import RobotParams
+from swarm.sensor import SensorParams
+from swarm.wire import Message, StateMessage
 
 MOVING, WAITING, DECLARED = "moving", "waiting", "declared"
 CREDIBLE_MASS = 0.9  # the credible region the report carries (docs/architecture.md, the result record)
@@ -50,6 +50,46 @@ class IterationRecord:
     allocation: Allocation | None
     goal_xy: np.ndarray | None
     peers_used: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class BeliefPoison:
+    """A fault (docs/reliability.md): the robot shares a belief that is zero within ``radius_m`` of
+    ``xy`` — an adversary that knows the true source."""
+
+    xy: tuple[float, float]
+    radius_m: float = 0.5
+
+
+class RobotParts(Protocol):
+    """The robot's shared parts a method uses (swarm.robot.Robot has them): who it is and what it
+    knows, its peers' latest states, its goal, and the calls that plan, drive and number messages."""
+
+    id: int
+    team: tuple[int, ...]
+    params: RobotParams
+    grid: BeliefGrid
+    occupancy: OccupancyGrid
+    inflated: OccupancyGrid
+    table: PredictionTable
+    sensor_params: SensorParams
+    sensor_failed: bool
+    belief_codec: str
+    poison: BeliefPoison | None
+    peer_states: dict[int, StateMessage]
+    goal: np.ndarray | None
+
+    def live_team(self) -> tuple[int, ...]: ...
+    def next_seq(self) -> int: ...
+    def state_message(self, obs: Observation) -> StateMessage: ...
+    def periodic_state(self, obs: Observation) -> list[Message]: ...
+    def go_to(self, pose: np.ndarray, goal_xy) -> bool: ...
+    def park(self, xy) -> None: ...
+    def drop_path(self) -> None: ...
+    def is_free(self, xy) -> bool: ...
+    def traffic(self, obs: Observation) -> None: ...
+    def drive(self, obs: Observation) -> tuple[np.ndarray, bool]: ...
+    def giving_way(self) -> bool: ...
 
 
 class Method(ABC):
@@ -74,7 +114,7 @@ class Method(ABC):
     needs_anemometer: ClassVar[bool] = False
     regions: ClassVar[bool] = False
 
-    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+    def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         self.robot = robot
         self.params: RobotParams = robot.params
         self.phase = MOVING

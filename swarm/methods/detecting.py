@@ -13,18 +13,15 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm import fusion
 from swarm.detection import CurveType, Detector
-from swarm.methods.base import DECLARED, MOVING, Method, Want
+from swarm.methods.base import DECLARED, MOVING, Method, RobotParts, Want
+from swarm.observation import Observation
 from swarm.response import SensorType
 from swarm.wire import MeasurementsMessage, Message
-
-if TYPE_CHECKING:
-    from swarm.robot import Observation, Robot
 
 
 @dataclass(frozen=True)
@@ -43,7 +40,7 @@ class DetectingMethod(Method):
 
     SHARE_PERIOD_S = 2.0  # a batch of hits and misses this often
 
-    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+    def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         super().__init__(robot, wind_rng)
         self.id = robot.id
         self.grid = robot.grid

@@ -24,20 +24,16 @@ declares its belief's MAP by the paper's robots' radius rule, or when a peer has
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm import fusion
-from swarm.methods.base import IterationRecord
+from swarm.methods.base import IterationRecord, RobotParts
 from swarm.methods.detecting import DetectingMethod, Hit
 from swarm.methods.rank import mass_within
+from swarm.observation import Observation
 from swarm.planner import segment_is_free
 from swarm.wire import MeasurementsMessage, Message
-
-if TYPE_CHECKING:
-    from swarm.robot import Observation, Robot
 
 _STAY = 0  # the first candidate move is staying where the robot is
 
@@ -84,59 +80,6 @@ def expected_entropy_change(log_b: np.ndarray, p_hit: np.ndarray, found: np.ndar
     return -p_found * s + (1.0 - p_found) * info
 
 
-@dataclass(frozen=True)
-class InfotaxisParams:
-    """Infotaxis (this module, docs/baseline-infotaxis.md).
-
-    epsilon: the false-alarm / miss floor of the hit likelihood, p = ε + (1 − 2ε)(1 − e^(−c̄/c_θ));
-    weight: each reading's log-likelihood is multiplied by it (readings 1 s apart are correlated;
-    chosen on the dev seeds); step_m: the length of a move (8 directions, or stay); reach_m: the
-    source counts as found by a move whose end lies this close to it (the −P·S term);
-    separation_m: a move ending within this distance of a peer's pose or goal has its expected
-    entropy decrease scaled by distance / separation_m; decide_period_s: a robot that has not
-    reached its goal decides again after this long; stay_s: a robot that chose to stay senses
-    there this long before its next decision; min_decisions: decisions before the robot may
-    declare (the radius rule: RobotParams.stop_mass within stop_radius_m of the MAP).
-    release_min_ppm_m2ps, release_max_ppm_m2ps, release_levels: the source's release rate Q is
-    unknown to the robots (the plume model's table is for a unit release; the world's rate is a
-    property of the leak): the belief is over (source cell, Q) with Q on release_levels
-    log-spaced values in [min, max], uniform in log Q, and c̄ = Q × the unit-release table.
-    release_levels 1 = a known unit release (Vergassola et al.'s known emission rate)."""
-
-    release_min_ppm_m2ps: float = 1.0
-    release_max_ppm_m2ps: float = 100.0
-    release_levels: int = 9
-    epsilon: float = 0.02
-    weight: float = 0.05
-    step_m: float = 0.6
-    reach_m: float = 0.2
-    separation_m: float = 1.0
-    decide_period_s: float = 10.0
-    stay_s: float = 2.0
-    min_decisions: int = 10
-
-    def __post_init__(self):
-        inf = float("inf")
-        if not 0 < self.epsilon < 0.5:
-            raise ValueError(f"InfotaxisParams.epsilon must be in (0, 0.5), got {self.epsilon!r}")
-        if not 0 < self.weight <= 1:
-            raise ValueError(f"InfotaxisParams.weight must be in (0, 1], got {self.weight!r}")
-        for name in ("step_m", "reach_m", "decide_period_s", "stay_s"):
-            if not 0 < getattr(self, name) < inf:
-                raise ValueError(f"InfotaxisParams.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 <= self.separation_m < inf:
-            raise ValueError(f"InfotaxisParams.separation_m must be >= 0, got {self.separation_m!r}")
-        if not 0 < self.release_min_ppm_m2ps <= self.release_max_ppm_m2ps < inf:
-            raise ValueError(
-                "InfotaxisParams.release_min_ppm_m2ps must be > 0 and <= release_max_ppm_m2ps, got "
-                f"{self.release_min_ppm_m2ps!r}, {self.release_max_ppm_m2ps!r}"
-            )
-        if isinstance(self.release_levels, bool) or not isinstance(self.release_levels, int) or self.release_levels < 1:
-            raise ValueError(f"InfotaxisParams.release_levels must be an integer >= 1, got {self.release_levels!r}")
-        if isinstance(self.min_decisions, bool) or not isinstance(self.min_decisions, int) or self.min_decisions < 0:
-            raise ValueError(f"InfotaxisParams.min_decisions must be an integer >= 0, got {self.min_decisions!r}")
-
-
 class Infotaxis(DetectingMethod):
     """Infotaxis on the team's pooled hits and misses (module docstring)."""
 
@@ -144,7 +87,7 @@ class Infotaxis(DetectingMethod):
     label = "Infotaxis"
     short = "IT"
 
-    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+    def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         super().__init__(robot, wind_rng)
         self.ip = self.params.infotaxis
         self.c_theta_ppm = self.curve.threshold_ppm(self.params.detection.threshold)  # the nominal c_θ

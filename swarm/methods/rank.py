@@ -14,7 +14,6 @@ import math
 from abc import abstractmethod
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,13 +21,11 @@ from swarm import fusion
 from swarm.allocation import allocate
 from swarm.estimator import RankEstimator
 from swarm.grids import BeliefGrid
-from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Method, Want
+from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Method, RobotParts, Want
+from swarm.observation import Observation
 from swarm.planner import far_goal, region_goal
 from swarm.response import ResponseInverter, ResponseParams, SensorType
 from swarm.wire import BeliefMessage, Message, roundtrip_log_belief
-
-if TYPE_CHECKING:
-    from swarm.robot import Observation, Robot
 
 
 class RankSearch(Method):
@@ -38,7 +35,7 @@ class RankSearch(Method):
 
     KEEP_SHARES = 4  # a peer's beliefs kept by iteration
 
-    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+    def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         super().__init__(robot, wind_rng)
         self.grid = robot.grid
         sensor = robot.sensor_params

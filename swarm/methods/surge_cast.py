@@ -40,17 +40,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm.anemometer import Anemometer, AnemometerParams, WindEstimate, anemometer_rng
+from swarm.anemometer import Anemometer, WindEstimate, anemometer_rng
 from swarm.fusion import credible_region
-from swarm.methods.base import CREDIBLE_MASS
+from swarm.methods.base import CREDIBLE_MASS, RobotParts
 from swarm.methods.detecting import DetectingMethod, Hit
-
-if TYPE_CHECKING:
-    from swarm.robot import Observation, Robot
+from swarm.observation import Observation
 
 EXPLORE, RECRUITED, SURGE, CAST, PARK = "explore", "recruited", "surge", "cast", "park"
 STATES = (EXPLORE, RECRUITED, SURGE, CAST, PARK)
@@ -81,83 +78,6 @@ class _PeerGoal:
     since_s: float
 
 
-@dataclass(frozen=True)
-class SurgeCastParams:
-    """Surge-cast plume tracking (this module, docs/baseline-surge-cast.md).
-
-    Wind: anemometer, the robot's instrument (swarm.anemometer); wind_window_s, the running wind
-    estimate averages its readings of the last wind_window_s; min_wind_mps, a slower mean has no
-    direction the robot trusts (calm: no surge).
-    Surge: surge_m, the goal lies this far upwind (the nearest free point along the way when the
-    line is blocked); min_surge_m, a way upwind shorter than this is blocked. Cast: lost_s, no
-    hit for this long while surging = plume lost; cast_m, the first leg's crosswind half-width,
-    each next leg crossing to the other side cast_growth times wider; n_casts, legs before the
-    cast has failed; leg_timeout_s, a leg not done by then is over. Explore: explore_m, a random
-    goal within explore_m of the robot (the square growing by explore_m / 2 every 5 draws that
-    fall in a wall).
-    Track end: tip_hits, the tip is the mean position of the track's last tip_hits hits;
-    recheck, the tip becomes the candidate only once a second track started from it ends within
-    converge_m of it (the candidate: the two tips' midpoint).
-    Team: recruit, an exploring robot goes to the most recent peer hit; settle_s, a peer whose
-    goal has not moved for settle_s, with the peer on it, is parked on a candidate;
-    explore_timeout_s (no hit of its own this long) or join_s (no candidate this long): the robot
-    joins the team's best candidate; switch_s, a parked robot whose candidate the largest cluster
-    outnumbers joins it after switch_s; stalemate_s, when no cluster outnumbers its own, it joins
-    the one with more evidence (the fraction of hits among the team's readings near it) after
-    stalemate_s. Declaration: once every live robot's goal is within converge_m of the centroid
-    of the goals and its pose within arrive_m of it (the traffic rule may hold a robot off a
-    shared spot) for hold_s."""
-
-    anemometer: AnemometerParams = AnemometerParams()
-    wind_window_s: float = 2.0
-    min_wind_mps: float = 0.05
-    surge_m: float = 1.0
-    min_surge_m: float = 0.15
-    lost_s: float = 3.0
-    cast_m: float = 0.5
-    cast_growth: float = 1.5
-    n_casts: int = 4
-    leg_timeout_s: float = 30.0
-    explore_m: float = 1.0
-    tip_hits: int = 3
-    recheck: bool = True
-    recruit: bool = True
-    settle_s: float = 10.0
-    explore_timeout_s: float = 120.0
-    join_s: float = 300.0
-    switch_s: float = 30.0
-    stalemate_s: float = 60.0
-    converge_m: float = 0.5
-    arrive_m: float = 1.0
-    hold_s: float = 10.0
-
-    def __post_init__(self):
-        if not isinstance(self.anemometer, AnemometerParams):
-            raise ValueError(f"SurgeCastParams.anemometer must be AnemometerParams, got {self.anemometer!r}")
-        positive = ("wind_window_s", "surge_m", "lost_s", "cast_m", "leg_timeout_s", "explore_m", "converge_m")
-        non_negative = ("min_wind_mps", "min_surge_m", "settle_s", "explore_timeout_s", "join_s", "switch_s")
-        for name in positive + non_negative + ("stalemate_s", "arrive_m", "hold_s"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"SurgeCastParams.{name} must be a number, got {value!r}")
-            if not (value > 0 if name in positive else value >= 0) or not math.isfinite(value):
-                bound = "> 0" if name in positive else ">= 0"
-                raise ValueError(f"SurgeCastParams.{name} must be finite and {bound}, got {value!r}")
-        if self.min_surge_m >= self.surge_m:
-            raise ValueError(f"SurgeCastParams.min_surge_m must be < surge_m, got {self.min_surge_m!r}")
-        if self.arrive_m < self.converge_m:
-            raise ValueError(f"SurgeCastParams.arrive_m must be >= converge_m, got {self.arrive_m!r}")
-        if isinstance(self.cast_growth, bool) or not (1 <= self.cast_growth < math.inf):
-            raise ValueError(f"SurgeCastParams.cast_growth must be >= 1, got {self.cast_growth!r}")
-        for name in ("n_casts", "tip_hits"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"SurgeCastParams.{name} must be an integer >= 1, got {value!r}")
-        for name in ("recruit", "recheck"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"SurgeCastParams.{name} must be true or false, got {getattr(self, name)!r}")
-
-
 class SurgeCast(DetectingMethod):
     """Surge-cast (module docstring). ``state`` is one of ``STATES``; ``transitions`` lists
     (t_s, state) of every change; ``candidate`` the robot's candidate (None before one)."""
@@ -167,7 +87,7 @@ class SurgeCast(DetectingMethod):
     short = "SC"
     needs_anemometer = True
 
-    def __init__(self, robot: Robot, wind_rng: np.random.Generator | None = None):
+    def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         super().__init__(robot, wind_rng)
         p = self.params.surge
         # the anemometer's own stream (tools.mission.build passes it); a robot built without one

@@ -332,7 +332,12 @@ class RobotMachine:
         self.queue_overflows = 0
         self.received = 0
         self.latencies_ns: list[int] = []
-        # recovery (swarm.recovery): what this robot serves, what it asked and got back
+        self._init_recovery(recovery_links)
+        self._init_phase_state()
+
+    def _init_recovery(self, recovery_links: RecoveryLinks | None) -> None:
+        """What this robot serves and asks again: recovery (swarm.recovery), the link-loss specs it
+        applied, and the commands of the last ticks it re-sends to a restarted world."""
         self.history = History()
         self._recovery_links = recovery_links  # None: made from the link spec at the first request
         self._recovering: dict[int, tuple[RecoveryRequest, bool]] = {}  # query -> (request, reply kept)
@@ -350,7 +355,9 @@ class RobotMachine:
         self._resent_at: dict[int, float] = {}
         self.commands_resent = 0
         self._world_back = False  # the world was silent, and is back: say so if it repeats a tick
-        # the current phase's state
+
+    def _init_phase_state(self) -> None:
+        """The current phase's state."""
         self._deadline = 0.0  # its bounded wait ends (peers, hello, barrier, sense, report)
         self._next_at = 0.0  # the next hello / report publication, sensor query attempt
         self._last_heard = 0.0  # clock: the last clock payload came

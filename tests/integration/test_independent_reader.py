@@ -121,7 +121,9 @@ def check_the_end(raw, msgs: list[dict], grid) -> None:
     done = [m for m in msgs if m["type"] == "clock" and m["done"]]
     copies = {r.data for r, m in zip(raw, msgs, strict=True) if m["type"] == "result"}
     result = next(m for m in msgs if m["type"] == "result")
-    assert len(copies) == 1 and max(c["stamp_ns"] for c in done) <= result["stamp_ns"]
+    # the result is encoded (stamped) when the reports are in, the last done clock as it is sent
+    # right after it: their stamps may be out of order by microseconds, their numbers are not
+    assert len(copies) == 1 and result["seq"] < min(c["seq"] for c in done)
     assert all(c["tick"] == done[0]["tick"] and c["expect"] == {} and not c["readings"] for c in done)
     reports = {m["sender"]: m for m in msgs if m["type"] == "report"}
     assert set(reports) == {0, 1, 2}

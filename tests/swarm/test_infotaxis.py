@@ -13,9 +13,9 @@ import pytest
 from swarm import fusion
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from swarm.methods.detecting import Hit
-from swarm.methods.infotaxis import Infotaxis, InfotaxisParams, expected_entropy_change, hit_probability, log_likelihood
+from swarm.methods.infotaxis import Infotaxis, expected_entropy_change, hit_probability, log_likelihood
 from swarm.methods.rank import mass_within
-from swarm.params import RobotParams
+from swarm.params import InfotaxisParams, RobotParams
 from swarm.robot import DECLARED, Observation, Robot
 from swarm.sensor import SensorParams
 from swarm.wire import MeasurementsMessage, StateMessage

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
-from swarm.methods.surge_cast import CAST, EXPLORE, PARK, RECRUITED, SURGE, SurgeCast, SurgeCastParams
-from swarm.params import RobotParams
+from swarm.methods.surge_cast import CAST, EXPLORE, PARK, RECRUITED, SURGE, SurgeCast
+from swarm.params import RobotParams, SurgeCastParams
 from swarm.planner import segment_is_free
 from swarm.robot import DECLARED, Observation, Robot
 from swarm.sensor import SensorParams
@@ -324,8 +324,8 @@ def test_same_seed_same_record(wind_cache_dir):
     b, mb = run_mission(config, cache_dir=wind_cache_dir)
     strip = ("wall_s", "loop_wall_s")
     assert {k: v for k, v in a.items() if k not in strip} == {k: v for k, v in b.items() if k not in strip}
-    assert [r.transitions for r in ma.robots] == [r.transitions for r in mb.robots]
-    assert a["team_path_m"] > 0 and any(len(r.transitions) > 1 for r in ma.robots)
+    assert [r.method.transitions for r in ma.robots] == [r.method.transitions for r in mb.robots]
+    assert a["team_path_m"] > 0 and any(len(r.method.transitions) > 1 for r in ma.robots)
 
 
 @pytest.mark.slow

@@ -89,7 +89,7 @@ def _fake_mission(spec, n_robots: int):
             )
         ]
         robots.append(
-            SimpleNamespace(estimator=SimpleNamespace(log_belief=lambda: log_b), readings=readings, history=history)
+            SimpleNamespace(local_belief=lambda: log_b, final_belief=lambda: log_b, readings=readings, history=history)
         )
     sensors = [SimpleNamespace(calibrated=False, baseline_ohm=10_000.0 * (m + 1)) for m in range(n_robots)]
     trajectories = [[tuple(r[1:3]) for r in robot.readings] for robot in robots]
