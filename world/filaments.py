@@ -18,7 +18,11 @@ Each filament is a 2-D Gaussian puff of mass ``M`` (ppm·m²) at a position ``x_
   walls are zero-flux);
 - **outlet**: a move that leaves the domain through an outlet face deletes the filament;
 - **meander**: ``θ`` follows an Ornstein–Uhlenbeck process (std ``meander_std_rad``, time scale
-  ``meander_time_s``) with its exact discretisation, so its statistics do not depend on ``dt``.
+  ``meander_time_s``) with its exact discretisation, so its statistics do not depend on ``dt``;
+- **unsteady inflow** (off by default; :class:`InflowVariation`): the caller may scale the wind by
+  ``s`` and add a deterministic swing ``φ`` to the meander angle for a step, ``s·R(θ_t + φ)·u(x)``
+  (``step``'s ``wind_scale`` and ``wind_swing_rad``); at ``s = 1, φ = 0`` the step is the steady
+  model's, bit for bit.
 
 Concentration at a point: ``C(q) = Σ_f M_f/(2πσ_f²) · exp(−|q − x_f|²/(2σ_f²))`` (ppm), cut off
 beyond ``kernel_cutoff_sigmas·σ_f``.
@@ -33,8 +37,9 @@ arrays of a (wind, grid) pair are memoised by identity (both are immutable by co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import lru_cache
+from numbers import Real
 
 import numba
 import numpy as np
@@ -97,6 +102,76 @@ class FilamentParams:
     @property
     def meander_on(self) -> bool:
         return self.meander and self.meander_std_rad > 0.0
+
+
+@dataclass(frozen=True)
+class InflowVariation:
+    """A deterministic, truth-side time variation of the inflow, for model-mismatch experiments
+    (the robots' plume model assumes a steady wind). Off by default (``active`` is False), and then
+    the world is bit for bit the steady one: the world takes its old code path.
+
+    At world time ``t`` (s; ``World.t_s``, 0 when the robots start, negative in the warm-up):
+
+    - the wind speed is scaled by ``s(t) = 1 + speed_amplitude·sin(2π·t/speed_period_s + speed_phase_rad)``;
+    - the wind direction swings by ``φ(t) = swing_deg·sin(2π·t/swing_period_s)`` (in degrees),
+      added to the meander angle: the filaments see ``s(t)·R(θ_meander + φ(t))·u(x)``, the
+      anemometer (``World.sense``'s ``wind_mps``) ``s(t)·R(φ(t))·u(x)`` at each sample's time
+      (it never saw the meander).
+
+    The approximation: ``u`` stays the steady LBM field of the map's nominal inlets. Scaling it is
+    the quasi-steady response of the mean flow to a slowly varying inflow speed (at this Reynolds
+    number the LBM flow is nearly linear in the inlet speed: solved at 0.6× and 1.4× and divided
+    by the factor it is within 7–16 % of the nominal field, relative L2, docs/world.md; and periods
+    of minutes are long against the room's transit time of ~15 s); the transients of the flow
+    (spin-up of recirculation zones) and the change of its shape with speed are not modelled. The
+    source strength stays Q, so the mixed concentration downstream goes as 1/s(t). The swing
+    rotates the whole field, walls and obstacles included, as the meander does: it is a slow,
+    large-scale meander, not a wind entering through another opening. It makes no random draws:
+    a run with it on is as reproducible under a seed as one with it off.
+    """
+
+    speed_amplitude: float = 0.0  # A, relative: s(t) in [1 - A, 1 + A]
+    speed_period_s: float = 240.0
+    swing_deg: float = 0.0  # amplitude of φ(t), degrees
+    swing_period_s: float = 600.0
+    speed_phase_rad: float = 0.0  # phase of s(t) at t = 0
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+                raise ValueError(f"InflowVariation.{f.name} must be a finite number, got {value!r}")
+        if not 0.0 <= self.speed_amplitude < 1.0:
+            raise ValueError(f"InflowVariation.speed_amplitude must be in [0, 1), got {self.speed_amplitude}")
+        for name in ("speed_period_s", "swing_period_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"InflowVariation.{name} must be > 0, got {getattr(self, name)}")
+        if not abs(self.swing_deg) <= 90.0:
+            raise ValueError(f"InflowVariation.swing_deg must be in [-90, 90], got {self.swing_deg}")
+
+    @property
+    def active(self) -> bool:
+        """Whether the inflow varies at all (else the world runs its steady code path)."""
+        return self.speed_amplitude != 0.0 or self.swing_deg != 0.0
+
+    def speed_scale(self, t_s):
+        """s(t) at world time(s) ``t_s`` (float or array, the same shape back)."""
+        arg = 2.0 * math.pi * np.asarray(t_s, dtype=float) / self.speed_period_s + self.speed_phase_rad
+        return 1.0 + self.speed_amplitude * np.sin(arg)
+
+    def swing_rad(self, t_s):
+        """φ(t) in radians at world time(s) ``t_s`` (float or array, the same shape back)."""
+        return math.radians(self.swing_deg) * np.sin(2.0 * math.pi * np.asarray(t_s, dtype=float) / self.swing_period_s)
+
+    def modulate(self, t_s: np.ndarray, wind_mps: np.ndarray) -> np.ndarray:
+        """``s(t_k)·R(φ(t_k))·u_k`` for times (K,) and steady winds (K, 2) -> (K, 2) m/s, in the
+        form the filament kernel uses (``c = s·cos φ``, ``s·sin φ``, then the rotation); the
+        anemometer's wind: no meander in it."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        u = np.asarray(wind_mps, dtype=float).reshape(-1, 2)
+        scale, phi = self.speed_scale(t), self.swing_rad(t)
+        c, s = scale * np.cos(phi), scale * np.sin(phi)
+        return np.stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]], axis=-1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,12 +370,13 @@ def _transport(
     theta: float,
     params: FilamentParams,
     rng: np.random.Generator,
+    scale: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Advection, random walk, width growth and the wall/outlet rule for one step.
 
     ``filaments`` is (positions, σ², mass, ids), the newest ``remaining.size`` of them advanced only
-    for their ``remaining`` time. Returns the survivors and the count removed at an outlet. Draws
-    the walk (N × 2 normals) when there are filaments.
+    for their ``remaining`` time; the wind is ``scale·R(theta)·u``. Returns the survivors and the
+    count removed at an outlet. Draws the walk (N × 2 normals) when there are filaments.
     """
     pos, s2, mass, ids = filaments
     n = pos.shape[0]
@@ -308,12 +384,14 @@ def _transport(
         return pos, s2, mass, ids, 0
     noise = rng.standard_normal((n, 2))
     c, s = (math.cos(theta), math.sin(theta)) if theta != 0.0 else (1.0, 0.0)
+    if scale != 1.0:  # the kernel's rotation [[c, -s], [s, c]] then is a scaled rotation
+        c, s = scale * c, scale * s
     pos, s2, mass, ids = _transport_kernel(
         (pos, s2, mass, ids),
         np.asarray(remaining, dtype=np.float64),
         noise,
         (float(params.dt_s), 2.0 * params.diffusivity_m2ps, float(params.width_growth_m2ps)),
-        (theta != 0.0, c, s, params.advection == "midpoint"),
+        (theta != 0.0 or scale != 1.0, c, s, params.advection == "midpoint"),
         (dom.vel, dom.solid, dom.h, dom.width_m, dom.height_m, dom.outlet, dom.outlet_start),
     )
     return pos, s2, mass, ids, n - pos.shape[0]
@@ -399,12 +477,23 @@ def step(
     rng: np.random.Generator,
     *,
     release: bool = True,
+    wind_scale: float = 1.0,
+    wind_swing_rad: float = 0.0,
 ) -> FilamentState:
     """Advance the gas by ``params.dt_s``; ``release=False`` skips the source (puff experiments).
 
+    ``wind_scale`` (s > 0) and ``wind_swing_rad`` (φ) vary the inflow for this step (an
+    :class:`InflowVariation` at the step's time): the filaments move with ``s·R(θ + φ)·u``, θ the
+    meander angle, whose own OU update is unchanged (φ is not part of the state). The defaults
+    (1, 0) are the steady model, bit for bit.
+
     RNG draws, in order: jitter of the new filaments (2·n_new uniforms), the walk (N × 2
-    normals), the meander (1 normal, when on).
+    normals), the meander (1 normal, when on). The inflow variation draws nothing.
     """
+    if not (wind_scale > 0.0 and math.isfinite(wind_scale) and math.isfinite(wind_swing_rad)):
+        raise ValueError(
+            f"wind_scale must be finite and > 0 and wind_swing_rad finite, got {wind_scale}, {wind_swing_rad}"
+        )
     dom = _domain(wind, grid)
     src = np.asarray(source_xy, dtype=float).reshape(2)
     if release:
@@ -413,7 +502,8 @@ def step(
         pos, s2, mass, ids = state.positions_m, state.sigma2_m2, state.mass_ppm_m2, state.ids
         acc, n_new, n_cap, remaining = state.release_accumulator, 0, 0, np.zeros(0)
     theta = state.meander_rad if params.meander_on else 0.0
-    pos, s2, mass, ids, removed = _transport(dom, (pos, s2, mass, ids), remaining, theta, params, rng)
+    flow_theta = theta + wind_swing_rad if wind_swing_rad != 0.0 else theta
+    pos, s2, mass, ids, removed = _transport(dom, (pos, s2, mass, ids), remaining, flow_theta, params, rng, wind_scale)
     theta = _meander_update(theta, params, rng)
     return FilamentState(
         positions_m=pos,
@@ -539,13 +629,23 @@ def warm_up(
     rng: np.random.Generator,
     duration_s: float | None = None,
     state: FilamentState | None = None,
+    inflow: InflowVariation | None = None,
 ) -> FilamentState:
     """Advance the plume for ``duration_s`` (default ``params.warm_up_s``) from ``state`` (default:
-    empty, with the meander angle drawn from its stationary law) so it is established."""
+    empty, with the meander angle drawn from its stationary law) so it is established.
+
+    With an active ``inflow`` the warm-up is on the world's clock, ending at t = 0: its n steps
+    of ``dt`` cover [−n·dt, 0], step k seeing the inflow at its mid-time (k + ½ − n)·dt."""
     if state is None:
         theta0 = params.meander_std_rad * float(rng.standard_normal()) if params.meander_on else 0.0
         state = replace(empty_state(), meander_rad=theta0)
     n = int(round((params.warm_up_s if duration_s is None else duration_s) / params.dt_s))
-    for _ in range(n):
-        state = step(state, wind, grid, source_xy, params, rng)
+    if inflow is None or not inflow.active:
+        for _ in range(n):
+            state = step(state, wind, grid, source_xy, params, rng)
+        return state
+    for k in range(n):
+        t_mid = (k + 0.5 - n) * params.dt_s
+        scale, swing = float(inflow.speed_scale(t_mid)), float(inflow.swing_rad(t_mid))
+        state = step(state, wind, grid, source_xy, params, rng, wind_scale=scale, wind_swing_rad=swing)
     return state

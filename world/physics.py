@@ -2,14 +2,21 @@
 
 The robots' plume model is matched to them elsewhere (knowledge/mixing.py, from a copy that
 tools/mission/build.py makes): nothing of the truth imports the robots' model.
+
+The truth's time-varying inflow (model-mismatch experiments) is off here; a caller turns it on
+with ``replace(world_params(spec), inflow=InflowVariation(...))`` (``InflowVariation`` is
+world/filaments.py's, importable from here too).
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
+from world.filaments import InflowVariation
 from world.maps import MapSpec
 from world.simulation import WorldParams
+
+__all__ = ["MIXED_CONCENTRATION_PPM", "InflowVariation", "world_params"]
 
 MIXED_CONCENTRATION_PPM = 10.0
 

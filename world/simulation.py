@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from world import filaments
-from world.filaments import FilamentParams, FilamentState
+from world.filaments import FilamentParams, FilamentState, InflowVariation
 from world.flow import WindField, bilinear
 from world.geometry import Grid, rasterize
 from world.kinematics import BodyParams, clearance_m, move_robots
@@ -22,11 +22,15 @@ from world.maps import MapSpec
 
 @dataclass(frozen=True)
 class WorldParams:
-    """Everything the world needs besides the map, the wind and the trial's draws."""
+    """Everything the world needs besides the map, the wind and the trial's draws.
+
+    ``inflow``: the truth's time-varying inflow (off by default: the steady world, bit for bit);
+    see :class:`world.filaments.InflowVariation`."""
 
     gas: FilamentParams = field(default_factory=FilamentParams)
     robot: BodyParams = field(default_factory=BodyParams)
     warm_up_s: float = 80.0
+    inflow: InflowVariation = field(default_factory=InflowVariation)
 
 
 @dataclass(frozen=True)
@@ -35,8 +39,10 @@ class Sensing:
     wind at its position at every world step since its last call.
 
     pose: (3,) x_m, y_m, heading_rad; t_s (K,); positions_m (K, 2); concentration_ppm (K,);
-    wind_mps (K, 2) the world's (steady) wind velocity at each sample's position, in m/s in the
-    map frame ((0, 2) when K = 0): what an anemometer on the robot is exposed to.
+    wind_mps (K, 2) the world's wind velocity at each sample's position, in m/s in the map frame
+    ((0, 2) when K = 0): what an anemometer on the robot is exposed to. It is the steady field,
+    or with ``params.inflow`` active that field scaled and rotated at each sample's time,
+    ``s(t)·R(φ(t))·u(x)``; the meander is not in it.
     """
 
     robot_id: int
@@ -55,6 +61,9 @@ class World:
     samples. The gas is advanced in sub-steps of ``params.gas.dt_s``; the concentration is
     sampled at each robot's position after every sub-step, which is what a sensor integrating at
     the world's time step sees.
+
+    With ``params.inflow`` active, the gas sub-step over [t, t + h] (world time, warm-up at t < 0)
+    sees the inflow at its mid-time t + h/2; the wind samples see it at their own times.
     """
 
     def __init__(
@@ -88,7 +97,7 @@ class World:
         self._collisions = np.zeros(len(poses), dtype=np.int64)
         self.t_s = 0.0
         self.gas: FilamentState = filaments.warm_up(
-            wind, self.grid, self.source_xy, params.gas, rng, duration_s=params.warm_up_s
+            wind, self.grid, self.source_xy, params.gas, rng, duration_s=params.warm_up_s, inflow=params.inflow
         )
         self._buffers: list[list[tuple[float, float, float, float]]] = [[] for _ in poses]
         self._prepared: tuple[float, list[FilamentState]] | None = None
@@ -122,16 +131,35 @@ class World:
         gas_params = self.params.gas if abs(h - self.params.gas.dt_s) < 1e-12 else replace(self.params.gas, dt_s=h)
         return n_sub, h, gas_params
 
+    def _gas_step(self, gas: FilamentState, gas_params: FilamentParams, t_s: float, h: float) -> FilamentState:
+        """One gas sub-step from world time ``t_s`` to ``t_s + h``: the steady model's call when the
+        inflow does not vary (bit for bit the world without it), else with the inflow at its mid-time."""
+        inflow = self.params.inflow
+        if not inflow.active:
+            return filaments.step(gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+        t_mid = t_s + 0.5 * h
+        return filaments.step(
+            gas,
+            self.wind,
+            self.grid,
+            self.source_xy,
+            gas_params,
+            self._rng,
+            wind_scale=float(inflow.speed_scale(t_mid)),
+            wind_swing_rad=float(inflow.swing_rad(t_mid)),
+        )
+
     def prepare_step(self, dt_s: float) -> None:
         """Advance the gas of the next ``step(…, dt_s)`` ahead of time. The gas does not depend
         on the robots, so a runtime can do this while it waits for their commands; ``step`` then
         only moves the robots and samples, with bit-identical results (same draws, same order)."""
         if self._prepared is not None and self._prepared[0] == dt_s:
             return
-        n_sub, _, gas_params = self._substeps(dt_s)
-        states, gas = [], self.gas
+        n_sub, h, gas_params = self._substeps(dt_s)
+        states, gas, t_s = [], self.gas, self.t_s
         for _ in range(n_sub):
-            gas = filaments.step(gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+            gas = self._gas_step(gas, gas_params, t_s, h)
+            t_s += h  # the clock of step(): the same sums, so the same inflow times
             states.append(
                 replace(
                     gas,
@@ -166,7 +194,7 @@ class World:
             if prepared is not None:
                 self.gas = prepared[i]
             else:
-                self.gas = filaments.step(self.gas, self.wind, self.grid, self.source_xy, gas_params, self._rng)
+                self.gas = self._gas_step(self.gas, gas_params, self.t_s, h)
             self.t_s += h
             conc = self.concentration_at(self._poses[:, :2])
             for m in range(self.n_robots):
@@ -176,14 +204,17 @@ class World:
     def sense(self, robot_id: int) -> Sensing:
         """Pose of ``robot_id`` and its concentration and wind samples since its previous call.
 
-        The wind is the steady field at each sample's position, looked up here (no draws): the
-        buffers, and so ``snapshot``/``restore``, hold only times, positions and concentrations."""
+        The wind is the steady field at each sample's position, looked up here (no draws), scaled
+        and rotated by the inflow variation at each sample's time when it is active: the buffers,
+        and so ``snapshot``/``restore``, hold only times, positions and concentrations."""
         if not 0 <= robot_id < self.n_robots:
             raise ValueError(f"no robot {robot_id} (this world has {self.n_robots})")
         samples = np.array(self._buffers[robot_id], dtype=float).reshape(-1, 4)
         self._buffers[robot_id] = []
         positions = samples[:, 1:3]
         wind = bilinear(self._wind_cells, self.wind.cell_size_m, positions)  # = self.wind.velocity_at(positions)
+        if self.params.inflow.active:
+            wind = self.params.inflow.modulate(samples[:, 0], wind)
         return Sensing(
             robot_id=robot_id,
             t_s=self.t_s,
