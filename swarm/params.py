@@ -211,6 +211,11 @@ class RobotParams:
     # sensor's output noise never repeats exactly); the robot then shares the prior instead of a
     # belief built on it. 0 turns the check off; calibrated (noise-free) sensors are not checked
     stuck_readings: int = 20
+    # the bumper (swarm.robot): a robot that commanded a forward speed for this many control
+    # periods in a row without moving (odometry) has hit an obstacle its map lacks — unless a peer's
+    # last known pose is near the contact point — marks it solid on its own map and replans.
+    # 0 turns it off
+    bump_stall_steps: int = 3
 
     def __post_init__(self):
         if self.stop_rule not in STOP_RULES:
@@ -234,3 +239,6 @@ class RobotParams:
             )
         if not 0 <= self.min_iterations <= self.max_iterations:
             raise ValueError(f"min_iterations must be in [0, max_iterations], got {self.min_iterations}")
+        steps = self.bump_stall_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise ValueError(f"bump_stall_steps must be an integer >= 0, got {self.bump_stall_steps!r}")

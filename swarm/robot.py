@@ -3,7 +3,8 @@
 The robot owns its sensor (the MOX transfer function over the concentrations its drivers
 report) and the sensor's health check, its peers' state messages, the traffic rule and the path
 follower, the recovery of lost messages (swarm.recovery), its sequence numbers and its
-end-of-mission report. What it does with its readings and its peers' beliefs or batches — the
+end-of-mission report, and its bumper: a stall seen in its own odometry marks an obstacle its map
+lacks (``Robot._bumper``). What it does with its readings and its peers' beliefs or batches — the
 estimate, the decision, the goal, what it shares — is its method's (swarm/methods/, one module a
 method). Pure: ``Robot.step`` takes an observation and the messages that arrived, and returns a
 motion command and the messages to send; time is the simulated time the observation carries.
@@ -11,6 +12,7 @@ motion command and the messages to send; time is the simulated time the observat
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -30,6 +32,9 @@ from swarm.wire import BELIEF_CODECS, DEFAULT_BELIEF_CODEC, Message, ReportMessa
 __all__ = ["BeliefPoison", "DECLARED", "MOVING", "WAITING", "IterationRecord", "Observation", "Robot", "StepOutput"]
 
 DEFAULT_RADIUS_M = 0.07  # a Khepera IV; the build passes the world's robot body (world.kinematics)
+BUMP_STILL_M = 1e-4  # a control period's displacement below this is no motion (the bumper's stall)
+
+log = logging.getLogger("gsl.robot")
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,13 @@ class Robot:
         self._wants: dict[Want, tuple[float, int, bool]] = {}
         self._dropped: set[Want] = set()  # shares the link model dropped, not yet in
         self.recovery_requests = 0
+        # the bumper (Robot._bumper): the last step's position and forward command, the stalled
+        # steps in a row, the cells learned solid (None: none yet) and the obstacles learned
+        self._last_xy: tuple[float, float] | None = None
+        self._last_v = 0.0
+        self._stalled = 0
+        self._learned: np.ndarray | None = None
+        self.bumps = 0
         self.method: Method = method_class(method)(self, wind_rng=wind_rng)
 
     # ------------------------------------------------- what the method keeps, as the runtimes read it
@@ -308,6 +320,101 @@ class Robot:
             return np.zeros(2), not self._diverted
         return np.array([v, w]), False
 
+    # ------------------------------------------------------------------ bumper
+    def bump_reach_m(self) -> float:
+        """How far a peer's last known pose may lie from a stall's contact point for the stall to
+        be that robot's, not an obstacle's: two bodies (the peer's centre is within 2 r of the
+        robot's when the world stops it) plus half the traffic distance, for the staleness of a
+        state message (one every state_period_s; a lost one makes it older) and a side contact."""
+        return 2 * self.radius_m + 0.5 * self.params.traffic_distance_m
+
+    def _bumper(self, obs: Observation) -> None:
+        """A bumper from odometry: the robot commanded a forward speed for ``bump_stall_steps``
+        control periods in a row and its position did not move (the world stops a body that would
+        touch a solid; only its heading turns). Unless a peer's last known pose is within
+        :meth:`bump_reach_m` of the contact point — then it is a robot, and the traffic rule's —
+        the robot marks the obstacle on its own map and replans (:meth:`_bump`)."""
+        k = self.params.bump_stall_steps
+        if not k:
+            return
+        x, y = float(obs.pose[0]), float(obs.pose[1])
+        last = self._last_xy
+        if last is not None and self._last_v > 0 and math.hypot(x - last[0], y - last[1]) < BUMP_STILL_M:
+            self._stalled += 1
+        else:
+            self._stalled = 0
+        if self._stalled >= k:
+            self._stalled = 0
+            self._bump(obs)
+
+    def _bump(self, obs: Observation) -> None:
+        """The robot is pushing against something at ``contact`` = pose + (radius + one cell) ×
+        heading: a peer near it (nothing to learn), or an obstacle its map lacks. Then the cells
+        whose centre lies within one cell of the contact point become solid on the robot's own map
+        (kept for the rest of the mission; the map is the robot's copy, never its peers' or the
+        knowledge's) and it replans to its goal; a goal in a learned obstacle, no path, or a stall
+        that teaches nothing new (every such cell already solid) ends the trip: the robot stops
+        and reports arrival, as after a failed plan (``drive``), and its method moves on."""
+        occ = self.occupancy
+        h = occ.cell_size_m
+        x, y, heading = (float(v) for v in obs.pose[:3])
+        reach = self.radius_m + h
+        cx, cy = x + reach * math.cos(heading), y + reach * math.sin(heading)
+        near = self.bump_reach_m()
+        if any(math.hypot(st.pose[0] - cx, st.pose[1] - cy) < near for st in self.peer_states.values()):
+            return
+        ny, nx = occ.shape
+        ci = min(max(int(cx // h), 0), nx - 1)
+        cj = min(max(int(cy // h), 0), ny - 1)
+        i0, i1 = max(ci - 2, 0), min(ci + 3, nx)
+        j0, j1 = max(cj - 2, 0), min(cj + 3, ny)
+        xc = (np.arange(i0, i1) + 0.5) * h
+        yc = (np.arange(j0, j1) + 0.5) * h
+        disk = np.zeros(occ.shape, dtype=bool)
+        disk[j0:j1, i0:i1] = np.hypot(xc[None, :] - cx, yc[:, None] - cy) <= h * (1 + 1e-9)
+        if 0 <= cx < nx * h and 0 <= cy < ny * h:
+            disk[cj, ci] = True  # the contact point's own cell, whatever the disk's rounding
+        new = disk & ~occ.solid
+        if not new.any():
+            log.info(
+                "robot %d at t=%.1f s stalled at (%.2f, %.2f) m against what its map has: gives up its goal",
+                self.id,
+                obs.t_s,
+                x,
+                y,
+            )
+            self._give_up()
+            return
+        self.occupancy = OccupancyGrid(cell_size_m=h, solid=occ.solid | new)
+        self._learned = new if self._learned is None else self._learned | new
+        self.inflated = inflate(self.occupancy, self.radius_m + self.params.inflation_margin_m)
+        self.bumps += 1
+        log.info(
+            "robot %d at t=%.1f s bumped into an obstacle its map lacks at (%.2f, %.2f) m, pose (%.2f, %.2f) m: "
+            "%d cells learned (bump %d)",
+            self.id,
+            obs.t_s,
+            cx,
+            cy,
+            x,
+            y,
+            int(new.sum()),
+            self.bumps,
+        )
+        if self.goal is None:
+            self._give_up()
+            return
+        gj = min(max(int(self.goal[1] // h), 0), ny - 1)
+        gi = min(max(int(self.goal[0] // h), 0), nx - 1)
+        if self._learned[gj, gi] or not self.go_to(obs.pose, self.goal):
+            self._give_up()
+
+    def _give_up(self) -> None:
+        """No path to follow (the goal stays, for the state messages): ``drive`` stops the robot
+        and reports arrival, as after a failed plan."""
+        self._path = None
+        self._holding = self._diverted = False
+
     def giving_way(self) -> bool:
         """Whether the robot follows a path the traffic rule gave it (or still has a path) while
         its method holds it at its goal."""
@@ -358,5 +465,9 @@ class Robot:
             if self._alive is not None:
                 rejoined = (alive - self._alive) - {self.id}
             self._alive = alive
+        self._bumper(obs)
         command, outbox = self.method.advance(obs, rejoined)
+        if self.params.bump_stall_steps:
+            self._last_xy = (float(obs.pose[0]), float(obs.pose[1]))
+            self._last_v = float(command[0])
         return StepOutput(command, outbox, self._recovery(obs.t_s))
