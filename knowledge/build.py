@@ -9,7 +9,8 @@ wind of the model's own.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +20,82 @@ from knowledge.plume import PlumeParams
 from knowledge.plume_models import plume_model
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
 from world.geometry import rasterize
-from world.maps import MapSpec
+from world.maps import MapSpec, Opening
 from world.wind import load_wind
+
+
+@dataclass(frozen=True)
+class WindPrior:
+    """What the robots' model does not know for sure about the airflow, as an ensemble of plume
+    models over the map's boundary conditions (docs/mismatch.md): besides the map as written, each
+    inlet moved along its wall by each of ``inlet_shifts_m`` (where the moved inlet still fits on its
+    wall, clear of solids and of the other openings) and every inlet's speed × each of
+    ``inlet_speed_factors``. The nominal model has prior weight ``nominal_weight``, the variants
+    share the rest equally. Empty tuples = the single model of the map (the default).
+    """
+
+    inlet_shifts_m: tuple[float, ...] = ()
+    inlet_speed_factors: tuple[float, ...] = ()
+    nominal_weight: float = 0.5
+
+    def __post_init__(self):
+        object.__setattr__(self, "inlet_shifts_m", tuple(float(v) for v in self.inlet_shifts_m))
+        object.__setattr__(self, "inlet_speed_factors", tuple(float(v) for v in self.inlet_speed_factors))
+        if not all(math.isfinite(v) and v != 0.0 for v in self.inlet_shifts_m):
+            raise ValueError(f"inlet_shifts_m must be finite and non-zero, got {self.inlet_shifts_m}")
+        if not all(math.isfinite(v) and v > 0 and v != 1.0 for v in self.inlet_speed_factors):
+            raise ValueError(f"inlet_speed_factors must be positive and not 1, got {self.inlet_speed_factors}")
+        if not (math.isfinite(self.nominal_weight) and 0 < self.nominal_weight <= 1):
+            raise ValueError(f"nominal_weight must be in (0, 1], got {self.nominal_weight}")
+
+    @property
+    def empty(self) -> bool:
+        return not (self.inlet_shifts_m or self.inlet_speed_factors)
+
+    def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec]]:
+        """(label, map) of every model of the ensemble, the map as written first."""
+        out = [("nominal", spec)]
+        for k, op in enumerate(spec.inlets):
+            for shift in self.inlet_shifts_m:
+                moved = replace(op, start_m=op.start_m + shift, end_m=op.end_m + shift)
+                others = spec.inlets[:k] + spec.inlets[k + 1 :] + spec.outlets
+                if _opening_fits(spec, moved, others):
+                    inlets = spec.inlets[:k] + (moved,) + spec.inlets[k + 1 :]
+                    out.append((f"inlet{k}{shift:+g}m", replace(spec, inlets=inlets)))
+        for factor in self.inlet_speed_factors:
+            inlets = tuple(replace(op, speed_mps=op.speed_mps * factor) for op in spec.inlets)
+            out.append((f"speed×{factor:g}", replace(spec, inlets=inlets)))
+        return out
+
+    def log_weights(self, n_models: int) -> np.ndarray:
+        """(K,) normalized log prior of K models, the nominal first."""
+        if n_models == 1:
+            return np.zeros(1)
+        w = np.full(n_models, (1.0 - self.nominal_weight) / (n_models - 1))
+        w[0] = self.nominal_weight
+        with np.errstate(divide="ignore"):
+            return np.log(w / w.sum())
+
+
+def _opening_fits(spec: MapSpec, op: Opening, others: tuple[Opening, ...]) -> bool:
+    """Whether an opening lies on its wall, overlaps no other opening of that wall, and opens onto
+    free cells all along (checked one cell inside the wall)."""
+    length = spec.height_m if op.wall in ("east", "west") else spec.width_m
+    if op.start_m < -1e-9 or op.end_m > length + 1e-9:
+        return False
+    if any(o.wall == op.wall and o.start_m < op.end_m and op.start_m < o.end_m for o in others):
+        return False
+    h = spec.cell_size_m
+    for a in np.arange(op.start_m + h / 2, op.end_m, h):
+        x, y = {
+            "east": (spec.width_m - h / 2, a),
+            "west": (h / 2, a),
+            "north": (a, spec.height_m - h / 2),
+            "south": (a, h / 2),
+        }[op.wall]
+        if not spec.is_free(float(x), float(y)):
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -33,6 +108,7 @@ class ModelDescription:
     plume_model: the registered plume model's name (knowledge.plume_models).
     belief_cell_m: the candidate cells' size, m.
     robot_radius_m: the robots' radius the planner keeps clear of obstacles, m.
+    wind_prior: the uncertain boundary conditions, for an ensemble of plume models (WindPrior).
     """
 
     spec: MapSpec
@@ -41,6 +117,7 @@ class ModelDescription:
     plume_model: str
     belief_cell_m: float
     robot_radius_m: float
+    wind_prior: WindPrior = WindPrior()
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,12 +147,20 @@ def build_knowledge(description: ModelDescription, cache_dir: str | Path | None 
     """The map, belief grid and plume table the robots use, from ``description`` alone (the wind
     solved, or read from the cache, on the description's map)."""
     spec = description.spec
-    wind = load_wind(spec, cache_dir=cache_dir)
     grid = belief_grid(spec, description.belief_cell_m)
     model = plume_model(description.plume_model, params=description.plume)
-    values = model.table(spec, wind, grid.centers_m(), description.mixing, cache_dir=cache_dir)
+    variants = description.wind_prior.variants(spec)
+    blocks = []
+    for _label, variant in variants:  # the nominal model first, then the ensemble's variants
+        wind = load_wind(variant, cache_dir=cache_dir)
+        blocks.append(model.table(variant, wind, grid.centers_m(), description.mixing, cache_dir=cache_dir))
     cell_m = model.params.cell_size_m
     coarse_shape = (round(spec.height_m / cell_m), round(spec.width_m / cell_m))
-    table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=values)
+    if len(blocks) == 1:
+        table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=blocks[0])
+    else:
+        log_prior = tuple(float(v) for v in description.wind_prior.log_weights(len(blocks)))
+        values = np.ascontiguousarray(np.concatenate(blocks, axis=1))
+        table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=values, model_log_prior=log_prior)
     occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
     return Knowledge(spec, grid, occupancy, table, description.robot_radius_m)

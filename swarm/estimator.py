@@ -458,6 +458,47 @@ class RankEstimator:
         return normalize_log(self._log_prior)
 
 
+class EnsembleEstimator(RankEstimator):
+    """The rank likelihood over (model, cell) pairs of a K-model prediction table
+    (swarm.grids.PredictionTable with ``model_log_prior``): candidate k·N_e + i means "the source
+    is cell i and plume model k is right". Its beliefs are over cells: the joint posterior summed
+    over the models (a Bayesian average over the models, each weighted by how well it explains the
+    readings), so everything downstream — fusion, allocation, the credible region, the wire — sees
+    N_e cells as with one model."""
+
+    def __init__(
+        self,
+        n_cells: int,
+        model_log_prior: np.ndarray,
+        params: EstimatorParams = EstimatorParams(),
+        capacity: int = 64,
+    ):
+        weights = np.asarray(model_log_prior, dtype=np.float64).reshape(-1)
+        self.n_cells, self.n_models = int(n_cells), weights.shape[0]
+        joint = np.repeat(weights, self.n_cells) - math.log(self.n_cells)
+        super().__init__(self.n_cells * self.n_models, params, log_prior=joint, capacity=capacity)
+
+    def _marginal(self, log_joint: np.ndarray) -> np.ndarray:
+        a = log_joint.reshape(self.n_models, self.n_cells)
+        top = np.max(a, axis=0)
+        finite = np.isfinite(top)
+        out = np.full(self.n_cells, -np.inf)
+        out[finite] = top[finite] + np.log(np.sum(np.exp(a[:, finite] - top[finite]), axis=0))
+        return normalize_log(out)
+
+    def log_belief(self) -> np.ndarray:
+        """(N_e,) log belief over cells, the models summed out."""
+        return self._marginal(super().log_belief())
+
+    def log_prior(self) -> np.ndarray:
+        return self._marginal(super().log_prior())
+
+    def model_posterior(self) -> np.ndarray:
+        """(K,) the posterior probability of each model (summed over cells)."""
+        a = super().log_belief().reshape(self.n_models, self.n_cells)
+        return np.exp(a).sum(axis=1)
+
+
 def integrated_autocorrelation(x: np.ndarray) -> float:
     """τ = 1 + 2 Σ_k ρ_k of a series (N,), summed over Geyer's initial positive sequence (pairs
     ρ_2j + ρ_2j+1 while positive), clipped to [1, N]; 1 for fewer than 4 samples or a constant

@@ -76,12 +76,28 @@ class PredictionTable:
     """The plume model's predictions: ``values[r, i]`` = mean concentration (ppm) in plume cell r
     (row-major over a ``shape`` grid of ``cell_size_m`` cells) if the source is candidate i.
 
-    values: (ny·nx, N_e) float32, exact zeros below the model's floor.
+    values: (ny·nx, N_e) float32, exact zeros below the model's floor; for an ensemble of K plume
+        models (knowledge.build.WindPrior), (ny·nx, K·N_e): model k's predictions in columns
+        k·N_e … (k+1)·N_e − 1, so candidate k·N_e + i is "the source is cell i and model k is right".
+    model_log_prior: (K,) the models' normalized log prior weights; () for a single model.
     """
 
     cell_size_m: float
     shape: tuple[int, int]
     values: np.ndarray
+    model_log_prior: tuple[float, ...] = ()
+
+    @property
+    def n_models(self) -> int:
+        """K, the plume models the table holds (1 without an ensemble)."""
+        return max(1, len(self.model_log_prior))
+
+    def nominal(self) -> PredictionTable:
+        """The table of the ensemble's first model (the map as written); itself without an ensemble."""
+        if self.n_models == 1:
+            return self
+        n = self.values.shape[1] // self.n_models
+        return PredictionTable(self.cell_size_m, self.shape, np.ascontiguousarray(self.values[:, :n]))
 
     def rows_at(self, points_m: np.ndarray) -> np.ndarray:
         """Row index of the plume cell containing each point; (N, 2) m -> (N,) int."""

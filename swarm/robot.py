@@ -70,9 +70,10 @@ class Robot:
     ):
         if robot_id not in team:
             raise ValueError(f"robot {robot_id} is not in its team {team}")
-        if table.values.shape[1] != grid.n_candidates:
+        if table.values.shape[1] != grid.n_candidates * table.n_models:
             raise ValueError(
-                f"prediction table has {table.values.shape[1]} candidates, belief grid {grid.n_candidates}"
+                f"prediction table has {table.values.shape[1]} columns for {table.n_models} model(s), "
+                f"belief grid {grid.n_candidates} candidates"
             )
         if belief_codec not in BELIEF_CODECS:
             raise ValueError(f"belief_codec must be one of {', '.join(BELIEF_CODECS)}, got {belief_codec!r}")

@@ -20,13 +20,17 @@ from swarm.errors import ConfigError, GslError
 from swarm.methods import method_names, paper_methods
 from tools.batch import build_mission, run_mission
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
+from tools.mission.mismatch import MismatchKind
+from tools.mission.mismatch import kind as mismatch_kind
+from tools.mission.mismatch import kind_names as mismatch_kind_names
+from tools.mission.mismatch import select as select_mismatch
 from tools.mission.record import COLUMNS, ResultRecord, csv_cells
 from tools.progress import LineProgress
 from world.maps import builtin_map_names, resolve_map
 
 DEFAULT_OUT = Path("out/bench/results.csv")
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume")
+IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume", "mismatch")
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,7 @@ class RunSpec:
     tag: str
     overrides: tuple[tuple[str, object], ...] = ()
     plume: str = DEFAULT_PLUME_MODEL
+    mismatch: str = ""  # a kind of tools/mission/mismatch.py: its model map and truth settings
 
     def key(self) -> tuple[str, ...]:
         return tuple(str(getattr(self, name)) for name in IDENTITY)
@@ -48,9 +53,10 @@ class RunSpec:
     def label(self) -> str:
         tag = f" tag={self.tag}" if self.tag else ""
         plume = f" plume={self.plume}" if self.plume != DEFAULT_PLUME_MODEL else ""
+        mismatch = f" mismatch={self.mismatch}" if self.mismatch else ""
         return (
             f"map={self.map} seed={self.seed} method={self.method} sensors={self.sensors} "
-            f"robots={self.robots}{tag}{plume}"
+            f"robots={self.robots}{tag}{plume}{mismatch}"
         )
 
 
@@ -117,7 +123,9 @@ def mission_config(spec: RunSpec) -> MissionConfig:
     base = MissionConfig(
         map=spec.map, robots=spec.robots, method=spec.method, sensors=spec.sensors, seed=spec.seed, plume=spec.plume
     )
-    return apply_overrides(base, spec.overrides, flags=BENCH_FLAGS)
+    # a mismatch kind's model map and truth settings first; the sweep's own --set wins on the same key
+    overrides = {**(mismatch_kind(spec.mismatch).overrides() if spec.mismatch else {}), **dict(spec.overrides)}
+    return apply_overrides(base, overrides, flags=BENCH_FLAGS)
 
 
 def design(
@@ -129,13 +137,16 @@ def design(
     tag: str,
     overrides: dict[str, object],
     plumes: list[str] = (DEFAULT_PLUME_MODEL,),
+    mismatches: list[MismatchKind] = (),
 ) -> list[RunSpec]:
     """Every run, ordered so the configurations of one trial (same map, seed, team size) are adjacent:
-    a paired comparison is usable as soon as its trial is done, even if the sweep is cut short."""
+    a paired comparison is usable as soon as its trial is done, even if the sweep is cut short.
+    With ``mismatches`` the maps are the kinds' truths (one row per kind, the kind's map)."""
     frozen = tuple(sorted(overrides.items()))
+    cases = [(k.map, k.name) for k in mismatches] if mismatches else [(m, "") for m in maps]
     return [
-        RunSpec(m, seed, method, sensor, n, tag, frozen, plume)
-        for m in maps
+        RunSpec(m, seed, method, sensor, n, tag, frozen, plume, kind)
+        for m, kind in cases
         for seed in seeds
         for n in robots
         for plume in plumes
@@ -176,6 +187,7 @@ def row_from_record(spec: RunSpec, record: dict) -> dict:
             "status": "ok",
             "tag": spec.tag,
             "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
+            "mismatch": spec.mismatch,
             # a record from before the plume axis flew the run's model
             "plume": row["plume"] if row["plume"] != "" else spec.plume,
         }
@@ -197,6 +209,7 @@ def failed_row(spec: RunSpec, message: str) -> dict:
             "overrides": json.dumps(dict(spec.overrides), sort_keys=True),
             "failure": " ".join(message.split())[:500],
             "plume": spec.plume,
+            "mismatch": spec.mismatch,
         }
     )
     return row
@@ -257,11 +270,16 @@ def existing_header(path: Path) -> list[str] | None:
         return next(csv.reader(fh), [])
 
 
+# columns that are empty in a run without a model mismatch: a file of an older gsl-bench, which lacks
+# them, still takes such rows (a row that fills one is refused by RowWriter.write)
+EMPTY_UNLESS_SET = ("mismatch", "model_map", "source_in_model_solid")
+
+
 def check_columns(path: Path) -> None:
     """Refuse to append to a CSV whose header lacks columns the rows carry (they would be dropped
     silently: a file of an older gsl-bench has no credible-region columns, say)."""
     header = existing_header(path)
-    missing = [name for name in COLUMNS if header is not None and name not in header]
+    missing = [name for name in COLUMNS if header is not None and name not in header and name not in EMPTY_UNLESS_SET]
     if missing:
         raise ConfigError(
             "--out",
@@ -281,6 +299,7 @@ class RowWriter:
         existing = existing_header(path)
         fresh = existing is None
         header = list(COLUMNS) if existing is None else existing
+        self._header, self._path = set(header), str(path)
         self._fh = path.open("a", newline="")
         self._writer = csv.DictWriter(self._fh, fieldnames=header, extrasaction="ignore", restval="")
         if fresh:
@@ -288,6 +307,13 @@ class RowWriter:
             self._fh.flush()
 
     def write(self, row: dict) -> None:
+        lost = [name for name in EMPTY_UNLESS_SET if row.get(name, "") not in ("", None) and name not in self._header]
+        if lost:
+            raise ConfigError(
+                "--out",
+                self._path,
+                f"has no column {', '.join(lost)} (written by an older gsl-bench); write to a new file",
+            )
         self._writer.writerow(row)
         self._fh.flush()
 
@@ -405,6 +431,17 @@ def _parser() -> argparse.ArgumentParser:
         default=DEFAULT_PLUME_MODEL,
         help=f"comma list of plume models from {', '.join(PLUME_MODELS)} (default {DEFAULT_PLUME_MODEL})",
     )
+    parser.add_argument(
+        "--model-map",
+        default="",
+        help="the map the robots believe, for every run (default: each run's truth map; docs/mismatch.md)",
+    )
+    parser.add_argument(
+        "--mismatch",
+        default="none",
+        help="model-mismatch kinds instead of --maps: 'dev', 'test', 'all' or a comma list "
+        f"({', '.join(mismatch_kind_names())}); each flies on its own truth map (docs/mismatch.md)",
+    )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     parser.add_argument(
         "--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})"
@@ -462,8 +499,26 @@ def _plan(args: argparse.Namespace) -> list[RunSpec]:
     if args.jobs < 1:
         raise ConfigError("<command line>", "--jobs", f"must be >= 1, got {args.jobs}")
     overrides = {**preset_overrides(args.preset), **parse_set(args.overrides)}
+    if args.model_map:
+        if "model_map" in overrides:
+            raise ConfigError("--set", "model_map", "is given with --model-map too; give one or the other")
+        resolve_map(args.model_map)
+        overrides["model_map"] = args.model_map
     tag = run_tag(args.tag, args.preset)
-    specs = design(maps, seeds, methods, sensors, robots, tag, overrides, plumes)
+    try:
+        mismatches = select_mismatch(args.mismatch)
+    except ValueError as exc:
+        raise ConfigError("<command line>", "--mismatch", str(exc)) from None
+    specs = design(maps, seeds, methods, sensors, robots, tag, overrides, plumes, mismatches)
+    for k in mismatches:  # each kind's maps read and its settings checked now
+        mission_config(
+            RunSpec(
+                k.map, seeds[0], methods[0], sensors[0], robots[0], tag, tuple(overrides.items()), plumes[0], k.name
+            )
+        )
+        resolve_map(k.map)
+        if k.model_map:
+            resolve_map(k.model_map)
     for n in robots:
         for method in methods:
             for sensor in sensors:

@@ -28,6 +28,7 @@ from tools.mission import (
     add_role_arguments,
     mission_from_args,
     mission_knowledge,
+    truth_wind,
     write_mission,
 )
 from tools.mission.record import SUMMARY_KEYS, summary_lines
@@ -113,6 +114,7 @@ def up_main(argv: list[str] | None = None) -> int:
         t_prep = time.perf_counter()
         load_sensor_params(config.sensor_file)  # a bad sensor file fails here, not in N robots
         mission_knowledge(config, args.cache_dir)
+        truth_wind(config, args.cache_dir)  # the truth's own wind, where it is solved otherwise
         print(
             f"swarm-up: wind field and plume model of {config.map} ready in {time.perf_counter() - t_prep:.1f} s "
             "(cached on disk)",
@@ -181,9 +183,11 @@ def _absolute_map(config: MissionConfig) -> MissionConfig:
     """A map given by path becomes an absolute path (the rule of ``resolve_map``: a ``.toml`` suffix
     or an existing file), so every child, the mission file and the record name the same file
     whatever their working directory; a built-in name is kept."""
-    candidate = Path(config.map)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return replace(config, map=str(candidate.resolve()))
+    for key in ("map", "model_map"):
+        name = getattr(config, key)
+        candidate = Path(name)
+        if name and (candidate.suffix == ".toml" or candidate.exists()):
+            config = replace(config, **{key: str(candidate.resolve())})
     return config
 
 

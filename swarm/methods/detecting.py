@@ -44,7 +44,7 @@ class DetectingMethod(Method):
         super().__init__(robot, wind_rng)
         self.id = robot.id
         self.grid = robot.grid
-        self.table = robot.table
+        self.table = robot.table.nominal()  # the baselines fly the map as written, not an ensemble
         s = robot.sensor_params
         self.curve = CurveType(
             s.curve_scale_ppm,

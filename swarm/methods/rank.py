@@ -19,7 +19,7 @@ import numpy as np
 
 from swarm import fusion
 from swarm.allocation import allocate
-from swarm.estimator import RankEstimator
+from swarm.estimator import EnsembleEstimator, RankEstimator
 from swarm.grids import BeliefGrid
 from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Method, RobotParts, Want
 from swarm.observation import Observation
@@ -39,7 +39,12 @@ class RankSearch(Method):
         super().__init__(robot, wind_rng)
         self.grid = robot.grid
         sensor = robot.sensor_params
-        self.estimator = RankEstimator(robot.grid.n_candidates, self.params.estimator)
+        table = robot.table
+        self.estimator = (
+            RankEstimator(robot.grid.n_candidates, self.params.estimator)
+            if table.n_models == 1
+            else EnsembleEstimator(robot.grid.n_candidates, np.array(table.model_log_prior), self.params.estimator)
+        )
         # the inversion knows the sensor's type and board, never its unit's R0 (swarm/response.py)
         self._response = ResponseInverter(
             self.params.response if not sensor.calibrated else ResponseParams(mode="none"),

@@ -18,7 +18,7 @@ import pytest
 from swarm_helpers import VOLATILE, wait_gone
 
 from tools.batch import run_mission
-from tools.mission import MissionConfig
+from tools.mission import MissionConfig, apply_overrides, parse_set
 
 pytestmark = pytest.mark.zenoh
 
@@ -70,6 +70,25 @@ def test_a_baseline_swarm_equals_its_batch_run(swarm, wind_cache_dir, method):
     _same_record(record, batch_record)
     assert sum(record["measurements"]) > 0 and record["bytes_sent"]["total"] > 0
     assert np.array_equal(np.load(run.out / "trajectory.npz")["poses"], np.stack(mission.trajectories, axis=1))
+
+
+def test_a_model_map_swarm_equals_its_batch_run(swarm, warm_cache):
+    """Truth and model apart over Zenoh: the robots plan on and model a map that lacks the office's
+    table (an ensemble of three plume models over its inlet), the truth's inflow pulses; the
+    swarm's record, with its model map, is the batch runtime's."""
+    model = ["model_map=mismatch/office-table-missing", "model.inlet_shifts_m=[0.5]", "model.inlet_speed_factors=[1.5]"]
+    truth = ["truth.inflow_speed_amplitude=0.3"]
+    sets = [a for kv in model + truth for a in ("--set", kv)]
+    run = swarm("--map", "office", "--seed", "4", "--max-time-s", "80", *sets)
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    overrides = apply_overrides(MissionConfig(map="office", seed=4, max_time_s=80.0), parse_set(model + truth))
+    batch_record, _ = run_mission(overrides, cache_dir=warm_cache)
+    assert record["model_map"] == "mismatch/office-table-missing"
+    assert record["config"]["truth"]["inflow_speed_amplitude"] == 0.3
+    _same_record(record, batch_record)
 
 
 def test_router_topology_gives_the_same_mission(swarm, wind_cache_dir):
@@ -234,6 +253,7 @@ def test_sigterm_stops_everything_cleanly(swarm):
     [
         (["--robots", "0"], "robots"),
         (["--map", "no_such_map"], "no_such_map"),
+        (["--model-map", "no_such_model"], "model_map"),
         (["--set", "robot.entropy_threshold_nats=abc"], "entropy_threshold_nats"),
         (["--realtime", "-1"], "FACTOR"),
     ],

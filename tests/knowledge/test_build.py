@@ -8,7 +8,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from knowledge.build import ModelDescription, build_knowledge
+from knowledge.build import ModelDescription, WindPrior, build_knowledge
 from knowledge.mixing import TurbulentMixing
 from knowledge.plume import PlumeParams
 from tools.mission import MissionConfig, mission_knowledge, model_description
@@ -34,6 +34,7 @@ def test_the_default_description_is_the_truths_values_field_for_field(config):
         "plume_model": config.plume,
         "belief_cell_m": config.belief_cell_m,
         "robot_radius_m": truth.robot.radius_m,
+        "wind_prior": WindPrior(),  # a single plume model unless the mission asks for an ensemble
     }
     assert {f.name for f in fields(ModelDescription)} == set(expected)  # a new field needs its default here
     got = {f.name: getattr(description, f.name) for f in fields(ModelDescription)}

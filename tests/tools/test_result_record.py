@@ -85,6 +85,10 @@ def _row_before_the_typed_record(spec: bench.RunSpec, record: dict) -> dict:
         **{f"recovery_{k}": blank(record.get("recovery", {}).get(k)) for k in ("requests", "replies", "bytes")},
         "share_timeouts": blank(record.get("share_timeouts")),
         "belief_bytes": blank(record["bytes_sent"].get("belief")),
+        # model mismatch: the sweep's kind, the record's model map and its solid-source flag
+        "mismatch": spec.mismatch,
+        "model_map": blank(record.get("model_map")),
+        "source_in_model_solid": blank(record.get("source_in_model_solid")),
     }
 
 
@@ -211,7 +215,7 @@ def _record_field_hint(path: str) -> object:
 def test_every_csv_column_names_a_record_field():
     assert len(set(COLUMNS)) == len(COLUMNS)
     run_columns = {c.name for c in CSV_COLUMNS if c.field is None}
-    assert run_columns == {"status", "tag", "overrides", "failure"}  # the run's, not its record's
+    assert run_columns == {"status", "tag", "overrides", "failure", "mismatch"}  # the run's, not its record's
     for column in CSV_COLUMNS:
         if column.field is not None:
             _record_field_hint(column.field)

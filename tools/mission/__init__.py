@@ -11,6 +11,8 @@ from tools.mission.build import (
     model_description,
     trial_source,
     trial_streams,
+    truth_params,
+    truth_wind,
 )
 from tools.mission.config import (
     FAULT_KINDS,
@@ -55,5 +57,7 @@ __all__ = [
     "read_mission",
     "trial_source",
     "trial_streams",
+    "truth_params",
+    "truth_wind",
     "write_mission",
 ]

@@ -23,11 +23,12 @@ from swarm.sensor import load_sensor_params
 from swarm.wire import Keys, Wire
 from tools.mission.config import MissionConfig
 from world.filaments import FilamentParams
-from world.maps import MapSpec, resolve_map
-from world.physics import world_params
+from world.flow import WindField
+from world.maps import MapError, MapSpec, resolve_map
+from world.physics import InflowVariation, world_params
 from world.scenario import draw_source, draw_starts
-from world.simulation import World
-from world.wind import load_wind
+from world.simulation import World, WorldParams
+from world.wind import WindParams, load_wind
 
 PAPER_BASELINES_OHM = (100.0, 500.0, 1500.0)
 
@@ -38,11 +39,35 @@ def trial_streams(config: MissionConfig) -> list[np.random.SeedSequence]:
     return np.random.SeedSequence(config.seed).spawn(3 + config.robots)
 
 
-def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, World]:
-    """The trial's world: source and starts drawn from the trial stream, gas from its own."""
+def truth_wind(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, WindField]:
+    """The truth's map and mean wind: the map's own (solved or imported), or the LBM run with the
+    mission's ``truth.eddy_viscosity_m2ps`` where that departs from the solver's default."""
     spec = resolve_map(config.map)
-    wind = load_wind(spec, cache_dir=cache_dir)
+    params = WindParams(eddy_viscosity_m2ps=config.truth.eddy_viscosity_m2ps)
+    return spec, load_wind(spec, params, cache_dir=cache_dir)
+
+
+def truth_params(config: MissionConfig, spec: MapSpec) -> WorldParams:
+    """The world's physics for the truth's map, with the mission's time-varying inflow (if any)."""
     params = world_params(spec)
+    t = config.truth
+    if t.inflow_speed_amplitude == 0.0 and t.inflow_swing_deg == 0.0:
+        return params
+
+    inflow = InflowVariation(
+        speed_amplitude=t.inflow_speed_amplitude,
+        speed_period_s=t.inflow_speed_period_s,
+        swing_deg=t.inflow_swing_deg,
+        swing_period_s=t.inflow_swing_period_s,
+    )
+    return replace(params, inflow=inflow)
+
+
+def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, World]:
+    """The trial's world: source and starts drawn from the trial stream, gas from its own; the
+    truth's map and wind (``truth_wind``) and physics (``truth_params``)."""
+    spec, wind = truth_wind(config, cache_dir)
+    params = truth_params(config, spec)
     streams = trial_streams(config)
     trial_rng, gas_rng = np.random.default_rng(streams[0]), np.random.default_rng(streams[1])
     source = draw_source(spec, trial_rng)
@@ -57,11 +82,17 @@ def assumed_mixing(gas: FilamentParams) -> TurbulentMixing:
 
 
 def model_description(config: MissionConfig) -> ModelDescription:
-    """The environment the robots of this mission assume: by default the truth's — its map, and
-    copies of its filament mixing and robot radius (``world_params``) — so the knowledge matches
-    the world without being built from it."""
-    spec = resolve_map(config.map)
-    truth = world_params(spec)
+    """The environment the robots of this mission assume: the map they believe (``model_map``, by
+    default the truth's ``map``), and copies of the truth's filament mixing and robot radius
+    (``world_params`` of the truth's map; the robots know their own bodies) — by default the
+    knowledge matches the world without being built from it."""
+    try:
+        spec = resolve_map(config.believed_map)
+    except MapError as exc:
+        if not config.model_map:
+            raise
+        raise ConfigError("<mission>", "model_map", f"{config.model_map!r}: {exc}") from None
+    truth = world_params(resolve_map(config.map))
     return ModelDescription(
         spec=spec,
         mixing=assumed_mixing(truth.gas),
@@ -69,6 +100,7 @@ def model_description(config: MissionConfig) -> ModelDescription:
         plume_model=config.plume,
         belief_cell_m=config.belief_cell_m,
         robot_radius_m=truth.robot.radius_m,
+        wind_prior=config.model,
     )
 
 

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 
+from knowledge.build import WindPrior
 from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError
 from swarm.linkloss import link_robot_ids, parse_burst, parse_links, parse_partitions
@@ -28,6 +29,42 @@ DEFAULT_SENSOR_FILE = builtin_sensor_file()
 
 
 @dataclass(frozen=True)
+class TruthParams:
+    """How the simulated truth departs from its map file, for model-mismatch studies (the robots'
+    model is built from ``model_map`` and never sees these). The defaults are the map as written.
+
+    eddy_viscosity_m2ps: the LBM's eddy viscosity for the truth's wind (world.wind.WindParams; the
+        robots' model keeps the solver's default): the truth's wind from a differently set solver.
+    inflow_speed_amplitude, inflow_speed_period_s: the inflow speed varies as
+        1 + A·sin(2πt/period) (world.physics.InflowVariation); 0 = steady.
+    inflow_swing_deg, inflow_swing_period_s: the wind's direction swings by ±swing·sin(2πt/period).
+    """
+
+    eddy_viscosity_m2ps: float = 0.03
+    inflow_speed_amplitude: float = 0.0
+    inflow_speed_period_s: float = 240.0
+    inflow_swing_deg: float = 0.0
+    inflow_swing_period_s: float = 600.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.eddy_viscosity_m2ps) and self.eddy_viscosity_m2ps > 0):
+            raise ValueError(f"eddy_viscosity_m2ps must be positive, got {self.eddy_viscosity_m2ps}")
+        if not 0.0 <= self.inflow_speed_amplitude < 1.0:
+            raise ValueError(f"inflow_speed_amplitude must be in [0, 1), got {self.inflow_speed_amplitude}")
+        if not abs(self.inflow_swing_deg) <= 90.0:
+            raise ValueError(f"inflow_swing_deg must be in [-90, 90], got {self.inflow_swing_deg}")
+        for name in ("inflow_speed_period_s", "inflow_swing_period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
+
+    @property
+    def as_written(self) -> bool:
+        """True when the truth is its map file's (no departure)."""
+        return self == TruthParams()
+
+
+@dataclass(frozen=True)
 class MissionConfig:
     """One mission: map, team, method, sensors, seed and the runtime's settings."""
 
@@ -40,6 +77,9 @@ class MissionConfig:
     max_time_s: float = 900.0
     belief_cell_m: float = 0.2
     plume: str = DEFAULT_PLUME_MODEL  # the estimator's plume model (knowledge.plume_models registry)
+    # the map the robots believe (obstacles, openings, inlet speeds, an imported wind): a built-in
+    # name or a .toml path; "" = the truth's ``map`` (the robots' model then matches the world's)
+    model_map: str = ""
     link_loss: float = 0.0
     link_links: str = ""  # per-link losses, "0->2=0.5,*->1=0.2"
     link_partition: str = ""  # robots cut off for a while, "1@60-120" (simulated seconds)
@@ -48,6 +88,11 @@ class MissionConfig:
     faults: str = ""  # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
     robot: RobotParams = field(default_factory=RobotParams)
+    # what the robots' model is unsure of about the airflow: an ensemble of plume models over the
+    # map's boundary conditions (knowledge.build.WindPrior; empty = the map's single model)
+    model: WindPrior = field(default_factory=lambda: WindPrior())
+    # how the truth departs from what a map file says (model-mismatch studies); the robots never see it
+    truth: TruthParams = field(default_factory=lambda: TruthParams())
 
     def __post_init__(self):
         def bad(key, problem):
@@ -108,6 +153,11 @@ class MissionConfig:
         except ValueError as exc:
             raise bad("link_links", str(exc)) from None
         object.__setattr__(self, "_link_spec", link_spec)
+
+    @property
+    def believed_map(self) -> str:
+        """The map the robots' model is built from: ``model_map``, or the truth's ``map``."""
+        return self.model_map or self.map
 
     def fault_map(self) -> dict[int, str]:
         """{robot id: fault} from ``faults``; faults are stuck, reversed (sensor) and poison (belief)."""
@@ -184,6 +234,13 @@ PRESETS: dict[str, dict[str, object]] = {
         "robot.min_leg_m": 0.0,
         "robot.recovery": False,  # a lost belief costs share_timeout_s
     },
+    # the robots unsure of the airflow (docs/mismatch.md): an ensemble of 7 plume models over the
+    # inlets' place (±0.5, ±1 m along the wall) and speed (×0.6, ×1.5), chosen on the dev kinds
+    "ensemble": {
+        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
+        "model.inlet_speed_factors": [0.6, 1.5],
+        "model.nominal_weight": 0.5,
+    },
 }
 
 
@@ -216,6 +273,7 @@ MISSION_FLAGS: dict[str, str] = {
     "link_burst": "--burst",
     "faults": "--faults",
     "sensor_file": "--sensor-file",
+    "model_map": "--model-map",
 }
 
 # keys of the robot's parameters that the build sets from elsewhere (tools/mission/build.py
@@ -372,6 +430,11 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     d = MissionConfig()
     g = parser.add_argument_group("mission (every process of a run must get the same values)")
     g.add_argument("--map", default=d.map, help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path")
+    g.add_argument(
+        "--model-map",
+        default=d.model_map,
+        help="the map the robots believe (built-in name or .toml path; default: the truth's --map)",
+    )
     g.add_argument("--robots", type=int, default=d.robots, help="team size M")
     g.add_argument("--method", choices=method_names(), default=d.method)
     g.add_argument("--sensors", choices=SENSOR_SETTINGS, default=d.sensors)

@@ -66,6 +66,8 @@ class RecordConfig:
     max_time_s: float
     belief_cell_m: float
     robot: Mapping[str, object]
+    # how the truth departed from its map file (tools.mission.config.TruthParams); None in older records
+    truth: Mapping[str, object] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,6 +110,10 @@ class ResultRecord:
     belief_codec: str | None = None
     plume: str | None = None
     faults: str | None = None
+    # the map the robots believed ("" or None: the truth's map), and whether the true source lies
+    # in a cell that map calls solid (no candidate there: the trial counts, with the nearest candidate)
+    model_map: str | None = None
+    source_in_model_solid: bool | None = None
     runtime: str | None = None
     config: RecordConfig | None = None
     loop_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)
@@ -256,6 +262,10 @@ CSV_COLUMNS = (
     CsvColumn("recovery_bytes", "recovery.bytes"),
     CsvColumn("share_timeouts", "share_timeouts"),
     CsvColumn("belief_bytes", "bytes_sent.belief"),
+    # model mismatch (docs/mismatch.md)
+    CsvColumn("mismatch", None),
+    CsvColumn("model_map", "model_map"),
+    CsvColumn("source_in_model_solid", "source_in_model_solid"),
 )
 COLUMNS = tuple(c.name for c in CSV_COLUMNS)
 
@@ -371,11 +381,14 @@ def result_record(
         belief_codec=cfg.belief_codec,
         plume=cfg.plume,
         faults=cfg.faults,
+        model_map=cfg.model_map,
+        source_in_model_solid=source_in_solid(cfg, source_xy) if cfg.model_map else None,
         runtime=runtime,
         config=RecordConfig(
             control_period_s=cfg.control_period_s,
             max_time_s=cfg.max_time_s,
             belief_cell_m=cfg.belief_cell_m,
+            truth=plain(asdict(cfg.truth)),
             # with the method the robots flew (RobotParams itself has no method: the mission names it)
             robot={**plain(asdict(cfg.robot)), "method": cfg.method},  # type: ignore[dict-item]
         ),
@@ -392,11 +405,22 @@ def credible_region(cfg: MissionConfig, report: ReportMessage, source_xy) -> tup
     """The credible region (``CREDIBLE_MASS``) of the estimate's belief: its area and whether the
     source lies in one of its cells (a report with no region, or one naming cells the grid lacks,
     gives None, None)."""
-    grid = belief_grid(resolve_map(cfg.map), cfg.belief_cell_m)
+    grid = belief_grid(resolve_map(cfg.believed_map), cfg.belief_cell_m)
     cells = np.asarray(report.credible_cells, dtype=np.int64)
     if cells.size == 0 or cells.max() >= grid.n_candidates:
         return None, None
     return round(float(cells.size * grid.cell_size_m**2), 4), bool(source_cell(grid, source_xy) in set(cells.tolist()))
+
+
+def source_in_solid(cfg: MissionConfig, source_xy) -> bool:
+    """Whether the true source lies in a cell of the robots' belief grid that is no candidate
+    (the map the robots believe calls it solid)."""
+    grid = belief_grid(resolve_map(cfg.believed_map), cfg.belief_cell_m)
+    x, y = (float(v) for v in source_xy)
+    h = grid.cell_size_m
+    j = min(max(int(y // h), 0), grid.shape[0] - 1)
+    i = min(max(int(x // h), 0), grid.shape[1] - 1)
+    return bool(grid.index_grid()[j, i] < 0)
 
 
 def source_cell(grid: BeliefGrid, source_xy) -> int:

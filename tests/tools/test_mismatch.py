@@ -1,0 +1,174 @@
+"""The model-mismatch suite (tools/mission/mismatch.py) and truth and model apart: the committed
+model maps are their derivations, every kind resolves and is split, ``model_map`` and ``truth.*``
+reach the build and the record, and the plume-model ensemble (knowledge.build.WindPrior,
+swarm.estimator.EnsembleEstimator) is a Bayesian average over its models."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from knowledge.build import WindPrior
+from swarm.errors import ConfigError
+from swarm.estimator import EnsembleEstimator, EstimatorParams, RankEstimator
+from tools.mission import MissionConfig, apply_overrides, model_description, truth_params
+from tools.mission.mismatch import (
+    DERIVED_MAPS,
+    KINDS,
+    MISMATCH_DIR,
+    SPLITS,
+    derived_map,
+    kind,
+    map_toml,
+    select,
+)
+from world.maps import builtin_map_dir, parse_map, resolve_map
+
+
+def test_every_committed_model_map_is_its_derivation():
+    """A committed file under configs/maps/mismatch/ is what its derivation writes (regenerate
+    with tools.mission.mismatch.write_derived_maps), or the one hand-written file a kind names."""
+    folder = builtin_map_dir() / MISMATCH_DIR
+    named = {k.model_map for k in KINDS} | {k.map for k in KINDS}
+    for path in sorted(folder.glob("*.toml")):
+        name = f"{MISMATCH_DIR}/{path.stem}"
+        assert name in named, f"{path} is named by no mismatch kind"
+        if name in DERIVED_MAPS:
+            assert resolve_map(name) == derived_map(name), f"{path} is not its derivation; rewrite it"
+    for name in DERIVED_MAPS:
+        assert (folder / f"{name.split('/')[-1]}.toml").exists(), f"{name} is not committed"
+
+
+def test_map_toml_reads_back_as_the_same_map():
+    import tomllib
+
+    for name in ("lab", "office", "warehouse", "wind_tunnel"):
+        spec = resolve_map(name)
+        assert parse_map(tomllib.loads(map_toml(spec, "x")), "<t>") == spec
+
+
+def test_the_kinds_resolve_are_split_and_differ_from_their_truth():
+    names = [k.name for k in KINDS]
+    assert len(names) == len(set(names))
+    for split in SPLITS:
+        assert [k for k in KINDS if k.split == split], f"no {split} kind"
+    for k in KINDS:
+        truth = resolve_map(k.map)
+        cfg = apply_overrides(MissionConfig(map=k.map), k.overrides())
+        believed = resolve_map(cfg.believed_map)
+        # each kind changes something: the model's map, or the truth's settings
+        assert believed.content_hash() != truth.content_hash() or not cfg.truth.as_written, k.name
+
+
+def test_select_names_splits_and_refuses_an_unknown_kind():
+    assert [k.split for k in select("dev")] == ["dev"] * len(select("dev"))
+    assert select("none") == [] and len(select("all")) == len(KINDS)
+    assert [k.name for k in select("inlet-fast,inlet-slow")] == ["inlet-fast", "inlet-slow"]
+    with pytest.raises(ValueError, match="no-such-kind"):
+        select("inlet-fast,no-such-kind")
+
+
+def test_model_map_is_what_the_robots_believe_and_map_stays_the_truth():
+    k = kind("table-missing")
+    cfg = apply_overrides(MissionConfig(map=k.map), k.overrides())
+    description = model_description(cfg)
+    assert description.spec == resolve_map(k.model_map)
+    assert len(description.spec.obstacles) == len(resolve_map("office").obstacles) - 1
+    assert model_description(MissionConfig(map="office")).spec == resolve_map("office")  # the default
+
+
+def test_a_bad_model_map_names_the_key():
+    with pytest.raises(ConfigError, match="model_map"):
+        model_description(MissionConfig(map="office", model_map="no_such_model_map"))
+
+
+def test_truth_settings_reach_the_world_params_and_are_off_by_default():
+    assert not truth_params(MissionConfig(map="office"), resolve_map("office")).inflow.active
+    cfg = apply_overrides(
+        MissionConfig(map="office"), {"truth.inflow_speed_amplitude": 0.3, "truth.inflow_swing_deg": 10.0}
+    )
+    inflow = truth_params(cfg, resolve_map("office")).inflow
+    assert inflow.active and inflow.speed_amplitude == 0.3 and inflow.swing_deg == 10.0
+    with pytest.raises(ConfigError, match="truth.inflow_speed_amplitude"):
+        apply_overrides(MissionConfig(), {"truth.inflow_speed_amplitude": 1.5})
+
+
+def test_gsl_bench_refuses_an_unknown_mismatch_kind(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.bench", "--mismatch", "inlet-nowhere", "--out", str(tmp_path / "x.csv")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "--mismatch" in proc.stderr and "inlet-nowhere" in proc.stderr
+
+
+# ------------------------------------------------------------------------------------ ensemble
+def test_wind_prior_variants_stay_on_their_wall_and_off_the_openings():
+    lab = resolve_map("lab")  # north inlet 5.4–6.4 on a 7 m wall
+    labels = [label for label, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5, 1.0)).variants(lab)]
+    # +1.0 would end at 7.4 m, past the wall's end: left out
+    assert labels == ["nominal", "inlet0-1m", "inlet0+0.5m"]
+    for _, spec in WindPrior(inlet_shifts_m=(-1.0, 0.5), inlet_speed_factors=(0.6,)).variants(lab)[1:]:
+        (op,) = spec.inlets
+        assert 0 <= op.start_m < op.end_m <= lab.width_m and spec.obstacles == lab.obstacles
+    fast = WindPrior(inlet_speed_factors=(1.5,)).variants(lab)[1][1]
+    assert fast.inlets[0].speed_mps == pytest.approx(1.5 * lab.inlets[0].speed_mps)
+    w = np.exp(WindPrior(inlet_shifts_m=(1.0, -1.0), nominal_weight=0.5).log_weights(3))
+    assert w == pytest.approx([0.5, 0.25, 0.25])
+    with pytest.raises(ValueError, match="inlet_speed_factors"):
+        WindPrior(inlet_speed_factors=(1.0,))
+
+
+def _readings(rng, n_cells, n):
+    return rng.gamma(2.0, 1.0, n), rng.gamma(2.0, 1.0, (n, n_cells))
+
+
+@pytest.mark.parametrize("temper", ["none", "autocorr"])
+def test_an_ensemble_of_identical_models_is_the_single_model(temper):
+    """K copies of one model: every model explains the readings alike, so the belief over cells is
+    the single model's (the marginal of a product prior)."""
+    rng = np.random.default_rng(3)
+    params = EstimatorParams(temper=temper)
+    z, preds = _readings(rng, 40, 60)
+    single, ens = RankEstimator(40, params), EnsembleEstimator(40, np.log([0.5, 0.3, 0.2]), params)
+    single.add_many(z, preds)
+    ens.add_many(z, np.concatenate([preds] * 3, axis=1))
+    assert np.allclose(ens.log_belief(), single.log_belief(), atol=1e-9)
+    assert ens.model_posterior() == pytest.approx([0.5, 0.3, 0.2])
+
+
+def test_the_ensemble_weighs_the_model_that_explains_the_readings():
+    """Readings made by model 1 (the first 20 candidates' predictions of model 1 at source 7): the
+    posterior moves to model 1 and the cell belief is the models' weighted average."""
+    rng = np.random.default_rng(5)
+    n, n_cells = 80, 20
+    model0 = rng.gamma(2.0, 1.0, (n, n_cells))
+    model1 = rng.gamma(2.0, 1.0, (n, n_cells))
+    z = model1[:, 7] * rng.lognormal(0.0, 0.05, n)
+    ens = EnsembleEstimator(n_cells, np.log([0.5, 0.5]), EstimatorParams(temper="none"))
+    ens.add_many(z, np.concatenate([model0, model1], axis=1))
+    post = ens.model_posterior()
+    assert post[1] > 0.99
+    assert int(np.argmax(ens.log_belief())) == 7
+    # the marginal is the sum over models of the joint
+    joint = np.exp(RankEstimator.log_belief(ens)).reshape(2, n_cells)
+    assert np.allclose(np.exp(ens.log_belief()), joint.sum(axis=0))
+
+
+def test_the_ensemble_table_holds_every_model_and_the_baselines_take_the_nominal(wind_cache_dir):
+    from knowledge.build import build_knowledge
+
+    base = model_description(MissionConfig(map="office"))
+    single = build_knowledge(base, wind_cache_dir)
+    ens = build_knowledge(
+        replace(base, wind_prior=WindPrior(inlet_shifts_m=(-0.5,), inlet_speed_factors=(1.5,))), wind_cache_dir
+    )
+    n = single.grid.n_candidates
+    assert ens.table.n_models == 3 and ens.table.values.shape == (single.table.values.shape[0], 3 * n)
+    assert np.array_equal(ens.table.nominal().values, single.table.values)
+    assert not np.array_equal(ens.table.values[:, n : 2 * n], single.table.values)
