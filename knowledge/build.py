@@ -29,9 +29,11 @@ class WindPrior:
     """What the robots' model does not know for sure about the airflow, as an ensemble of plume
     models over the map's boundary conditions (docs/mismatch.md): besides the map as written, each
     inlet moved along its wall by each of ``inlet_shifts_m`` (where the moved inlet still fits on its
-    wall, clear of solids and of the other openings) and every inlet's speed × each of
-    ``inlet_speed_factors``. The nominal model has prior weight ``nominal_weight``, the variants
-    share the rest equally. Empty tuples = the single model of the map (the default).
+    wall, clear of solids and of the other openings; a wind solved on the moved inlet's map) and
+    every inlet's speed × each of ``inlet_speed_factors`` (the nominal wind × the factor: the mean
+    flow's quasi-linear response to its supply rate, docs/world.md, with no solve of its own). The
+    nominal model has prior weight ``nominal_weight``, the variants share the rest equally. Empty
+    tuples = the single model of the map (the default).
     """
 
     inlet_shifts_m: tuple[float, ...] = ()
@@ -52,19 +54,20 @@ class WindPrior:
     def empty(self) -> bool:
         return not (self.inlet_shifts_m or self.inlet_speed_factors)
 
-    def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec]]:
-        """(label, map) of every model of the ensemble, the map as written first."""
-        out = [("nominal", spec)]
+    def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec, float]]:
+        """(label, map, wind scale) of every model of the ensemble, the map as written first: a
+        model's wind is solved on its map and multiplied by its scale (1 but for speed variants,
+        whose map is the nominal one)."""
+        out = [("nominal", spec, 1.0)]
         for k, op in enumerate(spec.inlets):
             for shift in self.inlet_shifts_m:
                 moved = replace(op, start_m=op.start_m + shift, end_m=op.end_m + shift)
                 others = spec.inlets[:k] + spec.inlets[k + 1 :] + spec.outlets
                 if _opening_fits(spec, moved, others):
                     inlets = spec.inlets[:k] + (moved,) + spec.inlets[k + 1 :]
-                    out.append((f"inlet{k}{shift:+g}m", replace(spec, inlets=inlets)))
+                    out.append((f"inlet{k}{shift:+g}m", replace(spec, inlets=inlets), 1.0))
         for factor in self.inlet_speed_factors:
-            inlets = tuple(replace(op, speed_mps=op.speed_mps * factor) for op in spec.inlets)
-            out.append((f"speed×{factor:g}", replace(spec, inlets=inlets)))
+            out.append((f"speed×{factor:g}", spec, factor))
         return out
 
     def log_weights(self, n_models: int) -> np.ndarray:
@@ -151,8 +154,10 @@ def build_knowledge(description: ModelDescription, cache_dir: str | Path | None 
     model = plume_model(description.plume_model, params=description.plume)
     variants = description.wind_prior.variants(spec)
     blocks = []
-    for _label, variant in variants:  # the nominal model first, then the ensemble's variants
+    for _label, variant, scale in variants:  # the nominal model first, then the ensemble's variants
         wind = load_wind(variant, cache_dir=cache_dir)
+        if scale != 1.0:
+            wind = replace(wind, u_face_mps=wind.u_face_mps * scale, v_face_mps=wind.v_face_mps * scale)
         blocks.append(model.table(variant, wind, grid.centers_m(), description.mixing, cache_dir=cache_dir))
     cell_m = model.params.cell_size_m
     coarse_shape = (round(spec.height_m / cell_m), round(spec.width_m / cell_m))

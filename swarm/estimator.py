@@ -444,6 +444,23 @@ class RankEstimator:
         gap = self._m[:n].astype(np.float64) - self._cnt[i, :n]
         return gap[order] / float(self.params.rank_scale * n)
 
+    def model_fit(self) -> float | None:
+        """The Spearman rank correlation, in [-1, 1], of the readings with the predictions of the
+        maximum-likelihood candidate (of every model, for an ensemble): near 1 when some candidate
+        of the model explains the readings' order, near 0 when none does better than chance. None
+        before three readings or when either ranking is constant."""
+        n = self._n
+        if n < 3:
+            return None
+        i = int(np.argmin(self._ssq))
+        a = self._m[:n].astype(np.float64)
+        b = self._cnt[i, :n].astype(np.float64)
+        a, b = a - a.mean(), b - b.mean()
+        den = math.sqrt(float(a @ a) * float(b @ b))
+        if den == 0.0:
+            return None
+        return max(-1.0, min(1.0, float(a @ b) / den))
+
     def correlation_time(self) -> float:
         """τ ≥ 1: the integrated autocorrelation time of the maximum-likelihood candidate's
         residuals (readings per independent reading; :func:`integrated_autocorrelation`)."""

@@ -440,6 +440,7 @@ class Robot:
             credible_cells=self.credible_cells(),
             recovery_requests=self.recovery_requests,
             share_timeouts=self.share_timeouts,
+            model_fit=self.method.model_fit(),
         )
 
     # -------------------------------------------------------------------- step

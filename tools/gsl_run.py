@@ -10,6 +10,7 @@ import sys
 from swarm.errors import GslError
 from tools.batch import run_mission
 from tools.mission import add_mission_arguments, mission_from_args, summary_lines
+from tools.mission.record import model_fit_warning
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,6 +35,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(summary_lines(record)))
     if args.figure:
         print(f"figure             {args.figure}")
+    warning = model_fit_warning(record)
+    if warning:
+        print(f"gsl-run: {warning}", file=sys.stderr)
     return 0
 
 

@@ -175,6 +175,11 @@ class Method(ABC):
             return np.asarray(self.declared_xy, dtype=float), True
         return self.robot.grid.centers_m()[int(np.argmax(self.final_belief()))], False
 
+    def model_fit(self) -> float | None:
+        """How well the method's plume model explains the robot's readings (ReportMessage.model_fit);
+        None for a method without one."""
+        return None
+
     def credible_cells(self, mass: float = CREDIBLE_MASS) -> np.ndarray:
         """Candidate indices of the ``mass`` credible region of :meth:`final_belief`."""
         return fusion.credible_region(self.final_belief(), mass)

@@ -266,6 +266,10 @@ class RankSearch(Method):
     def local_belief(self) -> np.ndarray:
         return self.estimator.log_belief()
 
+    def model_fit(self) -> float | None:
+        """The rank correlation of the readings with the best candidate's predictions."""
+        return self.estimator.model_fit()
+
 
 def mass_within(log_b: np.ndarray, grid: BeliefGrid, radius_m: float) -> float:
     """The probability that the source lies within ``radius_m`` of the belief's MAP cell centre."""

@@ -156,6 +156,10 @@ class ReportMessage:
     recovery_replies: int = 0
     recovery_bytes: int = 0
     share_timeouts: int = 0  # iterations decided after share_timeout_s without every peer's belief
+    # how well the robot's best (cell, plume model) explains its readings: the Spearman rank
+    # correlation of its readings with that candidate's predictions, in [-1, 1]; None for a method
+    # without a plume model's likelihood (docs/mismatch.md)
+    model_fit: float | None = None
     # the link-loss specifications this robot applied, with the simulated time it took each
     linkloss_applied: tuple[tuple[float, LinkLossSpec], ...] = ()
 

@@ -335,6 +335,23 @@ def _linkloss_applied() -> Field:
     return Field("linkloss", "linkloss_applied", put, get)
 
 
+def _model_fit() -> Field:
+    """Absent when the robot's method has no model fit; else a number in [-1, 1]."""
+
+    def put(m: ReportMessage, w: Any) -> dict:
+        return {} if m.model_fit is None else {"model_fit": float(m.model_fit)}
+
+    def get(d: dict, c: Context) -> float | None:
+        if "model_fit" not in d:
+            return None
+        v = check_float(d, "model_fit", c.key, c.sender, lo=-1.0)
+        if v > 1.0:
+            raise ProtocolError(c.key, c.sender, f"field 'model_fit' = {v} is above 1")
+        return v
+
+    return Field("model_fit", "model_fit", put, get)
+
+
 REPORT = MessageSpec(
     "report",
     ReportMessage,
@@ -359,6 +376,7 @@ REPORT = MessageSpec(
         optional(integer("recovery_bytes"), 0),
         optional(integer("share_timeouts"), 0),
         optional(_linkloss_applied(), ()),
+        _model_fit(),
     ),
     check_order=(
         "declared",
@@ -379,6 +397,7 @@ REPORT = MessageSpec(
         "recovery_bytes",
         "share_timeouts",
         "linkloss",
+        "model_fit",
     ),
 )
 

@@ -110,14 +110,14 @@ def test_gsl_bench_refuses_an_unknown_mismatch_kind(tmp_path):
 # ------------------------------------------------------------------------------------ ensemble
 def test_wind_prior_variants_stay_on_their_wall_and_off_the_openings():
     lab = resolve_map("lab")  # north inlet 5.4–6.4 on a 7 m wall
-    labels = [label for label, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5, 1.0)).variants(lab)]
+    labels = [label for label, _, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5, 1.0)).variants(lab)]
     # +1.0 would end at 7.4 m, past the wall's end: left out
     assert labels == ["nominal", "inlet0-1m", "inlet0+0.5m"]
-    for _, spec in WindPrior(inlet_shifts_m=(-1.0, 0.5), inlet_speed_factors=(0.6,)).variants(lab)[1:]:
+    for _, spec, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5), inlet_speed_factors=(0.6,)).variants(lab)[1:]:
         (op,) = spec.inlets
         assert 0 <= op.start_m < op.end_m <= lab.width_m and spec.obstacles == lab.obstacles
-    fast = WindPrior(inlet_speed_factors=(1.5,)).variants(lab)[1][1]
-    assert fast.inlets[0].speed_mps == pytest.approx(1.5 * lab.inlets[0].speed_mps)
+    # a speed variant is the nominal map's wind scaled, no solve of its own
+    assert WindPrior(inlet_speed_factors=(1.5,)).variants(lab)[1] == ("speed×1.5", lab, 1.5)
     w = np.exp(WindPrior(inlet_shifts_m=(1.0, -1.0), nominal_weight=0.5).log_weights(3))
     assert w == pytest.approx([0.5, 0.25, 0.25])
     with pytest.raises(ValueError, match="inlet_speed_factors"):
@@ -172,3 +172,41 @@ def test_the_ensemble_table_holds_every_model_and_the_baselines_take_the_nominal
     assert ens.table.n_models == 3 and ens.table.values.shape == (single.table.values.shape[0], 3 * n)
     assert np.array_equal(ens.table.nominal().values, single.table.values)
     assert not np.array_equal(ens.table.values[:, n : 2 * n], single.table.values)
+
+
+# ------------------------------------------------------------------------------------ model fit
+def test_the_model_fit_is_the_rank_correlation_of_the_best_candidate():
+    rng = np.random.default_rng(11)
+    n, n_cells = 120, 30
+    preds = rng.gamma(2.0, 1.0, (n, n_cells))
+    est = RankEstimator(n_cells, EstimatorParams(rank_tolerance=0.0))
+    assert est.model_fit() is None  # no readings yet
+    est.add_many(preds[:, 4] * 3.0 + 1.0, preds)  # a monotone transform of candidate 4's predictions
+    assert est.model_fit() == pytest.approx(1.0)
+    noise = RankEstimator(n_cells, EstimatorParams(rank_tolerance=0.0))
+    noise.add_many(rng.gamma(2.0, 1.0, n), preds)  # readings no candidate made
+    assert 0.0 < noise.model_fit() < 0.5  # the best of 30 chance correlations, far from 1
+    # the fit is a function of ranks: a monotone transform of the readings leaves it unchanged
+    z = rng.gamma(2.0, 1.0, n)
+    a, b = RankEstimator(n_cells), RankEstimator(n_cells)
+    a.add_many(z, preds)
+    b.add_many(np.exp(z), preds)
+    assert a.model_fit() == b.model_fit()
+
+
+def test_the_record_carries_the_mean_model_fit_and_baselines_have_none():
+    from swarm.wire import ReportMessage
+    from tools.mission.record import team_model_fit
+
+    def report(fit):
+        return ReportMessage(0, 0, 0.0, 0, False, np.zeros(2), 0.0, 0, 0, 0, 0, model_fit=fit)
+
+    assert team_model_fit([report(0.8), report(0.6), report(None)]) == pytest.approx(0.7)
+    assert team_model_fit([report(None)]) is None
+
+
+def test_a_low_model_fit_warns_and_a_good_or_absent_one_does_not():
+    from tools.mission.record import MODEL_FIT_WARN, model_fit_warning
+
+    assert "disagree with every plume model" in model_fit_warning({"model_fit": MODEL_FIT_WARN - 0.01})
+    assert model_fit_warning({"model_fit": 0.9}) is None and model_fit_warning({"model_fit": None}) is None

@@ -89,6 +89,7 @@ def _row_before_the_typed_record(spec: bench.RunSpec, record: dict) -> dict:
         "mismatch": spec.mismatch,
         "model_map": blank(record.get("model_map")),
         "source_in_model_solid": blank(record.get("source_in_model_solid")),
+        "model_fit": blank(record.get("model_fit")),
     }
 
 

@@ -114,6 +114,9 @@ class ResultRecord:
     # in a cell that map calls solid (no candidate there: the trial counts, with the nearest candidate)
     model_map: str | None = None
     source_in_model_solid: bool | None = None
+    # the mean over the robots of their model fit (ReportMessage.model_fit: the rank correlation of
+    # a robot's readings with its best candidate's predictions); None for a method without one
+    model_fit: float | None = None
     runtime: str | None = None
     config: RecordConfig | None = None
     loop_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)
@@ -266,6 +269,7 @@ CSV_COLUMNS = (
     CsvColumn("mismatch", None),
     CsvColumn("model_map", "model_map"),
     CsvColumn("source_in_model_solid", "source_in_model_solid"),
+    CsvColumn("model_fit", "model_fit"),
 )
 COLUMNS = tuple(c.name for c in CSV_COLUMNS)
 
@@ -294,6 +298,7 @@ SUMMARY_KEYS = (
     "final_entropy",
     "credible_area_m2",
     "credible_contains_source",
+    "model_fit",
     "bytes_sent",
     "messages_dropped",
 )
@@ -383,6 +388,7 @@ def result_record(
         faults=cfg.faults,
         model_map=cfg.model_map,
         source_in_model_solid=source_in_solid(cfg, source_xy) if cfg.model_map else None,
+        model_fit=team_model_fit(reports),
         runtime=runtime,
         config=RecordConfig(
             control_period_s=cfg.control_period_s,
@@ -410,6 +416,29 @@ def credible_region(cfg: MissionConfig, report: ReportMessage, source_xy) -> tup
     if cells.size == 0 or cells.max() >= grid.n_candidates:
         return None, None
     return round(float(cells.size * grid.cell_size_m**2), 4), bool(source_cell(grid, source_xy) in set(cells.tolist()))
+
+
+# below this model fit the readings' order is barely explained by any candidate of any plume model
+# the robots hold: near the best of many chance correlations (docs/mismatch.md). On the dev seeds
+# and kinds no run fell below 0.37, so the warning flags gross disagreement only.
+MODEL_FIT_WARN = 0.3
+
+
+def model_fit_warning(record: Mapping[str, object]) -> str | None:
+    """One line for the user when the record's model fit says the belief is not to be trusted."""
+    fit = record.get("model_fit")
+    if not isinstance(fit, (int, float)) or fit >= MODEL_FIT_WARN:
+        return None
+    return (
+        f"warning: model fit {fit:.2f} < {MODEL_FIT_WARN}: the readings disagree with every plume model the "
+        "robots hold; do not trust the estimate or its credible region (docs/mismatch.md)"
+    )
+
+
+def team_model_fit(reports: list[ReportMessage]) -> float | None:
+    """The mean of the robots' model fits (those that have one), rounded; None when none has."""
+    fits = [r.model_fit for r in reports if r.model_fit is not None]
+    return round(float(np.mean(fits)), 4) if fits else None
 
 
 def source_in_solid(cfg: MissionConfig, source_xy) -> bool:
