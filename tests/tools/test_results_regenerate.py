@@ -31,6 +31,8 @@ CSVS = {
     "linkloss/linkloss.csv": 3,
     "tgs2600/results.csv": 2,
     "paper-preset/results.csv": 2,
+    # the mismatch design's single-model rows (an ensemble row would solve up to 5 winds cold in CI)
+    "mismatch/results.csv": 2,
 }
 SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
@@ -38,9 +40,14 @@ MAX_ROW_WALL_S = 8.0  # a committed row's wall time, above which it is not drawn
 BUDGET_WALL_S = 60.0  # the whole sample's committed wall time (on 2 cores)
 
 
+# rows of a CSV the sample may draw (all of them but where named here)
+DRAWABLE = {"mismatch/results.csv": lambda row: row["tag"] == ""}
+
+
 def committed_rows(name: str) -> list[dict]:
     with (RESULTS / name).open(newline="") as fh:
-        return [row for row in csv.DictReader(fh) if row["status"] == "ok"]
+        keep = DRAWABLE.get(name, lambda row: True)
+        return [row for row in csv.DictReader(fh) if row["status"] == "ok" and keep(row)]
 
 
 def setting(row: dict) -> tuple[str, str, str]:
@@ -75,13 +82,15 @@ def spec_of(row: dict) -> RunSpec:
         tag=row["tag"],
         overrides=overrides,
         plume=row["plume"] or "exact",
+        mismatch=row.get("mismatch", ""),
     )
 
 
 def _id(pair: tuple[str, dict]) -> str:
     name, r = pair
     tag = f"-{r['tag']}" if r["tag"] else ""
-    return f"{name.split('/')[0].removesuffix('.csv')}-{r['map']}-{r['seed']}-{r['method']}-{r['sensors']}{tag}"
+    kind = f"-{r['mismatch']}" if r.get("mismatch") else ""
+    return f"{name.split('/')[0].removesuffix('.csv')}-{r['map']}{kind}-{r['seed']}-{r['method']}-{r['sensors']}{tag}"
 
 
 def test_the_sample_draws_from_every_csv_and_its_settings_within_the_budget():
