@@ -441,6 +441,7 @@ class Robot:
             recovery_requests=self.recovery_requests,
             share_timeouts=self.share_timeouts,
             model_fit=self.method.model_fit(),
+            bumps=self.bumps,
         )
 
     # -------------------------------------------------------------------- step

@@ -160,6 +160,7 @@ class ReportMessage:
     # correlation of its readings with that candidate's predictions, in [-1, 1]; None for a method
     # without a plume model's likelihood (docs/mismatch.md)
     model_fit: float | None = None
+    bumps: int = 0  # obstacles its map lacked that the robot bumped into and learned (swarm.robot)
     # the link-loss specifications this robot applied, with the simulated time it took each
     linkloss_applied: tuple[tuple[float, LinkLossSpec], ...] = ()
 

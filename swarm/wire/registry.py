@@ -377,6 +377,7 @@ REPORT = MessageSpec(
         optional(integer("share_timeouts"), 0),
         optional(_linkloss_applied(), ()),
         _model_fit(),
+        optional(integer("bumps"), 0),
     ),
     check_order=(
         "declared",
@@ -398,6 +399,7 @@ REPORT = MessageSpec(
         "share_timeouts",
         "linkloss",
         "model_fit",
+        "bumps",
     ),
 )
 

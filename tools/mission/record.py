@@ -117,6 +117,7 @@ class ResultRecord:
     # the mean over the robots of their model fit (ReportMessage.model_fit: the rank correlation of
     # a robot's readings with its best candidate's predictions); None for a method without one
     model_fit: float | None = None
+    bumps: int | None = None  # obstacles the robots' map lacked that they bumped into, summed
     runtime: str | None = None
     config: RecordConfig | None = None
     loop_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)
@@ -389,6 +390,7 @@ def result_record(
         model_map=cfg.model_map,
         source_in_model_solid=source_in_solid(cfg, source_xy) if cfg.model_map else None,
         model_fit=team_model_fit(reports),
+        bumps=int(sum(r.bumps for r in reports)),
         runtime=runtime,
         config=RecordConfig(
             control_period_s=cfg.control_period_s,
