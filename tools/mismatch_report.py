@@ -21,8 +21,8 @@ from pathlib import Path
 from tools.mission.mismatch import KINDS
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
 
-SETTINGS = ("", "ensemble")  # the rows' tags: the defaults, then --preset ensemble
-SETTING_LABEL = {"": "defaults", "ensemble": "ensemble"}
+SETTINGS = ("", "ensemble", "paper")  # the rows' tags: the defaults, --preset ensemble, --preset paper
+SETTING_LABEL = {"": "defaults", "ensemble": "ensemble", "paper": "paper"}
 SENSOR_SHORT = {"uncalibrated": "uncal.", "calibrated": "cal."}
 
 
@@ -96,8 +96,8 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "",
         "A cell is *localized / runs · region holds the source / runs with a region* (the 90 % credible",
         "region; surge-cast's region is its convergence disk, docs/baselines.md). *defaults*: the map's",
-        "single plume model; *ensemble*: `--preset ensemble` (7 plume models over the inlet's place and",
-        "speed).",
+        "single plume model; *ensemble*: `--preset ensemble` (up to 7 plume models over the inlet's place",
+        "and speed); *paper*: `--preset paper`, the paper's algorithm (one plume model).",
         "",
         "| kind | truth | " + " | ".join(_label(c) for c in cols) + " |",
         "|---|---|" + "---|" * len(cols),
@@ -153,7 +153,9 @@ def figure(rows: list[dict], path: Path) -> Path:
             for name in kinds:
                 succ, cover, n_region, n = _counts([r for r in rows if r.get("mismatch") == name and _key(r) == c])
                 values.append((succ / n if panel == 0 else (cover / n_region if n_region else 0.0)) if n else 0.0)
-            ax.bar([i + (j - (len(cols) - 1) / 2) * width for i in range(len(kinds))], values, width, label=_label(c))
+            colour = plt.get_cmap("tab20")(j % 20)
+            xs = [i + (j - (len(cols) - 1) / 2) * width for i in range(len(kinds))]
+            ax.bar(xs, values, width, label=_label(c), color=colour)
         ax.set_ylabel(what)
         ax.set_ylim(0, 1.05)
         ax.axhline(0.9 if panel else 0.85, color="grey", lw=0.8, ls="--")

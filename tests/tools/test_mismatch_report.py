@@ -14,7 +14,15 @@ MISMATCH = "docs/results/mismatch"
 # summary file -> (the CSVs, the no-mismatch references), as the README's commands name them
 REPORTS = {
     "dev-summary.md": ([f"{MISMATCH}/dev.csv"], []),
-    "summary.md": ([f"{MISMATCH}/results.csv"], ["docs/results/results.csv", f"{MISMATCH}/no-mismatch.csv"]),
+    "summary.md": (
+        [f"{MISMATCH}/results.csv"],
+        [
+            "docs/results/results.csv",
+            f"{MISMATCH}/no-mismatch.csv",
+            "docs/results/paper-preset/results.csv",
+            "docs/results/methods/baselines.csv",
+        ],
+    ),
 }
 
 
