@@ -51,16 +51,14 @@ def truth_params(config: MissionConfig, spec: MapSpec) -> WorldParams:
     """The world's physics for the truth's map, with the mission's time-varying inflow (if any)."""
     params = world_params(spec)
     t = config.truth
-    if t.inflow_speed_amplitude == 0.0 and t.inflow_swing_deg == 0.0:
-        return params
-
     inflow = InflowVariation(
         speed_amplitude=t.inflow_speed_amplitude,
         speed_period_s=t.inflow_speed_period_s,
         swing_deg=t.inflow_swing_deg,
         swing_period_s=t.inflow_swing_period_s,
     )
-    return replace(params, inflow=inflow)
+    # off, the world keeps its map's own params (InflowVariation(), bit for bit today's world)
+    return replace(params, inflow=inflow) if inflow.active else params
 
 
 def build_world(config: MissionConfig, cache_dir: str | Path | None = None) -> tuple[MapSpec, World]:

@@ -447,24 +447,25 @@ def source_in_solid(cfg: MissionConfig, source_xy) -> bool:
     """Whether the true source lies in a cell of the robots' belief grid that is no candidate
     (the map the robots believe calls it solid)."""
     grid = belief_grid(resolve_map(cfg.believed_map), cfg.belief_cell_m)
-    x, y = (float(v) for v in source_xy)
-    h = grid.cell_size_m
-    j = min(max(int(y // h), 0), grid.shape[0] - 1)
-    i = min(max(int(x // h), 0), grid.shape[1] - 1)
+    j, i = _grid_cell(grid, source_xy)
     return bool(grid.index_grid()[j, i] < 0)
 
 
 def source_cell(grid: BeliefGrid, source_xy) -> int:
     """The candidate whose cell holds the point ``source_xy`` (the nearest candidate centre when
     that cell is not a candidate)."""
-    x, y = (float(v) for v in source_xy)
-    h = grid.cell_size_m
-    j = min(max(int(y // h), 0), grid.shape[0] - 1)
-    i = min(max(int(x // h), 0), grid.shape[1] - 1)
+    j, i = _grid_cell(grid, source_xy)
     index = int(grid.index_grid()[j, i])
     if index >= 0:
         return index
-    return int(np.argmin(np.hypot(*(grid.centers_m() - np.array([x, y])).T)))
+    return int(np.argmin(np.hypot(*(grid.centers_m() - np.asarray(source_xy, dtype=float)).T)))
+
+
+def _grid_cell(grid: BeliefGrid, xy) -> tuple[int, int]:
+    """(row, column) of the belief-grid cell holding the point ``xy`` (clipped to the grid)."""
+    x, y = (float(v) for v in xy)
+    h = grid.cell_size_m
+    return min(max(int(y // h), 0), grid.shape[0] - 1), min(max(int(x // h), 0), grid.shape[1] - 1)
 
 
 def plain(value: object) -> object:
