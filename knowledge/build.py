@@ -19,6 +19,7 @@ from knowledge.mixing import TurbulentMixing
 from knowledge.plume import PlumeParams
 from knowledge.plume_models import plume_model
 from swarm.grids import BeliefGrid, OccupancyGrid, PredictionTable
+from world.flow import WindField
 from world.geometry import rasterize
 from world.maps import MapSpec, Opening
 from world.wind import load_wind
@@ -78,6 +79,12 @@ class WindPrior:
         w[0] = self.nominal_weight
         with np.errstate(divide="ignore"):
             return np.log(w / w.sum())
+
+
+def plume_grid_wind(wind: WindField, cell_size_m: float) -> np.ndarray:
+    """(ny, nx, 2) the wind's cell velocities on the plume grid of ``cell_size_m``."""
+    coarse = wind.coarsen(round(cell_size_m / wind.cell_size_m))
+    return coarse.cell_velocity_mps()
 
 
 def _opening_fits(spec: MapSpec, op: Opening, others: tuple[Opening, ...]) -> bool:
@@ -153,19 +160,26 @@ def build_knowledge(description: ModelDescription, cache_dir: str | Path | None 
     grid = belief_grid(spec, description.belief_cell_m)
     model = plume_model(description.plume_model, params=description.plume)
     variants = description.wind_prior.variants(spec)
-    blocks = []
+    blocks, winds = [], []
     for _label, variant, scale in variants:  # the nominal model first, then the ensemble's variants
         wind = load_wind(variant, cache_dir=cache_dir)
         if scale != 1.0:
             wind = replace(wind, u_face_mps=wind.u_face_mps * scale, v_face_mps=wind.v_face_mps * scale)
         blocks.append(model.table(variant, wind, grid.centers_m(), description.mixing, cache_dir=cache_dir))
+        winds.append(plume_grid_wind(wind, model.params.cell_size_m))
     cell_m = model.params.cell_size_m
     coarse_shape = (round(spec.height_m / cell_m), round(spec.width_m / cell_m))
+    # the model winds on the plume grid (None where the coarsened wind is not on the table's grid)
+    model_wind = None
+    if all(w.shape[:2] == coarse_shape for w in winds):
+        model_wind = np.ascontiguousarray(np.stack([w.reshape(-1, 2) for w in winds]), dtype=np.float32)
     if len(blocks) == 1:
-        table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=blocks[0])
+        table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=blocks[0], model_wind_mps=model_wind)
     else:
         log_prior = tuple(float(v) for v in description.wind_prior.log_weights(len(blocks)))
         values = np.ascontiguousarray(np.concatenate(blocks, axis=1))
-        table = PredictionTable(cell_size_m=cell_m, shape=coarse_shape, values=values, model_log_prior=log_prior)
+        table = PredictionTable(
+            cell_size_m=cell_m, shape=coarse_shape, values=values, model_log_prior=log_prior, model_wind_mps=model_wind
+        )
     occupancy = OccupancyGrid(cell_size_m=spec.cell_size_m, solid=rasterize(spec).solid)
     return Knowledge(spec, grid, occupancy, table, description.robot_radius_m)

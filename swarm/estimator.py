@@ -494,6 +494,20 @@ class EnsembleEstimator(RankEstimator):
         self.n_cells, self.n_models = int(n_cells), weights.shape[0]
         joint = np.repeat(weights, self.n_cells) - math.log(self.n_cells)
         super().__init__(self.n_cells * self.n_models, params, log_prior=joint, capacity=capacity)
+        self._model_evidence = np.zeros(self.n_models)  # evidence on the models besides the gas readings
+
+    def set_model_evidence(self, log_likelihood: np.ndarray) -> None:
+        """(K,) a log-likelihood of each model from evidence other than the gas readings (the
+        anemometer's, swarm/wind_weighting.py), added to every cell of that model."""
+        ell = np.asarray(log_likelihood, dtype=np.float64).reshape(-1)
+        if ell.shape != (self.n_models,) or not np.all(np.isfinite(ell)):
+            raise ValueError(f"model evidence must be ({self.n_models},) and finite, got {ell!r}")
+        self._model_evidence = ell - ell.max()
+
+    def _joint(self) -> np.ndarray:
+        return normalize_log(
+            self.log_likelihood() + self._log_prior + np.repeat(self._model_evidence, self.n_cells)
+        )
 
     def _marginal(self, log_joint: np.ndarray) -> np.ndarray:
         a = log_joint.reshape(self.n_models, self.n_cells)
@@ -505,14 +519,14 @@ class EnsembleEstimator(RankEstimator):
 
     def log_belief(self) -> np.ndarray:
         """(N_e,) log belief over cells, the models summed out."""
-        return self._marginal(super().log_belief())
+        return self._marginal(self._joint())
 
     def log_prior(self) -> np.ndarray:
         return self._marginal(super().log_prior())
 
     def model_posterior(self) -> np.ndarray:
         """(K,) the posterior probability of each model (summed over cells)."""
-        a = super().log_belief().reshape(self.n_models, self.n_cells)
+        a = self._joint().reshape(self.n_models, self.n_cells)
         return np.exp(a).sum(axis=1)
 
 

@@ -80,12 +80,16 @@ class PredictionTable:
         models (knowledge.build.WindPrior), (ny·nx, K·N_e): model k's predictions in columns
         k·N_e … (k+1)·N_e − 1, so candidate k·N_e + i is "the source is cell i and model k is right".
     model_log_prior: (K,) the models' normalized log prior weights; () for a single model.
+    model_wind_mps: (K, ny·nx, 2) float32, the wind each model was computed on, as cell velocities
+        on the same plume grid (what an anemometer there would read under that model); None when
+        the table was built without it.
     """
 
     cell_size_m: float
     shape: tuple[int, int]
     values: np.ndarray
     model_log_prior: tuple[float, ...] = ()
+    model_wind_mps: np.ndarray | None = None
 
     @property
     def n_models(self) -> int:
@@ -97,7 +101,8 @@ class PredictionTable:
         if self.n_models == 1:
             return self
         n = self.values.shape[1] // self.n_models
-        return PredictionTable(self.cell_size_m, self.shape, np.ascontiguousarray(self.values[:, :n]))
+        wind = None if self.model_wind_mps is None else self.model_wind_mps[:1]
+        return PredictionTable(self.cell_size_m, self.shape, np.ascontiguousarray(self.values[:, :n]), (), wind)
 
     def rows_at(self, points_m: np.ndarray) -> np.ndarray:
         """Row index of the plume cell containing each point; (N, 2) m -> (N,) int."""

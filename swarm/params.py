@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from swarm import fusion
 from swarm.allocation import AllocationParams
 from swarm.anemometer import AnemometerParams
+from swarm.wind_weighting import WindWeightParams
 from swarm.detection import DetectionParams
 from swarm.estimator import EstimatorParams
 from swarm.response import ResponseParams
@@ -167,6 +168,9 @@ class RobotParams:
     response: ResponseParams = field(default_factory=ResponseParams)
     allocation: AllocationParams = field(default_factory=AllocationParams)
     fusion: fusion.FusionParams = field(default_factory=lambda: fusion.FusionParams())
+    # with an ensemble of plume models: the anemometer that weighs them by the wind they predict
+    # (swarm/wind_weighting.py; off = gas readings alone)
+    wind: WindWeightParams = field(default_factory=WindWeightParams)
     # the baselines (swarm/methods/): their detector, surge-cast and infotaxis
     detection: DetectionParams = field(default_factory=DetectionParams)
     surge: SurgeCastParams = field(default_factory=SurgeCastParams)

@@ -181,7 +181,7 @@ class Robot:
                 self.sensor_failed = True
             self.method.take(float(t_s), pos, float(value))
         if obs.wind_mps is not None:
-            self.method.sense_wind(obs.sample_t_s, obs.wind_mps)
+            self.method.sense_wind(obs.sample_t_s, obs.wind_mps, obs.positions_m)
 
     # --------------------------------------------------------------- messages
     def _receive(self, inbox: list[Message]) -> None:
@@ -441,6 +441,7 @@ class Robot:
             recovery_requests=self.recovery_requests,
             share_timeouts=self.share_timeouts,
             model_fit=self.method.model_fit(),
+            wind_fit=self.method.wind_fit(),
             bumps=self.bumps,
         )
 

@@ -270,9 +270,10 @@ def existing_header(path: Path) -> list[str] | None:
         return next(csv.reader(fh), [])
 
 
-# columns that are empty in a run without a model mismatch: a file of an older gsl-bench, which lacks
+# columns that are empty in a run without a model mismatch (wind_fit: without anemometers weighing
+# an ensemble's models): a file of an older gsl-bench, which lacks
 # them, still takes such rows (a row that fills one is refused by RowWriter.write)
-EMPTY_UNLESS_SET = ("mismatch", "model_map", "source_in_model_solid")
+EMPTY_UNLESS_SET = ("mismatch", "model_map", "source_in_model_solid", "wind_fit")
 
 
 def check_columns(path: Path) -> None:

@@ -21,8 +21,9 @@ from pathlib import Path
 from tools.mission.mismatch import KINDS
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
 
-SETTINGS = ("", "ensemble", "paper")  # the rows' tags: the defaults, --preset ensemble, --preset paper
-SETTING_LABEL = {"": "defaults", "ensemble": "ensemble", "paper": "paper"}
+# the rows' tags: the defaults, --preset ensemble, --preset ensemble-wind, --preset paper
+SETTINGS = ("", "ensemble", "ensemble-wind", "paper")
+SETTING_LABEL = {"": "defaults", "ensemble": "ensemble", "ensemble-wind": "ensemble + wind", "paper": "paper"}
 SENSOR_SHORT = {"uncalibrated": "uncal.", "calibrated": "cal."}
 
 
@@ -97,7 +98,8 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "A cell is *localized / runs · region holds the source / runs with a region* (the 90 % credible",
         "region; surge-cast's region is its convergence disk, docs/baselines.md). *defaults*: the map's",
         "single plume model; *ensemble*: `--preset ensemble` (up to 7 plume models over the inlet's place",
-        "and speed); *paper*: `--preset paper`, the paper's algorithm (one plume model).",
+        "and speed); *ensemble + wind*: `--preset ensemble-wind` (the same models, weighed also by each",
+        "robot's anemometer); *paper*: `--preset paper`, the paper's algorithm (one plume model).",
         "",
         "| kind | truth | " + " | ".join(_label(c) for c in cols) + " |",
         "|---|---|" + "---|" * len(cols),
@@ -110,8 +112,9 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "## Pooled over the kinds, beside the same setting without a mismatch",
         "",
         "| method, sensors, setting | localized, mismatch | localized, no mismatch | region holds the source, "
-        "mismatch | no mismatch | median region m² | median model fit (mismatch / none) |",
-        "|---|---|---|---|---|---|---|",
+        "mismatch | no mismatch | median region m² | median model fit (mismatch / none) | "
+        "median wind fit (mismatch / none) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     ref_by = defaultdict(list)
     for r in reference:
@@ -125,7 +128,8 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         out.append(
             f"| {_label(c)} | {_pct(succ, n)} | {_pct(rs, rn) if rn else '—'} | "
             f"{_pct(cover, n_region) if n_region else '—'} | {_pct(rc, rn_region) if rn_region else '—'} | "
-            f"{_median(mine, 'credible_area_m2')} | {_median(mine, 'model_fit')} / {_median(ref, 'model_fit')} |"
+            f"{_median(mine, 'credible_area_m2')} | {_median(mine, 'model_fit')} / {_median(ref, 'model_fit')} | "
+            f"{_median(mine, 'wind_fit')} / {_median(ref, 'wind_fit')} |"
         )
     out += ["", "## The kinds", "", "| kind | split | truth | model | what |", "|---|---|---|---|---|"]
     for k in kinds:

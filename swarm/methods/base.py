@@ -129,9 +129,14 @@ class Method(ABC):
     def take(self, t_s: float, pos: np.ndarray, value: float) -> None:
         """One reading of the robot's gas sensor (its raw value) at ``pos``, in time order."""
 
-    def sense_wind(self, t_s: np.ndarray, wind_mps: np.ndarray) -> None:
-        """The world's wind at the samples (K, 2), for a method whose robot has an anemometer;
-        a method without one ignores it."""
+    def sense_wind(self, t_s: np.ndarray, wind_mps: np.ndarray, positions_m: np.ndarray | None = None) -> None:
+        """The world's wind at the samples (K, 2) (taken at ``positions_m`` (K, 2)), for a method
+        whose robot has an anemometer; a method without one ignores it."""
+        return None
+
+    def wind_fit(self) -> float | None:
+        """How well the method's wind model explains its anemometer's readings (swarm/wind_weighting.py);
+        None for a method that weighs no models by the wind."""
         return None
 
     # --------------------------------------------------------------- messages

@@ -25,6 +25,7 @@ from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Metho
 from swarm.observation import Observation
 from swarm.planner import far_goal, region_goal
 from swarm.response import ResponseInverter, ResponseParams, SensorType
+from swarm.wind_weighting import WindWeighting
 from swarm.wire import BeliefMessage, Message, roundtrip_log_belief
 
 
@@ -45,6 +46,12 @@ class RankSearch(Method):
             if table.n_models == 1
             else EnsembleEstimator(robot.grid.n_candidates, np.array(table.model_log_prior), self.params.estimator)
         )
+        # with an anemometer: the wind fit, and an ensemble's models weighed by the wind they predict
+        self.wind_weighting: WindWeighting | None = None
+        if self.params.wind.on and table.model_wind_mps is not None:
+            if wind_rng is None:
+                raise ValueError("RobotParams.wind.on: the robot's anemometer needs its generator (wind_rng)")
+            self.wind_weighting = WindWeighting(table, self.params.wind, wind_rng)
         # the inversion knows the sensor's type and board, never its unit's R0 (swarm/response.py)
         self._response = ResponseInverter(
             self.params.response if not sensor.calibrated else ResponseParams(mode="none"),
@@ -68,6 +75,17 @@ class RankSearch(Method):
             self._held_readings.append((pos, value))
         else:
             self.add_reading(pos, value)
+
+    def sense_wind(self, t_s: np.ndarray, wind_mps: np.ndarray, positions_m: np.ndarray | None = None) -> None:
+        """The anemometer's readings weigh the ensemble's models (when the robot carries one)."""
+        w = self.wind_weighting
+        if w is None or positions_m is None:
+            return
+        if w.update(t_s, wind_mps, positions_m) and isinstance(self.estimator, EnsembleEstimator):
+            self.estimator.set_model_evidence(w.log_likelihood)
+
+    def wind_fit(self) -> float | None:
+        return None if self.wind_weighting is None else self.wind_weighting.fit()
 
     def holds_while_waiting(self) -> bool:
         """Whether readings taken while waiting wait for the next iteration."""

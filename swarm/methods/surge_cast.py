@@ -125,7 +125,7 @@ class SurgeCast(DetectingMethod):
         self._start_s: float | None = None
 
     # ----------------------------------------------------------------- sensing
-    def sense_wind(self, t_s: np.ndarray, wind_mps: np.ndarray) -> None:
+    def sense_wind(self, t_s: np.ndarray, wind_mps: np.ndarray, positions_m: np.ndarray | None = None) -> None:
         readings = self.anemometer.read(t_s, wind_mps)
         if len(readings):
             self.wind.update(readings)

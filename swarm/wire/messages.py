@@ -160,6 +160,10 @@ class ReportMessage:
     # correlation of its readings with that candidate's predictions, in [-1, 1]; None for a method
     # without a plume model's likelihood (docs/mismatch.md)
     model_fit: float | None = None
+    # how well the wind of the robot's most likely plume model explains its anemometer's readings,
+    # 1 − Σ|v − u|² / Σ|v|² clipped to [-1, 1]; None without an anemometer that weighs the models
+    # (swarm/wind_weighting.py)
+    wind_fit: float | None = None
     bumps: int = 0  # obstacles its map lacked that the robot bumped into and learned (swarm.robot)
     # the link-loss specifications this robot applied, with the simulated time it took each
     linkloss_applied: tuple[tuple[float, LinkLossSpec], ...] = ()

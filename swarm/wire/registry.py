@@ -335,21 +335,22 @@ def _linkloss_applied() -> Field:
     return Field("linkloss", "linkloss_applied", put, get)
 
 
-def _model_fit() -> Field:
-    """Absent when the robot's method has no model fit; else a number in [-1, 1]."""
+def _fit(name: str) -> Field:
+    """Absent when the robot's method has no such fit; else a number in [-1, 1]."""
 
     def put(m: ReportMessage, w: Any) -> dict:
-        return {} if m.model_fit is None else {"model_fit": float(m.model_fit)}
+        value = getattr(m, name)
+        return {} if value is None else {name: float(value)}
 
     def get(d: dict, c: Context) -> float | None:
-        if "model_fit" not in d:
+        if name not in d:
             return None
-        v = check_float(d, "model_fit", c.key, c.sender, lo=-1.0)
+        v = check_float(d, name, c.key, c.sender, lo=-1.0)
         if v > 1.0:
-            raise ProtocolError(c.key, c.sender, f"field 'model_fit' = {v} is above 1")
+            raise ProtocolError(c.key, c.sender, f"field {name!r} = {v} is above 1")
         return v
 
-    return Field("model_fit", "model_fit", put, get)
+    return Field(name, name, put, get)
 
 
 REPORT = MessageSpec(
@@ -376,8 +377,9 @@ REPORT = MessageSpec(
         optional(integer("recovery_bytes"), 0),
         optional(integer("share_timeouts"), 0),
         optional(_linkloss_applied(), ()),
-        _model_fit(),
+        _fit("model_fit"),
         optional(integer("bumps"), 0),
+        _fit("wind_fit"),
     ),
     check_order=(
         "declared",
@@ -400,6 +402,7 @@ REPORT = MessageSpec(
         "linkloss",
         "model_fit",
         "bumps",
+        "wind_fit",
     ),
 )
 

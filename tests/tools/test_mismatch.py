@@ -196,13 +196,13 @@ def test_the_model_fit_is_the_rank_correlation_of_the_best_candidate():
 
 def test_the_record_carries_the_mean_model_fit_and_baselines_have_none():
     from swarm.wire import ReportMessage
-    from tools.mission.record import team_model_fit
+    from tools.mission.record import team_fit
 
     def report(fit):
         return ReportMessage(0, 0, 0.0, 0, False, np.zeros(2), 0.0, 0, 0, 0, 0, model_fit=fit)
 
-    assert team_model_fit([report(0.8), report(0.6), report(None)]) == pytest.approx(0.7)
-    assert team_model_fit([report(None)]) is None
+    assert team_fit([report(0.8), report(0.6), report(None)]) == pytest.approx(0.7)
+    assert team_fit([report(None)]) is None
 
 
 def test_a_low_model_fit_warns_and_a_good_or_absent_one_does_not():
@@ -210,3 +210,7 @@ def test_a_low_model_fit_warns_and_a_good_or_absent_one_does_not():
 
     assert "disagree with every plume model" in model_fit_warning({"model_fit": MODEL_FIT_WARN - 0.01})
     assert model_fit_warning({"model_fit": 0.9}) is None and model_fit_warning({"model_fit": None}) is None
+    from tools.mission.record import WIND_FIT_WARN
+
+    assert "none of the robots' plume models" in model_fit_warning({"model_fit": 0.9, "wind_fit": WIND_FIT_WARN - 0.01})
+    assert model_fit_warning({"model_fit": 0.9, "wind_fit": 0.97}) is None

@@ -270,7 +270,7 @@ def test_preset_rows_and_default_rows_live_in_one_csv(tmp_path, monkeypatch):
     assert _bench(out) == 0
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 4
-    assert list(rows[0])[-11:] == [
+    assert list(rows[0])[-12:] == [
         "credible_area_m2",
         "credible_contains_source",
         "recovery_requests",
@@ -282,6 +282,7 @@ def test_preset_rows_and_default_rows_live_in_one_csv(tmp_path, monkeypatch):
         "model_map",
         "source_in_model_solid",
         "model_fit",
+        "wind_fit",
     ]
     assert rows[0]["recovery_bytes"] == rows[0]["belief_bytes"] == ""  # the fake record has none
     paper = [r for r in rows if r["tag"] == "paper"]

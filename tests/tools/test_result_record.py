@@ -90,6 +90,7 @@ def _row_before_the_typed_record(spec: bench.RunSpec, record: dict) -> dict:
         "model_map": blank(record.get("model_map")),
         "source_in_model_solid": blank(record.get("source_in_model_solid")),
         "model_fit": blank(record.get("model_fit")),
+        "wind_fit": blank(record.get("wind_fit")),
     }
 
 

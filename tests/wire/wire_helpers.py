@@ -127,6 +127,8 @@ def messages(rng: np.random.Generator | None = None) -> dict[str, object]:
             recovery_bytes=2048,
             share_timeouts=1,
             linkloss_applied=((12.5, LinkLossSpec(0.3, {"0->2": 0.5})),),
+            model_fit=0.8125,
+            wind_fit=-0.25,
         ),
         "result": WorldResult(
             WORLD_SENDER,

@@ -128,7 +128,8 @@ def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:
     rng = np.random.default_rng(trial_streams(config)[3 + m])
     # a robot with an anemometer draws its noise from the anemometer's own stream, so adding one
     # to a method changes no other draw
-    wind_rng = anemometer_rng(config.seed, m) if method_class(config.method).needs_anemometer else None
+    carries = method_class(config.method).needs_anemometer or config.robot.wind.on
+    wind_rng = anemometer_rng(config.seed, m) if carries else None
     return Robot(
         m,
         team,

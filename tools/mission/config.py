@@ -241,6 +241,14 @@ PRESETS: dict[str, dict[str, object]] = {
         "model.inlet_speed_factors": [0.6, 1.5],
         "model.nominal_weight": 0.5,
     },
+    # the ensemble, and an anemometer on every robot that weighs its models by the wind they
+    # predict (swarm/wind_weighting.py, docs/mismatch.md §6)
+    "ensemble-wind": {
+        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
+        "model.inlet_speed_factors": [0.6, 1.5],
+        "model.nominal_weight": 0.5,
+        "robot.wind.on": True,
+    },
 }
 
 

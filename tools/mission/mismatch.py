@@ -207,6 +207,37 @@ KINDS: tuple[MismatchKind, ...] = (
         "the truth's inflow speed varies ±30 % (240 s period); the model is steady",
         truth={"truth.inflow_speed_amplitude": 0.3, "truth.inflow_speed_period_s": 240.0},
     ),
+    # dev kinds added after the first test report (docs/mismatch.md §6): the first seven were
+    # saturated by the ensemble, so they could no longer choose between estimators
+    MismatchKind(
+        "inlet-shift-1.4",
+        "dev",
+        "office",
+        _model("office-inlet-shift-1.4"),
+        "the model's inlet is 1.4 m from its true place along its wall (beyond the ensemble's shifts)",
+        derive=("office", inlet_shift(-1.4)),
+    ),
+    MismatchKind(
+        "inlet-south-wall",
+        "dev",
+        "office",
+        _model("office-inlet-south-wall"),
+        "the model puts the inlet on the south wall by the east corner; the truth's is on the east wall",
+        derive=("office", inlet_to_wall("south", 8.6)),
+    ),
+    MismatchKind(
+        "swaying-inflow",
+        "dev",
+        "office",
+        "",
+        "the truth's inflow speed varies ±30 % (300 s) and its direction swings ±15° (600 s); the model is steady",
+        truth={
+            "truth.inflow_speed_amplitude": 0.3,
+            "truth.inflow_speed_period_s": 300.0,
+            "truth.inflow_swing_deg": 15.0,
+            "truth.inflow_swing_period_s": 600.0,
+        },
+    ),
     # ------------------------------------------------------------ test: reported, never tuned on
     MismatchKind(
         "inlet-fast",

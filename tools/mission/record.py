@@ -117,6 +117,9 @@ class ResultRecord:
     # the mean over the robots of their model fit (ReportMessage.model_fit: the rank correlation of
     # a robot's readings with its best candidate's predictions); None for a method without one
     model_fit: float | None = None
+    # the mean over the robots of their wind fit (ReportMessage.wind_fit: their anemometers' readings
+    # against the wind of their most likely plume model); None without anemometers weighing the models
+    wind_fit: float | None = None
     bumps: int | None = None  # obstacles the robots' map lacked that they bumped into, summed
     runtime: str | None = None
     config: RecordConfig | None = None
@@ -271,6 +274,7 @@ CSV_COLUMNS = (
     CsvColumn("model_map", "model_map"),
     CsvColumn("source_in_model_solid", "source_in_model_solid"),
     CsvColumn("model_fit", "model_fit"),
+    CsvColumn("wind_fit", "wind_fit"),
 )
 COLUMNS = tuple(c.name for c in CSV_COLUMNS)
 
@@ -300,6 +304,7 @@ SUMMARY_KEYS = (
     "credible_area_m2",
     "credible_contains_source",
     "model_fit",
+    "wind_fit",
     "bytes_sent",
     "messages_dropped",
 )
@@ -389,7 +394,8 @@ def result_record(
         faults=cfg.faults,
         model_map=cfg.model_map,
         source_in_model_solid=source_in_solid(cfg, source_xy) if cfg.model_map else None,
-        model_fit=team_model_fit(reports),
+        model_fit=team_fit(reports, "model_fit"),
+        wind_fit=team_fit(reports, "wind_fit"),
         bumps=int(sum(r.bumps for r in reports)),
         runtime=runtime,
         config=RecordConfig(
@@ -426,20 +432,34 @@ def credible_region(cfg: MissionConfig, report: ReportMessage, source_xy) -> tup
 MODEL_FIT_WARN = 0.3
 
 
+# below this wind fit the robots' anemometers read a wind that none of their plume models' winds
+# explains (swarm/wind_weighting.py). Chosen on the dev seeds and kinds (docs/mismatch.md §6): no
+# mission without a mismatch fell below 0.95, none whose models spanned the truth below 0.67, and
+# half of those with the inlet on another wall did.
+WIND_FIT_WARN = 0.6
+
+
 def model_fit_warning(record: Mapping[str, object]) -> str | None:
-    """One line for the user when the record's model fit says the belief is not to be trusted."""
-    fit = record.get("model_fit")
-    if not isinstance(fit, (int, float)) or fit >= MODEL_FIT_WARN:
-        return None
-    return (
-        f"warning: model fit {fit:.2f} < {MODEL_FIT_WARN}: the readings disagree with every plume model the "
-        "robots hold; do not trust the estimate or its credible region (docs/mismatch.md)"
-    )
+    """One line for the user when the record's model fit or wind fit says the belief is not to be
+    trusted (None when neither does)."""
+    fit, wind = record.get("model_fit"), record.get("wind_fit")
+    if isinstance(fit, (int, float)) and fit < MODEL_FIT_WARN:
+        return (
+            f"warning: model fit {fit:.2f} < {MODEL_FIT_WARN}: the readings disagree with every plume model the "
+            "robots hold; do not trust the estimate or its credible region (docs/mismatch.md)"
+        )
+    if isinstance(wind, (int, float)) and wind < WIND_FIT_WARN:
+        return (
+            f"warning: wind fit {wind:.2f} < {WIND_FIT_WARN}: the anemometers read a wind that none of the robots' "
+            "plume models explains; do not trust the estimate or its credible region (docs/mismatch.md)"
+        )
+    return None
 
 
-def team_model_fit(reports: list[ReportMessage]) -> float | None:
-    """The mean of the robots' model fits (those that have one), rounded; None when none has."""
-    fits = [r.model_fit for r in reports if r.model_fit is not None]
+def team_fit(reports: list[ReportMessage], name: str = "model_fit") -> float | None:
+    """The mean of the robots' fits ``name`` (model_fit or wind_fit; those that have one), rounded;
+    None when none has."""
+    fits = [getattr(r, name) for r in reports if getattr(r, name) is not None]
     return round(float(np.mean(fits)), 4) if fits else None
 
 
