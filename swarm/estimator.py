@@ -505,9 +505,7 @@ class EnsembleEstimator(RankEstimator):
         self._model_evidence = ell - ell.max()
 
     def _joint(self) -> np.ndarray:
-        return normalize_log(
-            self.log_likelihood() + self._log_prior + np.repeat(self._model_evidence, self.n_cells)
-        )
+        return normalize_log(self.log_likelihood() + self._log_prior + np.repeat(self._model_evidence, self.n_cells))
 
     def _marginal(self, log_joint: np.ndarray) -> np.ndarray:
         a = log_joint.reshape(self.n_models, self.n_cells)

@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 from swarm import fusion
 from swarm.allocation import AllocationParams
 from swarm.anemometer import AnemometerParams
-from swarm.wind_weighting import WindWeightParams
 from swarm.detection import DetectionParams
 from swarm.estimator import EstimatorParams
 from swarm.response import ResponseParams
+from swarm.wind_weighting import WindWeightParams
 
 STOP_RULES = ("entropy", "radius")
 

@@ -62,6 +62,7 @@ class WindWeighting:
         if table.model_wind_mps is None:
             raise ValueError("the prediction table carries no model winds (knowledge.build makes them)")
         self.table = table
+        self._wind: np.ndarray = table.model_wind_mps  # (K, rows, 2)
         self.params = params
         self.anemometer = Anemometer(params.anemometer, rng)
         self.log_likelihood = np.zeros(table.n_models)
@@ -89,7 +90,7 @@ class WindWeighting:
             if self._last_xy is not None and np.hypot(*(xy - self._last_xy)) < self.params.spacing_m:
                 continue
             self._last_xy = xy
-            u = self.table.model_wind_mps[:, self.table.rows_at(xy[None])[0]].astype(np.float64)  # (K, 2)
+            u = self._wind[:, self.table.rows_at(xy[None])[0]].astype(np.float64)  # (K, 2)
             var = self.params.error_mps**2 + (self.params.error_relative * np.hypot(u[:, 0], u[:, 1])) ** 2
             sq = np.sum((v[None] - u) ** 2, axis=1)
             self.log_likelihood -= 0.5 * sq / var + np.log(var)  # the 2-D Gaussian's −log(2πσ²), constant dropped

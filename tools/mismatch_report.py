@@ -19,6 +19,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from tools.mission.mismatch import KINDS
+from tools.mission.record import WIND_FIT_WARN
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
 
 # the rows' tags: the defaults, --preset ensemble, --preset ensemble-wind, --preset paper
@@ -131,12 +132,43 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
             f"{_median(mine, 'credible_area_m2')} | {_median(mine, 'model_fit')} / {_median(ref, 'model_fit')} | "
             f"{_median(mine, 'wind_fit')} / {_median(ref, 'wind_fit')} |"
         )
+    out += _warning_table(rows, kinds, by)
     out += ["", "## The kinds", "", "| kind | split | truth | model | what |", "|---|---|---|---|---|"]
     for k in kinds:
         model = f"`{k.model_map}`" if k.model_map else "the truth's map"
         truth = ", ".join(f"`{key}={v}`" for key, v in k.truth.items())
         out.append(f"| `{k.name}` | {k.split} | {k.map}{' (' + truth + ')' if truth else ''} | {model} | {k.what} |")
     return "\n".join(out) + "\n"
+
+
+def _warned(r: dict) -> bool:
+    return r.get("wind_fit", "") != "" and float(r["wind_fit"]) < WIND_FIT_WARN
+
+
+def _warning_table(rows: list[dict], kinds: list, by: dict) -> list[str]:
+    """Per kind, for the settings whose robots report a wind fit: the missions the wind-fit warning
+    flagged, and the region's cover in those it did not flag (what a user who heeds it gets)."""
+    cols = [c for c in _columns(rows) if any(r.get("wind_fit", "") != "" for r in rows if _key(r) == c)]
+    if not cols:
+        return []
+    out = [
+        "",
+        f"## The wind fit's warning (wind fit < {WIND_FIT_WARN})",
+        "",
+        "A cell is *warned / runs · region holds the source / runs not warned*.",
+        "",
+        "| kind | " + " | ".join(_label(c) for c in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for k in kinds:
+        cells = []
+        for c in cols:
+            mine = by[(k.name, *c)]
+            quiet = [r for r in mine if not _warned(r)]
+            _, cover, n_region, _ = _counts(quiet)
+            cells.append(f"{sum(_warned(r) for r in mine)}/{len(mine)} · {cover}/{n_region}" if mine else "—")
+        out.append(f"| `{k.name}` | " + " | ".join(cells) + " |")
+    return out
 
 
 def figure(rows: list[dict], path: Path) -> Path:

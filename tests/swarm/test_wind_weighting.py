@@ -76,4 +76,8 @@ def test_bad_params_are_named():
     with pytest.raises(ValueError, match="both be 0"):
         WindWeightParams(error_mps=0.0, error_relative=0.0)
     with pytest.raises(ValueError, match="model winds"):
-        WindWeighting(PredictionTable(CELL, (NY, NX), np.ones((NY * NX, 3), np.float32)), WindWeightParams(), np.random.default_rng(0))
+        WindWeighting(
+            PredictionTable(CELL, (NY, NX), np.ones((NY * NX, 3), np.float32)),
+            WindWeightParams(),
+            np.random.default_rng(0),
+        )

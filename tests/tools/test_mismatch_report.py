@@ -40,3 +40,27 @@ def test_the_readme_names_every_summary_and_its_command():
         assert summary in readme
         for path in csvs + refs:
             assert path in readme
+
+
+def test_the_wind_fit_warning_table_counts_warned_runs_and_the_cover_of_the_rest():
+    def row(seed, wind_fit, covers):
+        return {
+            "status": "ok",
+            "tag": "ensemble-wind",
+            "map": "lab",
+            "seed": str(seed),
+            "method": "belief-sharing",
+            "sensors": "uncalibrated",
+            "success": "True",
+            "credible_contains_source": str(covers),
+            "credible_area_m2": "0.5",
+            "mismatch": "inlet-shift-1.0",
+            "model_fit": "0.8",
+            "wind_fit": wind_fit,
+        }
+
+    rows = [row(100, "0.2", False), row(101, "0.9", True), row(102, "0.95", False)]
+    text = summary_markdown(rows, [], ["x.csv"], [])
+    assert "| `inlet-shift-1.0` | 1/3 · 1/2 |" in text
+    # without a wind fit there is no such table
+    assert "wind fit's warning" not in summary_markdown([{**r, "wind_fit": ""} for r in rows], [], ["x.csv"], [])
