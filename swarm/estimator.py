@@ -338,6 +338,7 @@ class RankEstimator:
         self._streams = np.zeros(capacity, dtype=np.int64)  # which robot's path each sample is on
         self._n = 0
         self._lag_state: dict[int, np.ndarray] = {}
+        self._evidence_weight = 1.0  # the gas readings' weight (set_evidence_weight)
 
     @property
     def n_samples(self) -> int:
@@ -422,15 +423,25 @@ class RankEstimator:
             grown[:n] = old[:n]
             setattr(self, name, grown)
 
+    def set_evidence_weight(self, weight: float) -> None:
+        """Weigh the gas readings' log-likelihood by ``weight`` in (0, 1]: the model's predictions
+        are trusted less when other evidence says the model is wrong (the wind fit,
+        swarm/wind_weighting.py). 1 (the default) leaves the likelihood as it is."""
+        if not (math.isfinite(weight) and 0.0 < weight <= 1.0):
+            raise ValueError(f"evidence weight must be in (0, 1], got {weight!r}")
+        self._evidence_weight = float(weight)
+
     def log_likelihood(self) -> np.ndarray:
         """(N_e,) ℓ_i (eq. 6, up to a constant), divided by :meth:`correlation_time` when
-        tempered; zeros before the first sample."""
+        tempered and × the evidence weight when one is set; zeros before the first sample."""
         if self._n == 0:
             return np.zeros(self.n_candidates)
         scaled_n = float(self.params.rank_scale * self._n)
         ell = -self._ssq.astype(np.float64) / (2.0 * self.params.variance * scaled_n**2)
         if self.params.temper == "autocorr":
-            return ell / self.correlation_time() ** self.params.temper_exponent
+            ell = ell / self.correlation_time() ** self.params.temper_exponent
+        if self._evidence_weight != 1.0:
+            ell = ell * self._evidence_weight
         return ell
 
     def residuals(self, candidate: int | None = None) -> np.ndarray:

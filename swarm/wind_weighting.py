@@ -37,14 +37,23 @@ class WindWeightParams:
     """
 
     on: bool = False
+    # the gas readings' evidence × max(wind fit, temper_floor) once the fit is known: a model whose
+    # wind is wrong carries its plume wrong too, so its predictions are trusted less (off: the
+    # wind only weighs the models)
+    temper: bool = False
+    temper_floor: float = 0.1
     error_mps: float = 0.05
     error_relative: float = 0.3
     spacing_m: float = 0.5
     anemometer: AnemometerParams = field(default_factory=AnemometerParams)
 
     def __post_init__(self):
-        if not isinstance(self.on, bool):
-            raise ValueError(f"WindWeightParams.on must be true or false, got {self.on!r}")
+        for name in ("on", "temper"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"WindWeightParams.{name} must be true or false, got {getattr(self, name)!r}")
+        floor = self.temper_floor
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 < floor <= 1:
+            raise ValueError(f"WindWeightParams.temper_floor must be in (0, 1], got {floor!r}")
         for name in ("error_mps", "error_relative", "spacing_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -98,6 +107,12 @@ class WindWeighting:
             self._readings.append(v)
             counted = True
         return counted
+
+    def evidence_weight(self) -> float:
+        """The gas evidence's weight: max(wind fit, temper_floor) with ``temper`` on and the fit
+        known, else 1."""
+        fit = self.fit() if self.params.temper else None
+        return 1.0 if fit is None else min(1.0, max(fit, self.params.temper_floor))
 
     def fit(self) -> float | None:
         """1 − Σ|v − u_k|² / Σ|v|² of the best model k, at least −1 (module doc); None before three counted

@@ -81,8 +81,11 @@ class RankSearch(Method):
         w = self.wind_weighting
         if w is None or positions_m is None:
             return
-        if w.update(t_s, wind_mps, positions_m) and isinstance(self.estimator, EnsembleEstimator):
+        if not w.update(t_s, wind_mps, positions_m):
+            return
+        if isinstance(self.estimator, EnsembleEstimator):
             self.estimator.set_model_evidence(w.log_likelihood)
+        self.estimator.set_evidence_weight(w.evidence_weight())
 
     def wind_fit(self) -> float | None:
         return None if self.wind_weighting is None else self.wind_weighting.fit()

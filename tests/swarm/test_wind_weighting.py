@@ -81,3 +81,29 @@ def test_bad_params_are_named():
             WindWeightParams(),
             np.random.default_rng(0),
         )
+
+
+def test_a_poor_wind_fit_weakens_the_gas_evidence_when_tempering_is_on():
+    on = WindWeighting(two_model_table(), WindWeightParams(on=True, temper=True), np.random.default_rng(5))
+    off = WindWeighting(two_model_table(), WindWeightParams(on=True), np.random.default_rng(5))
+    assert on.evidence_weight() == 1.0  # no fit yet
+    for w in (on, off):
+        walk(w, np.array([-0.4, 0.0]), np.linspace(0.2, 4.8, 40))  # neither model's wind
+    assert on.evidence_weight() == pytest.approx(0.1)  # the fit is below the floor
+    assert off.evidence_weight() == 1.0
+
+
+def test_the_evidence_weight_scales_the_gas_log_likelihood_exactly():
+    from swarm.estimator import RankEstimator
+
+    est = RankEstimator(4, EstimatorParams())
+    rng = np.random.default_rng(6)
+    for _ in range(12):
+        est.add(float(rng.random()), rng.random(4).astype(np.float32))
+    full = est.log_likelihood()
+    est.set_evidence_weight(0.5)
+    np.testing.assert_allclose(est.log_likelihood(), 0.5 * full)
+    est.set_evidence_weight(1.0)
+    np.testing.assert_array_equal(est.log_likelihood(), full)
+    with pytest.raises(ValueError, match="evidence weight"):
+        est.set_evidence_weight(0.0)
