@@ -544,8 +544,21 @@ def load_plume_table(
     cached = load_arrays(path, key)
     if cached is not None and "table" in cached:
         return cached["table"]
+    # INFO on a cache miss only: the build takes seconds to a minute, and a command line shows it
+    log.info(
+        "building the plume table of map %r for %d candidates (first run, cached afterwards) ...",
+        label,
+        len(candidates_xy),
+    )
+    t0 = time.perf_counter()
     model = PlumeModel(wind, params, diffusivity_m2ps=diffusivity_m2ps)
     table = model.table(candidates_xy, release_ppm_m2ps)
     save_arrays(path, key, {"table": table})
-    log.info("plume table %s built (%d x %d) and cached at %s", label, *table.shape, path)
+    log.info(
+        "plume table of map %r built (%d x %d) and cached at %s in %.1f s",
+        label,
+        *table.shape,
+        path,
+        time.perf_counter() - t0,
+    )
     return table

@@ -719,7 +719,7 @@ def load_imported_wind(spec: MapSpec, grid: Grid) -> WindField:
     rel = float(np.abs(field.divergence_per_s()).max()) * grid.cell_size_m / top
     if rel > IMPORTED_MAX_RELATIVE_DIVERGENCE:
         raise MapError(path, "wind", f"relative divergence {rel:.2e} exceeds {IMPORTED_MAX_RELATIVE_DIVERGENCE:g}")
-    log.info("imported wind of map %r read from %s", spec.name, path)
+    log.debug("imported wind of map %r read from %s", spec.name, path)
     return field
 
 
@@ -737,10 +737,11 @@ def load_wind(spec: MapSpec, params: WindParams = WindParams(), cache_dir=None) 
     if arrays is not None:
         field = _field_from_arrays(arrays, grid)
         if field is not None:
-            log.info("wind of map %r loaded from %s in %.3f s", spec.name, path, time.perf_counter() - t0)
+            log.debug("wind of map %r loaded from %s in %.3f s", spec.name, path, time.perf_counter() - t0)
             return field
         log.warning("cache file %s does not match map %r's grid; rebuilding", path, spec.name)
-    log.info("wind of map %r not cached; solving", spec.name)
+    # INFO on a cache miss only: the solve takes seconds to a minute, and a command line shows it
+    log.info("solving the wind of map %r (first run, cached afterwards) ...", spec.name)
     field = solve_wind(grid, params)
     save_wind(path, key, field)
     log.info("wind of map %r solved and stored at %s in %.1f s", spec.name, path, time.perf_counter() - t0)

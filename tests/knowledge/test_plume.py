@@ -3,6 +3,9 @@ positivity, conservation, forward/adjoint duality, the relative floor, the table
 
 from __future__ import annotations
 
+import logging
+import re
+
 import numpy as np
 import pytest
 from scipy.special import k0
@@ -346,3 +349,17 @@ def test_eddy_diffusivity_matching():
         PlumeParams(diffusivity_m2ps=0.0)
     with pytest.raises(ValueError):
         PlumeParams(scheme="central")
+
+
+def test_a_table_build_logs_its_start_and_duration_and_a_cache_hit_is_quiet(tmp_path, box_wind, caplog):
+    cands = np.array([[3.5, 1.0], [3.3, 1.5]])
+    params = PlumeParams(diffusivity_m2ps=0.01)
+    with caplog.at_level(logging.INFO, logger="knowledge.plume"):
+        load_plume_table(box_wind, cands, params, key_parts=("box",), label="box", cache_dir=tmp_path)
+    lines = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert lines[0] == "building the plume table of map 'box' for 2 candidates (first run, cached afterwards) ..."
+    assert re.fullmatch(r"plume table of map 'box' built \(\d+ x 2\) and cached at .+ in \d+\.\d s", lines[-1])
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="knowledge.plume"):
+        load_plume_table(box_wind, cands, params, key_parts=("box",), label="box", cache_dir=tmp_path)
+    assert not [r for r in caplog.records if r.levelno >= logging.INFO]

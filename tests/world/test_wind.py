@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -206,3 +208,19 @@ def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
     assert wind_cache_path(spec).parent == tmp_path / "wind"
     assert wind_cache_path(spec, cache_dir=tmp_path / "x").parent == tmp_path / "x" / "wind"
     assert wind_cache_path(spec, replace(WindParams(), max_steps=7)) != wind_cache_path(spec)
+
+
+def test_a_cache_miss_logs_its_solve_and_a_hit_is_quiet(tmp_path, monkeypatch, caplog):
+    """The first run's solve is announced at INFO (command lines show it) with its duration;
+    a load from the cache logs nothing at INFO."""
+    monkeypatch.setattr(wind, "solve_wind", lambda grid, params: potential_flow(grid))  # no LBM here
+    spec = resolve_map("office")
+    with caplog.at_level(logging.INFO, logger="world.wind"):
+        load_wind(spec, cache_dir=tmp_path)
+    lines = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert lines[0] == "solving the wind of map 'office' (first run, cached afterwards) ..."
+    assert re.fullmatch(r"wind of map 'office' solved and stored at .+ in \d+\.\d s", lines[-1])
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="world.wind"):
+        load_wind(spec, cache_dir=tmp_path)
+    assert not [r for r in caplog.records if r.levelno >= logging.INFO]
