@@ -79,7 +79,7 @@ class SwarmUp:
         self._reader.join(timeout=5)
         self._out_reader.join(timeout=5)
         stdout = "".join(self.stdout).strip()
-        record = json.loads(stdout.splitlines()[-1]) if stdout else None
+        record = json.loads(stdout) if stdout else None  # with --json, stdout is the record alone
         return self.proc.returncode, record
 
     def kill(self) -> None:

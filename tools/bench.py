@@ -19,6 +19,7 @@ from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError, GslError
 from swarm.methods import method_names, paper_methods
 from tools.batch import build_mission, run_mission
+from tools.cli import ArgumentParser
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
 from tools.mission.mismatch import MismatchKind
 from tools.mission.mismatch import kind as mismatch_kind
@@ -407,8 +408,8 @@ def _terminated(signum, frame) -> None:
     raise Terminated()
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gsl-bench", description=__doc__)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="gsl-bench", description=__doc__)
     parser.add_argument(
         "--maps", default=",".join(builtin_map_names()), help="comma list of maps (default: all built-in)"
     )
@@ -416,7 +417,7 @@ def _parser() -> argparse.ArgumentParser:
         "--seeds",
         default="0-29",
         help="seeds: 'dev' (0-9, the only ones tuned on), 'test' (100-129, reported, never tuned "
-        "on), or ranges and lists, e.g. 0-4,7 (default 0-29)",
+        "on), or ranges and lists, e.g. 0-4,7",
     )
     parser.add_argument(
         "--methods",
@@ -426,11 +427,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sensors", default=",".join(SENSOR_SETTINGS), help=f"comma list from {', '.join(SENSOR_SETTINGS)}"
     )
-    parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5 (default 3)")
+    parser.add_argument("--robots", default="3", help="team sizes, e.g. 2,3,5")
     parser.add_argument(
         "--plume",
         default=DEFAULT_PLUME_MODEL,
-        help=f"comma list of plume models from {', '.join(PLUME_MODELS)} (default {DEFAULT_PLUME_MODEL})",
+        help=f"comma list of plume models from {', '.join(PLUME_MODELS)}",
     )
     parser.add_argument(
         "--model-map",
@@ -444,9 +445,7 @@ def _parser() -> argparse.ArgumentParser:
         f"({', '.join(mismatch_kind_names())}); each flies on its own truth map (docs/mismatch.md)",
     )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
-    parser.add_argument(
-        "--out", default=str(DEFAULT_OUT), help=f"results CSV, appended and resumed (default {DEFAULT_OUT})"
-    )
+    parser.add_argument("--out", default=str(DEFAULT_OUT), help="results CSV, appended and resumed")
     parser.add_argument(
         "--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
     )
@@ -587,7 +586,7 @@ def _sweep(todo: list[RunSpec], args: argparse.Namespace, out: Path) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     out = Path(args.out)
     try:
         specs = _plan(args)

@@ -11,7 +11,6 @@ robot's token for the robots to see each other.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -25,6 +24,7 @@ from swarm.transport import (
     setup_logging,
 )
 from swarm.wire import Keys
+from tools.cli import ArgumentParser
 
 
 def alive_robots(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> set[int]:
@@ -38,13 +38,17 @@ def alive_robots(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> 
     return found
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.check_node", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m tools.check_node", description=__doc__.split("\n\n")[0])
     parser.add_argument("--robots", type=int, required=True, help="team size M: expects robots 0 … M−1")
     parser.add_argument("--prefix", default="", help="run prefix of the keys (as the swarm's --prefix)")
-    parser.add_argument("--wait-s", type=float, default=10.0, help="how long to wait for every robot")
+    parser.add_argument("--wait-s", type=float, default=10.0, help="how long to wait for every robot (s)")
     add_zenoh_arguments(parser, default_mode=None)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     setup_logging("check", "WARNING")
     try:
         settings = settings_from_args(args)

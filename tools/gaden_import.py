@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.errors import GslError
+from tools.cli import ArgumentParser
 from world import gaden
 from world.cache import content_key, json_default
 from world.geometry import OUTLET, rasterize
@@ -244,15 +245,19 @@ def _save_wind(path: Path, field, meta: dict) -> None:
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="world-import-gaden", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="world-import-gaden", description=__doc__.split("\n\n")[0])
     parser.add_argument("scenario_dir", help="folder holding OccupancyGrid3D.csv and the wind files")
     parser.add_argument("--height", type=float, required=True, help="robots' height in m (GADEN's z)")
     parser.add_argument("--out", required=True, help="the map TOML to write (data files go next to it)")
-    parser.add_argument("--source-region", required=True, help="X0,Y0,X1,Y1 in m, GADEN's frame")
+    parser.add_argument("--source-region", required=True, help="X0,Y0,X1,Y1 in m, GADEN's frame, e.g. -2.6,0,1,2")
     parser.add_argument("--start-region", required=True, help="X0,Y0,X1,Y1 in m, GADEN's frame")
-    parser.add_argument("--wind-index", type=int, default=0, help="time index of the wind (default 0)")
-    args = parser.parse_args(argv)
+    parser.add_argument("--wind-index", type=int, default=0, help="time index of the wind")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
     try:
         meta, cached = do_import(args)

@@ -2,24 +2,36 @@
 
 from __future__ import annotations
 
-import argparse
 import json
-import logging
 import sys
 
 from swarm.errors import GslError
 from tools.batch import run_mission
+from tools.cli import ArgumentParser, show_progress_logs
 from tools.mission import add_mission_arguments, mission_from_args, summary_lines
 from tools.mission.record import model_fit_warning
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="gsl-run", description=__doc__)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="gsl-run", description=__doc__)
     add_mission_arguments(parser)
-    parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print the result record as one JSON object, the only thing on stdout (other lines go to stderr)",
+    )
     parser.add_argument("--figure", default=None, help="write a mission figure (PNG) here")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logs = parser.add_mutually_exclusive_group()
+    logs.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress lines (first wind solve, plume table build)"
+    )
+    logs.add_argument("-v", "--verbose", action="store_true", help="every module's INFO log lines on stderr")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    show_progress_logs(verbose=args.verbose, quiet=args.quiet)
     try:
         record, mission = run_mission(mission_from_args(args), cache_dir=args.cache_dir)
     except GslError as exc:
@@ -34,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("\n".join(summary_lines(record)))
     if args.figure:
-        print(f"figure             {args.figure}")
+        # with --json, stdout holds the record alone
+        print(f"figure             {args.figure}", file=sys.stderr if args.json else sys.stdout)
     warning = model_fit_warning(record)
     if warning:
         print(f"gsl-run: {warning}", file=sys.stderr)

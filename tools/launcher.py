@@ -23,6 +23,7 @@ from swarm.errors import ConfigError, GslError
 from swarm.sensor import load_sensor_params
 from swarm.transport import ZenohSettings, free_tcp_ports, subscription
 from swarm.wire import Keys, ProtocolError, Wire
+from tools.cli import ArgumentParser, show_progress_logs
 from tools.mission import (
     MissionConfig,
     add_role_arguments,
@@ -106,7 +107,8 @@ def _die_with_parent() -> None:
 def up_main(argv: list[str] | None = None) -> int:
     """swarm-up: launch the world and N robots as separate OS processes on loopback, wait for them,
     stream their logs, print the declared source and the result record."""
-    args = _up_parser().parse_args(argv)
+    args = build_up_parser().parse_args(argv)
+    show_progress_logs(quiet=args.quiet)
     try:
         config = _absolute_map(mission_from_args(args))
         _check_up_arguments(args)
@@ -128,8 +130,8 @@ def up_main(argv: list[str] | None = None) -> int:
     return Launch(args, config, _plan(args, config, out)).run()
 
 
-def _up_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm-up", description=up_main.__doc__)
+def build_up_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="swarm-up", description=up_main.__doc__)
     add_role_arguments(parser)
     parser.add_argument(
         "--topology",
@@ -149,8 +151,12 @@ def _up_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
     )
-    parser.add_argument("--start-timeout-s", type=float, default=180.0)
-    parser.add_argument("--quiet", action="store_true", help="do not stream the children's logs")
+    parser.add_argument(
+        "--start-timeout-s", type=float, default=180.0, help="how long to wait for every process to start (s)"
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="do not stream the children's logs nor the first run's progress lines"
+    )
     parser.add_argument(
         "--record",
         default=None,

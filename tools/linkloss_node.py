@@ -17,6 +17,7 @@ from swarm.errors import ConfigError, GslError
 from swarm.linkloss import parse_burst, parse_links, parse_partitions
 from swarm.transport import add_zenoh_arguments, exit_on_sigterm, open_session, settings_from_args, setup_logging
 from swarm.wire import TOOL_SENDER, Keys, LinkLossMessage, LinkLossSpec, Wire
+from tools.cli import ArgumentParser, RawDescriptionHelpFormatter
 
 
 def spec_from_args(args: argparse.Namespace) -> LinkLossSpec:
@@ -28,10 +29,8 @@ def spec_from_args(args: argparse.Namespace) -> LinkLossSpec:
         raise ConfigError("swarm-linkloss", "--default/--links/--partition/--burst", str(exc)) from None
 
 
-def linkloss_main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="swarm-linkloss", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+def build_linkloss_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="swarm-linkloss", description=__doc__, formatter_class=RawDescriptionHelpFormatter)
     parser.add_argument("--default", type=float, default=0.0, help="loss probability of every directed link")
     parser.add_argument(
         "--links",
@@ -42,12 +41,18 @@ def linkloss_main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--partition", default="", help="robots cut off, e.g. '1@60-120' (simulated seconds)")
     parser.add_argument("--burst", default="", help="Gilbert–Elliott bursts 'p_enter,p_leave[,loss_bad]'")
-    parser.add_argument("--prefix", default="")
+    parser.add_argument("--prefix", default="", help="run prefix of the keys (as the swarm's --prefix)")
     parser.add_argument("--republish-s", type=float, default=2.0, help="re-publish period (robots keep the latest)")
-    parser.add_argument("--duration-s", type=float, default=None, help="exit after this many seconds")
-    parser.add_argument("--log-level", default="INFO")
+    parser.add_argument(
+        "--duration-s", type=float, default=None, help="exit after this many seconds (default: run until stopped)"
+    )
+    parser.add_argument("--log-level", default="INFO", help="log level on stderr (DEBUG, INFO, WARNING, ERROR)")
     add_zenoh_arguments(parser)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def linkloss_main(argv: list[str] | None = None) -> int:
+    args = build_linkloss_parser().parse_args(argv)
     log = setup_logging("linkloss", args.log_level)
     try:
         spec = spec_from_args(args)

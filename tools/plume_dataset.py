@@ -25,6 +25,7 @@ from knowledge.ddpm import DDPM_VERSION, DDPMConfig, log_target
 from knowledge.plume import PLUME_VERSION, PlumeParams
 from knowledge.plume_models import ExactPlume
 from swarm.errors import ConfigError, GslError
+from tools.cli import ArgumentParser
 from tools.mission import assumed_mixing
 from tools.progress import LineProgress
 from world.cache import _digest, content_key, default_cache_dir, load_arrays, save_arrays
@@ -263,7 +264,12 @@ def add_dataset_arguments(parser: argparse.ArgumentParser, seed_flag: str) -> No
         default=defaults.random_layouts,
         help="random layouts after the built-in maps; the last is held out for testing",
     )
-    parser.add_argument("--sources-per-random-layout", type=int, default=defaults.sources_per_random_layout)
+    parser.add_argument(
+        "--sources-per-random-layout",
+        type=int,
+        default=defaults.sources_per_random_layout,
+        help="source positions drawn on each random layout (at most its belief cells)",
+    )
     parser.add_argument(
         "--val-fraction",
         type=float,
@@ -283,11 +289,15 @@ def dataset_params(args: argparse.Namespace) -> DatasetParams:
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="gsl-plume-dataset", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="gsl-plume-dataset", description=__doc__.split("\n\n")[0])
     add_dataset_arguments(parser, seed_flag="--seed")
     parser.add_argument("--cache-dir", default=None, help="cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         params = dataset_params(args)

@@ -79,6 +79,7 @@ from swarm.grids import BeliefGrid
 from swarm.methods import method_class
 from swarm.transport import add_zenoh_arguments, open_session, settings_from_args, setup_logging
 from swarm.wire import BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult, peek_fields
+from tools.cli import ArgumentParser
 
 log = logging.getLogger("gsl.record")
 
@@ -531,7 +532,7 @@ def record_main(argv: list[str] | None = None) -> int:
     """swarm-record: subscribe to gsl/** and write every message, plus Foxglove views, into one MCAP file."""
     from tools.mission import mission_wire
 
-    args = _record_parser().parse_args(argv)
+    args = build_record_parser().parse_args(argv)
     global log
     log = setup_logging(args.log_name, args.log_level)
     try:
@@ -597,11 +598,11 @@ def record_main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _record_parser() -> argparse.ArgumentParser:
+def build_record_parser() -> ArgumentParser:
     """The command line of swarm-record: the file, the live view, the mission and Zenoh flags."""
     from tools.mission import add_role_arguments
 
-    parser = argparse.ArgumentParser(prog="swarm-record", description=record_main.__doc__)
+    parser = ArgumentParser(prog="swarm-record", description=record_main.__doc__)
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
     parser.add_argument("--live", action="store_true", help="also serve a live Foxglove view (WebSocket)")
     parser.add_argument("--port", type=int, default=8765, help="port of the live view (127.0.0.1)")

@@ -3,7 +3,6 @@ time-averaged concentration, and the plume model's field for a source."""
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import time
@@ -13,6 +12,7 @@ import numpy as np
 
 from knowledge.mixing import matched_plume_model
 from swarm.errors import GslError
+from tools.cli import ArgumentParser
 from tools.figures import draw_solid_mask
 from tools.mission import assumed_mixing
 from world import filaments
@@ -212,26 +212,33 @@ def render_plume(spec, wind, source_xy, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="world-render", description=__doc__)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="world-render", description=__doc__)
     parser.add_argument(
         "--map",
         default="wind_tunnel",
         help=f"built-in map ({', '.join(builtin_map_names())}) or a .toml path; 'all' for every built-in",
     )
-    parser.add_argument("--out", default="out/render", help="output folder (default: out/render)")
+    parser.add_argument("--out", default="out/render", help="output folder")
     parser.add_argument(
-        "--source", default=None, help="source position 'x,y' in m (default: centre of the source region)"
+        "--source", default=None, help="source position 'x,y' in m, e.g. -1,2 (default: centre of the source region)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the gas simulation")
     parser.add_argument("--average-s", type=float, default=300.0, help="length of the time average (s)")
     parser.add_argument(
-        "--only", choices=("wind", "gas", "plume"), action="append", help="render only these figures (repeatable)"
+        "--only",
+        choices=("wind", "gas", "plume"),
+        action="append",
+        help="render only these figures (repeatable; default: all three)",
     )
     parser.add_argument(
         "--cache-dir", default=None, help="wind cache folder (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     names = builtin_map_names() if args.map == "all" else [args.map]
     out = Path(args.out)

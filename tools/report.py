@@ -14,6 +14,7 @@ import numpy as np
 from scipy import stats
 
 from swarm.errors import ConfigError, GslError
+from tools.cli import ArgumentParser
 from tools.mission.record import COLUMNS, SUCCESS_RADIUS_M
 from tools.runs import (  # noqa: F401 (re-exported: the report's names)
     METHOD_LABEL,
@@ -30,6 +31,9 @@ from tools.runs import (  # noqa: F401 (re-exported: the report's names)
     wilson_interval,
 )
 from tools.runs import groups as _groups
+
+# a clone's committed docs/results stay as they are unless a command names them
+DEFAULT_OUT = "out/report"
 
 
 class ReportError(GslError, ValueError):
@@ -571,12 +575,16 @@ def _load(args: argparse.Namespace, sources: list[Path]) -> tuple[list[Run], int
     return runs, failed, settings
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="gsl-report", description=__doc__)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="gsl-report", description=__doc__)
     parser.add_argument(
         "csv", nargs="+", help="results CSV(s) written by gsl-bench, read in turn (e.g. one per plume model)"
     )
-    parser.add_argument("--out", default="docs/results", help="output folder (default docs/results)")
+    parser.add_argument(
+        "--out",
+        default=DEFAULT_OUT,
+        help="folder for summary.md and the PNGs (regenerate the committed ones with --out docs/results/...)",
+    )
     parser.add_argument("--tag", default=None, help="report only rows with this tag ('' for untagged rows)")
     parser.add_argument(
         "--compare-tags",
@@ -589,7 +597,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--seeds", default=None, help="report only these seeds, e.g. 100-114 (default: every seed in the CSVs)"
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     sources = [Path(c) for c in args.csv]
     try:
         runs, failed, settings = _load(args, sources)

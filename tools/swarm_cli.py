@@ -29,6 +29,7 @@ from swarm.transport import (
     setup_logging,
 )
 from swarm.wire import Keys, Wire
+from tools.cli import ArgumentParser
 from tools.mission import (
     add_role_arguments,
     build_robot,
@@ -70,10 +71,10 @@ class _WorldRun:
     resume: Any
 
 
-def _world_parser() -> argparse.ArgumentParser:
+def build_world_parser() -> ArgumentParser:
     from world.node import WorldTimeouts
 
-    parser = argparse.ArgumentParser(prog="swarm-world", description=world_main.__doc__)
+    parser = ArgumentParser(prog="swarm-world", description=world_main.__doc__)
     add_role_arguments(parser)
     add_zenoh_arguments(parser)
     parser.add_argument(
@@ -85,7 +86,12 @@ def _world_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--result", default=None, help="write the result record (JSON) here")
     parser.add_argument("--trajectory", default=None, help="write every robot's pose per tick (npz) here")
-    parser.add_argument("--start-timeout-s", type=float, default=WorldTimeouts.start_s)
+    parser.add_argument(
+        "--start-timeout-s",
+        type=float,
+        default=WorldTimeouts.start_s,
+        help="how long to wait for every robot to say hello (s)",
+    )
     parser.add_argument(
         "--checkpoint",
         default=None,
@@ -191,7 +197,7 @@ def _world_record(args: argparse.Namespace, config, outcome, t_start: float, log
 
 def world_main(argv: list[str] | None = None) -> int:
     """swarm-world: the simulator; serves sensor queries, takes commands, is the clock."""
-    args = _world_parser().parse_args(argv)
+    args = build_world_parser().parse_args(argv)
     log = setup_logging(args.log_name, args.log_level)
     t_start = time.perf_counter()
     try:
@@ -221,17 +227,28 @@ def world_main(argv: list[str] | None = None) -> int:
 
 
 # ------------------------------------------------------------------------------------- robot
+def build_robot_parser() -> ArgumentParser:
+    from swarm.node import NodeTimeouts
+
+    parser = ArgumentParser(prog="swarm-robot", description=robot_main.__doc__)
+    parser.add_argument("--id", type=int, required=True, help="this robot's id, 0 … robots−1")
+    add_role_arguments(parser)
+    add_zenoh_arguments(parser)
+    parser.add_argument(
+        "--start-timeout-s",
+        type=float,
+        default=NodeTimeouts.start_s,
+        help="how long to wait for the peers and the world to appear (s)",
+    )
+    parser.add_argument("--log-name", default=None, help=argparse.SUPPRESS)
+    return parser
+
+
 def robot_main(argv: list[str] | None = None) -> int:
     """swarm-robot: one robot (sensor, estimator, fusion, allocation, planner) as its own process."""
     from swarm.node import NodeTimeouts, RobotNode
 
-    parser = argparse.ArgumentParser(prog="swarm-robot", description=robot_main.__doc__)
-    parser.add_argument("--id", type=int, required=True, help="this robot's id, 0 … robots−1")
-    add_role_arguments(parser)
-    add_zenoh_arguments(parser)
-    parser.add_argument("--start-timeout-s", type=float, default=NodeTimeouts.start_s)
-    parser.add_argument("--log-name", default=None, help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    args = build_robot_parser().parse_args(argv)
     log = setup_logging(f"robot{args.id}" if args.log_name is None else args.log_name, args.log_level)
     try:
         config = mission_from_args(args)
@@ -266,13 +283,17 @@ def robot_main(argv: list[str] | None = None) -> int:
 
 
 # ------------------------------------------------------------------------------------ router
+def build_router_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="swarm-router", description=router_main.__doc__)
+    add_zenoh_arguments(parser, default_mode="router")
+    parser.add_argument("--log-level", default="INFO", help="log level on stderr (DEBUG, INFO, WARNING, ERROR)")
+    parser.add_argument("--log-name", default="router", help=argparse.SUPPRESS)
+    return parser
+
+
 def router_main(argv: list[str] | None = None) -> int:
     """swarm-router: a Zenoh router in Python for the client + router topology."""
-    parser = argparse.ArgumentParser(prog="swarm-router", description=router_main.__doc__)
-    add_zenoh_arguments(parser, default_mode="router")
-    parser.add_argument("--log-level", default="INFO")
-    parser.add_argument("--log-name", default="router", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    args = build_router_parser().parse_args(argv)
     log = setup_logging(args.log_name, args.log_level)
     try:
         settings = settings_from_args(args)

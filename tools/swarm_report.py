@@ -24,7 +24,6 @@ receive time, ``publish_time`` = the sender's stamp) and prints a markdown summa
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import sys
@@ -36,6 +35,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from swarm.wire import Keys, belief_header_bytes, peek_fields
+from tools.cli import ArgumentParser
 
 ROBOT_STREAM = ("belief", "meas", "state", "report")  # one counter in the robot's core
 ITERATION_KINDS = ("belief", "meas", "state")  # robot-to-robot messages with an iteration
@@ -550,12 +550,18 @@ def plots(rec: Recording, a: dict, out_dir: Path) -> list[Path]:
     return paths
 
 
+def build_report_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="swarm-report", description=report_main.__doc__)
+    parser.add_argument("mcap", help="the MCAP file swarm-record wrote")
+    parser.add_argument(
+        "--out", default=None, metavar="DIR", help="write report.md, report.json and the PNGs here (default: none)"
+    )
+    return parser
+
+
 def report_main(argv: list[str] | None = None) -> int:
     """swarm-report: traffic statistics and plots of one recorded run (an MCAP file from swarm-record)."""
-    parser = argparse.ArgumentParser(prog="swarm-report", description=report_main.__doc__)
-    parser.add_argument("mcap", help="the MCAP file swarm-record wrote")
-    parser.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and the PNGs here")
-    args = parser.parse_args(argv)
+    args = build_report_parser().parse_args(argv)
     try:
         rec = load(args.mcap)
     except (OSError, ValueError) as exc:

@@ -28,6 +28,7 @@ from knowledge.ddpm import (
     source_channel,
 )
 from swarm.errors import ConfigError, GslError
+from tools.cli import ArgumentParser
 from tools.plume_dataset import (
     TRAIN,
     VAL,
@@ -358,18 +359,18 @@ def _write_ensemble(paths: list[str], out: str) -> int:
     return 0
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> ArgumentParser:
     t = TrainParams()
-    parser = argparse.ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--out", default=str(DEFAULT_CHECKPOINT), help=f"checkpoint to write (default {DEFAULT_CHECKPOINT})"
-    )
+    parser = ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default=str(DEFAULT_CHECKPOINT), help="checkpoint to write")
     parser.add_argument("--seed", type=int, default=t.seed, help="training seed (initialisation and shuffling)")
-    parser.add_argument("--max-epochs", type=int, default=t.max_epochs)
-    parser.add_argument("--patience", type=int, default=t.patience)
-    parser.add_argument("--batch", type=int, default=t.batch)
-    parser.add_argument("--lr", type=float, default=t.lr)
-    parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (default 1; changes the weights)")
+    parser.add_argument("--max-epochs", type=int, default=t.max_epochs, help="most epochs to train")
+    parser.add_argument(
+        "--patience", type=int, default=t.patience, help="stop after this many epochs without a better validation loss"
+    )
+    parser.add_argument("--batch", type=int, default=t.batch, help="samples per optimiser step")
+    parser.add_argument("--lr", type=float, default=t.lr, help="learning rate (AdamW, cosine decay)")
+    parser.add_argument("--threads", type=int, default=t.threads, help="torch threads (changes the weights)")
     parser.add_argument(
         "--peak-weight",
         type=float,
@@ -458,7 +459,7 @@ def _train_and_save(args: argparse.Namespace, params: TrainParams, dparams: Data
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         params, dparams = _train_params(args)

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import configs
 from swarm.errors import ConfigError, GslError, UnknownNameError
+from tools.cli import ArgumentParser
 
 ALL_MESSAGES = (
     "put",
@@ -301,7 +302,13 @@ def _csv(values: list[str]) -> list[str]:
 
 
 def _add_router_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--listen", action="append", default=[], metavar="EP")
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="EP",
+        help="endpoint to listen on (repeatable or comma separated)",
+    )
     p.add_argument("--robots", type=int, default=None, help="write the access control for this team size")
     p.add_argument("--prefix", default="", help="run prefix of the keys (as swarm --prefix)")
     p.add_argument(
@@ -323,8 +330,8 @@ def _add_router_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m tools.zenoh_acl", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m tools.zenoh_acl", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="role", required=True)
     for role in ("router", "client"):
         p = sub.add_parser(role, help=f"write a {role} config")
@@ -337,12 +344,17 @@ def _parser() -> argparse.ArgumentParser:
             help="router: the other routers; client: its local router (repeatable or comma separated)",
         )
         p.add_argument("--user", default=None, help="username this process presents (robot<N>, world, tool, router)")
-        p.add_argument("--password", default=None)
+        p.add_argument("--password", default=None, help="its password (usrpwd authentication)")
         p.add_argument("--ca", default=None, help="CA certificate (PEM): enables TLS (only tls/ endpoints)")
         p.add_argument("--cert", default=None, help="this host's / client's certificate (PEM)")
         p.add_argument("--key", default=None, help="its private key (PEM)")
         p.add_argument("--mtls", action="store_true", help="mutual TLS: both sides present certificates")
-        p.add_argument("--lease-ms", type=int, default=None)
+        p.add_argument(
+            "--lease-ms",
+            type=int,
+            default=None,
+            help="transport lease: how fast a hung peer is noticed (default: Zenoh's)",
+        )
         if role == "router":
             _add_router_arguments(p)
     return parser
@@ -390,7 +402,7 @@ def _header(argv: list[str] | None, args: argparse.Namespace) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         cfg = _config_of_args(args)
     except GslError as exc:

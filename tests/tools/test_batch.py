@@ -93,7 +93,8 @@ def test_bad_mission_config_names_the_key():
         MissionConfig(link_loss=2.0)
 
 
-def test_gsl_run_prints_the_record_and_writes_a_figure(tmp_path, wind_cache_dir, builtin_winds, capsys):
+def test_gsl_run_prints_the_record_alone_and_writes_a_figure(tmp_path, wind_cache_dir, builtin_winds, capsys):
+    """With --json, stdout is one JSON document; the figure's line goes to stderr."""
     fig = tmp_path / "mission.png"
     rc = gsl_run(
         [
@@ -111,9 +112,10 @@ def test_gsl_run_prints_the_record_and_writes_a_figure(tmp_path, wind_cache_dir,
         ]
     )
     assert rc == 0
-    out = capsys.readouterr().out.splitlines()
-    record = json.loads(out[0])
+    printed = capsys.readouterr()
+    record = json.loads(printed.out)
     assert set(record) >= RECORD_KEYS and record["map"] == "warehouse"
+    assert str(fig) in printed.err
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

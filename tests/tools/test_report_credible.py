@@ -207,7 +207,7 @@ def test_parse_compare_tags():
 
 
 def _plan(tmp_path, *argv):
-    args = bench._parser().parse_args(
+    args = bench.build_parser().parse_args(
         ["--maps", "warehouse", "--seeds", "0", "--methods", "belief-sharing", "--sensors", "uncalibrated"]
         + ["--out", str(tmp_path / "r.csv"), *argv]
     )

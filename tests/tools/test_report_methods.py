@@ -75,9 +75,9 @@ def test_report_pairs_belief_sharing_with_each_method_and_draws_the_figure(four_
 
 
 def test_bench_methods_all_plans_every_method(tmp_path):
-    args = bench._parser().parse_args(
+    args = bench.build_parser().parse_args(
         ["--maps", "lab", "--seeds", "0", "--methods", "all", "--sensors", "calibrated", "--out", str(tmp_path / "x")]
     )
     assert sorted({s.method for s in bench._plan(args)}) == sorted(METHODS)
-    default = bench._parser().parse_args(["--maps", "lab", "--seeds", "0", "--out", str(tmp_path / "y")])
+    default = bench.build_parser().parse_args(["--maps", "lab", "--seeds", "0", "--out", str(tmp_path / "y")])
     assert sorted({s.method for s in bench._plan(default)}) == sorted(METHODS[:2])

@@ -444,11 +444,18 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
         help="the map the robots believe (built-in name or .toml path; default: the truth's --map)",
     )
     g.add_argument("--robots", type=int, default=d.robots, help="team size M")
-    g.add_argument("--method", choices=method_names(), default=d.method)
-    g.add_argument("--sensors", choices=SENSOR_SETTINGS, default=d.sensors)
-    g.add_argument("--seed", type=int, default=d.seed)
+    g.add_argument(
+        "--method", choices=method_names(), default=d.method, help="the robots' search method (swarm/methods)"
+    )
+    g.add_argument(
+        "--sensors",
+        choices=SENSOR_SETTINGS,
+        default=d.sensors,
+        help="calibrated: the sensor returns the true concentration",
+    )
+    g.add_argument("--seed", type=int, default=d.seed, help="the trial's seed (numpy SeedSequence, >= 0)")
     g.add_argument("--plume", default=d.plume, help=f"the estimator's plume model: {' or '.join(PLUME_MODELS)}")
-    g.add_argument("--max-time-s", type=float, default=d.max_time_s)
+    g.add_argument("--max-time-s", type=float, default=d.max_time_s, help="mission time limit (simulated s)")
     g.add_argument("--codec", choices=BELIEF_CODECS, default=d.belief_codec, help="belief encoding on the wire")
     g.add_argument("--link-loss", type=float, default=d.link_loss, help="loss probability of every directed link")
     g.add_argument("--links", default=d.link_links, help="per-link loss, e.g. '0->2=0.5,*->1=0.2'")
@@ -490,7 +497,7 @@ def add_role_arguments(parser: argparse.ArgumentParser) -> None:
     add_mission_arguments(parser)
     g = parser.add_argument_group("run")
     g.add_argument("--prefix", default="", help="run prefix of every key (<prefix>/gsl/...)")
-    g.add_argument("--log-level", default="INFO")
+    g.add_argument("--log-level", default="INFO", help="log level on stderr (DEBUG, INFO, WARNING, ERROR)")
 
 
 # argparse destination → mission key, for every flag of MISSION_FLAGS
