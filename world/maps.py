@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import tomllib
 from dataclasses import asdict, dataclass, replace
@@ -16,6 +17,8 @@ import configs
 from swarm.errors import MapError  # raised here; the tools import it from here too
 from world import rosmap
 from world.rosmap import Occupancy
+
+log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 WALLS = ("east", "west", "north", "south")
@@ -377,6 +380,12 @@ def _opening_blocked(op: Opening, ob: Rect, width: float, height: float) -> bool
     return touches and op.start_m < hi - _EPS and lo < op.end_m - _EPS
 
 
+# an occupancy map's optional [area] keys (docs/maps.md, "SLAM maps as saved")
+_IMPORTED_AREA_OPTIONAL = frozenset({"opening_depth_m", "speckle_max_px"})
+OPENING_DEPTH_M = 0.5  # the thickest drawn wall an opening opens
+SPECKLE_MAX_PX = 4  # the largest speckle cleaned, in pixels
+
+
 def _parse_imported(r: _Reader, data: dict, name: str, description: str) -> MapSpec:
     """A map whose obstacles come from a ROS map_server YAML + image (``occupancy = "lab.yaml"``)."""
     rel = r.string(data, "occupancy", "")
@@ -387,31 +396,56 @@ def _parse_imported(r: _Reader, data: dict, name: str, description: str) -> MapS
         for k in ("width_m", "height_m"):
             if k in raw_area:
                 raise r.fail(f"area.{k}", "not allowed with occupancy: the image's extent sets the area")
-    cell = r.number(r.table(raw_area, "area", {"cell_size_m"}), "cell_size_m", "area")
+    area_table = r.table(raw_area, "area", {"cell_size_m"}, _IMPORTED_AREA_OPTIONAL)
+    cell = r.number(area_table, "cell_size_m", "area")
     if cell <= 0:
         raise r.fail("area.cell_size_m", f"must be positive, got {cell}")
+    depth = r.number(area_table, "opening_depth_m", "area") if "opening_depth_m" in area_table else OPENING_DEPTH_M
+    if depth < 0:
+        raise r.fail("area.opening_depth_m", f"must be >= 0, got {depth}")
+    speckle = area_table.get("speckle_max_px", SPECKLE_MAX_PX)
+    if isinstance(speckle, bool) or not isinstance(speckle, int) or speckle < 0:
+        raise r.fail("area.speckle_max_px", f"must be an integer >= 0, got {speckle!r}")
     yaml_path = Path(r.path).parent / rel
-    meta, img, classes, raw_solid = rosmap.load_grid(yaml_path, cell)
-    ny, nx = raw_solid.shape
-    area = _Area(round(nx * cell, 9), round(ny * cell, 9), cell, meta.origin_x_m, meta.origin_y_m, exact=False)
+    grid = rosmap.load_grid(yaml_path, cell, speckle)
+    ny, nx = grid.solid.shape
+    area = _Area(round(nx * cell, 9), round(ny * cell, 9), cell, grid.origin_x_m, grid.origin_y_m, exact=False)
     openings = _read_openings(r, data, [], area)
     regions = _read_regions(r, data, [], area)
-    solid, pockets = _check_imported(r, raw_solid, openings, regions, area)
+    opened_solid, opened = _open_walls(r, grid.solid, openings, area, depth)
+    solid, pockets = _check_imported(r, opened_solid, openings, regions, area)
     boxes = rosmap.solid_boxes(solid, cell)
+    meta = grid.meta
     occupancy = Occupancy(
         yaml_path=str(yaml_path),
         image_path=str(meta.image),
-        image_sha256=img.sha256,
+        image_sha256=grid.image.sha256,
         yaml_sha256=meta.sha256,
         resolution_m=meta.resolution_m,
-        origin_x_m=meta.origin_x_m,
-        origin_y_m=meta.origin_y_m,
-        pixel_shape=(int(classes.shape[0]), int(classes.shape[1])),
-        unknown_pixels=int(np.count_nonzero(classes < 0)),
+        origin_x_m=grid.origin_x_m,
+        origin_y_m=grid.origin_y_m,
+        pixel_shape=(int(grid.image.values.shape[0]), int(grid.image.values.shape[1])),
+        unknown_pixels=int(np.count_nonzero(grid.classes < 0)),
         pocket_cells=pockets,
         solid=solid,
         boxes=boxes,
+        crop_px=grid.crop,
+        unknown_misread_pixels=grid.unknown_misread,
+        speckle_pixels=grid.speckles_cleared,
+        stray_free_pixels=grid.stray_free_cleared,
+        opened_cells=opened,
     )
+    if grid.unknown_misread:
+        log.warning(
+            "%s: %d pixels of value %d (map_saver's unknown) read as unknown; the thresholds alone "
+            "(free_thresh %g, occupied_thresh %g) would have read them as free or occupied",
+            meta.path,
+            grid.unknown_misread,
+            rosmap.SAVED_UNKNOWN,
+            meta.free_thresh,
+            meta.occupied_thresh,
+        )
+    log.info("%s: %s", r.path, occupancy.report())
     return MapSpec(
         name=name,
         description=description,
@@ -447,6 +481,48 @@ def _behind(op: Opening, shape: tuple[int, int], h: float) -> tuple[np.ndarray, 
     return np.full(len(k), fixed), k
 
 
+def _open_walls(
+    r: _Reader, solid: np.ndarray, openings: dict[str, tuple[Opening, ...]], area: _Area, depth_m: float
+) -> tuple[np.ndarray, int]:
+    """An opening on a wall drawn in the image opens it: behind each of the opening's boundary
+    faces, the solid cells between the face and the first free cell inwards are made free, if that
+    free cell lies within ``depth_m`` of the face (a SLAM map's wall, drawn inside the image, is
+    the area's boundary once the image is cropped to its known pixels). Returns the mask and the
+    cells opened; an opening with no free cell within ``depth_m`` of some face is refused."""
+    h = area.cell_size_m
+    out = solid.copy()
+    ny, nx = solid.shape
+    max_cells = int(math.floor(depth_m / h + 1e-9))
+    step = {"east": (0, -1), "west": (0, 1), "north": (-1, 0), "south": (1, 0)}
+    opened = 0
+    for group, ops in openings.items():
+        for n, op in enumerate(ops):
+            dj, di = step[op.wall]
+            for j, i in zip(*_behind(op, solid.shape, h), strict=True):
+                run = 0
+                while 0 <= j + run * dj < ny and 0 <= i + run * di < nx and solid[j + run * dj, i + run * di]:
+                    run += 1
+                if run == 0:
+                    continue
+                inside = 0 <= j + run * dj < ny and 0 <= i + run * di < nx
+                if run > max_cells or not inside:
+                    along = (
+                        (j + 0.5) * h + area.origin_y_m
+                        if op.wall in ("east", "west")
+                        else (i + 0.5) * h + area.origin_x_m
+                    )
+                    axis = "y" if op.wall in ("east", "west") else "x"
+                    raise r.fail(
+                        f"{group}[{n}]",
+                        f"the wall behind it at {axis} = {along:.3f} is thicker than area.opening_depth_m = "
+                        f"{depth_m} m (no free cell that close inside it); an opening must open onto free space",
+                    )
+                for k in range(run):
+                    out[j + k * dj, i + k * di] = False
+                opened += run
+    return out, opened
+
+
 def _check_imported(
     r: _Reader, solid: np.ndarray, openings: dict[str, tuple[Opening, ...]], regions: dict[str, Rect], area: _Area
 ) -> tuple[np.ndarray, int]:
@@ -478,8 +554,6 @@ def _check_imported(
             rows_b, cols_b = _behind(op, solid.shape, h)
             if len(rows_b) == 0:
                 raise r.fail(f"{group}[{n}]", f"covers no boundary face of the {h} m grid")
-            if solid[rows_b, cols_b].any():
-                raise r.fail(f"{group}[{n}]", f"lies in front of {where}; an opening must open onto free space")
             if np.any(labels[rows_b, cols_b] != main):
                 raise r.fail(f"{group}[{n}]", "opens onto free space not connected to the source and start regions")
     pockets = ~solid & (labels != main)

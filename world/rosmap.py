@@ -22,6 +22,8 @@ import numpy as np
 from swarm.errors import MapError
 
 MODES = ("trinary", "scale", "raw")
+# the grey values map_saver (ROS 1 map_server, Nav2 map_saver_cli) writes in a trinary PGM
+SAVED_FREE, SAVED_OCCUPIED, SAVED_UNKNOWN = 254, 0, 205
 _YAML_REQUIRED = frozenset({"image", "resolution", "origin", "occupied_thresh", "free_thresh"})
 _YAML_OPTIONAL = frozenset({"negate", "mode"})
 _EPS = 1e-9
@@ -305,8 +307,83 @@ def classify(img: PixelImage, meta: RosMapYaml) -> np.ndarray:
     out = np.full(v.shape, -1, dtype=np.int8)
     out[p > meta.occupied_thresh] = 1
     out[p < meta.free_thresh] = 0
-    out[unknown] = -1
+    out[unknown | saved_unknown(img, meta)] = -1
     return out
+
+
+def saved_unknown(img: PixelImage, meta: RosMapYaml) -> np.ndarray:
+    """(H, W) bool: the pixels map_saver wrote as unknown (205 in an 8-bit trinary image, not
+    negated), which are unknown whatever the thresholds say: with the ``free_thresh: 0.25`` Nav2's
+    map_saver writes when none is given, p(205) = 0.196 would read as free."""
+    if meta.mode != "trinary" or meta.negate or img.maxval != 255:
+        return np.zeros(img.values.shape, dtype=bool)
+    return img.values == SAVED_UNKNOWN
+
+
+def unknown_misread(img: PixelImage, meta: RosMapYaml) -> int:
+    """How many of the :func:`saved_unknown` pixels the thresholds alone would read as free or occupied."""
+    mask = saved_unknown(img, meta)
+    if not mask.any():
+        return 0
+    p = (img.maxval - img.values[mask]) / img.maxval
+    return int(np.count_nonzero((p > meta.occupied_thresh) | (p < meta.free_thresh)))
+
+
+# ---- cleaning and cropping (SLAM maps as saved) ------------------------------------------------------
+
+
+def clean_speckles(classes: np.ndarray, max_px: int) -> tuple[np.ndarray, int, int]:
+    """SLAM speckles removed: an occupied component (8-connected) of at most ``max_px`` pixels with
+    only free pixels around it (glass, a person, noise) becomes free; a free component (4-connected)
+    of at most ``max_px`` pixels (the laser through a gap into the unknown) becomes unknown.
+    Returns the classes and the occupied and free pixels changed; ``max_px`` 0 changes nothing."""
+    from scipy import ndimage
+
+    out = classes.copy()
+    if max_px <= 0:
+        return out, 0, 0
+    occupied, n_occ = ndimage.label(classes == 1, structure=np.ones((3, 3), dtype=bool))
+    sizes = np.bincount(occupied.ravel(), minlength=n_occ + 1)
+    small = np.flatnonzero(sizes <= max_px)
+    small = small[small > 0]
+    cleared = 0
+    if len(small):
+        candidate = np.isin(occupied, small)
+        # a speckle touching the unknown is part of a wall's edge, not a speckle in free space
+        near_unknown = ndimage.binary_dilation(classes == -1, structure=np.ones((3, 3), dtype=bool))
+        touching = np.unique(occupied[candidate & near_unknown])
+        speckle = candidate & ~np.isin(occupied, touching)
+        out[speckle] = 0
+        cleared = int(np.count_nonzero(speckle))
+    free, n_free = ndimage.label(out == 0)
+    sizes = np.bincount(free.ravel(), minlength=n_free + 1)
+    small = np.flatnonzero(sizes <= max_px)
+    small = small[small > 0]
+    stray = np.isin(free, small) if len(small) else np.zeros(out.shape, dtype=bool)
+    out[stray] = -1
+    return out, cleared, int(np.count_nonzero(stray))
+
+
+def building_window(classes: np.ndarray, path: Path) -> tuple[int, int, int, int]:
+    """Rows r0:r1 and columns c0:c1 (stored orientation) of the smallest box holding the building:
+    the largest free component (4-connected) and every occupied component (8-connected) touching
+    it — its walls and furniture. A SLAM map's unknown margin, and what the laser saw through a
+    window or a door beyond the walls, fall outside the box, so the box's edges are the drawn
+    walls' outer faces."""
+    from scipy import ndimage
+
+    free, n_free = ndimage.label(classes == 0)
+    if n_free == 0:
+        raise OccupancyMapError(path, "<pixels>", "no free pixel: the map holds no floor")
+    main = 1 + int(np.argmax(np.bincount(free.ravel(), minlength=n_free + 1)[1:]))
+    room = free == main
+    eight = np.ones((3, 3), dtype=bool)
+    occupied, _ = ndimage.label(classes == 1, structure=eight)
+    touching = np.unique(occupied[ndimage.binary_dilation(room, structure=eight) & (occupied > 0)])
+    keep = room | np.isin(occupied, touching)
+    rows = np.flatnonzero(keep.any(axis=1))
+    cols = np.flatnonzero(keep.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
 # ---- resampling ------------------------------------------------------------------------------------
@@ -400,6 +477,25 @@ class Occupancy:
     pocket_cells: int
     solid: np.ndarray
     boxes: np.ndarray
+    # the load report of a SLAM map as saved (docs/maps.md): the crop (r0, r1, c0, c1) of the stored
+    # image to the building, map_saver's unknown pixels the thresholds alone would have misread,
+    # occupied speckle pixels freed, stray free pixels made unknown, wall cells opened behind openings
+    crop_px: tuple[int, int, int, int] = (0, 0, 0, 0)
+    unknown_misread_pixels: int = 0
+    speckle_pixels: int = 0
+    stray_free_pixels: int = 0
+    opened_cells: int = 0
+
+    def report(self) -> str:
+        """One line of what loading changed, for logs and ``world-render``."""
+        h, w = self.pixel_shape
+        r0, r1, c0, c1 = self.crop_px
+        crop = "" if (r0, r1, c0, c1) == (0, h, 0, w) else f", cropped to pixels [{r0}:{r1}, {c0}:{c1}] of {h} x {w}"
+        return (
+            f"{self.unknown_pixels} unknown pixels{crop}, {self.speckle_pixels} speckle and "
+            f"{self.stray_free_pixels} stray free pixels cleaned, {self.opened_cells} wall cells opened "
+            f"behind the openings, {self.pocket_cells} pocket cells filled"
+        )
 
     def fingerprint(self) -> dict:
         """What a cache key needs: the image's and the YAML's content and the resulting mask."""
@@ -433,11 +529,49 @@ class Occupancy:
         return min(wall_m, float(np.min(np.hypot(dx, dy))))
 
 
-def load_grid(yaml_path: str | Path, cell_m: float) -> tuple[RosMapYaml, PixelImage, np.ndarray, np.ndarray]:
-    """The YAML, the image, the pixel classes (stored orientation) and the resampled solid mask
-    (ny, nx), row 0 at the south, before any pocket is filled."""
+@dataclass(frozen=True, eq=False)
+class LoadedGrid:
+    """An occupancy image read, cleaned, cropped to the building and resampled.
+
+    classes: (H, W) int8 pixel classes of the crop (stored orientation; 0 free, 1 occupied, -1
+    unknown) after the speckles were cleaned; solid: (ny, nx) the resampled mask, row 0 at the
+    south, before any pocket is filled; origin_*: the map-frame position of the crop's lower-left
+    corner (the world's (0, 0)); crop: (r0, r1, c0, c1) the crop in the stored image; the counts of
+    the load report: unknown pixels the thresholds alone would have misread, occupied speckle
+    pixels freed, free speckle pixels made unknown.
+    """
+
+    meta: RosMapYaml
+    image: PixelImage
+    classes: np.ndarray
+    solid: np.ndarray
+    origin_x_m: float
+    origin_y_m: float
+    crop: tuple[int, int, int, int]
+    unknown_misread: int
+    speckles_cleared: int
+    stray_free_cleared: int
+
+
+def load_grid(yaml_path: str | Path, cell_m: float, speckle_max_px: int = 0) -> LoadedGrid:
+    """The image of ``yaml_path`` classified, its speckles cleaned (``speckle_max_px``), cropped to
+    the building (:func:`building_window`) and resampled onto ``cell_m`` cells (:class:`LoadedGrid`)."""
     meta = read_yaml(yaml_path)
     img = read_image(meta.image)
-    classes = classify(img, meta)
-    solid = resample_solid(classes[::-1] != 0, meta.resolution_m, cell_m)
-    return meta, img, classes, solid
+    classes, cleared, stray = clean_speckles(classify(img, meta), speckle_max_px)
+    r0, r1, c0, c1 = building_window(classes, meta.image)
+    h_px = classes.shape[0]
+    crop = classes[r0:r1, c0:c1]
+    solid = resample_solid(crop[::-1] != 0, meta.resolution_m, cell_m)
+    return LoadedGrid(
+        meta=meta,
+        image=img,
+        classes=crop,
+        solid=solid,
+        origin_x_m=round(meta.origin_x_m + c0 * meta.resolution_m, 9),
+        origin_y_m=round(meta.origin_y_m + (h_px - r1) * meta.resolution_m, 9),
+        crop=(r0, r1, c0, c1),
+        unknown_misread=unknown_misread(img, meta),
+        speckles_cleared=cleared,
+        stray_free_cleared=stray,
+    )

@@ -246,13 +246,23 @@ def test_negate_reads_an_inverted_image_the_same(tmp_path):
     np.testing.assert_array_equal(plain, negated)
 
 
-def test_thresholds_decide_unknown_pixels(tmp_path):
+def test_thresholds_decide_unknown_pixels_but_saved_unknown_stays_unknown(tmp_path, caplog):
     spec = load_map(make_map(tmp_path))
     assert spec.occupancy.unknown_pixels == 40 * 32  # the grey corner: p = 50/255 = 0.196 is not < 0.196
+    assert spec.occupancy.unknown_misread_pixels == 0
+    # Nav2's map_saver default free_thresh 0.25 would read map_saver's own unknown (205) as free
     (tmp_path / "t").mkdir()
-    lenient = load_map(make_map(tmp_path / "t", free_thresh=0.25))  # now the grey corner is free
-    assert lenient.occupancy.unknown_pixels == 0
-    assert not lenient.occupancy.solid[-1, 0] and spec.occupancy.solid[-1, 0]
+    with caplog.at_level("WARNING", logger="world.maps"):
+        lenient = load_map(make_map(tmp_path / "t", free_thresh=0.25))
+    assert lenient.occupancy.unknown_pixels == 40 * 32 and lenient.occupancy.unknown_misread_pixels == 40 * 32
+    np.testing.assert_array_equal(lenient.occupancy.solid, spec.occupancy.solid)
+    assert "1280 pixels of value 205" in caplog.text
+    # any other grey still obeys the thresholds: 206 (p = 0.192) is free below free_thresh 0.25
+    (tmp_path / "g").mkdir()
+    grey = np.where(two_rooms() == UNKNOWN, 206, two_rooms()).astype(np.uint8)
+    other = load_map(make_map(tmp_path / "g", up=grey, free_thresh=0.25))
+    assert other.occupancy.unknown_pixels == 0
+    assert not other.occupancy.solid[-1, 0] and spec.occupancy.solid[-1, 0]
 
 
 def test_raw_mode_reads_percent_occupancy(tmp_path):
@@ -270,7 +280,8 @@ def test_scale_mode_treats_transparent_pixels_as_unknown(tmp_path):
     alpha[:, 20:22] = 0  # an invisible wall across the west part, only in scale mode
     write_png(tmp_path / "lab.png", up, alpha)
     write_yaml(tmp_path / "lab.yaml", "lab.png", mode="scale")
-    with pytest.raises(MapError, match="start_region: is not connected"):
+    # the strip west of it is not the building's floor: the area is cropped to the east of it
+    with pytest.raises(MapError, match=r"start_region.x_min_m: -0.9 is outside the area \[-0.45, 3.8\]"):
         load_map(write_toml(tmp_path / "lab.toml", "lab.yaml", start_x=(-0.9, -0.6)))
     write_yaml(tmp_path / "lab.yaml", "lab.png", mode="trinary")
     assert not load_map(tmp_path / "lab.toml").occupancy.solid.any()
@@ -413,7 +424,13 @@ def test_rectangle_keys_are_refused_with_occupancy(tmp_path, extra, area, where,
         ("x_min_m = 2.9", "x_min_m = -1.5", "source_region.x_min_m", "-1.5 is outside the area [-1.0, 3.8]"),
         ("start_m = 0.8\nend_m = 2.6", "start_m = 0.8\nend_m = 2.95", "inlets[0].end_m", "wall's end at y = 2.9"),
         ("start_m = 0.7", "start_m = 0.3", "outlets[0].start_m", "must be >= 0.5"),
-        ("start_m = 0.7\nend_m = 1.9", "start_m = 2.2\nend_m = 2.8", "outlets[0]", "lies in front of the occupied"),
+        # in the unknown north-west corner: 1 m of unknown behind the face, more than a wall to open
+        (
+            "start_m = 0.7\nend_m = 1.9",
+            "start_m = 2.2\nend_m = 2.8",
+            "outlets[0]",
+            "thicker than area.opening_depth_m = 0.5 m",
+        ),
         ("start_m = 0.7\nend_m = 1.9", "start_m = 0.7\nend_m = 0.71", "outlets[0]", "covers no boundary face"),
     ],
 )
@@ -427,10 +444,26 @@ def test_bad_regions_and_openings_are_named(tmp_path, old, new, where, words):
 
 def test_opening_into_an_unreachable_pocket_is_named(tmp_path):
     up = two_rooms()
-    up[:, 10] = OCC  # a closed strip along the west wall: the outlet opens into it
+    xs = ((np.arange(W_PX) + 0.5) * RES)[None, :]
+    ys = ((np.arange(H_PX) + 0.5) * RES)[:, None]
+    # a closet along the west wall, closed to the room, behind the whole outlet (world y 0.2-1.4)
+    up[(xs < 0.275) & (ys > 0.075) & (ys < 1.525)] = OCC
+    up[(xs < 0.25) & (ys > 0.1) & (ys < 1.5)] = FREE
     toml = make_map(tmp_path, up=up)
     with pytest.raises(MapError, match=r"outlets\[0\]: opens onto free space not connected"):
         load_map(toml)
+
+
+def test_free_space_beyond_a_wall_is_cropped_and_an_opening_opens_the_wall(tmp_path):
+    up = two_rooms()
+    up[:, 10] = OCC  # a one-pixel wall 0.25 m inside the west edge: the strip west of it is outside
+    spec = load_map(make_map(tmp_path, up=up))
+    occ = spec.occupancy
+    assert occ.crop_px == (0, H_PX, 10, W_PX) and occ.origin_x_m == pytest.approx(ORIGIN[0] + 10 * RES)
+    assert spec.width_m == pytest.approx(4.8 - 0.25)
+    # the outlet (world y 0.2-1.4 before the crop, the same map-frame y after) opens the wall behind it
+    assert occ.opened_cells == 24 and not occ.solid[4:28, 0].any()
+    assert occ.solid[40:, 0].all()  # the wall stands above the outlet
 
 
 def test_cli_exits_2_on_a_bad_map(tmp_path, capsys):
@@ -457,3 +490,74 @@ def test_belief_sharing_localizes_on_an_imported_two_room_map(tmp_path, wind_cac
     toml = make_map(tmp_path)
     record, _ = run_mission(MissionConfig(map=str(toml), seed=1, max_time_s=600.0), cache_dir=wind_cache_dir)
     assert record["error_m"] <= 0.5, record
+
+
+# ------------------------------------------------------------------------------- SLAM maps as saved
+SLAM_OFFICE = Path(__file__).resolve().parents[2] / "configs" / "maps" / "examples" / "slam_office.toml"
+
+
+def test_speckles_are_cleaned_and_a_wall_edge_is_not():
+    from world.rosmap import clean_speckles
+
+    c = np.zeros((12, 12), dtype=np.int8)
+    c[:, :2] = -1  # unknown to the west
+    c[5, 6] = 1  # an occupied speckle on the floor
+    c[3, 2] = 1  # an occupied pixel against the unknown: a wall's edge, kept
+    c[9, 9:11] = 1  # a two-pixel speckle
+    c[0, 0] = 0  # a stray free pixel in the unknown
+    out, cleared, stray = clean_speckles(c, 4)
+    assert (out[5, 6], out[9, 9], out[9, 10], out[3, 2], out[0, 0]) == (0, 0, 0, 1, -1)
+    assert (cleared, stray) == (3, 1)
+    unchanged, *counts = clean_speckles(c, 0)
+    np.testing.assert_array_equal(unchanged, c)
+    assert counts == [0, 0]
+
+
+def test_a_slam_map_loads_as_saved():
+    """The worked SLAM map (configs/maps/examples/make_slam_office.py): map_saver's unknown read as
+    unknown although free_thresh 0.25 reads it as free, speckles in the source region cleaned, the
+    area cropped to the building, the drawn east and west walls opened behind the vent and the
+    return, all in the map frame."""
+    spec = load_map(SLAM_OFFICE)
+    occ = spec.occupancy
+    assert occ.unknown_misread_pixels > 5000 and occ.speckle_pixels > 20 and occ.stray_free_pixels > 20
+    assert occ.crop_px != (0, occ.pixel_shape[0], 0, occ.pixel_shape[1])
+    # the crop's lower-left corner in the map frame: the walls' outer faces, 0.2 m beyond the floor
+    assert (occ.origin_x_m, occ.origin_y_m) == pytest.approx((-3.7, -1.4))
+    assert occ.opened_cells > 0 and occ.pocket_cells == 0
+    # the vent (map y 1.0-2.0 on the east wall) opens onto the floor; the wall stands beside it
+    j_vent = int((1.5 - occ.origin_y_m) / spec.cell_size_m)
+    j_wall = int((2.5 - occ.origin_y_m) / spec.cell_size_m)
+    assert not occ.solid[j_vent, -6:].any() and occ.solid[j_wall, -1]
+    assert len(components(occ.solid)) and components(occ.solid).max() == 1
+
+
+def test_a_slam_map_needs_its_cleaning(tmp_path):
+    text = SLAM_OFFICE.read_text().replace(
+        'occupancy = "slam_office.yaml"', f'occupancy = "{SLAM_OFFICE.parent}/slam_office.yaml"'
+    )
+    bare = tmp_path / "bare.toml"
+    bare.write_text(text.replace("speckle_max_px = 4 ", "speckle_max_px = 0 "))
+    with pytest.raises(MapError, match="source_region: overlaps the occupied or unknown cells"):
+        load_map(bare)
+    shallow = tmp_path / "shallow.toml"
+    shallow.write_text(text.replace("opening_depth_m = 0.5 ", "opening_depth_m = 0.05 "))
+    with pytest.raises(
+        MapError, match=r"inlets\[0\]: the wall behind it at y = .* is thicker than area.opening_depth_m"
+    ):
+        load_map(shallow)
+
+
+def test_the_slam_example_is_what_its_script_writes(tmp_path):
+    import importlib.util
+    import shutil
+
+    script = SLAM_OFFICE.parent / "make_slam_office.py"
+    copy = shutil.copy(script, tmp_path / "make_slam_office.py")
+    spec = importlib.util.spec_from_file_location("make_slam_office", copy)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main()
+    for name in ("slam_office.pgm", "slam_office.yaml"):
+        assert (tmp_path / name).read_bytes() == (SLAM_OFFICE.parent / name).read_bytes(), name
