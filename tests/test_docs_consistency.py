@@ -146,6 +146,7 @@ SUMMARIES = [
     ("tgs2600/summary.md", ["tgs2600/results.csv"], None, None, None),
     ("methods/summary.md", ["results.csv", "methods/baselines.csv"], None, None, None),
     ("maps/summary.md", ["maps/results.csv"], None, None, None),
+    ("slam/summary.md", ["slam/results.csv"], None, None, None),
     ("history/summary-seeds0-29.md", ["history/results-seeds0-29.csv"], None, None, "results.csv"),
     ("history/summary-test-kappa0.5.md", ["history/results-test-kappa0.5.csv"], None, None, "results.csv"),
     (

@@ -33,6 +33,7 @@ CSVS = {
     "paper-preset/results.csv": 2,
     # the mismatch design's single-model rows (an ensemble row would solve up to 5 winds cold in CI)
     "mismatch/results.csv": 2,
+    "slam/results.csv": 1,  # the worked SLAM map as saved (docs/maps.md)
 }
 SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
