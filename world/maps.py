@@ -249,7 +249,7 @@ class _Area:
     def span(self, axis: str) -> str:
         """The area's extent along an axis in the map frame, for messages."""
         lo = self.offset(axis) or 0  # an int 0 for rectangle maps: "[0, 10.0]"
-        return f"[{lo}, {lo + (self.width_m if axis == 'x' else self.height_m)}]"
+        return f"[{lo}, {round(lo + (self.width_m if axis == 'x' else self.height_m), 9)}]"
 
 
 def _read_area(r: _Reader, raw: Any) -> _Area:
@@ -273,7 +273,7 @@ def _read_rect(r: _Reader, raw: Any, key: str, area: _Area) -> Rect:
     t = r.table(raw, key, _RECT_KEYS)
     given = {k: r.number(t, k, key) for k in _RECT_KEYS}
     vals = {k: v - area.offset(k[0]) for k, v in given.items()}
-    for k in _RECT_KEYS:
+    for k in ("x_min_m", "y_min_m", "x_max_m", "y_max_m"):  # a fixed order: the first bad key is named
         extent = area.width_m if k[0] == "x" else area.height_m
         if not (-_EPS <= vals[k] <= extent + _EPS):
             raise r.fail(f"{key}.{k}", f"{given[k]} is outside the area {area.span(k[0])}")
@@ -408,11 +408,12 @@ def _parse_imported(r: _Reader, data: dict, name: str, description: str) -> MapS
         raise r.fail("area.speckle_max_px", f"must be an integer >= 0, got {speckle!r}")
     yaml_path = Path(r.path).parent / rel
     grid = rosmap.load_grid(yaml_path, cell, speckle)
-    ny, nx = grid.solid.shape
+    raw_solid = _pad_to_whole(grid.solid, cell)
+    ny, nx = raw_solid.shape
     area = _Area(round(nx * cell, 9), round(ny * cell, 9), cell, grid.origin_x_m, grid.origin_y_m, exact=False)
     openings = _read_openings(r, data, [], area)
     regions = _read_regions(r, data, [], area)
-    opened_solid, opened = _open_walls(r, grid.solid, openings, area, depth)
+    opened_solid, opened = _open_walls(r, raw_solid, openings, area, depth)
     solid, pockets = _check_imported(r, opened_solid, openings, regions, area)
     boxes = rosmap.solid_boxes(solid, cell)
     meta = grid.meta
@@ -479,6 +480,21 @@ def _behind(op: Opening, shape: tuple[int, int], h: float) -> tuple[np.ndarray, 
     if op.wall in ("east", "west"):
         return k, np.full(len(k), fixed)
     return np.full(len(k), fixed), k
+
+
+# an imported area is padded (solid, to the east and north) to whole cells of this size: the plume
+# model's grid (knowledge.plume.PlumeParams, 0.1 m) coarsens the physics grid by a whole factor
+PAD_TO_M = 0.1
+
+
+def _pad_to_whole(solid: np.ndarray, cell_m: float) -> np.ndarray:
+    """``solid`` with solid rows (north) and columns (east) added up to whole ``PAD_TO_M`` cells,
+    when that is a whole number of physics cells; as it is otherwise."""
+    k = round(PAD_TO_M / cell_m)
+    if k <= 1 or abs(k * cell_m - PAD_TO_M) > 1e-9:
+        return solid
+    ny, nx = solid.shape
+    return np.pad(solid, ((0, -ny % k), (0, -nx % k)), constant_values=True)
 
 
 def _open_walls(

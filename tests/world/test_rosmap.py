@@ -234,8 +234,9 @@ def test_a_door_too_narrow_for_the_grid_is_reported(tmp_path):
 def test_extent_not_a_whole_number_of_cells_is_padded_solid(tmp_path):
     up = np.full((H_PX + 1, W_PX), FREE, dtype=np.uint8)  # 2.425 m high: the last cell is half outside
     spec = load_map(make_map(tmp_path, up=up))
-    assert spec.height_m == pytest.approx(2.45) and spec.occupancy.solid[-1].all()
-    assert not spec.occupancy.solid[:-1].any()
+    # 49 cells, the last half outside the image, then one more to whole 0.1 m plume cells (PAD_TO_M)
+    assert spec.height_m == pytest.approx(2.5) and spec.occupancy.solid[-2:].all()
+    assert not spec.occupancy.solid[:-2].any()
 
 
 # ------------------------------------------------------------------- modes, negate, thresholds
@@ -281,7 +282,7 @@ def test_scale_mode_treats_transparent_pixels_as_unknown(tmp_path):
     write_png(tmp_path / "lab.png", up, alpha)
     write_yaml(tmp_path / "lab.yaml", "lab.png", mode="scale")
     # the strip west of it is not the building's floor: the area is cropped to the east of it
-    with pytest.raises(MapError, match=r"start_region.x_min_m: -0.9 is outside the area \[-0.45, 3.8\]"):
+    with pytest.raises(MapError, match=r"start_region.x_min_m: -0.9 is outside the area \[-0.45, 3.85\]"):
         load_map(write_toml(tmp_path / "lab.toml", "lab.yaml", start_x=(-0.9, -0.6)))
     write_yaml(tmp_path / "lab.yaml", "lab.png", mode="trinary")
     assert not load_map(tmp_path / "lab.toml").occupancy.solid.any()
@@ -460,9 +461,10 @@ def test_free_space_beyond_a_wall_is_cropped_and_an_opening_opens_the_wall(tmp_p
     spec = load_map(make_map(tmp_path, up=up))
     occ = spec.occupancy
     assert occ.crop_px == (0, H_PX, 10, W_PX) and occ.origin_x_m == pytest.approx(ORIGIN[0] + 10 * RES)
-    assert spec.width_m == pytest.approx(4.8 - 0.25)
-    # the outlet (world y 0.2-1.4 before the crop, the same map-frame y after) opens the wall behind it
-    assert occ.opened_cells == 24 and not occ.solid[4:28, 0].any()
+    assert spec.width_m == pytest.approx(4.6)  # 4.55 m, padded to whole 0.1 m cells
+    # the outlet (world y 0.2-1.4 before the crop, the same map-frame y after) opens the wall behind
+    # it (24 cells), the inlet the padded column on the east (36 cells: map y 0.8-2.6)
+    assert occ.opened_cells == 24 + 36 and not occ.solid[4:28, 0].any() and not occ.solid[6:42, -1].any()
     assert occ.solid[40:, 0].all()  # the wall stands above the outlet
 
 
@@ -561,3 +563,16 @@ def test_the_slam_example_is_what_its_script_writes(tmp_path):
     module.main()
     for name in ("slam_office.pgm", "slam_office.yaml"):
         assert (tmp_path / name).read_bytes() == (SLAM_OFFICE.parent / name).read_bytes(), name
+
+
+def test_a_real_slam_map_loads_as_saved():
+    """ROBOTIS's TurtleBot3 world, as map_saver wrote it (configs/maps/examples/turtlebot3_world,
+    copied unchanged): cropped from its 384 x 384 pixels of mostly unknown to the arena, padded to
+    whole 0.1 m cells, its drawn walls opened behind the vent and the return the TOML adds."""
+    spec = load_map(SLAM_OFFICE.parent / "turtlebot3_world" / "turtlebot3_world.toml")
+    occ = spec.occupancy
+    assert occ.pixel_shape == (384, 384) and occ.crop_px == (132, 236, 141, 254)
+    assert (occ.origin_x_m, occ.origin_y_m) == pytest.approx((-10.0 + 141 * 0.05, -10.0 + (384 - 236) * 0.05))
+    assert occ.solid.shape == (104, 114)  # 113 columns padded by one solid column to whole 0.1 m cells
+    assert occ.solid[:40, -1].all() and occ.opened_cells == 80 and occ.pocket_cells == 0
+    assert occ.unknown_misread_pixels == 0  # its free_thresh 0.196 reads 205 as unknown already
