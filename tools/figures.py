@@ -33,6 +33,23 @@ def draw_solid_mask(ax, spec, zorder: float = 4) -> None:
     )
 
 
+def map_frame_ticks(ax, spec) -> None:
+    """Tick labels in the map's own frame: the figure is drawn in the world frame (the area's
+    lower-left corner at (0, 0)), and an imported map's ticks read its ROS or GADEN frame (docs/maps.md,
+    "Frame"); a rectangle map's two frames are one."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator
+
+    ox, oy = spec.frame_origin_m
+    if (ox, oy) == (0.0, 0.0):
+        return
+    for axis, extent, offset in ((ax.xaxis, spec.width_m, ox), (ax.yaxis, spec.height_m, oy)):
+        # round values of the map frame, placed where they fall on the world-frame axes
+        ticks = MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]).tick_values(offset, offset + extent)
+        ticks = ticks[(ticks >= offset - 1e-9) & (ticks <= offset + extent + 1e-9)]
+        axis.set_major_locator(FixedLocator(ticks - offset))
+        axis.set_major_formatter(FuncFormatter(lambda v, _, o=offset: f"{v + o:.4g}"))
+
+
 def _draw_map(ax, spec):
     from matplotlib.patches import Rectangle
 
@@ -53,6 +70,7 @@ def _draw_map(ax, spec):
     ax.set_ylim(0, spec.height_m)
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7)
+    map_frame_ticks(ax, spec)
 
 
 def panel_grid(aspect: float, n_panels: int) -> tuple[int, int, float]:
@@ -106,7 +124,9 @@ def _belief_image(ax, grid, spec, log_belief, cmap="Blues"):
 def _marks(ax, mission, record):
     ax.plot(*mission.source_xy, marker="*", ms=13, color="gold", mec="k", zorder=8, label="true source")
     label = "declared" if record.get("declared", True) else "estimate (not declared)"
-    ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label=label)
+    # the record's positions are in the map frame, the figure's data in the world frame
+    declared = mission.spec.to_world_frame(record["declared_xy_m"])
+    ax.plot(*declared, marker="X", ms=10, color="red", mec="k", zorder=8, label=label)
 
 
 def _robot_panel(fig, ax, mission, record, m: int) -> None:
@@ -204,8 +224,9 @@ def swarm_figure(spec, poses: np.ndarray, record: dict, path: str | Path) -> Pat
     for m in range(poses.shape[1]):
         ax.plot(poses[:, m, 0], poses[:, m, 1], color=colors(m % 10), lw=1.2, label=f"robot {m}")
         ax.plot(poses[0, m, 0], poses[0, m, 1], "o", color=colors(m % 10), mec="k", ms=6)
-    ax.plot(*record["true_source_xy_m"], marker="*", ms=14, color="gold", mec="k", zorder=8, label="true source")
-    ax.plot(*record["declared_xy_m"], marker="X", ms=10, color="red", mec="k", zorder=8, label="declared")
+    true_xy, declared = (spec.to_world_frame(record[k]) for k in ("true_source_xy_m", "declared_xy_m"))
+    ax.plot(*true_xy, marker="*", ms=14, color="gold", mec="k", zorder=8, label="true source")
+    ax.plot(*declared, marker="X", ms=10, color="red", mec="k", zorder=8, label="declared")
     ax.set_title(
         f"{spec.name} seed {record['seed']}: {record['method']}, {record['sensors']} — error "
         f"{record['error_m']:.2f} m, {record['iterations']} iterations, {record['t_sim_s']:.0f} s",

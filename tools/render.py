@@ -13,7 +13,7 @@ import numpy as np
 from knowledge.mixing import matched_plume_model
 from swarm.errors import GslError
 from tools.cli import ArgumentParser
-from tools.figures import draw_solid_mask
+from tools.figures import draw_solid_mask, map_frame_ticks
 from tools.mission import assumed_mixing
 from world import filaments
 from world.geometry import rasterize
@@ -49,12 +49,10 @@ def _axes(spec: MapSpec, title: str):
     ax.set_xlim(0, spec.width_m)
     ax.set_ylim(0, spec.height_m)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    if spec.occupancy is not None:  # the axes are the world frame: name the ROS map frame's offset
-        ox, oy = spec.occupancy.origin_x_m, spec.occupancy.origin_y_m
-        ax.set_xlabel(f"x (m); ROS map frame x = x {'-' if ox < 0 else '+'} {abs(ox):g}")
-        ax.set_ylabel(f"y (m); map frame y = y {'-' if oy < 0 else '+'} {abs(oy):g}")
+    frame = "" if spec.frame_origin_m == (0.0, 0.0) else ", map frame"
+    ax.set_xlabel(f"x (m{frame})")
+    ax.set_ylabel(f"y (m{frame})")
+    map_frame_ticks(ax, spec)  # an imported map's ticks read its own frame
     ax.set_title(title)
 
     def draw_geometry():
@@ -221,7 +219,9 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--out", default="out/render", help="output folder")
     parser.add_argument(
-        "--source", default=None, help="source position 'x,y' in m, e.g. -1,2 (default: centre of the source region)"
+        "--source",
+        default=None,
+        help="source position 'x,y' in m in the map's own frame, e.g. -1,2 (default: centre of the source region)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the gas simulation")
     parser.add_argument("--average-s", type=float, default=300.0, help="length of the time average (s)")
@@ -258,9 +258,10 @@ def main(argv: list[str] | None = None) -> int:
             except ValueError:
                 print(f"world-render: --source: expected 'x,y' in m, got {args.source!r}", file=sys.stderr)
                 return 2
+            source = spec.to_world_frame(source)  # given in the map's own frame
             if not spec.is_free(*source):
                 print(
-                    f"world-render: --source: {tuple(source)} is not in free space of map {spec.name!r}",
+                    f"world-render: --source: {args.source} (map frame) is not in free space of map {spec.name!r}",
                     file=sys.stderr,
                 )
                 return 2

@@ -92,6 +92,27 @@ class MapSpec:
         """(ny, nx) of the physics grid."""
         return (round(self.height_m / self.cell_size_m), round(self.width_m / self.cell_size_m))
 
+    @property
+    def frame_origin_m(self) -> tuple[float, float]:
+        """The map frame's position of the world frame's (0, 0): an imported map's own frame (the ROS
+        map_server origin, GADEN's env_min, after the crop to the building) is offset from the
+        world frame the simulation runs in (its area's lower-left corner); (0, 0) for a rectangle
+        map, whose two frames are one. Every coordinate a user reads or writes is in the map frame
+        (docs/maps.md, "Frame")."""
+        if self.occupancy is None:
+            return (0.0, 0.0)
+        return (self.occupancy.origin_x_m, self.occupancy.origin_y_m)
+
+    def to_map_frame(self, xy) -> tuple[float, float]:
+        """A world-frame point (x, y) in the map frame, rounded to 0.1 mm in the world frame first
+        (the record's precision) so that a shift of a recorded value gives the same digits."""
+        ox, oy = self.frame_origin_m
+        return (round(round(float(xy[0]), 4) + ox, 4), round(round(float(xy[1]), 4) + oy, 4))
+
+    def to_world_frame(self, xy) -> np.ndarray:
+        """A map-frame point (x, y) (or an (N, 2) array) in the world frame."""
+        return np.asarray(xy, dtype=float) - np.asarray(self.frame_origin_m)
+
     def content_hash(self) -> str:
         """Hex digest of the map's physical content (the name and description do not count)."""
         content = asdict(replace(self, occupancy=None, wind_file=None))

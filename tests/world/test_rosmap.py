@@ -576,3 +576,13 @@ def test_a_real_slam_map_loads_as_saved():
     assert occ.solid.shape == (104, 114)  # 113 columns padded by one solid column to whole 0.1 m cells
     assert occ.solid[:40, -1].all() and occ.opened_cells == 80 and occ.pocket_cells == 0
     assert occ.unknown_misread_pixels == 0  # its free_thresh 0.196 reads 205 as unknown already
+
+
+def test_the_map_frame_and_the_world_frame_convert_both_ways():
+    spec = load_map(SLAM_OFFICE)
+    assert spec.frame_origin_m == (spec.occupancy.origin_x_m, spec.occupancy.origin_y_m) == pytest.approx((-3.7, -1.4))
+    world = np.array([1.23456, 0.5])
+    assert spec.to_map_frame(world) == (round(1.2346 - 3.7, 4), round(0.5 - 1.4, 4))
+    np.testing.assert_allclose(spec.to_world_frame(spec.to_map_frame(world)), [1.2346, 0.5], atol=1e-12)
+    office = resolve_map("office")
+    assert office.frame_origin_m == (0.0, 0.0) and office.to_map_frame(world) == (1.2346, 0.5)

@@ -82,6 +82,7 @@ class ResultRecord:
     method: str
     sensors: str
     robots: int
+    # positions in the map's own frame (an imported map's ROS or GADEN frame; docs/maps.md "Frame")
     true_source_xy_m: tuple[float, float]
     declared_xy_m: tuple[float, float]  # the lead's declared cell centre (its fused MAP if it never declared)
     error_m: float
@@ -121,6 +122,10 @@ class ResultRecord:
     # against the wind of their most likely plume model); None without anemometers weighing the models
     wind_fit: float | None = None
     bumps: int | None = None  # obstacles the robots' map lacked that they bumped into, summed
+    # the map frame's position of the world frame's (0, 0) (MapSpec.frame_origin_m): the world frame
+    # (the simulation's, the area's lower-left corner) is the map frame minus it; (0, 0) for a
+    # rectangle map
+    frame_origin_m: tuple[float, float] | None = None
     runtime: str | None = None
     config: RecordConfig | None = None
     loop_wall_s: float | None = field(default=None, metadata=_AFTER_COMPOSE)
@@ -347,8 +352,9 @@ def result_record(
     error = float(np.hypot(*(declared - np.asarray(source_xy, dtype=float))))
     per_robot = tuple(int(r.bytes_sent) for r in reports)
     area, covers = credible_region(cfg, lead, source_xy)
-    tx, ty = (round(float(v), 4) for v in source_xy)
-    dx, dy = (round(float(v), 4) for v in declared)
+    truth = resolve_map(cfg.map)  # positions are reported in its own frame
+    tx, ty = truth.to_map_frame(source_xy)
+    dx, dy = truth.to_map_frame(declared)
     return ResultRecord(
         map=cfg.map,
         seed=cfg.seed,
@@ -397,6 +403,7 @@ def result_record(
         model_fit=team_fit(reports, "model_fit"),
         wind_fit=team_fit(reports, "wind_fit"),
         bumps=int(sum(r.bumps for r in reports)),
+        frame_origin_m=truth.frame_origin_m,
         runtime=runtime,
         config=RecordConfig(
             control_period_s=cfg.control_period_s,
