@@ -11,13 +11,13 @@ of the same setting) and ``mismatch.png``. Every number is computed from the CSV
 
 from __future__ import annotations
 
-import argparse
 import csv
 import statistics
 import sys
 from collections import defaultdict
 from pathlib import Path
 
+from tools.cli import ArgumentParser, RawDescriptionHelpFormatter
 from tools.mission.mismatch import KINDS
 from tools.mission.record import WIND_FIT_WARN
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
@@ -214,13 +214,25 @@ def figure(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="gsl-mismatch-report", description=__doc__)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog="gsl-mismatch-report", description=__doc__, formatter_class=RawDescriptionHelpFormatter
+    )
     parser.add_argument("csv", nargs="+", help="gsl-bench CSVs of a --mismatch design")
-    parser.add_argument("--reference", action="append", default=[], help="CSVs of the same settings without a mismatch")
-    parser.add_argument("--out", default="docs/results/mismatch", help="folder for summary.md and mismatch.png")
+    parser.add_argument(
+        "--reference", action="append", default=[], help="CSVs of the same settings without a mismatch (repeatable)"
+    )
+    parser.add_argument(
+        "--out",
+        default="out/mismatch",
+        help="folder for summary.md and mismatch.png (docs/results/mismatch: the committed)",
+    )
     parser.add_argument("--prefix", default="", help="prefix of the two file names (e.g. 'dev-')")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     paths = [Path(p) for p in args.csv]
     refs = [Path(p) for p in args.reference]
     for p in paths + refs:
