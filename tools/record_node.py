@@ -49,6 +49,7 @@ from foxglove.messages import (
     ArrowPrimitive,
     Color,
     CylinderPrimitive,
+    FrameTransform,
     Grid,
     LinePrimitive,
     LinePrimitiveLineType,
@@ -85,6 +86,7 @@ log = logging.getLogger("gsl.record")
 
 QUEUE_LIMIT = 65536
 FRAME = "map"
+WORLD_FRAME = "world"  # an imported map's simulation frame (Recorder.frame)
 LIBRARY = "gsl-swarm swarm-record"
 TRAIL_STEP_M = 0.05  # a trajectory point is added once a robot moved this far
 MAX_TRAIL_POINTS = 20000
@@ -156,8 +158,15 @@ class Recorder:
         live=None,
         grid: BeliefGrid | None = None,
         allocation: AllocationParams | None = None,
+        frame_origin_m: tuple[float, float] = (0.0, 0.0),
     ):
         self.w = writer
+        # an imported map's own frame is "map"; the swarm's positions are in the world frame, offset
+        # from it by frame_origin_m (MapSpec.frame_origin_m): they are drawn in frame "world" and a
+        # FrameTransform map -> world on /tf places them (a rectangle map's one frame is "map")
+        self.frame_origin_m = (float(frame_origin_m[0]), float(frame_origin_m[1]))
+        self.frame = FRAME if self.frame_origin_m == (0.0, 0.0) else WORLD_FRAME
+        self._tf_sent = self.frame == FRAME
         self.wire = wire
         self.keys = wire.keys
         self.shape = tuple(int(v) for v in shape)
@@ -171,7 +180,7 @@ class Recorder:
         self._raw: dict[str, int] = {}
         self._derived: dict[str, int] = {}
         self._schemas = {}
-        for cls in (Grid, SceneUpdate, Log):
+        for cls in (Grid, SceneUpdate, Log) + (() if self._tf_sent else (FrameTransform,)):
             s = cls.get_schema()
             self._schemas[s.name] = writer.register_schema(
                 name=s.name, encoding=SchemaEncoding.Protobuf, data=bytes(s.data)
@@ -237,6 +246,17 @@ class Recorder:
         )
         self.count[key] += 1
         self.bytes[key] += len(payload)
+        if not self._tf_sent:  # once, at the first sample: the map frame's offset
+            self._tf_sent = True
+            ox, oy = self.frame_origin_m
+            tf = FrameTransform(
+                timestamp=_stamp(recv_ns),
+                parent_frame_id=FRAME,
+                child_frame_id=WORLD_FRAME,
+                translation=Vector3(x=ox, y=oy, z=0.0),
+                rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+            self._emit("/tf", "foxglove.FrameTransform", tf, recv_ns)
         kind = self.keys.kind(key)
         if kind is None:
             return  # a key outside the protocol: raw only
@@ -295,7 +315,7 @@ class Recorder:
         nx = self.shape[1]
         return Grid(
             timestamp=_stamp(stamp_ns),
-            frame_id=FRAME,
+            frame_id=self.frame,
             pose=_pose(0.0, 0.0, 0.0),
             column_count=nx,
             cell_size=Vector2(x=self.cell_m, y=self.cell_m),
@@ -351,11 +371,14 @@ class Recorder:
         color = _color(r)
         ts = _stamp(stamp_ns)
         label = f"robot {r} · it {msg.iteration}" + (" · declared" if msg.status == "declared" else "")
-        entities = [_robot_entity(r, x, y, th, label, color, ts), _trajectory_entity(r, trail, color, ts)]
+        entities = [
+            _robot_entity(r, x, y, th, label, color, ts, self.frame),
+            _trajectory_entity(r, trail, color, ts, self.frame),
+        ]
         gx, gy = (float(v) for v in msg.goal_xy[:2])
         deletions = []
         if math.isfinite(gx) and math.isfinite(gy):
-            entities.append(_goal_entity(r, gx, gy, color, ts))
+            entities.append(_goal_entity(r, gx, gy, color, ts, self.frame))
             self.goals_shown.add(r)
         elif r in self.goals_shown:  # the robot has no goal any more: take its marker away
             self.goals_shown.discard(r)
@@ -373,7 +396,7 @@ class Recorder:
         red = Color(r=0.9, g=0.1, b=0.1, a=1.0)
         ent = SceneEntity(
             timestamp=_stamp(stamp_ns),
-            frame_id=FRAME,
+            frame_id=self.frame,
             id="source",
             cylinders=[
                 CylinderPrimitive(
@@ -391,7 +414,7 @@ class Recorder:
                     font_size=14.0,
                     scale_invariant=True,
                     color=red,
-                    text=f"true source ({sx:.2f}, {sy:.2f})",
+                    text=f"true source ({sx + self.frame_origin_m[0]:.2f}, {sy + self.frame_origin_m[1]:.2f})",
                 )
             ],
         )
@@ -447,6 +470,13 @@ def _stamp(t_ns: int):
     return Timestamp(sec=int(t_ns // 1_000_000_000), nsec=int(t_ns % 1_000_000_000))
 
 
+def _frame_origin(config) -> tuple[float, float]:
+    """The map frame's offset of the mission's truth map (MapSpec.frame_origin_m)."""
+    from world.maps import resolve_map
+
+    return resolve_map(config.map).frame_origin_m
+
+
 def _pose(x: float, y: float, theta: float):
     return Pose(
         position=Vector3(x=x, y=y, z=0.0),
@@ -459,11 +489,11 @@ def _color(r: int, alpha: float = 1.0):
     return Color(r=red, g=green, b=blue, a=alpha)
 
 
-def _robot_entity(r: int, x: float, y: float, th: float, label: str, color, ts) -> SceneEntity:
+def _robot_entity(r: int, x: float, y: float, th: float, label: str, color, ts, frame: str = FRAME) -> SceneEntity:
     """Robot ``r`` at pose (x, y, th): an arrow, a sphere and a label."""
     return SceneEntity(
         timestamp=ts,
-        frame_id=FRAME,
+        frame_id=frame,
         id=f"robot/{r}",
         arrows=[
             ArrowPrimitive(
@@ -489,11 +519,11 @@ def _robot_entity(r: int, x: float, y: float, th: float, label: str, color, ts) 
     )
 
 
-def _trajectory_entity(r: int, trail: list[tuple[float, float]], color, ts) -> SceneEntity:
+def _trajectory_entity(r: int, trail: list[tuple[float, float]], color, ts, frame: str = FRAME) -> SceneEntity:
     """Robot ``r``'s trail as a line strip."""
     return SceneEntity(
         timestamp=ts,
-        frame_id=FRAME,
+        frame_id=frame,
         id=f"trajectory/{r}",
         lines=[
             LinePrimitive(
@@ -507,11 +537,11 @@ def _trajectory_entity(r: int, trail: list[tuple[float, float]], color, ts) -> S
     )
 
 
-def _goal_entity(r: int, gx: float, gy: float, color, ts) -> SceneEntity:
+def _goal_entity(r: int, gx: float, gy: float, color, ts, frame: str = FRAME) -> SceneEntity:
     """Robot ``r``'s goal at (gx, gy): a translucent sphere and a label."""
     return SceneEntity(
         timestamp=ts,
-        frame_id=FRAME,
+        frame_id=frame,
         id=f"goal/{r}",
         spheres=[SpherePrimitive(pose=_pose(gx, gy, 0.0), size=Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.6))],
         texts=[
@@ -569,6 +599,7 @@ def record_main(argv: list[str] | None = None) -> int:
                 live,
                 grid=grid,
                 allocation=config.robot.allocation if regions else None,
+                frame_origin_m=_frame_origin(config),
             )
             failed = _record_until_stopped(rec, inbox, stop, settings, keys, config, out)
             _drain(rec, inbox)  # what the callbacks queued before the close

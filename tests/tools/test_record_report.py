@@ -711,3 +711,42 @@ def test_report_of_a_small_synthetic_recording(tmp_path, wire, capsys):
     assert [d["id"] for d in scene[-1]["deletions"]] == ["goal/0"]  # no goal any more
     assert "declared" in scene[-1]["entities"][0]["texts"][0]["text"]
     assert len(scene[-1]["entities"][1]["lines"][0]["points"]) == 3
+
+
+def test_an_imported_maps_recording_draws_in_its_world_frame_placed_by_a_transform(tmp_path, wire):
+    """With a map-frame offset (an imported map), the views are in frame "world" and one
+    FrameTransform map -> world on /tf places them; a rectangle map's views stay in "map"."""
+    from mcap.writer import CompressionType, Writer
+
+    from tools.record_node import Recorder
+
+    grid = belief_grid(resolve_map("office"), 0.2)
+    t = 1_700_000_000_000_000_000
+    frames = {}
+    for origin, name in (((-2.0, -1.5), "imported"), ((0.0, 0.0), "plain")):
+        path = tmp_path / f"{name}.mcap"
+        with open(path, "wb") as f:
+            w = Writer(f, compression=CompressionType.ZSTD)
+            w.start()
+            rec = Recorder(w, wire, grid.shape, grid.cell_size_m, 2, grid=grid, frame_origin_m=origin)
+            state = StateMessage(0, 1, 0.2, 1, np.array([1.0, 1.0, 0.5]), np.array([np.nan, np.nan]), "searching")
+            for i in range(2):
+                rec.sample(wire.key_for(state), wire.encode(state, stamp_ns=t + i), t + i)
+            w.finish()
+        summary, _, msgs = _read(path)
+        schemas = {sc.name: sc for sc in summary.schemas.values()}
+        scene = ProtoSchema(schemas["foxglove.SceneUpdate"].data)
+        frames[name] = {
+            e["frame_id"]
+            for _, c, m in msgs
+            if c.topic == "/scene"
+            for e in scene.decode("foxglove.SceneUpdate", m.data)["entities"]
+        }
+        tfs = [m for _, c, m in msgs if c.topic == "/tf"]
+        if name == "plain":
+            assert not tfs and "foxglove.FrameTransform" not in schemas
+            continue
+        tf = ProtoSchema(schemas["foxglove.FrameTransform"].data).decode("foxglove.FrameTransform", tfs[0].data)
+        assert len(tfs) == 1 and (tf["parent_frame_id"], tf["child_frame_id"]) == ("map", "world")
+        assert (tf["translation"]["x"], tf["translation"]["y"]) == (-2.0, -1.5)
+    assert frames == {"imported": {"world"}, "plain": {"map"}}
