@@ -28,7 +28,7 @@ from world.cache import content_key, json_default
 from world.geometry import OUTLET, rasterize
 from world.maps import MapSpec, load_map
 
-IMPORTER_VERSION = "gaden-import-1"
+IMPORTER_VERSION = "gaden-import-2"
 _WALL_ALONG = {"west": "y", "east": "y", "south": "x", "north": "x"}
 
 
@@ -62,48 +62,53 @@ def _runs(kind: np.ndarray, value: int) -> list[tuple[int, int]]:
     return list(zip(d[::2].tolist(), d[1::2].tolist(), strict=True))
 
 
-def _main_label(codes: np.ndarray, region: tuple[float, ...], origin: tuple[float, float], cell: float) -> np.ndarray:
-    """The free cells (codes 0/2) connected to the source region's cells."""
-    from scipy import ndimage
-
-    labels, _ = ndimage.label(codes != gaden.OBSTACLE)
+def _region_cells(region: tuple[float, ...], origin: tuple[float, float], cell: float) -> tuple[slice, slice]:
     i0, i1 = int((region[0] - origin[0]) / cell), int(np.ceil((region[2] - origin[0]) / cell))
     j0, j1 = int((region[1] - origin[1]) / cell), int(np.ceil((region[3] - origin[1]) / cell))
-    inside = labels[max(j0, 0) : max(j1, 0), max(i0, 0) : max(i1, 0)]
-    inside = inside[inside > 0]
-    if inside.size == 0:
-        raise gaden.GadenError("--source-region", "covers no free cell of the slice")
-    return labels == np.bincount(inside).argmax()
+    return slice(max(j0, 0), max(j1, 0)), slice(max(i0, 0), max(i1, 0))
 
 
-def openings(sl: gaden.Slice, origin: tuple[float, float], cell: float, region: tuple[float, ...]) -> dict:
-    """{"inlets": [...], "outlets": [...]} as TOML tables in the map frame: runs of inlet / outlet
-    boundary faces (gaden.boundary_kinds) onto the free space of the source region; inlets carry
-    the mean inflow speed of their faces."""
-    kinds = gaden.boundary_kinds(sl)
-    main = _main_label(sl.codes, region, origin, cell)
-    edge = {
-        "west": (main[:, 0], sl.u[:, 0]),
-        "east": (main[:, -1], -sl.u[:, -1]),
-        "south": (main[0, :], sl.v[0, :]),
-        "north": (main[-1, :], -sl.v[-1, :]),
-    }
+def building(sl: gaden.Slice, origin: tuple[float, float], cell: float, region: tuple[float, ...]) -> gaden.Building:
+    """The slice cropped to the free space of the source region, with its openings (gaden.find_openings)."""
+    main = gaden.reachable(sl.codes, _region_cells(region, origin, cell))
+    return gaden.find_openings(sl, main)
+
+
+def openings(b: gaden.Building, origin: tuple[float, float], cell: float) -> dict:
+    """{"inlets": [...], "outlets": [...]} as TOML tables in the map frame (``origin``: the crop's
+    lower-left corner): runs of inlet / outlet boundary faces of the building; inlets carry the
+    mean inflow speed of their faces."""
     out: dict[str, list[dict]] = {"inlets": [], "outlets": []}
-    for wall, kind in kinds.items():
-        connected, inward = edge[wall]
-        kind = np.where(connected, kind, 0)
+    for wall in gaden.WALLS:
+        kind = b.kinds[wall]
+        inward = gaden._inward(b.slice, wall, 0)
         off = origin[1] if _WALL_ALONG[wall] == "y" else origin[0]
         for group, value in (("inlets", 1), ("outlets", OUTLET)):
-            for a, b in _runs(kind, value):
-                t = {"wall": wall, "start_m": round(off + a * cell, 9), "end_m": round(off + b * cell, 9)}
+            for a, e in _runs(kind, value):
+                t = {"wall": wall, "start_m": round(off + a * cell, 9), "end_m": round(off + e * cell, 9)}
                 if group == "inlets":
-                    t["speed_mps"] = round(float(inward[a:b].mean()), 9)
+                    t["speed_mps"] = round(float(inward[a:e].mean()), 9)
                 out[group].append(t)
-    height = f"at z = {sl.z_m:.3f} m (layer {sl.layer})"
+    height = f"at z = {b.slice.z_m:.3f} m (layer {b.slice.layer})"
+    found = b.found
     if not out["inlets"]:
-        raise gaden.GadenError("<slice>", f"no inflow through the domain boundary {height}: nothing to feed the plume")
+        inside = ""
+        if found["interior_inlet_faces"]:
+            inside = (
+                f" ({found['interior_inlet_faces']} inlet faces lie inside the building, on wall faces that are "
+                "not on its bounding box; the map holds openings on the area's boundary only)"
+            )
+        raise gaden.GadenError(
+            "<slice>", f"no inflow through the building's boundary {height}: nothing to feed the plume{inside}"
+        )
     if not out["outlets"]:
-        raise gaden.GadenError("<slice>", f"no outlet cell or outflow on the domain boundary {height}")
+        inside = ""
+        if found["interior_outlet_cells"]:
+            inside = (
+                f" ({found['interior_outlet_cells']} outlet cells lie inside the building, away from its bounding "
+                "box; the map holds openings on the area's boundary only)"
+            )
+        raise gaden.GadenError("<slice>", f"no outlet cell or outflow on the building's boundary {height}{inside}")
     return out
 
 
@@ -159,15 +164,29 @@ def _cached(out: Path, key: str) -> dict | None:
     return meta
 
 
-def _frame_lines(occ: gaden.Occupancy3D, sl: gaden.Slice, wind: gaden.Wind3D) -> list[str]:
-    (x0, y0, _), (nx, ny, _), c = occ.env_min, occ.num_cells, occ.cell_size_m
-    return [
+def _frame_lines(
+    occ: gaden.Occupancy3D, sl: gaden.Slice, wind: gaden.Wind3D, origin: tuple[float, float], b: gaden.Building
+) -> list[str]:
+    (x0, y0, _), c = occ.env_min, occ.cell_size_m
+    ny, nx = sl.codes.shape
+    if origin == (x0, y0) and sl.codes.shape == (occ.num_cells[1], occ.num_cells[0]):
+        frame = ["GADEN's", f"env_min ({x0}, {y0})"]
+    else:
+        frame = ["the corner", f"({origin[0]}, {origin[1]}) of the crop to the building (GADEN's env_min ({x0}, {y0}))"]
+    lines = [
         f"Imported from GADEN by world-import-gaden ({IMPORTER_VERSION}): {occ.path.name} + {wind.fmt} wind",
         f"({', '.join(p.name for p in wind.paths)}), sliced at z = {sl.z_m:.3f} m (layer {sl.layer}).",
-        "Frame: GADEN's, in m. Every coordinate below is in it; the world frame's (0, 0) is GADEN's",
-        f"env_min ({x0}, {y0}), the area {nx * c:.3f} x {ny * c:.3f} m on {c} m cells.",
+        f"Frame: GADEN's, in m. Every coordinate below is in it; the world frame's (0, 0) is {frame[0]}",
+        f"{frame[1]}, the area {nx * c:.3f} x {ny * c:.3f} m on {c} m cells.",
         "The wind is read from the .npz (no LBM solve); its projection's figures are in the _gaden.json.",
     ]
+    f = b.found
+    if f["interior_inlet_faces"] or f["interior_outlet_cells"]:
+        lines.append(
+            f"Not imported (inside the building, off its boundary): {f['interior_inlet_faces']} inlet faces, "
+            f"{f['interior_outlet_cells']} outlet cells (free air here)."
+        )
+    return lines
 
 
 def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
@@ -184,31 +203,44 @@ def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
         return meta, True
     occ = gaden.read_occupancy(files[0])
     wind = gaden.read_wind(root, args.wind_index, occ)
-    sl = gaden.slice_at(occ, wind, args.height)
-    origin, cell = (occ.env_min[0], occ.env_min[1]), occ.cell_size_m
-    ops = openings(sl, origin, cell, regions["source_region"])
+    full = gaden.slice_at(occ, wind, args.height)
+    cell = occ.cell_size_m
+    b = building(full, (occ.env_min[0], occ.env_min[1]), cell, regions["source_region"])
+    sl = b.slice
+    j0, _, i0, _ = b.window
+    origin = (round(occ.env_min[0] + i0 * cell, 9), round(occ.env_min[1] + j0 * cell, 9))
+    ops = openings(b, origin, cell)
     out.parent.mkdir(parents=True, exist_ok=True)
     stem = out.with_suffix("")
     write_ros_map(stem, sl, origin, cell)
-    header = _frame_lines(occ, sl, wind)
+    header = _frame_lines(occ, sl, wind, origin, b)
     write_toml(out, out.stem, header, cell, ops, regions, None)
     spec = load_map(out)  # the map's own validation and final mask (pockets filled)
     field, report = gaden.project_slice(rasterize(spec), sl)
-    meta = _sidecar(occ, sl, wind, spec, report, files, key)
+    meta = _sidecar(occ, sl, wind, spec, report, files, key, origin, b)
+    w_in, w_out = gaden.vertical_exchange(occ, wind, sl.layer, b.window, b.main)
+    meta["slice"]["w_exchange_in_m2ps"], meta["slice"]["w_exchange_out_m2ps"] = w_in, w_out
+    vertical = (
+        f"the 3-D flow's vertical exchange at the slice (-dw/dz): {w_in:.4g} m2/s arrive from above/below, "
+        f"{w_out:.4g} m2/s leave"
+    )
     wind_name = f"{out.stem}_wind.npz"
     _save_wind(out.parent / wind_name, field, meta)
     figures = f"projection: relative L2 change {report.relative_l2_change:.4g}, mean angle change "
     figures += (
         f"{report.mean_angle_change_deg:.3g} deg, relative divergence after {report.relative_divergence_after:.2e}"
     )
-    write_toml(out, out.stem, [*header, figures], cell, ops, regions, wind_name)
+    lines = [*header, figures, report.vertical_line(), vertical]
+    write_toml(out, out.stem, lines, cell, ops, regions, wind_name)
     outputs = [f"{out.stem}.pgm", f"{out.stem}.yaml", wind_name, out.name]
     meta["outputs_sha256"] = {rel: _sha256(out.parent / rel) for rel in outputs}
     out.with_name(f"{out.stem}_gaden.json").write_text(json.dumps(meta, indent=2, default=json_default) + "\n")
     return meta, False
 
 
-def _sidecar(occ, sl, wind, spec: MapSpec, report: gaden.ProjectionReport, files: list[Path], key: str) -> dict:
+def _sidecar(
+    occ, sl, wind, spec: MapSpec, report: gaden.ProjectionReport, files: list[Path], key: str, origin, b
+) -> dict:
     free = sl.codes != gaden.OBSTACLE
     horiz = float(np.hypot(sl.u, sl.v)[free].mean()) if free.any() else 0.0
     return {
@@ -219,9 +251,14 @@ def _sidecar(occ, sl, wind, spec: MapSpec, report: gaden.ProjectionReport, files
         "frame": {
             "name": "GADEN",
             "units": "m",
-            "world_origin_in_frame_m": [occ.env_min[0], occ.env_min[1]],
+            "world_origin_in_frame_m": [origin[0], origin[1]],
             "cell_size_m": occ.cell_size_m,
             "shape_ny_nx": list(spec.shape),
+        },
+        "building": {
+            "crop_cells_j0_j1_i0_i1": list(b.window),
+            "wall_ring": {k: bool(v) for k, v in b.ring.items()},
+            **b.found,
         },
         "slice": {"layer": sl.layer, "z_m": sl.z_m, "mean_abs_w_over_mean_horizontal_speed": _ratio(sl, free, horiz)},
         "outlet_cells_in_slice": int(np.count_nonzero(sl.codes == gaden.OUTLET_CELL)),
@@ -270,6 +307,18 @@ def main(argv: list[str] | None = None) -> int:
         f"wind {meta['wind_format']}, slice z = {meta['slice']['z_m']:.3f} m; projection changed the wind by "
         f"{p['relative_l2_change']:.4g} (relative L2), {p['mean_angle_change_deg']:.3g} deg mean angle; "
         f"relative divergence {p['relative_divergence_before']:.2e} -> {p['relative_divergence_after']:.2e}"
+    )
+    print(gaden.ProjectionReport(**p).vertical_line())
+    s = meta["slice"]
+    print(
+        f"the 3-D flow's vertical exchange at the slice (-dw/dz): {s['w_exchange_in_m2ps']:.4g} m2/s arrive from "
+        f"above/below, {s['w_exchange_out_m2ps']:.4g} m2/s leave"
+    )
+    f = meta["building"]
+    print(
+        f"building: cropped to cells {f['crop_cells_j0_j1_i0_i1']} (j0, j1, i0, i1), {f['cells_outside_crop']} cells "
+        f"outside, {f['unreachable_free_cells']} unreachable free cells made solid; not imported (inside the "
+        f"building): {f['interior_inlet_faces']} inlet faces, {f['interior_outlet_cells']} outlet cells"
     )
     return 0
 

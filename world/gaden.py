@@ -327,6 +327,178 @@ def boundary_kinds(sl: Slice, rel_tol: float = 1e-3) -> dict[str, np.ndarray]:
     return out
 
 
+# an inlet on an interior wall face (GADEN does not mark inlets): the wind of the free cell in front
+# of the face points away from it with at least this fraction of the slice's 99th-percentile
+# horizontal speed, and mostly along the face's normal (this fraction of the cell's horizontal
+# speed); the nearest-CFD-cell wind next to a plain wall is mostly tangential and slow
+INLET_MIN_SPEED_FRACTION = 0.2
+INLET_MIN_NORMAL_FRACTION = 0.5
+WALLS = ("west", "east", "south", "north")
+
+
+def _line(wall: str, k: int) -> tuple[slice | int, slice | int]:
+    """Index of the k-th cell line from ``wall`` in a [y, x] array."""
+    every = slice(None)
+    if wall == "west":
+        return every, k
+    if wall == "east":
+        return every, -1 - k
+    if wall == "south":
+        return k, every
+    return -1 - k, every
+
+
+def _inward(sl: Slice, wall: str, k: int) -> np.ndarray:
+    """The velocity component pointing away from ``wall`` into the area, on the k-th line from it."""
+    comp, sign = {"west": (sl.u, 1.0), "east": (sl.u, -1.0), "south": (sl.v, 1.0), "north": (sl.v, -1.0)}[wall]
+    return sign * comp[_line(wall, k)]
+
+
+def reachable(codes: np.ndarray, region_cells: tuple[slice, slice], what: str = "--source-region") -> np.ndarray:
+    """The free cells (codes 0/2, 4-connected) connected to the cells of ``region_cells`` [rows, cols]."""
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(codes != OBSTACLE)
+    inside = labels[region_cells]
+    inside = inside[inside > 0]
+    if inside.size == 0:
+        raise GadenError(what, "covers no free cell of the slice")
+    return labels == np.bincount(inside).argmax()
+
+
+@dataclass(frozen=True)
+class Building:
+    """The slice cropped to the building and its openings.
+
+    slice: the cropped slice [y, x], free cells not connected to ``main`` made obstacle and the
+    openings carved through the crop's wall ring (their cells free or outlet, with the wind of the
+    free cell inside); window: (j0, j1, i0, i1) of the crop in the uncropped slice; main: the
+    reachable free cells of the crop; kinds: the boundary faces' kinds per wall (WALL / INLET /
+    OUTLET); ring: per wall, whether the crop kept a ring of wall cells there (False: the free space
+    reaches GADEN's domain boundary); found: what was found where (counts, fluxes) for the report."""
+
+    slice: Slice
+    window: tuple[int, int, int, int]
+    main: np.ndarray
+    kinds: dict[str, np.ndarray]
+    ring: dict[str, bool]
+    found: dict
+
+
+def crop_to_building(sl: Slice, main: np.ndarray) -> tuple[Slice, np.ndarray, tuple[int, int, int, int], dict]:
+    """The slice cut to the box of the reachable free space ``main`` and one ring of the wall cells
+    around it (clipped to the domain), free cells outside ``main`` made obstacle."""
+    ny, nx = sl.codes.shape
+    rows, cols = np.flatnonzero(main.any(axis=1)), np.flatnonzero(main.any(axis=0))
+    j0, j1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, ny)
+    i0, i1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, nx)
+    ring = {"west": i0 < cols[0], "east": i1 > cols[-1] + 1, "south": j0 < rows[0], "north": j1 > rows[-1] + 1}
+    codes = np.where(main | (sl.codes == OBSTACLE), sl.codes, OBSTACLE).astype(np.int8)
+    win = (slice(j0, j1), slice(i0, i1))
+    cropped = Slice(sl.layer, sl.z_m, codes[win].copy(), sl.u[win].copy(), sl.v[win].copy(), sl.w[win].copy())
+    return cropped, main[win].copy(), (j0, j1, i0, i1), ring
+
+
+def find_openings(sl: Slice, main: np.ndarray, rel_tol: float = 1e-3) -> Building:
+    """Openings on every free/solid interface of the slice, the crop to the building, and the
+    openings the map can hold (on the area's boundary) carved through the crop's wall ring.
+
+    Where the free space reaches GADEN's domain boundary (the box of a scenario written as a box)
+    the boundary cells keep the rules of :func:`boundary_kinds`. Elsewhere the crop leaves one ring
+    of wall cells; behind it, a free cell whose wind leaves the wall face (INLET_MIN_*) is an inlet,
+    an outlet cell (code 2) an outlet, and the ring cell in front of it is opened (the opening's
+    face moves out by that one cell). Inlet faces and outlet cells inside the area are counted in
+    ``found`` and not opened: the map's openings are segments of the area's boundary."""
+    total_cells = int(sl.codes.size)
+    cut, main_c, window, ring = crop_to_building(sl, main)
+    codes, u, v, w = cut.codes.copy(), cut.u.copy(), cut.v.copy(), cut.w.copy()
+    free_main = main_c & (codes == FREE)
+    speed = np.hypot(cut.u, cut.v)
+    ref = float(np.percentile(speed[free_main], 99)) if free_main.any() else 0.0
+    edge_kinds = boundary_kinds(cut, rel_tol)
+    kinds: dict[str, np.ndarray] = {}
+    for wall in WALLS:
+        if not ring[wall]:
+            kinds[wall] = np.where(main_c[_line(wall, 0)], edge_kinds[wall], WALL).astype(np.int8)
+            continue
+        inner = _line(wall, 1)
+        inward = _inward(cut, wall, 1)
+        inlet = free_main[inner] & (inward >= INLET_MIN_SPEED_FRACTION * ref)
+        inlet &= inward >= INLET_MIN_NORMAL_FRACTION * speed[inner]
+        outlet = main_c[inner] & (cut.codes[inner] == OUTLET_CELL)
+        # the ends of the line are the boundary cells of the walls across, when those have no ring
+        ends = ("west", "east") if wall in ("south", "north") else ("south", "north")
+        for end, k in zip(ends, (0, -1), strict=True):
+            if not ring[end]:
+                inlet[k] = outlet[k] = False
+        kind = np.full(inlet.shape, WALL, dtype=np.int8)
+        kind[inlet] = 1  # INLET
+        kind[outlet] = OUTLET
+        kinds[wall] = kind
+        edge = _line(wall, 0)
+        opened = kind != WALL
+        for arr, src in ((u, cut.u), (v, cut.v), (w, cut.w)):
+            arr[edge] = np.where(opened, src[inner], arr[edge])
+        codes[edge] = np.where(inlet, FREE, np.where(outlet, OUTLET_CELL, codes[edge]))
+        main_c[edge] |= opened
+    carved = Slice(cut.layer, cut.z_m, codes, u, v, w)
+    found = _interior_openings(carved, main_c, kinds, ref)
+    unreachable = cut.codes != sl.codes[window[0] : window[1], window[2] : window[3]]
+    found["cells_outside_crop"] = total_cells - int(codes.size)
+    found["unreachable_free_cells"] = int(np.count_nonzero(unreachable))
+    found["inlet_speed_reference_mps"] = ref
+    return Building(carved, window, main_c, kinds, ring, found)
+
+
+def _interior_openings(sl: Slice, main: np.ndarray, kinds: dict[str, np.ndarray], ref: float) -> dict:
+    """Inlet faces on wall faces inside the area and outlet cells not reaching an outlet face."""
+    from scipy import ndimage
+
+    h_free = main & (sl.codes == FREE)
+    solid = sl.codes == OBSTACLE
+    speed = np.hypot(sl.u, sl.v)
+    faces, flux = 0, 0.0
+    # (solid neighbour shifted onto the cell, the velocity component pointing away from it)
+    for nb, away in (
+        (np.pad(solid, ((0, 0), (1, 0)))[:, :-1], sl.u),  # wall to the west
+        (np.pad(solid, ((0, 0), (0, 1)))[:, 1:], -sl.u),  # to the east
+        (np.pad(solid, ((1, 0), (0, 0)))[:-1, :], sl.v),  # to the south
+        (np.pad(solid, ((0, 1), (0, 0)))[1:, :], -sl.v),  # to the north
+    ):
+        hit = h_free & nb & (away >= INLET_MIN_SPEED_FRACTION * ref) & (away >= INLET_MIN_NORMAL_FRACTION * speed)
+        faces += int(hit.sum())
+        flux += float(away[hit].sum())
+    outlet_cells = main & (sl.codes == OUTLET_CELL)
+    labels, n = ndimage.label(outlet_cells)
+    on_edge = set()
+    for wall in WALLS:
+        lab = labels[_line(wall, 0)]
+        on_edge |= set(lab[(kinds[wall] == OUTLET) & (lab > 0)].tolist())
+    interior = np.isin(labels, [k for k in range(1, n + 1) if k not in on_edge])
+    return {
+        "interior_inlet_faces": faces,
+        "interior_inlet_speed_sum_mps": flux,
+        "interior_outlet_cells": int(np.count_nonzero(interior)),
+    }
+
+
+def vertical_exchange(occ: Occupancy3D, wind: Wind3D, layer: int, window: tuple[int, int, int, int], main: np.ndarray):
+    """The 3-D flow's vertical exchange at ``layer`` on the cells ``main`` of the crop ``window``:
+    (Σ max(−∂w/∂z, 0)·h², Σ max(∂w/∂z, 0)·h²) in m²/s per metre of height — the air arriving from
+    and leaving to the layers above and below, by central differences (one-sided at the grid's
+    ends; 0 where a neighbouring layer's cell is solid)."""
+    h = occ.cell_size_m
+    nz = occ.num_cells[2]
+    lo, hi = max(layer - 1, 0), min(layer + 1, nz - 1)
+    j0, j1, i0, i1 = window
+    w = wind.w[:, i0:i1, j0:j1].transpose(0, 2, 1)  # [z, y, x] of the crop
+    fluid = (occ.codes[:, i0:i1, j0:j1] != OBSTACLE).transpose(0, 2, 1)
+    ok = main & fluid[lo] & fluid[hi] & (hi > lo)
+    dwdz = np.where(ok, (w[hi] - w[lo]) / max((hi - lo) * h, 1e-300), 0.0)
+    area = h * h
+    return float(-dwdz[dwdz < 0].sum() * area) + 0.0, float(dwdz[dwdz > 0].sum() * area) + 0.0
+
+
 def initial_faces(grid: Grid, sl: Slice) -> tuple[np.ndarray, np.ndarray]:
     """Face velocities of the slice before projection: the mean of the two cell centres on faces
     between free cells, the boundary cell's normal velocity on inlet and outlet faces, 0 elsewhere."""
@@ -354,12 +526,27 @@ class ProjectionReport:
     p95_angle_change_deg: float
     relative_divergence_before: float
     relative_divergence_after: float
+    # the slice's exchange with the layers above and below, as the 2-D divergence of the faces before
+    # projection shows it: Σ max(div, 0)·h² (air arriving vertically) and Σ max(−div, 0)·h² (air
+    # leaving), m²/s per metre of height, and the inflow through the openings for scale
+    vertical_sources_m2ps: float = 0.0
+    vertical_sinks_m2ps: float = 0.0
+    opening_inflow_m2ps: float = 0.0
 
     def line(self) -> str:
         return (
             f"projection changed the wind by {self.relative_l2_change:.3%} (relative L2), "
             f"angle by {self.mean_angle_change_deg:.2f} deg mean / {self.p95_angle_change_deg:.2f} deg p95; "
             f"relative divergence {self.relative_divergence_before:.2e} -> {self.relative_divergence_after:.2e}"
+        )
+
+    def vertical_line(self) -> str:
+        q = max(self.opening_inflow_m2ps, 1e-300)
+        return (
+            f"2-D divergence removed by the projection (the vertical exchange, and the nearest-cell noise): "
+            f"{self.vertical_sources_m2ps:.4g} m2/s in, {self.vertical_sinks_m2ps:.4g} m2/s out "
+            f"({self.vertical_sources_m2ps / q:.1%} and {self.vertical_sinks_m2ps / q:.1%} of the "
+            f"{self.opening_inflow_m2ps:.4g} m2/s through the openings)"
         )
 
 
@@ -390,12 +577,16 @@ def project_slice(grid: Grid, sl: Slice) -> tuple[WindField, ProjectionReport]:
     norm0 = math.sqrt(float((u0**2).sum() + (v0**2).sum()))
     change = math.sqrt(float(((u - u0) ** 2).sum() + ((v - v0) ** 2).sum()))
     angles = _angle_changes(before, after)
+    div_area = before.divergence_per_s()[~grid.solid] * grid.cell_size_m**2
     report = ProjectionReport(
         relative_l2_change=change / max(norm0, 1e-300),
         mean_angle_change_deg=float(angles.mean()) if angles.size else 0.0,
         p95_angle_change_deg=float(np.percentile(angles, 95)) if angles.size else 0.0,
         relative_divergence_before=relative_divergence(before),
         relative_divergence_after=relative_divergence(after),
+        vertical_sources_m2ps=float(div_area[div_area > 0].sum()),
+        vertical_sinks_m2ps=float(-div_area[div_area < 0].sum()),
+        opening_inflow_m2ps=before.boundary_fluxes_m2ps()[0],
     )
     return after, report
 
