@@ -28,7 +28,8 @@ from world.cache import content_key, json_default
 from world.geometry import OUTLET, rasterize
 from world.maps import MapSpec, load_map
 
-IMPORTER_VERSION = "gaden-import-2"
+IMPORTER_VERSION = "gaden-import-3"
+CFD_FORMAT = "paraview-csv"  # world-import-cfd's wind (tools/cfd_import.py)
 _WALL_ALONG = {"west": "y", "east": "y", "south": "x", "north": "x"}
 
 
@@ -136,7 +137,8 @@ def write_toml(path: Path, name: str, header: list[str], cell: float, ops: dict,
     lines.append(f'occupancy = "{path.stem}.yaml"\n')
     if wind is not None:
         lines.append(f'wind = "{wind}"\n')
-    lines.append(f"\n[area]\ncell_size_m = {cell!r}\n")
+    # a GADEN cell is an obstacle of the model, not a SLAM speckle: nothing is cleaned (a table leg stays)
+    lines.append(f"\n[area]\ncell_size_m = {cell!r}\nspeckle_max_px = 0\n")
     for group in ("inlets", "outlets"):
         lines += [_toml_table(group, t, True) for t in ops[group]]
     for key in ("source_region", "start_region"):
@@ -173,8 +175,9 @@ def _frame_lines(
         frame = ["GADEN's", f"env_min ({x0}, {y0})"]
     else:
         frame = ["the corner", f"({origin[0]}, {origin[1]}) of the crop to the building (GADEN's env_min ({x0}, {y0}))"]
+    source = "a CFD export by world-import-cfd" if wind.fmt == CFD_FORMAT else "GADEN by world-import-gaden"
     lines = [
-        f"Imported from GADEN by world-import-gaden ({IMPORTER_VERSION}): {occ.path.name} + {wind.fmt} wind",
+        f"Imported from {source} ({IMPORTER_VERSION}): {occ.path.name} + {wind.fmt} wind",
         f"({', '.join(p.name for p in wind.paths)}), sliced at z = {sl.z_m:.3f} m (layer {sl.layer}).",
         f"Frame: GADEN's, in m. Every coordinate below is in it; the world frame's (0, 0) is {frame[0]}",
         f"{frame[1]}, the area {nx * c:.3f} x {ny * c:.3f} m on {c} m cells.",
@@ -192,8 +195,7 @@ def _frame_lines(
 def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
     """Import (or reuse) the scenario; returns the sidecar's content and whether it was cached."""
     root, out = Path(args.scenario_dir), Path(args.out)
-    regions = {"source_region": _region(args.source_region, "--source-region")}
-    regions["start_region"] = _region(args.start_region, "--start-region")
+    regions = regions_of(args)
     if not root.is_dir():
         raise gaden.GadenError(root, "not a folder")
     files = input_files(root, args.wind_index)
@@ -203,7 +205,28 @@ def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
         return meta, True
     occ = gaden.read_occupancy(files[0])
     wind = gaden.read_wind(root, args.wind_index, occ)
-    full = gaden.slice_at(occ, wind, args.height)
+    return write_map(occ, wind, files, key, args.height, regions, out, {}), False
+
+
+def regions_of(args: argparse.Namespace) -> dict[str, tuple[float, float, float, float]]:
+    regions = {"source_region": _region(args.source_region, "--source-region")}
+    regions["start_region"] = _region(args.start_region, "--start-region")
+    return regions
+
+
+def write_map(
+    occ: gaden.Occupancy3D,
+    wind: gaden.Wind3D,
+    files: list[Path],
+    key: str,
+    height_m: float,
+    regions: dict,
+    out: Path,
+    extra: dict,
+) -> dict:
+    """Slice, crop, openings, projection and the written map (TOML, image, YAML, wind, sidecar with
+    ``extra`` merged in) of one occupancy and wind; returns the sidecar's content."""
+    full = gaden.slice_at(occ, wind, height_m)
     cell = occ.cell_size_m
     b = building(full, (occ.env_min[0], occ.env_min[1]), cell, regions["source_region"])
     sl = b.slice
@@ -217,7 +240,7 @@ def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
     write_toml(out, out.stem, header, cell, ops, regions, None)
     spec = load_map(out)  # the map's own validation and final mask (pockets filled)
     field, report = gaden.project_slice(rasterize(spec), sl)
-    meta = _sidecar(occ, sl, wind, spec, report, files, key, origin, b)
+    meta = _sidecar(occ, sl, wind, spec, report, files, key, origin, b) | extra
     w_in, w_out = gaden.vertical_exchange(occ, wind, sl.layer, b.window, b.main)
     meta["slice"]["w_exchange_in_m2ps"], meta["slice"]["w_exchange_out_m2ps"] = w_in, w_out
     vertical = (
@@ -235,7 +258,7 @@ def do_import(args: argparse.Namespace) -> tuple[dict, bool]:
     outputs = [f"{out.stem}.pgm", f"{out.stem}.yaml", wind_name, out.name]
     meta["outputs_sha256"] = {rel: _sha256(out.parent / rel) for rel in outputs}
     out.with_name(f"{out.stem}_gaden.json").write_text(json.dumps(meta, indent=2, default=json_default) + "\n")
-    return meta, False
+    return meta
 
 
 def _sidecar(
@@ -301,8 +324,14 @@ def main(argv: list[str] | None = None) -> int:
     except GslError as exc:
         print(f"world-import-gaden: {exc}", file=sys.stderr)
         return 2
+    print_summary(args.out, meta, cached, time.perf_counter() - t0)
+    return 0
+
+
+def print_summary(out: str, meta: dict, cached: bool, elapsed_s: float) -> None:
+    """The import's figures on stdout: the written file, the projection, the vertical exchange, the crop."""
     p = meta["projection"]
-    print(f"{args.out}: {'unchanged inputs, reused' if cached else 'written'} in {time.perf_counter() - t0:.2f} s")
+    print(f"{out}: {'unchanged inputs, reused' if cached else 'written'} in {elapsed_s:.2f} s")
     print(
         f"wind {meta['wind_format']}, slice z = {meta['slice']['z_m']:.3f} m; projection changed the wind by "
         f"{p['relative_l2_change']:.4g} (relative L2), {p['mean_angle_change_deg']:.3g} deg mean angle; "
@@ -320,7 +349,6 @@ def main(argv: list[str] | None = None) -> int:
         f"outside, {f['unreachable_free_cells']} unreachable free cells made solid; not imported (inside the "
         f"building): {f['interior_inlet_faces']} inlet faces, {f['interior_outlet_cells']} outlet cells"
     )
-    return 0
 
 
 if __name__ == "__main__":

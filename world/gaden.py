@@ -28,7 +28,7 @@ import numpy as np
 
 from swarm.errors import MapError
 from world.flow import WindField
-from world.geometry import OUTLET, WALL, Grid
+from world.geometry import INLET, OUTLET, WALL, Grid
 from world.wind import project
 
 OCCUPANCY_FILE = "OccupancyGrid3D.csv"
@@ -432,7 +432,7 @@ def find_openings(sl: Slice, main: np.ndarray, rel_tol: float = 1e-3) -> Buildin
             if not ring[end]:
                 inlet[k] = outlet[k] = False
         kind = np.full(inlet.shape, WALL, dtype=np.int8)
-        kind[inlet] = 1  # INLET
+        kind[inlet] = INLET
         kind[outlet] = OUTLET
         kinds[wall] = kind
         edge = _line(wall, 0)

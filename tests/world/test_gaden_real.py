@@ -160,8 +160,9 @@ def test_the_full_size_scenario_imports_within_10_s(tmp_path):
     assert time.perf_counter() - t0 <= 10.0
 
 
-def test_the_real_worked_example_loads_with_its_wind():
-    spec = load_map(EXAMPLES / "gaden_real" / "gaden_real.toml")
+@pytest.mark.parametrize("name", ["gaden_real", "gaden_real_cfd"])
+def test_the_real_worked_examples_load_with_their_wind(name):
+    spec = load_map(EXAMPLES / "gaden_real" / f"{name}.toml")
     assert spec.wind_file is not None and spec.shape == (116, 96)
     assert gaden.relative_divergence(load_wind(spec)) <= 1e-10
 
@@ -195,7 +196,8 @@ def test_the_generator_writes_and_imports_from_the_command_line(tmp_path):
     cmd = [sys.executable, str(EXAMPLES / "gaden_make_real.py"), "--keep", str(tmp_path / "s"), "--out", str(out)]
     done = subprocess.run([*cmd, "--format", "ascii"], cwd=ROOT, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
-    assert (tmp_path / "s" / gaden.OCCUPANCY_FILE).exists() and out.exists()
+    assert (tmp_path / "s" / gaden.OCCUPANCY_FILE).exists() and (tmp_path / "s" / "cell_centers.csv").exists()
+    assert out.exists() and out.with_name("real_cfd.toml").exists()
 
 
 @pytest.mark.slow

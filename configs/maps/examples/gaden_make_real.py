@@ -1,5 +1,6 @@
-"""A GADEN scenario built the way GADEN builds real ones (docs/maps.md, "GADEN scenarios"), and its
-import: ``gaden_real/gaden_real.toml`` next to this file.
+"""A GADEN scenario built the way GADEN builds real ones (docs/maps.md, "GADEN scenarios"), its CFD
+run as a point cloud, and their imports: ``gaden_real/gaden_real.toml`` and ``gaden_real_cfd.toml``
+next to this file.
 
 GADEN's preprocessing takes the bounding box of a building's STL as the domain, so the box is all
 wall: here an 11 m x 12 m x 3 m box on 0.1 m cells (110 x 120 x 30) whose frame starts at
@@ -16,7 +17,9 @@ jitter (GADEN assigns each cell the nearest CFD cell's velocity), zero in solid 
 
     .venv/bin/python configs/maps/examples/gaden_make_real.py [--format binary-3.x] [--keep DIR]
 
-writes the scenario (in a temp dir, or DIR) and imports it at 0.5 m. Deterministic: the same
+writes the scenario and its CFD run as ParaView's cell-centres CSV (:func:`write_cell_centers`) in
+a temp dir, or DIR, and imports both at 0.5 m: the scenario with world-import-gaden into
+``gaden_real.toml``, the CSV with world-import-cfd into ``gaden_real_cfd.toml``. Deterministic: the same
 arguments give the same files. :func:`build` takes ``cell_m`` so that tests build it coarser.
 """
 
@@ -205,18 +208,58 @@ def write(root: Path, scenario: Scenario, fmt: str) -> None:
     gaden.write_wind(root, fmt, 0, scenario.u, scenario.v, scenario.w)
 
 
+def write_cell_centers(path: Path, scenario: Scenario, seed: int = 1) -> int:
+    """The CFD run behind the scenario as ParaView's "Cell Centers" CSV export writes it: one row per
+    CFD cell, unstructured (0 to 3 points at random places in each free or outlet cell, so some
+    cells get none and some several), the wind of the cell with a 5 % seeded jitter per point;
+    columns in ParaView's order with the pressure first, the header quoted. Returns the rows."""
+    rng = np.random.default_rng(seed)
+    nz, nx, ny = scenario.codes.shape
+    fluid = np.argwhere(scenario.codes != gaden.OBSTACLE)  # (z, x, y)
+    per_cell = rng.integers(0, 4, len(fluid))
+    cells = np.repeat(fluid, per_cell, axis=0)
+    z, x, y = cells.T
+    xyz = (np.stack([x, y, z], axis=1) + rng.uniform(0.05, 0.95, (len(cells), 3))) * scenario.cell_m
+    xyz += np.array(ORIGIN)
+    vel = np.stack([c[z, x, y] for c in (scenario.u, scenario.v, scenario.w)], axis=1)
+    vel *= 1.0 + 0.05 * rng.standard_normal(vel.shape)
+    p = rng.standard_normal(len(cells))
+    header = ",".join(f'"{c}"' for c in ("p", "U:0", "U:1", "U:2", "Points:0", "Points:1", "Points:2"))
+    table = np.column_stack([p, vel, xyz])
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.9g")
+    return len(cells)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--format", choices=gaden.FORMATS, default="binary-3.x")
-    parser.add_argument("--keep", help="write the scenario into this folder instead of a temp dir")
+    parser.add_argument("--keep", help="write the scenario and its CFD CSV into this folder instead of a temp dir")
     parser.add_argument("--out", default=str(HERE / "gaden_real" / "gaden_real.toml"))
     args = parser.parse_args(argv)
+    out = Path(args.out)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.keep) if args.keep else Path(tmp) / "gaden_real"
-        write(root, build(), args.format)
-        cmd = [sys.executable, "-m", "tools.gaden_import", str(root), "--height", "0.5", "--out", args.out]
-        cmd += ["--source-region", SOURCE_REGION, "--start-region", START_REGION]
-        return subprocess.run(cmd, cwd=ROOT, check=False).returncode
+        scenario = build()
+        write(root, scenario, args.format)
+        cells = root / "cell_centers.csv"
+        write_cell_centers(cells, scenario)
+        regions = ["--source-region", SOURCE_REGION, "--start-region", START_REGION]
+        gaden_cmd = [sys.executable, "-m", "tools.gaden_import", str(root), "--height", "0.5", "--out", str(out)]
+        cfd_out = out.with_name(f"{out.stem}_cfd.toml")
+        cfd_cmd = [
+            sys.executable,
+            "-m",
+            "tools.cfd_import",
+            str(cells),
+            "--occupancy",
+            str(root / gaden.OCCUPANCY_FILE),
+        ]
+        cfd_cmd += ["--height", "0.5", "--out", str(cfd_out)]
+        for cmd in (gaden_cmd, cfd_cmd):
+            rc = subprocess.run([*cmd, *regions], cwd=ROOT, check=False).returncode
+            if rc:
+                return rc
+        return 0
 
 
 if __name__ == "__main__":

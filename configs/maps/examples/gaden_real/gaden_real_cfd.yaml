@@ -1,0 +1,7 @@
+image: gaden_real_cfd.pgm
+resolution: 0.1
+origin: [-3.7, -2.7, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary
