@@ -32,43 +32,53 @@ class WindPrior:
     inlet moved along its wall by each of ``inlet_shifts_m`` (where the moved inlet still fits on its
     wall, clear of solids and of the other openings; a wind solved on the moved inlet's map) and
     every inlet's speed × each of ``inlet_speed_factors`` (the nominal wind × the factor: the mean
-    flow's quasi-linear response to its supply rate, docs/world.md, with no solve of its own). The
-    nominal model has prior weight ``nominal_weight``, the variants share the rest equally. Empty
-    tuples = the single model of the map (the default).
+    flow's quasi-linear response to its supply rate, docs/world.md, with no solve of its own), and
+    the nominal wind with the plume's eddy diffusivity × each of ``mixing_factors`` (the model unsure
+    of the mixing: an inflow that varies in time, or a flow the model's solver resolves less well,
+    spreads the time-mean plume wider than the steady model's; docs/mismatch.md §6). The nominal
+    model has prior weight ``nominal_weight``, the variants share the rest equally. Empty tuples =
+    the single model of the map (the default).
     """
 
     inlet_shifts_m: tuple[float, ...] = ()
     inlet_speed_factors: tuple[float, ...] = ()
     nominal_weight: float = 0.5
+    mixing_factors: tuple[float, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "inlet_shifts_m", tuple(float(v) for v in self.inlet_shifts_m))
         object.__setattr__(self, "inlet_speed_factors", tuple(float(v) for v in self.inlet_speed_factors))
+        object.__setattr__(self, "mixing_factors", tuple(float(v) for v in self.mixing_factors))
         if not all(math.isfinite(v) and v != 0.0 for v in self.inlet_shifts_m):
             raise ValueError(f"inlet_shifts_m must be finite and non-zero, got {self.inlet_shifts_m}")
         if not all(math.isfinite(v) and v > 0 and v != 1.0 for v in self.inlet_speed_factors):
             raise ValueError(f"inlet_speed_factors must be positive and not 1, got {self.inlet_speed_factors}")
+        if not all(math.isfinite(v) and v > 0 and v != 1.0 for v in self.mixing_factors):
+            raise ValueError(f"mixing_factors must be positive and not 1, got {self.mixing_factors}")
         if not (math.isfinite(self.nominal_weight) and 0 < self.nominal_weight <= 1):
             raise ValueError(f"nominal_weight must be in (0, 1], got {self.nominal_weight}")
 
     @property
     def empty(self) -> bool:
-        return not (self.inlet_shifts_m or self.inlet_speed_factors)
+        return not (self.inlet_shifts_m or self.inlet_speed_factors or self.mixing_factors)
 
-    def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec, float]]:
-        """(label, map, wind scale) of every model of the ensemble, the map as written first: a
-        model's wind is solved on its map and multiplied by its scale (1 but for speed variants,
-        whose map is the nominal one)."""
-        out = [("nominal", spec, 1.0)]
+    def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec, float, float]]:
+        """(label, map, wind scale, mixing factor) of every model of the ensemble, the map as
+        written first: a model's wind is solved on its map and multiplied by its scale (1 but for
+        speed variants, whose map is the nominal one), and its plume's eddy diffusivity is the
+        matched one × its mixing factor (1 but for mixing variants)."""
+        out = [("nominal", spec, 1.0, 1.0)]
         for k, op in enumerate(spec.inlets):
             for shift in self.inlet_shifts_m:
                 moved = replace(op, start_m=op.start_m + shift, end_m=op.end_m + shift)
                 others = spec.inlets[:k] + spec.inlets[k + 1 :] + spec.outlets
                 if _opening_fits(spec, moved, others):
                     inlets = spec.inlets[:k] + (moved,) + spec.inlets[k + 1 :]
-                    out.append((f"inlet{k}{shift:+g}m", replace(spec, inlets=inlets), 1.0))
+                    out.append((f"inlet{k}{shift:+g}m", replace(spec, inlets=inlets), 1.0, 1.0))
         for factor in self.inlet_speed_factors:
-            out.append((f"speed×{factor:g}", spec, factor))
+            out.append((f"speed×{factor:g}", spec, factor, 1.0))
+        for factor in self.mixing_factors:
+            out.append((f"mixing×{factor:g}", spec, 1.0, factor))
         return out
 
     def log_weights(self, n_models: int) -> np.ndarray:
@@ -85,6 +95,19 @@ def plume_grid_wind(wind: WindField, cell_size_m: float) -> np.ndarray:
     """(ny, nx, 2) the wind's cell velocities on the plume grid of ``cell_size_m``."""
     coarse = wind.coarsen(round(cell_size_m / wind.cell_size_m))
     return coarse.cell_velocity_mps()
+
+
+def scaled_mixing(mixing: TurbulentMixing, factor: float) -> TurbulentMixing:
+    """``mixing`` whose matched eddy diffusivity is ``factor`` × its own: every term of
+    K = D + γ/2 + θ_s²·|u|·min(|u|·T, L) scaled (D and γ × factor, θ_s × √factor)."""
+    if factor == 1.0:
+        return mixing
+    return replace(
+        mixing,
+        diffusivity_m2ps=mixing.diffusivity_m2ps * factor,
+        width_growth_m2ps=mixing.width_growth_m2ps * factor,
+        meander_std_rad=mixing.meander_std_rad * math.sqrt(factor),
+    )
 
 
 def _opening_fits(spec: MapSpec, op: Opening, others: tuple[Opening, ...]) -> bool:
@@ -161,11 +184,12 @@ def build_knowledge(description: ModelDescription, cache_dir: str | Path | None 
     model = plume_model(description.plume_model, params=description.plume)
     variants = description.wind_prior.variants(spec)
     blocks, winds = [], []
-    for _label, variant, scale in variants:  # the nominal model first, then the ensemble's variants
+    for _label, variant, scale, mixing_factor in variants:  # the nominal model first, then the variants
         wind = load_wind(variant, cache_dir=cache_dir)
         if scale != 1.0:
             wind = replace(wind, u_face_mps=wind.u_face_mps * scale, v_face_mps=wind.v_face_mps * scale)
-        blocks.append(model.table(variant, wind, grid.centers_m(), description.mixing, cache_dir=cache_dir))
+        mixing = scaled_mixing(description.mixing, mixing_factor)
+        blocks.append(model.table(variant, wind, grid.centers_m(), mixing, cache_dir=cache_dir))
         winds.append(plume_grid_wind(wind, model.params.cell_size_m))
     cell_m = model.params.cell_size_m
     coarse_shape = (round(spec.height_m / cell_m), round(spec.width_m / cell_m))

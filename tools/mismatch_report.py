@@ -23,13 +23,14 @@ from tools.mission.record import WIND_FIT_WARN
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
 
 # the rows' tags: the defaults, --preset ensemble, --preset ensemble-wind (and with
-# robot.wind.temper, a dev ablation), --preset paper
-SETTINGS = ("", "ensemble", "ensemble-wind", "ensemble-wind-temper", "paper")
+# robot.wind.temper or model.mixing_factors = [2], dev ablations), --preset paper
+SETTINGS = ("", "ensemble", "ensemble-wind", "ensemble-wind-temper", "ensemble-wind-mix2", "paper")
 SETTING_LABEL = {
     "": "defaults",
     "ensemble": "ensemble",
     "ensemble-wind": "ensemble + wind",
     "ensemble-wind-temper": "ensemble + wind, tempered",
+    "ensemble-wind-mix2": "ensemble + wind, mixing × 2",
     "paper": "paper",
 }
 SENSOR_SHORT = {"uncalibrated": "uncal.", "calibrated": "cal."}
@@ -107,7 +108,8 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "region; surge-cast's region is its convergence disk, docs/baselines.md). *defaults*: the map's",
         "single plume model; *ensemble*: `--preset ensemble` (up to 7 plume models over the inlet's place",
         "and speed); *ensemble + wind*: `--preset ensemble-wind` (the same models, weighed also by each",
-        "robot's anemometer; *tempered*: with `robot.wind.temper`); *paper*: `--preset paper`, the",
+        "robot's anemometer; *tempered*: with `robot.wind.temper`; *mixing × 2*: and a model of twice",
+        "the eddy diffusivity); *paper*: `--preset paper`, the",
         "paper's algorithm (one plume model).",
         "",
         "| kind | truth | " + " | ".join(_label(c) for c in cols) + " |",

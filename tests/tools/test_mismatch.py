@@ -110,14 +110,14 @@ def test_gsl_bench_refuses_an_unknown_mismatch_kind(tmp_path):
 # ------------------------------------------------------------------------------------ ensemble
 def test_wind_prior_variants_stay_on_their_wall_and_off_the_openings():
     lab = resolve_map("lab")  # north inlet 5.4–6.4 on a 7 m wall
-    labels = [label for label, _, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5, 1.0)).variants(lab)]
+    labels = [label for label, *_ in WindPrior(inlet_shifts_m=(-1.0, 0.5, 1.0)).variants(lab)]
     # +1.0 would end at 7.4 m, past the wall's end: left out
     assert labels == ["nominal", "inlet0-1m", "inlet0+0.5m"]
-    for _, spec, _ in WindPrior(inlet_shifts_m=(-1.0, 0.5), inlet_speed_factors=(0.6,)).variants(lab)[1:]:
+    for _, spec, *_ in WindPrior(inlet_shifts_m=(-1.0, 0.5), inlet_speed_factors=(0.6,)).variants(lab)[1:]:
         (op,) = spec.inlets
         assert 0 <= op.start_m < op.end_m <= lab.width_m and spec.obstacles == lab.obstacles
     # a speed variant is the nominal map's wind scaled, no solve of its own
-    assert WindPrior(inlet_speed_factors=(1.5,)).variants(lab)[1] == ("speed×1.5", lab, 1.5)
+    assert WindPrior(inlet_speed_factors=(1.5,)).variants(lab)[1] == ("speed×1.5", lab, 1.5, 1.0)
     w = np.exp(WindPrior(inlet_shifts_m=(1.0, -1.0), nominal_weight=0.5).log_weights(3))
     assert w == pytest.approx([0.5, 0.25, 0.25])
     with pytest.raises(ValueError, match="inlet_speed_factors"):
@@ -214,3 +214,24 @@ def test_a_low_model_fit_warns_and_a_good_or_absent_one_does_not():
 
     assert "none of the robots' plume models" in model_fit_warning({"model_fit": 0.9, "wind_fit": WIND_FIT_WARN - 0.01})
     assert model_fit_warning({"model_fit": 0.9, "wind_fit": 0.97}) is None
+
+
+def test_a_mixing_variant_scales_the_plumes_eddy_diffusivity_and_keeps_the_nominal_wind():
+    from knowledge.build import WindPrior, scaled_mixing
+    from knowledge.mixing import matched_diffusivity_m2ps
+    from tools.mission.build import model_description
+    from tools.mission.config import MissionConfig
+    from world.wind import load_wind
+
+    description = model_description(MissionConfig(map="office"))
+    variants = WindPrior(mixing_factors=(2.0,)).variants(description.spec)
+    assert [(label, scale, factor) for label, _, scale, factor in variants] == [
+        ("nominal", 1.0, 1.0),
+        ("mixing×2", 1.0, 2.0),
+    ]
+    assert variants[1][1] is description.spec  # the nominal map: no wind of its own
+    wind = load_wind(description.spec)
+    k1 = matched_diffusivity_m2ps(wind, description.mixing)
+    np.testing.assert_allclose(matched_diffusivity_m2ps(wind, scaled_mixing(description.mixing, 2.0)), 2.0 * k1)
+    with pytest.raises(ValueError, match="mixing_factors"):
+        WindPrior(mixing_factors=(1.0,))
