@@ -147,6 +147,7 @@ SUMMARIES = [
     ("methods/summary.md", ["results.csv", "methods/baselines.csv"], None, None, None),
     ("maps/summary.md", ["maps/results.csv"], None, None, None),
     ("slam/summary.md", ["slam/results.csv"], None, None, None),
+    ("gaden/summary.md", ["gaden/results.csv"], None, None, None),
     ("history/summary-seeds0-29.md", ["history/results-seeds0-29.csv"], None, None, "results.csv"),
     ("history/summary-test-kappa0.5.md", ["history/results-test-kappa0.5.csv"], None, None, "results.csv"),
     (

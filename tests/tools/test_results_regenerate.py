@@ -34,6 +34,7 @@ CSVS = {
     # the mismatch design's single-model rows (an ensemble row would solve up to 5 winds cold in CI)
     "mismatch/results.csv": 2,
     "slam/results.csv": 1,  # the worked SLAM map as saved (docs/maps.md)
+    "gaden/results.csv": 1,  # the GADEN scenario built like a real one and its CFD import
 }
 SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
