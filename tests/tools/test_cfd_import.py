@@ -5,34 +5,21 @@ malformed files named, exit 2."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-import sys
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import tools.gaden_make_real as real  # the generator of the worked example
 from tools import cfd_import, gaden_import
 from world import gaden
 from world.maps import load_map
 from world.wind import load_wind
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "configs" / "maps" / "examples"
-
-
-def _real():
-    spec = importlib.util.spec_from_file_location("gaden_make_real", EXAMPLES / "gaden_make_real.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["gaden_make_real"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-real = _real()
 
 
 def _tiny_occupancy(tmp_path: Path) -> gaden.Occupancy3D:

@@ -1,6 +1,6 @@
 """GADEN scenarios as GADEN writes them (docs/maps.md, "GADEN scenarios"): a box that is all wall,
 walls several cells thick, outlet cells inside the box, unmarked inlets on interior wall faces, a
-3-D flow (configs/maps/examples/gaden_make_real.py) — found, cropped to the building, carved
+3-D flow (tools/gaden_make_real.py) — found, cropped to the building, carved
 through its wall ring, imported in every wind format; openings the map cannot hold are counted and
 named; the box-shaped example imports as before."""
 
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import tools.gaden_make_real as real  # the generator (a tool: it uses world.gaden's writers)
 from tools import gaden_import
 from world import gaden
 from world.maps import load_map
@@ -27,6 +28,7 @@ EXAMPLES = ROOT / "configs" / "maps" / "examples"
 
 
 def _module(name: str):
+    """A script of configs/maps/examples loaded by path (the box-shaped example's generator)."""
     spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
@@ -35,7 +37,6 @@ def _module(name: str):
     return mod
 
 
-real = _module("gaden_make_real")
 COARSE_M = 0.2  # 55 x 60 x 15 cells: the building of the worked example, faster
 
 
@@ -193,7 +194,7 @@ def test_the_box_shaped_example_imports_to_the_same_map(tmp_path):
 
 def test_the_generator_writes_and_imports_from_the_command_line(tmp_path):
     out = tmp_path / "map" / "real.toml"
-    cmd = [sys.executable, str(EXAMPLES / "gaden_make_real.py"), "--keep", str(tmp_path / "s"), "--out", str(out)]
+    cmd = [sys.executable, "-m", "tools.gaden_make_real", "--keep", str(tmp_path / "s"), "--out", str(out)]
     done = subprocess.run([*cmd, "--format", "ascii"], cwd=ROOT, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "s" / gaden.OCCUPANCY_FILE).exists() and (tmp_path / "s" / "cell_centers.csv").exists()

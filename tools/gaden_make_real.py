@@ -1,6 +1,7 @@
 """A GADEN scenario built the way GADEN builds real ones (docs/maps.md, "GADEN scenarios"), its CFD
-run as a point cloud, and their imports: ``gaden_real/gaden_real.toml`` and ``gaden_real_cfd.toml``
-next to this file.
+run as a point cloud, and their imports: ``configs/maps/examples/gaden_real/gaden_real.toml`` and
+``gaden_real_cfd.toml``. (A tool, not data: it writes the scenario with world.gaden's writers, which
+configs/, the data package, may not import.)
 
 GADEN's preprocessing takes the bounding box of a building's STL as the domain, so the box is all
 wall: here an 11 m x 12 m x 3 m box on 0.1 m cells (110 x 120 x 30) whose frame starts at
@@ -15,7 +16,7 @@ outlets (discretely incompressible in 3-D, so the slice at robot height has air 
 entering vertically under the diffuser and the grille) plus a swirl in each room and a seeded 3 %
 jitter (GADEN assigns each cell the nearest CFD cell's velocity), zero in solid cells.
 
-    .venv/bin/python configs/maps/examples/gaden_make_real.py [--format binary-3.x] [--keep DIR]
+    .venv/bin/python -m tools.gaden_make_real [--format binary-3.x] [--keep DIR]
 
 writes the scenario and its CFD run as ParaView's cell-centres CSV (:func:`write_cell_centers`) in
 a temp dir, or DIR, and imports both at 0.5 m: the scenario with world-import-gaden into
@@ -36,11 +37,10 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[2]
-sys.path.insert(0, str(ROOT))
+from world import gaden
 
-from world import gaden  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+HERE = ROOT / "configs" / "maps" / "examples"  # where the imports go
 
 ORIGIN = (-4.0, -3.0, 0.0)
 SIZE_M = (11.0, 12.0, 3.0)
