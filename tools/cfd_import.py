@@ -127,10 +127,7 @@ def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="world-import-cfd", description=__doc__.split("\n\n")[0])
     parser.add_argument("cell_centers", help="ParaView 'Cell Centers' CSV (U:0..2, Points:0..2 columns, any order)")
     parser.add_argument("--occupancy", required=True, help="GADEN OccupancyGrid3D.csv of the same building")
-    parser.add_argument("--height", type=float, required=True, help="robots' height in m (the CFD's z)")
-    parser.add_argument("--out", required=True, help="the map TOML to write (data files go next to it)")
-    parser.add_argument("--source-region", required=True, help="X0,Y0,X1,Y1 in m, the CFD's frame, e.g. -2.6,0,1,2")
-    parser.add_argument("--start-region", required=True, help="X0,Y0,X1,Y1 in m, the CFD's frame")
+    gaden_import.add_slice_arguments(parser, "the CFD's")
     return parser
 
 

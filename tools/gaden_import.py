@@ -308,12 +308,18 @@ def _save_wind(path: Path, field, meta: dict) -> None:
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="world-import-gaden", description=__doc__.split("\n\n")[0])
     parser.add_argument("scenario_dir", help="folder holding OccupancyGrid3D.csv and the wind files")
-    parser.add_argument("--height", type=float, required=True, help="robots' height in m (GADEN's z)")
-    parser.add_argument("--out", required=True, help="the map TOML to write (data files go next to it)")
-    parser.add_argument("--source-region", required=True, help="X0,Y0,X1,Y1 in m, GADEN's frame, e.g. -2.6,0,1,2")
-    parser.add_argument("--start-region", required=True, help="X0,Y0,X1,Y1 in m, GADEN's frame")
+    add_slice_arguments(parser, "GADEN's")
     parser.add_argument("--wind-index", type=int, default=0, help="time index of the wind")
     return parser
+
+
+def add_slice_arguments(parser, frame: str) -> None:
+    """The flags every 3-D import shares: the slice's height, the output and the two regions (in
+    ``frame``, e.g. "GADEN's")."""
+    parser.add_argument("--height", type=float, required=True, help=f"robots' height in m ({frame} z)")
+    parser.add_argument("--out", required=True, help="the map TOML to write (data files go next to it)")
+    parser.add_argument("--source-region", required=True, help=f"X0,Y0,X1,Y1 in m, {frame} frame, e.g. -2.6,0,1,2")
+    parser.add_argument("--start-region", required=True, help=f"X0,Y0,X1,Y1 in m, {frame} frame")
 
 
 def main(argv: list[str] | None = None) -> int:

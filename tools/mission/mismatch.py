@@ -145,6 +145,16 @@ class MismatchKind:
         return {**out, **self.truth}
 
 
+# a truth whose inflow speed varies ±30 % (300 s) and whose direction swings ±15° (600 s): a dev
+# kind on the office, a test kind on the wind tunnel
+SWINGING_TRUTH: dict[str, object] = {
+    "truth.inflow_speed_amplitude": 0.3,
+    "truth.inflow_speed_period_s": 300.0,
+    "truth.inflow_swing_deg": 15.0,
+    "truth.inflow_swing_period_s": 600.0,
+}
+
+
 def _model(name: str) -> str:
     return f"{MISMATCH_DIR}/{name}"
 
@@ -231,12 +241,7 @@ KINDS: tuple[MismatchKind, ...] = (
         "office",
         "",
         "the truth's inflow speed varies ±30 % (300 s) and its direction swings ±15° (600 s); the model is steady",
-        truth={
-            "truth.inflow_speed_amplitude": 0.3,
-            "truth.inflow_speed_period_s": 300.0,
-            "truth.inflow_swing_deg": 15.0,
-            "truth.inflow_swing_period_s": 600.0,
-        },
+        truth=SWINGING_TRUTH,
     ),
     # ------------------------------------------------------------ test: reported, never tuned on
     MismatchKind(
@@ -301,12 +306,7 @@ KINDS: tuple[MismatchKind, ...] = (
         "wind_tunnel",
         "",
         "the truth's inflow speed varies ±30 % (300 s) and its direction swings ±15° (600 s); the model is steady",
-        truth={
-            "truth.inflow_speed_amplitude": 0.3,
-            "truth.inflow_speed_period_s": 300.0,
-            "truth.inflow_swing_deg": 15.0,
-            "truth.inflow_swing_period_s": 600.0,
-        },
+        truth=SWINGING_TRUTH,
     ),
 )
 
