@@ -1,7 +1,9 @@
 """The plume-model ensemble's cost (docs/mismatch.md) against the single model, per built-in map:
 the knowledge build from an empty cache (wind solves and plume tables), the prediction table's
 memory, a robot's estimator update (one reading: predictions looked up, ranked, the belief
-marginalized) and the bytes of one shared belief (the marginal over cells, as with one model).
+marginalized), the bytes of one shared belief (the marginal over cells, as with one model), and
+the wind weighting's share (docs/mismatch.md §6): the models' winds in memory and one counted
+anemometer reading weighed against every model.
 
     .venv/bin/python benchmarks/bench_ensemble.py --out docs/benchmarks-ensemble.md
 
@@ -29,6 +31,7 @@ from tables import emit  # noqa: E402
 
 from knowledge.build import build_knowledge  # noqa: E402
 from swarm.estimator import EnsembleEstimator, RankEstimator  # noqa: E402
+from swarm.wind_weighting import WindWeighting, WindWeightParams  # noqa: E402
 from swarm.wire import Wire  # noqa: E402
 from tools.mission import PRESETS, MissionConfig, apply_overrides, model_description  # noqa: E402
 
@@ -65,6 +68,12 @@ def measure(map_name: str, ensemble: bool) -> dict:
         est.add(float(v), table.predict(p[None])[0])
         log_b = est.log_belief()
     update_ms = 1e3 * (time.perf_counter() - t0) / READINGS
+    # the anemometer's readings along the same walk, every one counted (spacing 0), against the K models
+    weighting = WindWeighting(table, WindWeightParams(on=True, spacing_m=0.0), np.random.default_rng(8))
+    winds = table.model_wind_mps[0, table.rows_at(pts)].astype(np.float64)
+    t0 = time.perf_counter()
+    weighting.update(0.5 * np.arange(1, READINGS + 1), winds, pts)
+    wind_us = 1e6 * (time.perf_counter() - t0) / max(1, weighting.n_counted)
     wire = Wire(grid.free, grid.cell_size_m, config.belief_codec)
     from swarm.wire import BeliefMessage
 
@@ -75,6 +84,8 @@ def measure(map_name: str, ensemble: bool) -> dict:
         "table_mb": table.values.nbytes / 1e6,
         "update_ms": update_ms,
         "belief_bytes": len(wire.encode(msg, stamp_ns=0)),
+        "wind_mb": table.model_wind_mps.nbytes / 1e6,
+        "wind_us": wind_us,
     }
 
 
@@ -91,10 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Build: the robots' knowledge from an empty cache (every wind solved, every plume table built). "
         f"Update: one reading into a robot's estimator and its belief over cells, the mean over {READINGS} "
-        "readings of a random walk. Belief: the bytes of one shared belief (the default codec).",
+        "readings of a random walk. Belief: the bytes of one shared belief (the default codec). Wind: the "
+        "models' winds on the plume grid (`PredictionTable.model_wind_mps`) and the time of one counted "
+        "anemometer reading weighed against every model (`swarm.wind_weighting`), over the same walk.",
         "",
-        "| map | models | build s | table MB | update ms | belief bytes |",
-        "|---|---|---|---|---|---|",
+        "| map | models | build s | table MB | update ms | belief bytes | wind MB | wind µs |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name in args.maps.split(","):
         for ensemble in (False, True):
@@ -102,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             label = f"{name}, ensemble" if ensemble else name
             lines.append(
                 f"| {label} | {m['models']} | {m['build_s']:.1f} | {m['table_mb']:.1f} | {m['update_ms']:.2f} | "
-                f"{m['belief_bytes']} |"
+                f"{m['belief_bytes']} | {m['wind_mb']:.2f} | {m['wind_us']:.0f} |"
             )
             print(lines[-1], file=sys.stderr, flush=True)
     return emit(lines, args.out)
