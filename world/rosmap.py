@@ -11,6 +11,7 @@ matplotlib, is imported to decode PNG).
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import re
 from dataclasses import dataclass
@@ -20,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from swarm.errors import MapError
+
+log = logging.getLogger(__name__)
 
 MODES = ("trinary", "scale", "raw")
 # the grey values map_saver (ROS 1 map_server, Nav2 map_saver_cli) writes in a trinary PGM
@@ -142,6 +145,19 @@ def _yaml_thresholds(data: dict, path: Path) -> tuple[float, float]:
     return occ, free
 
 
+def _image_path(yaml_path: Path, image: str) -> Path:
+    """The YAML's ``image`` resolved against its folder. ROS 1's map_saver wrote the absolute path
+    of the machine that saved the map (``image: /home/user/map.pgm``): when that file is not
+    here but one of its name sits beside the YAML (the map was copied), that one is read, with a
+    warning."""
+    named = yaml_path.parent / image
+    beside = yaml_path.parent / Path(image).name
+    if Path(image).is_absolute() and not named.exists() and beside.exists():
+        log.warning("%s: image %s does not exist here; reading %s beside the YAML", yaml_path, image, beside)
+        return beside
+    return named
+
+
 def read_yaml(path: str | Path) -> RosMapYaml:
     """Read and validate a map_server YAML (every key checked, unknown keys refused)."""
     path = Path(path)
@@ -176,7 +192,7 @@ def read_yaml(path: str | Path) -> RosMapYaml:
     ox, oy = _yaml_origin(data, path)
     return RosMapYaml(
         path=path,
-        image=path.parent / image,
+        image=_image_path(path, image),
         resolution_m=resolution,
         origin_x_m=ox,
         origin_y_m=oy,

@@ -586,3 +586,16 @@ def test_the_map_frame_and_the_world_frame_convert_both_ways():
     np.testing.assert_allclose(spec.to_world_frame(spec.to_map_frame(world)), [1.2346, 0.5], atol=1e-12)
     office = resolve_map("office")
     assert office.frame_origin_m == (0.0, 0.0) and office.to_map_frame(world) == (1.2346, 0.5)
+
+
+def test_an_absolute_image_path_of_another_machine_falls_back_to_the_file_beside_the_yaml(tmp_path, caplog):
+    """ROS 1's map_saver wrote the saving machine's absolute path (``image: /home/user/map.pgm``)."""
+    make_map(tmp_path)  # lab.pgm beside lab.yaml
+    write_yaml(tmp_path / "lab.yaml", "/home/someone/maps/lab.pgm")
+    with caplog.at_level("WARNING", logger="world.rosmap"):
+        spec = load_map(tmp_path / "lab.toml")
+    assert spec.occupancy.image_path == str(tmp_path / "lab.pgm")
+    assert "/home/someone/maps/lab.pgm does not exist here" in caplog.text
+    write_yaml(tmp_path / "lab.yaml", "/home/someone/maps/other.pgm")  # nothing of that name here
+    with pytest.raises(OccupancyMapError, match="other.pgm: <file>: cannot read image"):
+        load_map(tmp_path / "lab.toml")
