@@ -16,12 +16,10 @@ import argparse
 import csv
 import hashlib
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from swarm.errors import GslError
 from tools import gaden_import
 from tools.cli import ArgumentParser
 from world import gaden
@@ -133,13 +131,9 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    t0 = time.perf_counter()
-    try:
-        meta, cached = do_import(args)
-    except GslError as exc:
-        print(f"world-import-cfd: {exc}", file=sys.stderr)
+    meta = gaden_import.run_import("world-import-cfd", do_import, args)
+    if meta is None:
         return 2
-    gaden_import.print_summary(args.out, meta, cached, time.perf_counter() - t0)
     s = meta["cfd"]
     print(
         f"CFD points: {s['points']}, averaged into {s['cells_averaged']} cells (at most {s['most_points_in_a_cell']} "

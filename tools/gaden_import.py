@@ -322,16 +322,22 @@ def add_slice_arguments(parser, frame: str) -> None:
     parser.add_argument("--start-region", required=True, help=f"X0,Y0,X1,Y1 in m, {frame} frame")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def run_import(prog: str, importer, args) -> dict | None:
+    """``importer(args)`` timed, its summary printed; the import's metadata, or None after printing
+    the error a bad input raised (the caller exits 2)."""
     t0 = time.perf_counter()
     try:
-        meta, cached = do_import(args)
+        meta, cached = importer(args)
     except GslError as exc:
-        print(f"world-import-gaden: {exc}", file=sys.stderr)
-        return 2
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return None
     print_summary(args.out, meta, cached, time.perf_counter() - t0)
-    return 0
+    return meta
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return 2 if run_import("world-import-gaden", do_import, args) is None else 0
 
 
 def print_summary(out: str, meta: dict, cached: bool, elapsed_s: float) -> None:

@@ -59,6 +59,12 @@ def _label(col: tuple[str, str, str]) -> str:
     return f"{METHOD_SHORT[m]} {SENSOR_SHORT[s]}{setting}"
 
 
+def _table_head(first: list[str], cols: list[tuple[str, str, str]]) -> list[str]:
+    """A per-kind table's header and rule: the ``first`` columns, then one per (method, sensors, setting)."""
+    names = first + [_label(c) for c in cols]
+    return ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
+
+
 def _counts(rows: list[dict]) -> tuple[int, int, int, int]:
     """(successes, coverage hits, runs with a region, runs)."""
     succ = sum(flag(r["success"]) for r in rows)
@@ -112,8 +118,7 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "the eddy diffusivity); *paper*: `--preset paper`, the",
         "paper's algorithm (one plume model).",
         "",
-        "| kind | truth | " + " | ".join(_label(c) for c in cols) + " |",
-        "|---|---|" + "---|" * len(cols),
+        *_table_head(["kind", "truth"], cols),
     ]
     for k in kinds:
         cells = [_cell(by[(k.name, *c)]) for c in cols]
@@ -167,8 +172,7 @@ def _warning_table(rows: list[dict], kinds: list, by: dict) -> list[str]:
         "",
         "A cell is *warned / runs · region holds the source / runs not warned*.",
         "",
-        "| kind | " + " | ".join(_label(c) for c in cols) + " |",
-        "|---|" + "---|" * len(cols),
+        *_table_head(["kind"], cols),
     ]
     for k in kinds:
         cells = []
