@@ -236,8 +236,11 @@ def test_a_robot_restarted_with_the_same_id_rejoins(swarm, warm_cache):
     assert any("[   world]" in line and "robot 1 is alive" in line for line in run.lines[gone_at:]), "\n".join(
         run.lines[-40:]
     )
-    # its reading came with a repeat of the clock (docs/protocol.md §5)
-    assert any("robot 1 appeared during tick" in line for line in run.lines), "\n".join(run.lines[-40:])
+    # whether its token appeared during a tick (its reading then comes with a repeat of the clock,
+    # docs/protocol.md §5) or between two (the next clock carries it) depends on where SIGSTOP
+    # caught the world, so neither path is asserted here: tests/nodes/test_world_machine.py
+    # (test_a_robot_appearing_mid_tick_..., test_no_reading_for_a_robot_that_appears_outside_a_tick)
+    # and tests/nodes/test_robot_machine.py drive both deterministically
     story = "\n".join(line for line in run.lines if "world" in line or "WARN" in line or "robot 1" in line)
     assert record["robots_reported"] == [0, 1, 2], f"{story}\n--- the restarted robot 1 ---\n{out[-3000:]}"
     assert record["declared"]
