@@ -19,7 +19,7 @@ from knowledge.plume_models import DEFAULT_PLUME_MODEL, PLUME_MODELS
 from swarm.errors import ConfigError, GslError
 from swarm.methods import method_names, paper_methods
 from tools.batch import build_mission, run_mission
-from tools.cli import ArgumentParser
+from tools.cli import ArgumentParser, out_folder
 from tools.mission import PRESETS, SENSOR_SETTINGS, MissionConfig, apply_overrides, parse_set, preset_overrides
 from tools.mission.mismatch import MismatchKind
 from tools.mission.mismatch import kind as mismatch_kind
@@ -29,7 +29,7 @@ from tools.mission.record import COLUMNS, ResultRecord, csv_cells
 from tools.progress import LineProgress
 from world.maps import builtin_map_names, resolve_map
 
-DEFAULT_OUT = Path("out/bench/results.csv")
+DEFAULT_OUT = Path("out/bench")  # --out: the folder of results.csv
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 IDENTITY = ("map", "seed", "method", "sensors", "robots", "tag", "plume", "mismatch")
 
@@ -445,7 +445,12 @@ def build_parser() -> ArgumentParser:
         f"({', '.join(mismatch_kind_names())}); each flies on its own truth map (docs/mismatch.md)",
     )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), help="results CSV, appended and resumed")
+    parser.add_argument(
+        "--out",
+        type=out_folder("results.csv"),
+        default=str(DEFAULT_OUT),
+        help="folder of results.csv, appended and resumed (a path ending in .csv: that file)",
+    )
     parser.add_argument(
         "--cache-dir", default=None, help="wind/plume cache (default: $GSL_SWARM_CACHE or ~/.cache/gsl-swarm)"
     )

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import logging
 import re
+from collections.abc import Callable
+from pathlib import Path
 
 # argparse takes a lone negative number (-3, -0.5) for a value but reads '-2.6,0,1,2' or '-1,2'
 # as an unknown option ("expected one argument"); anything that starts like a negative number
@@ -40,6 +42,21 @@ class ArgumentParser(argparse.ArgumentParser):
     def __init__(self, *args, formatter_class: type[argparse.HelpFormatter] = HelpFormatter, **kwargs) -> None:
         super().__init__(*args, formatter_class=formatter_class, **kwargs)
         self._negative_number_matcher = _NEGATIVE_NUMBER
+
+
+def out_folder(name: str) -> Callable[[str], Path]:
+    """The ``type`` of an ``--out`` flag (one meaning in every command: a folder): the file ``name``
+    the command writes in the folder given; a path that ends with ``name``'s suffix (``.csv``,
+    ``.toml``, ``.mcap``, ``.pt``) names that file itself, so ``--out runs/a.csv`` and ``--out runs``
+    both work. Every command's file names are listed in docs/settings.md (Command lines)."""
+    suffix = Path(name).suffix.lower()
+
+    def resolve(value: str) -> Path:
+        path = Path(value)
+        return path if path.suffix.lower() == suffix else path / name
+
+    resolve.__name__ = f"folder for {name}"  # argparse names the type in its error messages
+    return resolve
 
 
 def show_progress_logs(*, verbose: bool = False, quiet: bool = False) -> None:

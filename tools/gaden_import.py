@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.errors import GslError
-from tools.cli import ArgumentParser
+from tools.cli import ArgumentParser, out_folder
 from world import gaden
 from world.cache import content_key, json_default
 from world.geometry import OUTLET, rasterize
@@ -317,7 +317,14 @@ def add_slice_arguments(parser, frame: str) -> None:
     """The flags every 3-D import shares: the slice's height, the output and the two regions (in
     ``frame``, e.g. "GADEN's")."""
     parser.add_argument("--height", type=float, required=True, help=f"robots' height in m ({frame} z)")
-    parser.add_argument("--out", required=True, help="the map TOML to write (data files go next to it)")
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=out_folder("map.toml"),
+        metavar="DIR",
+        help="folder of the map map.toml and its data files (a path ending in .toml: that TOML, its data "
+        "files next to it)",
+    )
     parser.add_argument("--source-region", required=True, help=f"X0,Y0,X1,Y1 in m, {frame} frame, e.g. -2.6,0,1,2")
     parser.add_argument("--start-region", required=True, help=f"X0,Y0,X1,Y1 in m, {frame} frame")
 

@@ -80,7 +80,7 @@ from swarm.grids import BeliefGrid
 from swarm.methods import method_class
 from swarm.transport import add_zenoh_arguments, open_session, settings_from_args, setup_logging
 from swarm.wire import BeliefMessage, Keys, LinkLossMessage, ProtocolError, StateMessage, Wire, WorldResult, peek_fields
-from tools.cli import ArgumentParser
+from tools.cli import ArgumentParser, out_folder
 
 log = logging.getLogger("gsl.record")
 
@@ -634,7 +634,13 @@ def build_record_parser() -> ArgumentParser:
     from tools.mission import add_role_arguments
 
     parser = ArgumentParser(prog="swarm-record", description=record_main.__doc__)
-    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=out_folder("mission.mcap"),
+        metavar="DIR",
+        help="folder of the MCAP file mission.mcap (a path ending in .mcap: that file)",
+    )
     parser.add_argument("--live", action="store_true", help="also serve a live Foxglove view (WebSocket)")
     parser.add_argument("--port", type=int, default=8765, help="port of the live view (127.0.0.1)")
     parser.add_argument("--chunk-kib", type=int, default=1024, help="MCAP chunk size (zstd-compressed)")

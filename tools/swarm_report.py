@@ -554,7 +554,10 @@ def build_report_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="swarm-report", description=report_main.__doc__)
     parser.add_argument("mcap", help="the MCAP file swarm-record wrote")
     parser.add_argument(
-        "--out", default=None, metavar="DIR", help="write report.md, report.json and the PNGs here (default: none)"
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="folder for report.md, report.json and the PNGs (default: none, print only)",
     )
     return parser
 

@@ -28,7 +28,7 @@ from knowledge.ddpm import (
     source_channel,
 )
 from swarm.errors import ConfigError, GslError
-from tools.cli import ArgumentParser
+from tools.cli import ArgumentParser, out_folder
 from tools.plume_dataset import (
     TRAIN,
     VAL,
@@ -362,7 +362,12 @@ def _write_ensemble(paths: list[str], out: str) -> int:
 def build_parser() -> ArgumentParser:
     t = TrainParams()
     parser = ArgumentParser(prog="gsl-train-plume", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default=str(DEFAULT_CHECKPOINT), help="checkpoint to write")
+    parser.add_argument(
+        "--out",
+        type=out_folder(DEFAULT_CHECKPOINT.name),
+        default=str(DEFAULT_CHECKPOINT),
+        help=f"folder of the checkpoint {DEFAULT_CHECKPOINT.name} (a path ending in .pt: that file)",
+    )
     parser.add_argument("--seed", type=int, default=t.seed, help="training seed (initialisation and shuffling)")
     parser.add_argument("--max-epochs", type=int, default=t.max_epochs, help="most epochs to train")
     parser.add_argument(

@@ -122,3 +122,35 @@ def test_progress_lines_are_shown_by_default_and_not_with_quiet():
     cli.show_progress_logs(quiet=True)
     assert not any(logging.getLogger(n).isEnabledFor(logging.INFO) for n in cli.PROGRESS_LOGGERS)
     assert all(logging.getLogger(n).isEnabledFor(logging.WARNING) for n in cli.PROGRESS_LOGGERS)
+
+
+# ---------------------------------------------------------------------------------------- --out
+def _out_action(parser: argparse.ArgumentParser):
+    return next((a for a in parser._actions if "--out" in a.option_strings), None)
+
+
+def test_out_is_a_folder_in_every_command_and_each_is_listed_with_its_file_names():
+    table = (ROOT / "docs" / "settings.md").read_text().split("## Command lines", 1)[1]
+    seen = 0
+    for script, target in sorted(SCRIPTS.items()):
+        for name, parser in parsers_of(script, builder_of(target)()):
+            action = _out_action(parser)
+            if action is None:
+                continue
+            seen += 1
+            assert "folder" in action.help, f"{name} --out: {action.help}"
+            assert f"`{name}`" in table, f"{name} has --out but docs/settings.md (Command lines) does not list it"
+            if action.type is not None:  # a command that writes one file: the folder holds it
+                inner = action.type("runs/here")
+                assert inner.parent == Path("runs/here") and inner.suffix, name
+                assert action.type(f"runs/a{inner.suffix}") == Path(f"runs/a{inner.suffix}"), name
+                assert inner.name in table, f"docs/settings.md does not name {name}'s file {inner.name}"
+    assert seen >= 8
+
+
+def test_out_folder_names_the_file_in_a_folder_or_takes_a_path_with_its_suffix():
+    resolve = cli.out_folder("results.csv")
+    assert resolve("out/bench") == Path("out/bench/results.csv")
+    assert resolve("out/bench/") == Path("out/bench/results.csv")
+    assert resolve("elsewhere/mine.CSV") == Path("elsewhere/mine.CSV")
+    assert resolve("runs.v2") == Path("runs.v2/results.csv")  # a folder with a dot is still a folder
