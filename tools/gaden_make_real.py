@@ -26,7 +26,6 @@ arguments give the same files. :func:`build` takes ``cell_m`` so that tests buil
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import tempfile
@@ -37,6 +36,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
+from tools.cli import ArgumentParser, out_folder
 from world import gaden
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -231,10 +231,15 @@ def write_cell_centers(path: Path, scenario: Scenario, seed: int = 1) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="python -m tools.gaden_make_real", description=__doc__.split("\n\n")[0])
     parser.add_argument("--format", choices=gaden.FORMATS, default="binary-3.x")
     parser.add_argument("--keep", help="write the scenario and its CFD CSV into this folder instead of a temp dir")
-    parser.add_argument("--out", default=str(HERE / "gaden_real" / "gaden_real.toml"))
+    parser.add_argument(
+        "--out",
+        type=out_folder("gaden_real.toml"),
+        default=str(HERE / "gaden_real"),
+        help="folder of gaden_real.toml and gaden_real_cfd.toml (a path ending in .toml: the first)",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     with tempfile.TemporaryDirectory() as tmp:

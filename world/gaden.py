@@ -306,10 +306,14 @@ def slice_at(occ: Occupancy3D, wind: Wind3D, height_m: float) -> Slice:
 
 
 def boundary_kinds(sl: Slice, rel_tol: float = 1e-3) -> dict[str, np.ndarray]:
-    """Kind of every boundary face (west/east (ny,), south/north (nx,)): OUTLET where GADEN marks an
-    outlet cell or a free cell's wind leaves, INLET (1) where it enters, WALL elsewhere."""
-    speed = float(np.hypot(sl.u, sl.v).max())
+    """Kind of every boundary face (west/east (ny,), south/north (nx,)): INLET (1) where a free
+    cell's wind enters, or an outlet cell's wind enters strongly (:func:`feeds`); OUTLET where GADEN
+    marks another outlet cell or a free cell's wind leaves; WALL elsewhere."""
+    hspeed = np.hypot(sl.u, sl.v)
+    speed = float(hspeed.max())
     tol = rel_tol * max(speed, 1e-12)
+    free_all = sl.codes == FREE
+    ref = float(np.percentile(hspeed[free_all], 99)) if free_all.any() else 0.0
     cells = {
         "west": (sl.codes[:, 0], sl.u[:, 0]),
         "east": (sl.codes[:, -1], -sl.u[:, -1]),
@@ -322,9 +326,21 @@ def boundary_kinds(sl: Slice, rel_tol: float = 1e-3) -> dict[str, np.ndarray]:
         free = code == FREE
         kind[free & (inward > tol)] = 1  # INLET
         kind[free & (inward < -tol)] = OUTLET
-        kind[code == OUTLET_CELL] = OUTLET
+        fed = feeds(inward, hspeed[_line(wall, 0)], ref)
+        kind[(code == OUTLET_CELL) & fed] = 1  # INLET
+        kind[(code == OUTLET_CELL) & ~fed] = OUTLET
         out[wall] = kind
     return out
+
+
+def feeds(inward: np.ndarray, speed: np.ndarray, ref: float) -> np.ndarray:
+    """Where the wind leaves a wall face (or an opening GADEN marks) into the area strongly enough
+    to be an inlet: at least INLET_MIN_SPEED_FRACTION of the slice's 99th-percentile horizontal speed
+    ``ref`` and mostly along the face's normal (INLET_MIN_NORMAL_FRACTION of the cell's own horizontal
+    ``speed``). GADEN's ``outlets_models`` names every opening of the building, the ones its CFD run
+    feeds too (its own 10x6 test scenarios list both doors), so an outlet cell (code 2) that meets
+    this is an inlet; a slow or tangential one, or air leaving, stays an outlet."""
+    return (inward >= INLET_MIN_SPEED_FRACTION * ref) & (inward >= INLET_MIN_NORMAL_FRACTION * speed) & (ref > 0)
 
 
 # an inlet on an interior wall face (GADEN does not mark inlets): the wind of the free cell in front
@@ -422,10 +438,10 @@ def find_openings(sl: Slice, main: np.ndarray, rel_tol: float = 1e-3) -> Buildin
             kinds[wall] = np.where(main_c[_line(wall, 0)], edge_kinds[wall], WALL).astype(np.int8)
             continue
         inner = _line(wall, 1)
-        inward = _inward(cut, wall, 1)
-        inlet = free_main[inner] & (inward >= INLET_MIN_SPEED_FRACTION * ref)
-        inlet &= inward >= INLET_MIN_NORMAL_FRACTION * speed[inner]
-        outlet = main_c[inner] & (cut.codes[inner] == OUTLET_CELL)
+        fed = feeds(_inward(cut, wall, 1), speed[inner], ref)
+        marked = main_c[inner] & (cut.codes[inner] == OUTLET_CELL)
+        inlet = (free_main[inner] | marked) & fed
+        outlet = marked & ~fed
         # the ends of the line are the boundary cells of the walls across, when those have no ring
         ends = ("west", "east") if wall in ("south", "north") else ("south", "north")
         for end, k in zip(ends, (0, -1), strict=True):
@@ -451,7 +467,7 @@ def find_openings(sl: Slice, main: np.ndarray, rel_tol: float = 1e-3) -> Buildin
 
 
 def _interior_openings(sl: Slice, main: np.ndarray, kinds: dict[str, np.ndarray], ref: float) -> dict:
-    """Inlet faces on wall faces inside the area and outlet cells not reaching an outlet face."""
+    """Inlet faces on wall faces inside the area and outlet cells not reaching an opening face."""
     from scipy import ndimage
 
     h_free = main & (sl.codes == FREE)
@@ -472,8 +488,9 @@ def _interior_openings(sl: Slice, main: np.ndarray, kinds: dict[str, np.ndarray]
     labels, n = ndimage.label(outlet_cells)
     on_edge = set()
     for wall in WALLS:
-        lab = labels[_line(wall, 0)]
-        on_edge |= set(lab[(kinds[wall] == OUTLET) & (lab > 0)].tolist())
+        for k in (0, 1):  # the opened ring cell, and the cell behind it (a fed opening's cells stay code 2)
+            lab = labels[_line(wall, k)]
+            on_edge |= set(lab[(kinds[wall] != WALL) & (lab > 0)].tolist())
     interior = np.isin(labels, [k for k in range(1, n + 1) if k not in on_edge])
     return {
         "interior_inlet_faces": faces,

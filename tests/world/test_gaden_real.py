@@ -209,3 +209,27 @@ def test_belief_sharing_localizes_on_the_real_worked_example(wind_cache_dir):
     path = EXAMPLES / "gaden_real" / "gaden_real.toml"
     record, _ = run_mission(MissionConfig(map=str(path), seed=0, max_time_s=600.0), cache_dir=wind_cache_dir)
     assert record["error_m"] <= 0.5, record
+
+
+def test_an_opening_gaden_marks_as_outlet_that_the_cfd_feeds_is_an_inlet(tmp_path, coarse):
+    """GADEN's outlets_models names every opening, the doors its CFD run feeds too (its own 10x6
+    test scenarios list both doors): the supply slot of the west wall, marked code 2 through the
+    wall's inner cell with the wind of the inlet behind it, imports as the same inlet, not an
+    outlet, and its cells are not counted as outlet cells left inside."""
+    codes, u, v, w = coarse.codes.copy(), coarse.u.copy(), coarse.v.copy(), coarse.w.copy()
+    rows = np.flatnonzero(coarse.u[:, 2, :].max(axis=0) > 0.2)  # the supply's y cells, in the first free column
+    assert rows.size
+    slot = np.zeros(codes.shape, dtype=bool)
+    slot[:, 1, rows] = True
+    slot &= (coarse.u[:, 2, :] > 0.2)[:, None, :].repeat(codes.shape[1], axis=1)
+    codes[slot] = gaden.OUTLET_CELL
+    u[slot] = np.broadcast_to(coarse.u[:, 2:3, :], u.shape)[slot]
+    marked = real.Scenario(coarse.cell_m, codes, u, v, w)
+    real.write(tmp_path / "scenario", marked, gaden.FORMATS[0])
+    out = tmp_path / "out"
+    assert run_import(tmp_path / "scenario", out) == 0
+    doc = tomllib.loads((out / "map.toml").read_text())
+    assert [t["wall"] for t in doc["inlets"]] == ["west"]
+    assert {o["wall"] for o in doc["outlets"]} == {"east", "north"}
+    meta = json.loads((out / "map_gaden.json").read_text())
+    assert meta["building"]["interior_outlet_cells"] == 0
