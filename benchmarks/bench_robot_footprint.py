@@ -1,0 +1,298 @@
+"""Robot process footprint: memory (PSS, RSS) and CPU to ready of every ``swarm-robot`` of a real
+``swarm-up`` mission, and the import of the robot role alone. Prints markdown; --out writes it.
+
+    .venv/bin/python benchmarks/bench_robot_footprint.py --teams 3,8 --out docs/benchmarks-footprint.md
+
+What is measured:
+
+* **PSS / RSS** of each robot process, from ``/proc/<pid>/smaps_rollup``, sampled every
+  ``--interval-s`` from its start to its exit; the table gives the peak of each robot (the
+  median and the largest over the team). PSS (proportional set size) counts a page shared by n
+  processes as 1/n of it to each: the honest share of the host's memory per robot, where RSS
+  counts every shared library and shared file page in full in every process.
+* **CPU to ready**: user + system time of the robot process (``/proc/<pid>/stat`` utime + stime,
+  10 ms ticks) read when its log line ``ready: subscribed, … saying hello`` reaches the launcher
+  (a few ms after it was written: the robot idles on a condition variable then). It covers the
+  interpreter start, the imports, reading the mission, the knowledge from the cache (wind, plume
+  table, digest checks), building the robot, opening the Zenoh session and waiting for its peers.
+  *CPU to built* is the same at the line ``robot N of M on MAP …`` (everything but Zenoh).
+* **Import of the robot role alone**: ``python -c "import tools.swarm_cli, swarm.node.adapter"``
+  (what ``python -m tools.swarm_cli robot`` imports before it reads its flags), its wall time,
+  user + system CPU and max RSS (``os.wait4``), median of ``--import-repeat`` runs; and, from one
+  ``python -X importtime`` run, the self time summed by top-level package.
+
+The PIDs come from the launcher's ``swarm-up: started … robot i (pid P)`` line, the ready lines
+from its streamed child logs (so the launcher runs without ``--quiet``). Before the measured
+runs one short mission (``--max-time-s 0.2``) per map warms the wind / plume cache and the
+numba cache, which a first run would otherwise build (not what is measured).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tables import emit  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT_IMPORT = "import tools.swarm_cli, swarm.node.adapter"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+STARTED = re.compile(r"robot (\d+) \(pid (\d+)\)")
+CHILD_LINE = re.compile(r"^\[\s*robot (\d+)\] \S+ \w+ (.*)$")
+SMAPS_KEYS = ("Rss", "Pss", "Pss_Anon", "Pss_File", "Pss_Shmem")
+
+
+def smaps_rollup(pid: int) -> dict[str, int] | None:
+    """kB of the SMAPS_KEYS of ``pid``, None once it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/smaps_rollup").read_text()
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return None
+    out = {}
+    for line in text.splitlines():
+        key, _, rest = line.partition(":")
+        if key in SMAPS_KEYS:
+            out[key] = int(rest.split()[0])
+    return out or None
+
+
+def cpu_s(pid: int) -> float | None:
+    """utime + stime of ``pid`` (s), None once it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    fields = stat[stat.rindex(")") + 2 :].split()  # field 3 onwards; utime, stime are fields 14, 15
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+class Sampler(threading.Thread):
+    """Samples smaps_rollup of the robots' PIDs every ``interval_s`` until stopped."""
+
+    def __init__(self, interval_s: float):
+        super().__init__(daemon=True)
+        self.interval_s = interval_s
+        self.pids: dict[int, int] = {}  # robot id -> pid
+        self.peak: dict[int, dict[str, int]] = {}  # robot id -> sample of the largest Pss
+        self.peak_rss: dict[int, int] = {}
+        self.samples = 0
+        self._halt = threading.Event()
+
+    def run(self) -> None:
+        while not self._halt.wait(self.interval_s):
+            for rid, pid in list(self.pids.items()):
+                s = smaps_rollup(pid)
+                if s is None:
+                    continue
+                self.samples += 1
+                if s.get("Pss", 0) > self.peak.get(rid, {}).get("Pss", -1):
+                    self.peak[rid] = s
+                self.peak_rss[rid] = max(self.peak_rss.get(rid, 0), s.get("Rss", 0))
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join()
+
+
+def mission(launcher_args: list[str], interval_s: float) -> dict:
+    """One swarm-up run: per robot its peak PSS sample, peak RSS, CPU at built / ready; the record."""
+    sampler = Sampler(interval_s)
+    built: dict[int, float] = {}
+    ready: dict[int, float] = {}
+    age_ready: dict[int, float] = {}
+    with tempfile.TemporaryDirectory() as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.launcher", "--json", "--out", out, *launcher_args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        assert proc.stderr is not None and proc.stdout is not None
+        sampler.start()
+        tail: list[str] = []
+        for line in proc.stderr:
+            line = line.rstrip("\n")
+            tail = (tail + [line])[-40:]
+            if line.startswith("swarm-up: started "):
+                sampler.pids.update({int(r): int(p) for r, p in STARTED.findall(line)})
+                continue
+            m = CHILD_LINE.match(line)
+            if not m:
+                continue
+            rid, msg = int(m.group(1)), m.group(2)
+            pid = sampler.pids.get(rid)
+            if pid is None:
+                continue
+            if msg.startswith(f"robot {rid} of "):
+                built[rid] = cpu_s(pid) or float("nan")
+            elif msg.startswith("ready: "):
+                ready[rid] = cpu_s(pid) or float("nan")
+                age_ready[rid] = process_age_s(pid)
+        stdout = proc.stdout.read()
+        rc = proc.wait()
+        sampler.stop()
+    if rc != 0:
+        raise RuntimeError(f"swarm-up {' '.join(launcher_args)} failed ({rc}):\n" + "\n".join(tail))
+    record = json.loads(stdout.strip().splitlines()[-1])
+    return {
+        "robots": sorted(sampler.pids),
+        "peak": sampler.peak,
+        "peak_rss": sampler.peak_rss,
+        "built": built,
+        "ready": ready,
+        "age_ready": age_ready,
+        "samples": sampler.samples,
+        "record": record,
+    }
+
+
+def process_age_s(pid: int) -> float:
+    """Wall seconds since ``pid`` started (10 ms ticks)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return float("nan")
+    start = int(stat[stat.rindex(")") + 2 :].split()[19]) / CLK_TCK  # field 22, starttime
+    return float(Path("/proc/uptime").read_text().split()[0]) - start
+
+
+def import_run(extra: list[str]) -> tuple[float, float, int, str]:
+    """(wall s, user + system CPU s, max RSS kB, stderr) of ``python [extra] -c ROBOT_IMPORT``."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, *extra, "-c", ROBOT_IMPORT], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    _, status, ru = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{ROBOT_IMPORT!r} failed:\n{err[-2000:]}")
+    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss, err
+
+
+def importtime_by_package(stderr: str) -> dict[str, float]:
+    """Self import time (s) summed by top-level package, from ``-X importtime`` output."""
+    out: dict[str, float] = defaultdict(float)
+    for line in stderr.splitlines():
+        if not line.startswith("import time:") or "self [us]" in line:
+            continue
+        self_us, _cum, name = (p.strip() for p in line[len("import time:") :].split("|"))
+        out[name.split(".")[0]] += int(self_us) / 1e6
+    return dict(out)
+
+
+def med(values) -> float:
+    values = [v for v in values if v == v]
+    return statistics.median(values) if values else float("nan")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--map", default="wind_tunnel")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--teams", default="3", help="team sizes, comma-separated (e.g. 3,8)")
+    ap.add_argument("--repeat", type=int, default=2, help="missions per team size")
+    ap.add_argument("--import-repeat", type=int, default=5)
+    ap.add_argument("--interval-s", type=float, default=0.05)
+    ap.add_argument("--label", default="", help="a note for the table (e.g. before / after)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    teams = [int(v) for v in args.teams.split(",") if v]
+    base = ["--map", args.map, "--seed", str(args.seed)]
+
+    for m in teams:  # warm the caches (wind, plume table, numba) outside the measurement
+        mission(base + ["--robots", str(m), "--max-time-s", "0.2"], args.interval_s)
+
+    imports = [import_run([]) for _ in range(args.import_repeat)]
+    by_pkg = importtime_by_package(import_run(["-X", "importtime"])[3])
+    mods = subprocess.run(
+        [sys.executable, "-c", ROBOT_IMPORT + "; import sys; print(len(sys.modules))"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+
+    cmd = "benchmarks/bench_robot_footprint.py" + "".join(
+        f" {flag} {value}"
+        for flag, value in (("--teams", args.teams), ("--map", args.map), ("--out", args.out))
+        if value and not (flag == "--map" and value == "wind_tunnel")
+    )
+    lines = [
+        "# Robot process footprint" + (f" ({args.label})" if args.label else ""),
+        "",
+        f"Command: `.venv/bin/python {cmd}` ({datetime.date.today()}, {os.cpu_count()}-core machine, "
+        f"Python {platform.python_version()}). Map {args.map}, seed {args.seed}, lockstep, peer topology, "
+        f"warm caches; {args.repeat} missions per team size, PSS / RSS sampled every {args.interval_s:g} s.",
+        "",
+        "## Per robot process in a mission",
+        "",
+        "Peak over the mission of each robot, then the median over the robots of all runs (max in "
+        "brackets). CPU to built: at the log line `robot N of M on …` (imports, mission, knowledge, "
+        "robot); CPU to ready: at `ready: subscribed …` (adds the Zenoh session and the wait for the "
+        "peers); wall to ready: the process's age then.",
+        "",
+        "| robots | PSS (MB) | PSS anon (MB) | PSS file (MB) | RSS (MB) | CPU to built (s) | CPU to ready (s) "
+        "| wall to ready (s) | result |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m in teams:
+        runs = [mission(base + ["--robots", str(m)], args.interval_s) for _ in range(args.repeat)]
+        peaks = [r["peak"][i] for r in runs for i in r["robots"] if i in r["peak"]]
+        rss = [r["peak_rss"][i] for r in runs for i in r["robots"] if i in r["peak_rss"]]
+
+        def col(values, scale=1 / 1024, fmt=".0f"):
+            return f"{med(values) * scale:{fmt}} ({max(values) * scale:{fmt}})" if values else "n/a"
+
+        built = [r["built"].get(i, float("nan")) for r in runs for i in r["robots"]]
+        ready = [r["ready"].get(i, float("nan")) for r in runs for i in r["robots"]]
+        age = [r["age_ready"].get(i, float("nan")) for r in runs for i in r["robots"]]
+        rec = runs[-1]["record"]
+        result = f"error {rec['error_m']:.2f} m, {rec['iterations']} it."
+        lines.append(
+            f"| {m} | {col([p['Pss'] for p in peaks])} | {col([p.get('Pss_Anon', 0) for p in peaks])} | "
+            f"{col([p.get('Pss_File', 0) for p in peaks])} | {col(rss)} | "
+            f"{col(built, 1, '.2f')} | {col(ready, 1, '.2f')} | {col(age, 1, '.2f')} | {result} |"
+        )
+        print(lines[-1], flush=True)
+
+    walls, cpus, maxrss = zip(*((w, c, r) for w, c, r, _ in imports))
+    lines += [
+        "",
+        "## Import of the robot role alone",
+        "",
+        f'`python -c "{ROBOT_IMPORT}"`: median of {args.import_repeat} runs; {mods} modules in sys.modules.',
+        "",
+        "| wall (s) | CPU user + sys (s) | max RSS (MB) |",
+        "|---|---|---|",
+        f"| {med(walls):.2f} | {med(cpus):.2f} | {med(maxrss) / 1024:.0f} |",
+        "",
+        "Self import time by top-level package (one `-X importtime` run, which adds its own overhead), the largest:",
+        "",
+        "| package | self time (s) |",
+        "|---|---|",
+    ]
+    top = sorted(by_pkg.items(), key=lambda kv: -kv[1])
+    for name, s in top[:12]:
+        lines.append(f"| {name} | {s:.3f} |")
+    lines.append(f"| (all {len(by_pkg)} packages) | {sum(by_pkg.values()):.3f} |")
+    return emit(lines, args.out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
