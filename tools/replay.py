@@ -417,6 +417,7 @@ class RobotCheck:
     first: str | None = None  # the first difference, in words
     commands: int = 0
     commands_differ: int = 0
+    recoveries: int = 0  # recovery queries answered from the peers' recorded publications
     stopped: str | None = None  # why the replay of this robot could not go on
 
     @property
@@ -542,6 +543,7 @@ def replay_mcap(path: str | Path, cache_dir=None) -> Outcome:
                     if rec is None or first_difference(rec, a.payload) is not None:
                         check.commands_differ += 1
                 elif isinstance(a, Recover):
+                    check.recoveries += 1
                     req = wire.decode(a.key, a.payload)
                     history = History()
                     for _, msg, payload in shares.get(req.peer, []):
@@ -651,6 +653,7 @@ def _mcap_outcome(path, config, knowledge, robots, checks: list[RobotCheck], sha
                 "stopped": c.stopped,
                 "commands": c.commands,
                 "commands_differ": c.commands_differ,
+                "recoveries": c.recoveries,
                 "text": c.text(),
             }
             for c in checks
