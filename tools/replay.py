@@ -25,19 +25,34 @@ import json
 import math
 import sys
 from collections import defaultdict
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import msgpack
 import numpy as np
 
+from knowledge.build import Knowledge
 from swarm import fusion, lockstep
 from swarm.errors import GslError
 from swarm.estimator import EnsembleEstimator, RankEstimator
 from swarm.grids import BeliefGrid, PredictionTable
 from swarm.linkloss import ReceiverLinks, receiver_rng
 from swarm.methods.base import CREDIBLE_MASS
+from swarm.node.machine import (
+    AliveChange,
+    ClockSample,
+    LinkLossSample,
+    NodeTimeouts,
+    PeerSample,
+    Publish,
+    PublishCommand,
+    Query,
+    Recover,
+    Recovered,
+    ResultSeen,
+    RobotMachine,
+    Start,
+)
 from swarm.params import RobotParams
 from swarm.recovery import History
 from swarm.response import ResponseInverter, ResponseParams, SensorType
@@ -45,7 +60,14 @@ from swarm.sensor import SensorParams, load_sensor_params
 from swarm.wind_weighting import WindWeighting
 from swarm.wire import BeliefMessage, Keys, ProtocolError, Wire
 from tools.cli import ArgumentParser, show_progress_logs
-from tools.mission import MissionConfig, add_mission_arguments, mission_from_args, mission_knowledge, mission_wire
+from tools.mission import (
+    MissionConfig,
+    add_mission_arguments,
+    build_robot,
+    mission_from_args,
+    mission_knowledge,
+    mission_wire,
+)
 from tools.mission.config import MISSION_SCHEMA_VERSION
 from world.maps import MapSpec
 
@@ -254,6 +276,77 @@ def snapshot_times(t_s: np.ndarray, every_s: float) -> np.ndarray:
     return np.unique(np.append(times[times < t1], t1))
 
 
+class TableEstimators:
+    """The table's robots, each with its own estimator (the robots' classes and settings); with
+    Measurement Aggregation also the pool of everyone's readings, which is the team's belief."""
+
+    def __init__(self, config: MissionConfig, value_kind: str, ptable: PredictionTable, n: int, table: Table):
+        params = config.robot
+        self.params, self.ptable, self.table = params, ptable, table
+        self.ids = sorted(int(r) for r in np.unique(table.robot))
+        sensor = load_sensor_params(config.sensor_file)
+        response = params.response if config.sensors != "calibrated" else ResponseParams(mode="none")
+        features = {r: Features(value_kind, response, sensor) for r in self.ids}
+        self.features = np.array(
+            [features[int(r)](float(t), float(v)) for t, r, v in zip(table.t_s, table.robot, table.value)]
+        )
+        self.estimators = {r: _estimator(n, ptable, params) for r in self.ids}
+        self.pooled = _estimator(n, ptable, params) if config.method == "measurement-aggregation" else None
+        self.weighting: dict[int, WindWeighting] = {}
+        if table.wind is not None and ptable.model_wind_mps is not None:
+            # a logged wind is a reading already: the anemometer the robots carry, without its noise
+            wind = replace(params.wind, on=True, anemometer=params.wind.anemometer.without_noise())
+            self.weighting = {r: WindWeighting(ptable, wind, np.random.default_rng(0)) for r in self.ids}
+        self._distrusted: set[int] = set()
+
+    def take(self, idx: np.ndarray) -> None:
+        """The rows ``idx`` (in time order), each into its robot's estimator (and the pool)."""
+        t = self.table
+        for r in self.ids:
+            mine = idx[t.robot[idx] == r]
+            if mine.size == 0:
+                continue
+            predictions = self.ptable.predict(t.xy[mine])
+            est = self.estimators[r]
+            est.add_many(self.features[mine], predictions, stream=r)
+            if self.pooled is not None:  # the pool takes each robot's readings as a stream of its own
+                self.pooled.add_many(self.features[mine], predictions, stream=r)
+            w = self.weighting.get(r)
+            if w is not None and t.wind is not None and w.update(t.t_s[mine], t.wind[mine], t.xy[mine]):
+                if isinstance(est, EnsembleEstimator):
+                    est.set_model_evidence(w.log_likelihood)
+                est.set_evidence_weight(w.evidence_weight())
+
+    def beliefs(self) -> tuple[list[np.ndarray], np.ndarray]:
+        """(every robot's local log belief, the team's): fused as the robots fuse (robust fusion's
+        sticky rejections kept), or the pool's."""
+        local = [self.estimators[r].log_belief() for r in self.ids]
+        if self.pooled is not None:
+            return local, fusion.normalize_log(self.pooled.log_belief())
+        p = self.params.fusion
+        fused, kept = fusion.fuse_with(local, p, [k for k, r in enumerate(self.ids) if r in self._distrusted])
+        if p.sticky:
+            self._distrusted.update(r for k, r in enumerate(self.ids) if k not in kept)
+        return local, fused
+
+    def extra(self) -> dict:
+        fits = {str(r): self.estimators[r].model_fit() for r in self.ids}
+        out: dict = {"model_fit": {k: None if v is None else round(v, 4) for k, v in fits.items()}}
+        if self.weighting:
+            out["wind_fit"] = {str(r): self.weighting[r].fit() for r in self.ids}
+        return out
+
+
+def would_declare(fused: np.ndarray, grid: BeliefGrid, params: RobotParams) -> bool:
+    """Whether the fused belief meets the robots' stop rule (``robot.stop_rule``; the table has no
+    iterations, so ``min_iterations`` does not apply)."""
+    from swarm.methods.rank import mass_within
+
+    if params.stop_rule == "entropy":
+        return fusion.entropy_nats(fused) < params.entropy_threshold_nats
+    return mass_within(fused, grid, params.stop_radius_m) >= params.stop_mass
+
+
 def replay_table(
     path: str | Path, config: MissionConfig, value_kind: str, every_s: float, cache_dir=None, source_xy=None
 ) -> Outcome:
@@ -262,63 +355,22 @@ def replay_table(
     if config.method not in TABLE_METHODS:
         raise ReplayError("--method", "method", f"a table replays the rank-based methods ({', '.join(TABLE_METHODS)})")
     knowledge = mission_knowledge(config, cache_dir)
-    spec, grid, ptable = knowledge.spec, knowledge.grid, knowledge.table
+    spec, grid = knowledge.spec, knowledge.grid
     table = read_table(path, spec, config.robots)
-    params = config.robot
-    ids = sorted(int(r) for r in np.unique(table.robot))
-    sensor = load_sensor_params(config.sensor_file)
-    response = params.response if config.sensors != "calibrated" else ResponseParams(mode="none")
-    features = {r: Features(value_kind, response, sensor) for r in ids}
-    estimators = {r: _estimator(grid.n_candidates, ptable, params) for r in ids}
-    pooled = _estimator(grid.n_candidates, ptable, params) if config.method == "measurement-aggregation" else None
-    weighting: dict[int, WindWeighting] = {}
-    if table.wind is not None and ptable.model_wind_mps is not None:
-        # a logged wind is a reading already: the anemometer the robots carry, without its noise
-        wind = replace(params.wind, on=True, anemometer=params.wind.anemometer.without_noise())
-        weighting = {r: WindWeighting(ptable, wind, np.random.default_rng(0)) for r in ids}
-    feats = np.array([features[int(r)](float(t), float(v)) for t, r, v in zip(table.t_s, table.robot, table.value)])
+    team = TableEstimators(config, value_kind, knowledge.table, grid.n_candidates, table)
     times = snapshot_times(table.t_s, every_s)
     done = np.zeros(len(table.t_s), dtype=bool)
     local_t, fused_t = [], []
-    distrusted: set[int] = set()
-    fused = estimators[ids[0]].log_belief()
     for t in times:
         new = (~done) & (table.t_s <= t + 1e-9)
-        idx = np.flatnonzero(new)
         done |= new
-        for r in ids:
-            mine = idx[table.robot[idx] == r]
-            if mine.size == 0:
-                continue
-            est = estimators[r]
-            est.add_many(feats[mine], ptable.predict(table.xy[mine]), stream=r)
-            if r in weighting and table.wind is not None:
-                w = weighting[r]
-                if w.update(table.t_s[mine], table.wind[mine], table.xy[mine]):
-                    if isinstance(est, EnsembleEstimator):
-                        est.set_model_evidence(w.log_likelihood)
-                    est.set_evidence_weight(w.evidence_weight())
-        if pooled is not None and idx.size:
-            for r in ids:  # the pool takes each robot's readings as a stream of its own
-                mine = idx[table.robot[idx] == r]
-                if mine.size:
-                    pooled.add_many(feats[mine], ptable.predict(table.xy[mine]), stream=r)
-        beliefs = [estimators[r].log_belief() for r in ids]
-        if pooled is not None:
-            fused = fusion.normalize_log(pooled.log_belief())
-        else:
-            p = params.fusion
-            fused, kept = fusion.fuse_with(beliefs, p, [k for k, r in enumerate(ids) if r in distrusted])
-            if p.sticky:
-                distrusted.update(r for k, r in enumerate(ids) if k not in kept)
-        local_t.append(np.stack(beliefs))
+        team.take(np.flatnonzero(new))
+        local, fused = team.beliefs()
+        local_t.append(np.stack(local))
         fused_t.append(fused)
+    ids = team.ids
     readings = {r: np.column_stack([table.t_s, table.xy, table.value])[table.robot == r] for r in ids}  # world frame
-    extra: dict = {"value": value_kind, "every_s": every_s, "wind": table.wind is not None}
-    fits = {str(r): estimators[r].model_fit() for r in ids}
-    extra["model_fit"] = {k: None if v is None else round(v, 4) for k, v in fits.items()}
-    if weighting:
-        extra["wind_fit"] = {str(r): weighting[r].fit() for r in ids}
+    extra = {"value": value_kind, "every_s": every_s, "wind": table.wind is not None, **team.extra()}
     return Outcome(
         "table",
         Path(path),
@@ -328,12 +380,12 @@ def replay_table(
         ids,
         readings,
         {r: local_t[-1][k] for k, r in enumerate(ids)},
-        fused,
+        fused_t[-1],
         times,
         np.stack(local_t),
         np.stack(fused_t),
-        grid.centers_m()[fusion.map_index(fused)],
-        False,
+        grid.centers_m()[fusion.map_index(fused_t[-1])],
+        would_declare(fused_t[-1], grid, config.robot),
         None if source_xy is None else spec.to_world_frame(source_xy),
         extra,
     )
@@ -391,17 +443,19 @@ def recorded_mission(path: Path, meta: dict[str, dict[str, str]]) -> tuple[Missi
     return config, Keys(run.get("prefix", ""))
 
 
-def _plain(payload: bytes) -> dict:
-    """A payload's msgpack map less its wall-clock stamp (what a replay cannot reproduce)."""
+def _plain(payload: bytes, skip: tuple[str, ...]) -> dict:
+    """A payload's msgpack map less the fields ``skip`` (what a replay cannot reproduce)."""
     d = msgpack.unpackb(payload, raw=False)
-    d.pop("stamp_ns", None)
+    for name in skip:
+        d.pop(name, None)
     return d
 
 
-def first_difference(recorded: bytes, replayed: bytes) -> str | None:
-    """None when the two payloads are the same message (every field but ``stamp_ns``, the belief's
-    encoded ``data`` byte for byte), else the first field that differs."""
-    a, b = _plain(recorded), _plain(replayed)
+def first_difference(recorded: bytes, replayed: bytes, skip: tuple[str, ...] = ("stamp_ns",)) -> str | None:
+    """None when the two payloads are the same message (every field but those of ``skip``, by
+    default the sender's wall-clock stamp; a belief's encoded ``data`` byte for byte), else the
+    first field that differs."""
+    a, b = _plain(recorded, skip), _plain(replayed, skip)
     for name in list(a) + [k for k in b if k not in a]:
         if a.get(name) != b.get(name):
             return name
@@ -451,152 +505,202 @@ class _FakeClock:
         return self.now
 
 
-def replay_mcap(path: str | Path, cache_dir=None) -> Outcome:
-    """Re-run every robot of a recorded mission on its recorded inputs and compare its beliefs."""
-    from swarm.node.machine import (
-        CLOCK,
-        DONE,
-        HELLO,
-        AliveChange,
-        ClockSample,
-        LinkLossSample,
-        NodeTimeouts,
-        PeerSample,
-        Publish,
-        PublishCommand,
-        Query,
-        Recover,
-        Recovered,
-        ResultSeen,
-        RobotMachine,
-        Start,
-    )
-    from tools.mission import build_robot
+@dataclass
+class Recording:
+    """A swarm-record file, read for a replay: the mission, the keys, the robots' knowledge and
+    wire, the raw messages in receive order and by key, every robot's published beliefs and
+    batches by seq (what its recovery queryable served), the true source, the joins and leaves."""
 
-    path = Path(path)
-    meta, raw = read_recording(path)
-    config, keys = recorded_mission(path, meta)
-    knowledge = mission_knowledge(config, cache_dir)
-    wire = mission_wire(config, knowledge.grid, keys)
-    team = list(range(config.robots))
-    by_key: dict[str, list[Recorded]] = defaultdict(list)
-    for r in raw:
-        kind, rid = keys.kind(r.key), keys.robot_id(r.key)
-        if kind is None:
-            continue
-        if rid is not None and rid not in team:
-            raise ReplayError(
-                path, f"channel {r.key!r}", f"unknown robot {rid}: the mission has {config.robots} robots"
-            )
-        by_key[r.key].append(r)
-    # every robot's published beliefs and batches by seq: what its recovery queryable served
-    shares: dict[int, list[tuple[int, object, bytes]]] = {}
-    for rid in team:
-        kept = {}
-        for key in (keys.belief(rid), keys.meas(rid)):
-            for r in by_key.get(key, []):
-                msg = _decode(wire, path, r)
-                kept.setdefault(msg.seq, (msg.seq, msg, r.payload))
-        shares[rid] = sorted(kept.values(), key=lambda s: s[0])
-    source_xy = None
-    for r in by_key.get(keys.world_result, []):
-        source_xy = np.asarray(_decode(wire, path, r).source_xy, dtype=float)
-        break
-    membership = json.loads(meta.get("summary", {}).get("membership", "[]"))
-    checks: list[RobotCheck] = []
-    robots = []
-    for rid in team:
-        robot = build_robot(config, rid, knowledge)
-        check = RobotCheck(rid)
-        recorded_beliefs = {msg.seq: p for _, msg, p in shares[rid] if isinstance(msg, BeliefMessage)}
-        check.recorded = len(recorded_beliefs)
-        recorded_cmds: dict[int, bytes] = {}
-        for r in by_key.get(keys.cmd(rid), []):
+    path: Path
+    config: MissionConfig
+    keys: Keys
+    knowledge: Knowledge
+    wire: Wire
+    raw: list[Recorded]
+    by_key: dict[str, list[Recorded]]
+    shares: dict[int, list[tuple[int, object, bytes]]]
+    source_xy: np.ndarray | None
+    membership: list[dict]
+
+    @classmethod
+    def load(cls, path: str | Path, cache_dir=None) -> Recording:
+        path = Path(path)
+        meta, raw = read_recording(path)
+        config, keys = recorded_mission(path, meta)
+        knowledge = mission_knowledge(config, cache_dir)
+        wire = mission_wire(config, knowledge.grid, keys)
+        by_key: dict[str, list[Recorded]] = defaultdict(list)
+        for r in raw:
+            kind, rid = keys.kind(r.key), keys.robot_id(r.key)
+            if kind is None:
+                continue
+            if rid is not None and not 0 <= rid < config.robots:
+                raise ReplayError(path, f"channel {r.key!r}", f"unknown robot {rid}: the mission has {config.robots}")
+            by_key[r.key].append(r)
+        shares: dict[int, list[tuple[int, object, bytes]]] = {}
+        for rid in range(config.robots):
+            kept: dict[int, tuple[int, object, bytes]] = {}
+            for key in (keys.belief(rid), keys.meas(rid)):
+                for r in by_key.get(key, []):
+                    msg = _decode(wire, path, r)
+                    kept.setdefault(msg.seq, (msg.seq, msg, r.payload))
+            shares[rid] = sorted(kept.values(), key=lambda share: share[0])
+        results = by_key.get(keys.world_result, [])
+        source = np.asarray(_decode(wire, path, results[0]).source_xy, dtype=float) if results else None
+        try:
+            membership = json.loads(meta.get("summary", {}).get("membership", "[]"))
+        except json.JSONDecodeError:
+            raise ReplayError(path, "metadata summary.membership", "not JSON") from None
+        membership = [m for m in membership if isinstance(m, dict) and isinstance(m.get("robot"), int)]
+        return cls(path, config, keys, knowledge, wire, raw, by_key, shares, source, membership)
+
+    def beliefs_of(self, rid: int) -> dict[int, bytes]:
+        """Robot ``rid``'s recorded belief payloads by seq."""
+        return {seq: p for seq, msg, p in self.shares[rid] if isinstance(msg, BeliefMessage)}
+
+    def commands_of(self, rid: int) -> dict[int, bytes]:
+        """Robot ``rid``'s recorded commands by tick (the first of each; the hello left out)."""
+        out: dict[int, bytes] = {}
+        for r in self.by_key.get(self.keys.cmd(rid), []):
             tick = msgpack.unpackb(r.payload, raw=False).get("tick")
             if isinstance(tick, int) and tick >= 0:
-                recorded_cmds.setdefault(tick, r.payload)
+                out.setdefault(tick, r.payload)
+        return out
+
+    def served(self, key: str, payload: bytes) -> bytes | None:
+        """The reply a peer gave a recovery query: from its History as it was once it had stepped
+        the request's tick — its recorded publications up to then (swarm.lockstep.serve)."""
+        req = self.wire.decode(key, payload)
+        history = History()
+        for _, msg, share in self.shares.get(req.peer, []):
+            if msg.t_sim <= req.t_sim:
+                lockstep.record_share(history, msg, share)
+        return lockstep.serve(history, self.wire, req.peer, req)
+
+
+class RobotReplay:
+    """One robot's node machine and core (the build's, from the recorded mission) on its recorded
+    inputs, with a clock of its own that only the replay moves; what it publishes is compared."""
+
+    def __init__(self, rec: Recording, rid: int):
+        self.rec, self.id = rec, rid
+        config = rec.config
+        self.robot = build_robot(config, rid, rec.knowledge)
         spec = config.link_spec()
         links = None if spec.lossless else ReceiverLinks(spec, rid, receiver_rng(config.seed, rid))
-        clock = _FakeClock()
-        machine = RobotMachine(robot, wire, NodeTimeouts(), links, seed=config.seed, now=clock)
-        own_keys = {keys.belief(rid), keys.meas(rid), keys.state(rid)}
+        self.clock = _FakeClock()
+        self.machine = RobotMachine(self.robot, rec.wire, NodeTimeouts(), links, seed=config.seed, now=self.clock)
+        self.check = RobotCheck(rid)
+        self.beliefs = rec.beliefs_of(rid)
+        self.check.recorded = len(self.beliefs)
+        self.commands = rec.commands_of(rid)
+        self.clocks: list = []
 
-        def act(actions: list, machine=machine, check=check, recorded_beliefs=recorded_beliefs,
-                recorded_cmds=recorded_cmds, rid=rid) -> None:  # fmt: skip
-            for a in actions:
-                if isinstance(a, Publish) and a.kind == "belief":
-                    check.replayed += 1
-                    seq = msgpack.unpackb(a.payload, raw=False)["seq"]
-                    rec = recorded_beliefs.get(seq)
-                    if rec is None:
-                        check.first = check.first or f"belief seq {seq} replayed, none recorded"
-                        continue
-                    diff = first_difference(rec, a.payload)
-                    if diff is None:
-                        check.identical += 1
-                    elif check.first is None:
-                        m = wire.decode(keys.belief(rid), rec)
-                        check.first = f"belief seq {seq} (iteration {m.iteration}, t_sim {m.t_sim:.1f} s): {diff}"
-                elif isinstance(a, PublishCommand) and a.message.tick >= 0:
-                    check.commands += 1
-                    rec = recorded_cmds.get(a.message.tick)
-                    if rec is None or first_difference(rec, a.payload) is not None:
-                        check.commands_differ += 1
-                elif isinstance(a, Recover):
-                    check.recoveries += 1
-                    req = wire.decode(a.key, a.payload)
-                    history = History()
-                    for _, msg, payload in shares.get(req.peer, []):
-                        if msg.t_sim <= req.t_sim:
-                            lockstep.record_share(history, msg, payload)
-                    reply = lockstep.serve(history, wire, req.peer, req)
-                    act(machine.handle(Recovered(a.query, reply)))
-                elif isinstance(a, Query):
-                    check.stopped = check.stopped or (
-                        f"tick {machine.tick + 1}: its reading was not in the clock (a sensor query, not recorded)"
-                    )
+    def act(self, actions: list) -> None:
+        """Carry out the machine's actions: compare its beliefs and commands, answer its recovery
+        queries from the recording; a sensor query (its reading not in the clock) ends the replay."""
+        check = self.check
+        for a in actions:
+            if isinstance(a, Publish) and a.kind == "belief":
+                self._belief(a.payload)
+            elif isinstance(a, PublishCommand) and a.message.tick >= 0:
+                check.commands += 1
+                recorded = self.commands.get(a.message.tick)
+                # a command's seq counts the hellos before it, repeated on the wall clock until the first clock
+                if recorded is None or first_difference(recorded, a.payload, ("stamp_ns", "seq")) is not None:
+                    check.commands_differ += 1
+            elif isinstance(a, Recover):
+                check.recoveries += 1
+                self.act(self.machine.handle(Recovered(a.query, self.rec.served(a.key, a.payload))))
+            elif isinstance(a, Query):
+                check.stopped = check.stopped or (
+                    f"tick {self.machine.tick + 1}: its reading was not in the clock (a sensor query, not recorded)"
+                )
 
-        events = [(r.t_ns, 0, r) for r in raw] + [
-            (int(m["t_ns"]), 1, m) for m in membership if isinstance(m, dict) and m.get("robot") not in (None, rid)
+    def _belief(self, payload: bytes) -> None:
+        check = self.check
+        check.replayed += 1
+        seq = msgpack.unpackb(payload, raw=False)["seq"]
+        recorded = self.beliefs.get(seq)
+        if recorded is None:
+            check.first = check.first or f"belief seq {seq} replayed, none recorded"
+            return
+        diff = first_difference(recorded, payload)
+        if diff is None:
+            check.identical += 1
+        elif check.first is None:
+            m = self.rec.wire.decode(self.rec.keys.belief(self.id), recorded)
+            check.first = f"belief seq {seq} (iteration {m.iteration}, t_sim {m.t_sim:.1f} s): {diff}"
+
+    def run(self) -> None:
+        """Every recorded input in receive order: the peers' messages, the clocks (each handed over
+        once the machine waits for one), the result, the link-loss tool, the peers' leaves."""
+        rec, keys, machine = self.rec, self.rec.keys, self.machine
+        own = {keys.belief(self.id), keys.meas(self.id), keys.state(self.id)}
+        peers = [p for p in range(rec.config.robots) if p != self.id]
+        self.act(machine.handle(Start(), *[AliveChange(keys.alive(p), True) for p in peers]))
+        events = [(r.t_ns, 0, r) for r in rec.raw] + [
+            (int(m["t_ns"]), 1, m) for m in rec.membership if m["robot"] != self.id and m.get("event") == "left"
         ]
-        events.sort(key=lambda e: (e[0], e[1]))
-        act(machine.handle(Start(), *[AliveChange(keys.alive(p), True) for p in team if p != rid]))
-        clocks: list = []
-        for _, what, item in events:
-            if check.stopped or machine.phase == DONE:
-                break
+        for _, what, item in sorted(events, key=lambda e: (e[0], e[1])):
+            if self.check.stopped or machine.phase == "done":
+                return
             if what == 1:
-                if item["event"] == "left":
-                    act(machine.handle(AliveChange(keys.alive(item["robot"]), False)))
+                self.act(machine.handle(AliveChange(keys.alive(item["robot"]), False)))
                 continue
             kind = keys.kind(item.key)
-            if kind in ("belief", "meas", "state") and item.key not in own_keys:
-                act(machine.handle(PeerSample(item.key, item.payload, item.t_ns)))
+            if kind in ("belief", "meas", "state") and item.key not in own:
+                self.act(machine.handle(PeerSample(item.key, item.payload, item.t_ns)))
             elif kind == "clock":
-                clocks.append(ClockSample(item.payload))
+                self.clocks.append(ClockSample(item.payload))
             elif kind == "result":
-                act(machine.handle(ResultSeen()))
+                self.act(machine.handle(ResultSeen()))
             elif kind == "linkloss":
-                act(machine.handle(LinkLossSample(item.payload)))
-            _feed_clocks(machine, clocks, act, (HELLO, CLOCK), clock, wire, keys)
-        for _ in range(100000):  # the end of the file: what is left, then the machine's own waits
-            if check.stopped or machine.phase == DONE:
-                break
-            if clocks and machine.phase in (HELLO, CLOCK):
-                _feed_clocks(machine, clocks, act, (HELLO, CLOCK), clock, wire, keys)
+                self.act(machine.handle(LinkLossSample(item.payload)))
+            self._feed_clocks()
+        for _ in range(100_000):  # the end of the file: what is left, then the machine's own waits
+            if self.check.stopped or machine.phase == "done":
+                return
+            if self.clocks and machine.phase in ("hello", "clock"):
+                self._feed_clocks()
                 continue
             wake = machine.wake_at
             if wake is None:
-                break
-            clock.now = max(clock.now, wake) + 1e-6
-            act(machine.handle())
-        checks.append(check)
-        robots.append(robot)
+                return
+            self.clock.now = max(self.clock.now, wake) + 1e-6
+            self.act(machine.handle())
+
+    def _feed_clocks(self) -> None:
+        """Hand the machine the clocks it is ready for; a barrier that the recording can no longer
+        satisfy (the world is two ticks on: a message the recorder never got) times out."""
+        machine = self.machine
+        while self.clocks:
+            if machine.phase in ("hello", "clock"):
+                self.act(machine.handle(self.clocks.pop(0)))
+                continue
+            if machine.phase == "barrier":
+                tick = self.rec.wire.decode(self.rec.keys.clock, self.clocks[-1].payload).tick
+                if tick >= machine.tick + 2:
+                    self.clock.now += machine.timeouts.barrier_s + 1.0
+                    self.act(machine.handle())
+                    continue
+            return
+
+
+def replay_mcap(path: str | Path, cache_dir=None) -> Outcome:
+    """Re-run every robot of a recorded mission on its recorded inputs and compare its beliefs."""
+    rec = Recording.load(path, cache_dir)
+    replays = []
+    for rid in range(rec.config.robots):
+        one = RobotReplay(rec, rid)
+        one.run()
+        replays.append(one)
     shared = {
-        rid: {msg.iteration: msg.log_belief for _, msg, _ in shares[rid] if isinstance(msg, BeliefMessage)}
-        for rid in team
+        rid: {msg.iteration: msg.log_belief for _, msg, _ in rec.shares[rid] if isinstance(msg, BeliefMessage)}
+        for rid in range(rec.config.robots)
     }
-    return _mcap_outcome(path, config, knowledge, robots, checks, shared, source_xy)
+    robots = [r.robot for r in replays]
+    return _mcap_outcome(rec.path, rec.config, rec.knowledge, robots, [r.check for r in replays], shared, rec.source_xy)
 
 
 def _decode(wire: Wire, path: Path, r: Recorded):
@@ -604,22 +708,6 @@ def _decode(wire: Wire, path: Path, r: Recorded):
         return wire.decode(r.key, r.payload)
     except ProtocolError as exc:
         raise ReplayError(path, f"message on {r.key} at {r.t_ns} ns", f"does not decode: {exc}") from None
-
-
-def _feed_clocks(machine, clocks: list, act: Callable, ready: tuple[str, ...], clock: _FakeClock, wire, keys) -> None:
-    """Hand the machine the clocks it is ready for; a barrier that the recording can no longer
-    satisfy (the world is two ticks on: a message the recorder never got) times out."""
-    while clocks:
-        if machine.phase in ready:
-            act(machine.handle(clocks.pop(0)))
-            continue
-        if machine.phase == "barrier":
-            tick = wire.decode(keys.clock, clocks[-1].payload).tick
-            if tick >= machine._clock.tick + 2:  # noqa: SLF001 - the tick the barrier waits in
-                clock.now += machine.timeouts.barrier_s + 1.0
-                act(machine.handle())
-                continue
-        return
 
 
 def _mcap_outcome(path, config, knowledge, robots, checks: list[RobotCheck], shared, source_xy) -> Outcome:
@@ -812,7 +900,9 @@ def _parse_xy(text: str) -> np.ndarray:
 def summary_text(summary: dict) -> list[str]:
     lines = [
         f"replayed           {summary['input']} ({summary['replay']}, {summary['method']}, robots {summary['robots']})",
-        f"declared source    ({summary['declared_xy_m'][0]:.2f}, {summary['declared_xy_m'][1]:.2f}) m",
+        f"{'declared source' if summary['declared'] else 'estimate':<18} "
+        f"({summary['declared_xy_m'][0]:.2f}, {summary['declared_xy_m'][1]:.2f}) m"
+        + ("" if summary["declared"] else " (not declared)"),
         f"credible region    {summary['credible_area_m2']:.2f} m² ({summary['credible_cells']} cells, "
         f"{summary['credible_mass']:.0%})",
         f"fused entropy      {summary['final_entropy']:.2f} nats",

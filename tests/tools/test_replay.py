@@ -157,13 +157,15 @@ def test_a_file_that_is_not_mcap_and_a_table_of_another_method_exit_2(tmp_path, 
 @pytest.fixture(scope="module")
 def recording(wind_cache_dir, tmp_path_factory):
     """swarm-up --record of the default 3-robot mission (wind_tunnel, seed 0; it declares after
-    83 s simulated, about 10 s of wall time), on loopback with Zenoh's multicast scouting off (the
-    launcher's default); every process is ended by its PID."""
+    83 s simulated, 10-20 s of wall time) with 30 % link loss, so that the robots recover lost
+    beliefs from each other; on loopback with Zenoh's multicast scouting off (the launcher's
+    default); every process is ended by its PID."""
     mission_knowledge(MissionConfig(), wind_cache_dir)
     out = tmp_path_factory.mktemp("replay-recording")
     mcap = out / "mission.mcap"
     env = dict(os.environ, GSL_SWARM_CACHE=str(wind_cache_dir), PYTHONUNBUFFERED="1")
     argv = [sys.executable, "-m", "tools.launcher", "--json", "--quiet", "--out", str(out), "--record", str(mcap)]
+    argv += ["--link-loss", "0.3"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:
@@ -190,6 +192,8 @@ def test_a_recorded_swarm_mission_replays_bit_for_bit(recording, tmp_path, capsy
         assert check["recorded"] == check["replayed"] == check["identical"] > 1, (rid, check)
         assert check["text"] == f"{check['identical']} beliefs, all identical"
         assert check["commands"] > 0 and check["commands_differ"] == 0
+    # the lost beliefs were asked for again and served from the peers' recorded publications
+    assert sum(c["recoveries"] for c in summary["beliefs_check"].values()) > 0 and record["recovery"]["replies"] > 0
     # the replayed robots declare what the swarm declared
     assert summary["declared_xy_m"] == record["declared_xy_m"] and summary["declared"] == record["declared"]
     assert summary["true_source_xy_m"] == record["true_source_xy_m"]
