@@ -613,8 +613,10 @@ class RobotReplay:
                 check.recoveries += 1
                 self.act(self.machine.handle(Recovered(a.query, self.rec.served(a.key, a.payload))))
             elif isinstance(a, Query):
+                clock = self.machine._clock  # the tick being handled
+                tick = self.machine.tick + 1 if clock is None else clock.tick
                 check.stopped = check.stopped or (
-                    f"tick {self.machine.tick + 1}: its reading was not in the clock (a sensor query, not recorded)"
+                    f"tick {tick}: its reading was not in the clock (a sensor query, not recorded)"
                 )
 
     def _belief(self, payload: bytes) -> None:
