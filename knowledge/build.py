@@ -35,7 +35,9 @@ class WindPrior:
     flow's quasi-linear response to its supply rate, docs/world.md, with no solve of its own), and
     the nominal wind with the plume's eddy diffusivity × each of ``mixing_factors`` (the model unsure
     of the mixing: an inflow that varies in time, or a flow the model's solver resolves less well,
-    spreads the time-mean plume wider than the steady model's; docs/mismatch.md §6). The nominal
+    spreads the time-mean plume wider than the steady model's; docs/mismatch.md §6), and each inlet
+    put on every other outer wall, centred at each of ``inlet_wall_fractions`` of that wall's length
+    (where it fits; the model unsure which wall a supply is on — a wind solved each). The nominal
     model has prior weight ``nominal_weight``, the variants share the rest equally. Empty tuples =
     the single model of the map (the default).
     """
@@ -44,11 +46,15 @@ class WindPrior:
     inlet_speed_factors: tuple[float, ...] = ()
     nominal_weight: float = 0.5
     mixing_factors: tuple[float, ...] = ()
+    inlet_wall_fractions: tuple[float, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "inlet_shifts_m", tuple(float(v) for v in self.inlet_shifts_m))
         object.__setattr__(self, "inlet_speed_factors", tuple(float(v) for v in self.inlet_speed_factors))
         object.__setattr__(self, "mixing_factors", tuple(float(v) for v in self.mixing_factors))
+        object.__setattr__(self, "inlet_wall_fractions", tuple(float(v) for v in self.inlet_wall_fractions))
+        if not all(math.isfinite(v) and 0 < v < 1 for v in self.inlet_wall_fractions):
+            raise ValueError(f"inlet_wall_fractions must lie in (0, 1), got {self.inlet_wall_fractions}")
         if not all(math.isfinite(v) and v != 0.0 for v in self.inlet_shifts_m):
             raise ValueError(f"inlet_shifts_m must be finite and non-zero, got {self.inlet_shifts_m}")
         if not all(math.isfinite(v) and v > 0 and v != 1.0 for v in self.inlet_speed_factors):
@@ -60,7 +66,7 @@ class WindPrior:
 
     @property
     def empty(self) -> bool:
-        return not (self.inlet_shifts_m or self.inlet_speed_factors or self.mixing_factors)
+        return not (self.inlet_shifts_m or self.inlet_speed_factors or self.mixing_factors or self.inlet_wall_fractions)
 
     def variants(self, spec: MapSpec) -> list[tuple[str, MapSpec, float, float]]:
         """(label, map, wind scale, mixing factor) of every model of the ensemble, the map as
@@ -79,6 +85,19 @@ class WindPrior:
             out.append((f"speed×{factor:g}", spec, factor, 1.0))
         for factor in self.mixing_factors:
             out.append((f"mixing×{factor:g}", spec, 1.0, factor))
+        for k, op in enumerate(spec.inlets):
+            others = spec.inlets[:k] + spec.inlets[k + 1 :] + spec.outlets
+            for wall in ("west", "east", "south", "north"):
+                if wall == op.wall:
+                    continue
+                length = spec.height_m if wall in ("east", "west") else spec.width_m
+                for frac in self.inlet_wall_fractions:
+                    h = spec.cell_size_m
+                    start = round((frac * length - op.length_m / 2) / h) * h  # on the cell grid
+                    moved = replace(op, wall=wall, start_m=start, end_m=start + op.length_m)
+                    if _opening_fits(spec, moved, others):
+                        inlets = spec.inlets[:k] + (moved,) + spec.inlets[k + 1 :]
+                        out.append((f"inlet{k}@{wall}{frac:g}", replace(spec, inlets=inlets), 1.0, 1.0))
         return out
 
     def log_weights(self, n_models: int) -> np.ndarray:

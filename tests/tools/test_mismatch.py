@@ -124,6 +124,30 @@ def test_wind_prior_variants_stay_on_their_wall_and_off_the_openings():
         WindPrior(inlet_speed_factors=(1.0,))
 
 
+def test_wind_prior_wall_variants_put_each_inlet_on_every_other_wall_where_it_fits():
+    office = resolve_map("office")  # east inlet 2.6–3.6 on a 10 × 4 m room
+    (nominal,) = office.inlets
+    variants = WindPrior(inlet_wall_fractions=(0.2, 0.5, 0.8)).variants(office)[1:]
+    assert variants, "no wall variant fits the office"
+    walls = set()
+    for label, spec, scale, mixing in variants:
+        (op,) = spec.inlets
+        walls.add(op.wall)
+        assert op.wall != nominal.wall and (scale, mixing) == (1.0, 1.0) and label.startswith(f"inlet0@{op.wall}")
+        assert op.length_m == pytest.approx(nominal.length_m) and op.speed_mps == nominal.speed_mps
+        length = office.height_m if op.wall in ("east", "west") else office.width_m
+        assert 0 <= op.start_m < op.end_m <= length + 1e-9
+        frac = float(label.removeprefix(f"inlet0@{op.wall}"))
+        assert (op.start_m + op.end_m) / 2 == pytest.approx(frac * length, abs=office.cell_size_m)
+        # on the cell grid, clear of the outlets and of solids one cell inside the wall
+        assert op.start_m / office.cell_size_m == pytest.approx(round(op.start_m / office.cell_size_m))
+        assert not any(o.wall == op.wall and o.start_m < op.end_m and op.start_m < o.end_m for o in spec.outlets)
+        assert spec.obstacles == office.obstacles and spec.outlets == office.outlets
+    assert len(walls) >= 2
+    with pytest.raises(ValueError, match="inlet_wall_fractions"):
+        WindPrior(inlet_wall_fractions=(1.0,))
+
+
 def _readings(rng, n_cells, n):
     return rng.gamma(2.0, 1.0, n), rng.gamma(2.0, 1.0, (n, n_cells))
 

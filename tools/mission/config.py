@@ -249,6 +249,15 @@ PRESETS: dict[str, dict[str, object]] = {
         "model.nominal_weight": 0.5,
         "robot.wind.on": True,
     },
+    # ensemble-wind, and each inlet put on every other wall at 0.2, 0.5 and 0.8 of its length (the
+    # model unsure which wall a supply is on; docs/mismatch.md §7)
+    "ensemble-walls": {
+        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
+        "model.inlet_speed_factors": [0.6, 1.5],
+        "model.inlet_wall_fractions": [0.2, 0.5, 0.8],
+        "model.nominal_weight": 0.5,
+        "robot.wind.on": True,
+    },
 }
 
 
