@@ -43,14 +43,15 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy import ndimage
-from scipy.sparse.linalg import splu
 
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 log = logging.getLogger(__name__)
 
@@ -168,6 +169,8 @@ def bernoulli(z: np.ndarray) -> np.ndarray:
 
 def _reachable_fluid(fluid: np.ndarray, outflow_cells: np.ndarray) -> np.ndarray:
     """Fluid cells whose 4-connected fluid component has at least one outflow face."""
+    from scipy import ndimage  # here, not at the top: a robot reads its table from the cache and never solves
+
     labels, n = ndimage.label(fluid)
     if n == 0:
         return fluid.copy()
@@ -218,6 +221,8 @@ class PlumeModel:
         t0 = time.perf_counter()
         self.matrix = self._assemble()
         t1 = time.perf_counter()
+        from scipy.sparse.linalg import splu  # solving only (the robots read the cached table)
+
         self._lu = splu(self.matrix)
         t2 = time.perf_counter()
         self.timings_s = {"assembly": t1 - t0, "factorization": t2 - t1}
@@ -301,6 +306,8 @@ class PlumeModel:
         rows.append(np.arange(n))
         cols.append(np.arange(n))
         vals.append(diag)
+        import scipy.sparse as sp
+
         a = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
         self._outflow_coef = outflow[unknown]
         return a.tocsc()
@@ -354,6 +361,8 @@ class PlumeModel:
         wts = wts / total[:, None]
         col = np.repeat(np.arange(len(pts)), 4)
         keep = wts.ravel() > 0
+        import scipy.sparse as sp
+
         return sp.csc_matrix(
             (wts.ravel()[keep], (np.maximum(idx.ravel(), 0)[keep], col[keep])), shape=(self.n_unknowns, len(pts))
         )
@@ -541,7 +550,9 @@ def load_plume_table(
         wind, candidates_xy, params, release_ppm_m2ps, diffusivity_m2ps=diffusivity_m2ps, key_parts=key_parts
     )
     path = default_cache_dir(cache_dir) / "plume" / f"{label}-{key[:16]}.npz"
-    cached = load_arrays(path, key)
+    # read-only and memory-mapped: the N robots of a host share the table's pages (nobody writes
+    # into a table: PredictionTable.predict and .nominal copy what they hand out)
+    cached = load_arrays(path, key, mmap=True)
     if cached is not None and "table" in cached:
         return cached["table"]
     # INFO on a cache miss only: the build takes seconds to a minute, and a command line shows it

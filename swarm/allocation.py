@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from swarm.grids import BeliefGrid
+from swarm.scipy_ext import linear_sum_assignment  # scipy's, without scipy.optimize's import
 
 # 8-neighbourhood in a fixed order (E, N, W, S, then the diagonals) so the growth is reproducible
 _STEPS = ((0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, -1), (-1, 1))

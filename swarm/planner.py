@@ -11,9 +11,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from swarm.grids import BeliefGrid, OccupancyGrid
+from swarm.scipy_ext import label4
 
 ROBOT_RADIUS_M = 0.07
 """Khepera IV body radius."""
@@ -89,8 +89,12 @@ def inflate(occupancy: OccupancyGrid, radius_m: float = ROBOT_RADIUS_M + INFLATI
     ny, nx = occupancy.shape
     padded = np.ones((ny + 2 * k, nx + 2 * k), dtype=bool)  # the border counts as wall
     padded[k:-k, k:-k] = occupancy.solid
-    grown = ndimage.binary_dilation(padded, structure=structure)
-    return OccupancyGrid(cell_size_m=h, solid=grown[k:-k, k:-k].copy())
+    # scipy.ndimage.binary_dilation(padded, structure)[k:-k, k:-k], exactly: the structure is
+    # symmetric and no offset of it reaches past the padding (without scipy.ndimage's import)
+    grown = np.zeros((ny, nx), dtype=bool)
+    for dj, di in zip(*np.nonzero(structure)):
+        grown |= padded[dj : dj + ny, di : di + nx]
+    return OccupancyGrid(cell_size_m=h, solid=grown)
 
 
 def _robot_disks(shape: tuple[int, int], h: float, blocked_xy: np.ndarray, radius_m: float) -> np.ndarray:
@@ -255,7 +259,7 @@ def plan_path(
             c = nearest
         ends.append((c, exact))
     (s_cell, s_exact), (g_cell, g_exact) = ends
-    components, _ = ndimage.label(free)  # 4-connected = 8-connected without corner cutting
+    components = label4(free)  # 4-connected = 8-connected without corner cutting
     if components[s_cell] != components[g_cell]:
         return None
     cells = _astar(free, s_cell, g_cell)

@@ -6,6 +6,7 @@ import hashlib
 import json
 import logging
 import os
+import struct
 import zipfile
 from pathlib import Path
 
@@ -51,7 +52,7 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
         h.update(name.encode())
         h.update(str(a.dtype).encode())
         h.update(str(a.shape).encode())
-        h.update(a.tobytes())
+        h.update(a.reshape(-1).view(np.uint8).data if a.dtype.itemsize else b"")  # a.tobytes(), uncopied
     return h.hexdigest()
 
 
@@ -66,18 +67,56 @@ def save_arrays(path: Path, key: str, arrays: dict[str, np.ndarray]) -> None:
     os.replace(tmp, path)
 
 
-def load_arrays(path: Path, key: str) -> dict[str, np.ndarray] | None:
+def _mapped(path: Path, zf: zipfile.ZipFile, member: str) -> np.ndarray | None:
+    """The array of ``member`` (an ``.npy`` stored uncompressed, as np.savez writes it) mapped
+    read-only from the file, or None where it cannot be (compressed, object dtype)."""
+    info = zf.getinfo(member)
+    if info.compress_type != zipfile.ZIP_STORED:
+        return None
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset)
+        local = fh.read(30)  # the member's local header: its name and extra field lengths at 26, 28
+        if len(local) != 30 or local[:4] != b"PK\x03\x04":
+            raise ValueError(f"bad local header of {member}")
+        n_name, n_extra = struct.unpack("<HH", local[26:30])
+        fh.seek(info.header_offset + 30 + n_name + n_extra)
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        offset = fh.tell()
+    if dtype.hasobject:
+        return None
+    if offset + dtype.itemsize * int(np.prod(shape)) > path.stat().st_size:
+        raise ValueError(f"{member} is truncated")
+    if not shape or 0 in shape:
+        return None  # nothing worth mapping (and mmap cannot map zero bytes)
+    mapped = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+    return np.asarray(mapped)  # a plain read-only ndarray over the mapping (keeps it alive)
+
+
+def load_arrays(path: Path, key: str, *, mmap: bool = False) -> dict[str, np.ndarray] | None:
     """The arrays stored at ``path`` if the file is intact and was made for ``key``, else None.
 
     A missing file returns None quietly; a stale, truncated or altered file is logged and
-    returns None so the caller rebuilds it.
+    returns None so the caller rebuilds it. ``mmap``: the arrays are read-only memory maps of
+    the file (numpy's .npz members are stored uncompressed), so that processes on one host that
+    load the same file share its pages in the page cache instead of holding a copy each; for
+    arrays nobody writes into (a write raises). The file is never changed in place
+    (``save_arrays`` replaces it), so a mapping stays valid.
     """
     if not path.exists():
         return None
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(bytes(data["__meta__"]).decode())
-            arrays = {name: data[name] for name in data.files if name != "__meta__"}
+            arrays = {}
+            for name in data.files:
+                if name == "__meta__":
+                    continue
+                mapped = _mapped(path, data.zip, f"{name}.npy") if mmap else None
+                arrays[name] = data[name] if mapped is None else mapped
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
         log.warning("cache file %s is unreadable (%s); rebuilding", path, exc)
         return None

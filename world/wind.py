@@ -26,9 +26,6 @@ from pathlib import Path
 
 import numba
 import numpy as np
-import scipy.ndimage
-import scipy.sparse
-import scipy.sparse.linalg
 
 from world.cache import content_key, default_cache_dir, load_arrays, save_arrays
 from world.flow import WindField
@@ -320,6 +317,8 @@ def _active_cells(grid: Grid) -> np.ndarray:
     Fluid pockets without an outlet carry no mean flow; one with an inlet but no outlet is an
     error (no steady incompressible flow exists).
     """
+    import scipy.ndimage  # solving only: a robot reads its wind from the cache
+
     fluid = ~grid.solid
     labels, n = scipy.ndimage.label(fluid)
     with_outlet = np.zeros(n + 1, dtype=bool)
@@ -402,6 +401,8 @@ def project(
     rows = np.concatenate([a, b, np.arange(n)])
     cols = np.concatenate([b, a, np.arange(n)])
     vals = np.concatenate([-np.ones(a.size), -np.ones(b.size), diag])
+    import scipy.sparse.linalg  # solving only, as above
+
     k = scipy.sparse.csc_matrix((vals, (rows, cols)), shape=(n, n))
     rhs = -h * h * div[active]
     phi_active = scipy.sparse.linalg.spsolve(k, rhs)
