@@ -153,6 +153,18 @@ def test_a_file_that_is_not_mcap_and_a_table_of_another_method_exit_2(tmp_path, 
     assert rc == 2 and "rank-based methods" in err
 
 
+def test_an_mcap_without_the_recorders_metadata_and_mission_flags_with_mcap_exit_2(tmp_path, capsys):
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.finish()
+    rc, _, err = run(capsys, "--mcap", str(path), "--out", str(tmp_path / "o"))
+    assert rc == 2 and f"{path}: metadata 'run': missing" in err
+    rc, _, err = run(capsys, "--mcap", str(path), "--seed", "4", "--out", str(tmp_path / "o"))
+    assert rc == 2 and "the mission is the recording's" in err
+
+
 # ---------------------------------------------------------------------------- a recording
 @pytest.fixture(scope="module")
 def recording(wind_cache_dir, tmp_path_factory):
@@ -215,8 +227,18 @@ def test_a_belief_that_differs_from_the_robots_is_named(recording, tmp_path, cap
     )
 
 
-def tamper(src: Path, dst: Path, topic: str) -> int:
-    """A copy of the recording whose second belief on ``topic`` has its pose moved by 1 mm; its seq."""
+@pytest.mark.zenoh
+def test_a_recording_with_a_robot_outside_the_team_exits_2(recording, tmp_path, capsys, wind_cache_dir):
+    mcap, _ = recording
+    changed = tmp_path / "seven.mcap"
+    tamper(mcap, changed, "gsl/belief/1", extra="gsl/belief/7")
+    rc, _, err = run(capsys, "--mcap", str(changed), "--out", str(tmp_path / "o"), "--cache-dir", str(wind_cache_dir))
+    assert rc == 2 and f"{changed}: channel 'gsl/belief/7': unknown robot 7" in err
+
+
+def tamper(src: Path, dst: Path, topic: str, extra: str | None = None) -> int:
+    """A copy of the recording whose second belief on ``topic`` has its pose moved by 1 mm (or,
+    with ``extra``, is also sent on that key instead); its seq."""
     with open(src, "rb") as f:
         reader = make_reader(f)
         meta = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
@@ -232,7 +254,11 @@ def tamper(src: Path, dst: Path, topic: str) -> int:
             data = m.data
             if c.topic == topic:
                 seen += 1
-                if seen == 2:
+                if seen == 2 and extra is not None:
+                    if extra not in channels:
+                        channels[extra] = w.register_channel(topic=extra, message_encoding="msgpack", schema_id=0)
+                    w.add_message(channels[extra], log_time=m.log_time, data=data, publish_time=m.publish_time)
+                elif seen == 2:
                     d = msgpack.unpackb(data, raw=False)
                     d["pose"][0] += 1e-3
                     seq, data = d["seq"], msgpack.packb(d, use_bin_type=True)
