@@ -27,6 +27,7 @@ import sys
 from collections import defaultdict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -518,7 +519,7 @@ class Recording:
     wire: Wire
     raw: list[Recorded]
     by_key: dict[str, list[Recorded]]
-    shares: dict[int, list[tuple[int, object, bytes]]]
+    shares: dict[int, list[tuple[int, Any, bytes]]]
     source_xy: np.ndarray | None
     membership: list[dict]
 
@@ -537,9 +538,9 @@ class Recording:
             if rid is not None and not 0 <= rid < config.robots:
                 raise ReplayError(path, f"channel {r.key!r}", f"unknown robot {rid}: the mission has {config.robots}")
             by_key[r.key].append(r)
-        shares: dict[int, list[tuple[int, object, bytes]]] = {}
+        shares: dict[int, list[tuple[int, Any, bytes]]] = {}
         for rid in range(config.robots):
-            kept: dict[int, tuple[int, object, bytes]] = {}
+            kept: dict[int, tuple[int, Any, bytes]] = {}
             for key in (keys.belief(rid), keys.meas(rid)):
                 for r in by_key.get(key, []):
                     msg = _decode(wire, path, r)
@@ -644,10 +645,10 @@ class RobotReplay:
         events = [(r.t_ns, 0, r) for r in rec.raw] + [
             (int(m["t_ns"]), 1, m) for m in rec.membership if m["robot"] != self.id and m.get("event") == "left"
         ]
-        for _, what, item in sorted(events, key=lambda e: (e[0], e[1])):
+        for _, _, item in sorted(events, key=lambda e: (e[0], e[1])):
             if self.check.stopped or machine.phase == "done":
                 return
-            if what == 1:
+            if isinstance(item, dict):  # a peer left
                 self.act(machine.handle(AliveChange(keys.alive(item["robot"]), False)))
                 continue
             kind = keys.kind(item.key)
