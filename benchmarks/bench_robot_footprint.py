@@ -6,10 +6,11 @@
 What is measured:
 
 * **PSS / RSS** of each robot process, from ``/proc/<pid>/smaps_rollup``, sampled every
-  ``--interval-s`` from its start to its exit; the table gives the peak of each robot (the
-  median and the largest over the team). PSS (proportional set size) counts a page shared by n
-  processes as 1/n of it to each: the honest share of the host's memory per robot, where RSS
-  counts every shared library and shared file page in full in every process.
+  ``--interval-s`` from its start to its exit: its PSS while the mission runs (the median of the
+  samples after the launcher's ``all N robots ready``) and the peaks of its whole life. PSS
+  (proportional set size) counts a page shared by n processes as 1/n of it to each: the honest
+  share of the host's memory per robot, where RSS counts every shared library and shared file
+  page in full in every process.
 * **CPU to ready**: user + system time of the robot process (``/proc/<pid>/stat`` utime + stime,
   10 ms ticks) read when its log line ``ready: subscribed, … saying hello`` reaches the launcher
   (a few ms after it was written: the robot idles on a condition variable then). It covers the
@@ -23,8 +24,8 @@ What is measured:
 
 The PIDs come from the launcher's ``swarm-up: started … robot i (pid P)`` line, the ready lines
 from its streamed child logs (so the launcher runs without ``--quiet``). Before the measured
-runs one short mission (``--max-time-s 0.2``) per map warms the wind / plume cache and the
-numba cache, which a first run would otherwise build (not what is measured).
+runs one whole mission per team size warms the wind / plume cache and the numba cache, which a
+first run would otherwise build (not what is measured).
 """
 
 from __future__ import annotations
@@ -81,35 +82,45 @@ def cpu_s(pid: int) -> float | None:
 
 
 class Sampler(threading.Thread):
-    """Samples smaps_rollup of the robots' PIDs every ``interval_s`` until stopped."""
+    """Samples smaps_rollup and the CPU time of the robots' PIDs every ``interval_s`` until
+    stopped; ``running`` is set by the caller once the mission runs (every robot ready)."""
 
     def __init__(self, interval_s: float):
         super().__init__(daemon=True)
         self.interval_s = interval_s
         self.pids: dict[int, int] = {}  # robot id -> pid
-        self.peak: dict[int, dict[str, int]] = {}  # robot id -> sample of the largest Pss
-        self.peak_rss: dict[int, int] = {}
-        self.samples = 0
+        self.series: dict[int, list[tuple[bool, dict[str, int]]]] = defaultdict(list)  # (running, sample)
+        self.last_cpu: dict[int, float] = {}
+        self.running = False
         self._halt = threading.Event()
 
     def run(self) -> None:
         while not self._halt.wait(self.interval_s):
             for rid, pid in list(self.pids.items()):
-                s = smaps_rollup(pid)
-                if s is None:
+                s, cpu = smaps_rollup(pid), cpu_s(pid)
+                if s is None or cpu is None:
                     continue
-                self.samples += 1
-                if s.get("Pss", 0) > self.peak.get(rid, {}).get("Pss", -1):
-                    self.peak[rid] = s
-                self.peak_rss[rid] = max(self.peak_rss.get(rid, 0), s.get("Rss", 0))
+                self.series[rid].append((self.running, s))
+                self.last_cpu[rid] = cpu
 
     def stop(self) -> None:
         self._halt.set()
         self.join()
 
+    def summary(self, rid: int) -> dict[str, float]:
+        """kB: peak PSS, PSS anon, PSS file, RSS over the run; median PSS while the mission ran."""
+        samples = [s for _, s in self.series.get(rid, [])]
+        if not samples:
+            return {}
+        mission = [s["Pss"] for running, s in self.series[rid] if running] or [s["Pss"] for s in samples]
+        out = {f"peak_{k}": float(max(s.get(k, 0) for s in samples)) for k in SMAPS_KEYS}
+        out["mission_Pss"] = statistics.median(mission)
+        out["cpu_end"] = self.last_cpu.get(rid, float("nan"))
+        return out
+
 
 def mission(launcher_args: list[str], interval_s: float) -> dict:
-    """One swarm-up run: per robot its peak PSS sample, peak RSS, CPU at built / ready; the record."""
+    """One swarm-up run: per robot its memory summary, CPU at built / ready / its last sample; the record."""
     sampler = Sampler(interval_s)
     built: dict[int, float] = {}
     ready: dict[int, float] = {}
@@ -131,6 +142,9 @@ def mission(launcher_args: list[str], interval_s: float) -> dict:
             if line.startswith("swarm-up: started "):
                 sampler.pids.update({int(r): int(p) for r, p in STARTED.findall(line)})
                 continue
+            if line.startswith("swarm-up: all ") and "mission running" in line:
+                sampler.running = True
+                continue
             m = CHILD_LINE.match(line)
             if not m:
                 continue
@@ -151,12 +165,10 @@ def mission(launcher_args: list[str], interval_s: float) -> dict:
     record = json.loads(stdout.strip().splitlines()[-1])
     return {
         "robots": sorted(sampler.pids),
-        "peak": sampler.peak,
-        "peak_rss": sampler.peak_rss,
+        "memory": {rid: sampler.summary(rid) for rid in sampler.pids},
         "built": built,
         "ready": ready,
         "age_ready": age_ready,
-        "samples": sampler.samples,
         "record": record,
     }
 
@@ -215,8 +227,8 @@ def main(argv=None) -> int:
     teams = [int(v) for v in args.teams.split(",") if v]
     base = ["--map", args.map, "--seed", str(args.seed)]
 
-    for m in teams:  # warm the caches (wind, plume table, numba) outside the measurement
-        mission(base + ["--robots", str(m), "--max-time-s", "0.2"], args.interval_s)
+    for m in teams:  # warm the caches (wind, plume table, every numba kernel) outside the measurement
+        mission(base + ["--robots", str(m)], args.interval_s)
 
     imports = [import_run([]) for _ in range(args.import_repeat)]
     by_pkg = importtime_by_package(import_run(["-X", "importtime"])[3])
@@ -242,32 +254,38 @@ def main(argv=None) -> int:
         "",
         "## Per robot process in a mission",
         "",
-        "Peak over the mission of each robot, then the median over the robots of all runs (max in "
-        "brackets). CPU to built: at the log line `robot N of M on …` (imports, mission, knowledge, "
-        "robot); CPU to ready: at `ready: subscribed …` (adds the Zenoh session and the wait for the "
-        "peers); wall to ready: the process's age then.",
+        "Per robot: PSS while the mission runs (the median of its samples from the launcher's "
+        "`all N robots ready` to its exit) and the peaks over its whole life (PSS, its anonymous and "
+        "file-backed parts, RSS); then the median over the robots of all runs, the largest in brackets. "
+        "A peak PSS depends on which process first touched a shared page (it is counted in full until "
+        "another one maps it), so it scatters more than the mission PSS. CPU to built: at the log line "
+        "`robot N of M on …` (imports, mission, knowledge, robot); CPU to ready: at `ready: subscribed …` "
+        "(adds the Zenoh session and the wait for the peers); wall to ready: the process's age then; "
+        "CPU at the end: at its last sample (≤ one interval before it exits).",
         "",
-        "| robots | PSS (MB) | PSS anon (MB) | PSS file (MB) | RSS (MB) | CPU to built (s) | CPU to ready (s) "
-        "| wall to ready (s) | result |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| robots | PSS in mission (MB) | peak PSS (MB) | peak PSS anon (MB) | peak PSS file (MB) | peak RSS (MB) "
+        "| CPU to built (s) | CPU to ready (s) | wall to ready (s) | CPU at the end (s) | result |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for m in teams:
         runs = [mission(base + ["--robots", str(m)], args.interval_s) for _ in range(args.repeat)]
-        peaks = [r["peak"][i] for r in runs for i in r["robots"] if i in r["peak"]]
-        rss = [r["peak_rss"][i] for r in runs for i in r["robots"] if i in r["peak_rss"]]
+        mem = [r["memory"][i] for r in runs for i in r["robots"] if r["memory"].get(i)]
 
         def col(values, scale=1 / 1024, fmt=".0f"):
+            values = [v for v in values if v == v]
             return f"{med(values) * scale:{fmt}} ({max(values) * scale:{fmt}})" if values else "n/a"
 
-        built = [r["built"].get(i, float("nan")) for r in runs for i in r["robots"]]
-        ready = [r["ready"].get(i, float("nan")) for r in runs for i in r["robots"]]
-        age = [r["age_ready"].get(i, float("nan")) for r in runs for i in r["robots"]]
+        def per_robot(key):
+            return [r[key].get(i, float("nan")) for r in runs for i in r["robots"]]
+
         rec = runs[-1]["record"]
         result = f"error {rec['error_m']:.2f} m, {rec['iterations']} it."
         lines.append(
-            f"| {m} | {col([p['Pss'] for p in peaks])} | {col([p.get('Pss_Anon', 0) for p in peaks])} | "
-            f"{col([p.get('Pss_File', 0) for p in peaks])} | {col(rss)} | "
-            f"{col(built, 1, '.2f')} | {col(ready, 1, '.2f')} | {col(age, 1, '.2f')} | {result} |"
+            f"| {m} | {col([x['mission_Pss'] for x in mem])} | {col([x['peak_Pss'] for x in mem])} | "
+            f"{col([x['peak_Pss_Anon'] for x in mem])} | {col([x['peak_Pss_File'] for x in mem])} | "
+            f"{col([x['peak_Rss'] for x in mem])} | {col(per_robot('built'), 1, '.2f')} | "
+            f"{col(per_robot('ready'), 1, '.2f')} | {col(per_robot('age_ready'), 1, '.2f')} | "
+            f"{col([x['cpu_end'] for x in mem], 1, '.2f')} | {result} |"
         )
         print(lines[-1], flush=True)
 
