@@ -183,6 +183,42 @@ def process_age_s(pid: int) -> float:
     return float(Path("/proc/uptime").read_text().split()[0]) - start
 
 
+STAGES = """
+import json, resource, sys
+out = []
+def stage(name):
+    rollup = open("/proc/self/smaps_rollup").read().splitlines()[1:]
+    kb = {line.split(":")[0]: int(line.split()[1]) for line in rollup if line}
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    out.append([name, ru.ru_utime + ru.ru_stime, kb["Pss"], kb["Pss_Anon"], kb["Pss_File"], len(sys.modules)])
+stage("interpreter")
+import numpy as np
+stage("numpy")
+import tools.swarm_cli, swarm.node.adapter
+stage("the robot role's imports")
+from tools.mission import MissionConfig, build_robot, mission_knowledge
+config = MissionConfig(map=sys.argv[1])
+knowledge = mission_knowledge(config)
+stage("knowledge from the cache")
+robot = build_robot(config, 0, knowledge)
+stage("robot 0 built")
+from swarm.estimator import EstimatorParams, RankEstimator
+estimator = RankEstimator(knowledge.grid.n_candidates, EstimatorParams())
+estimator.add(1.0, knowledge.table.predict(np.array([[1.0, 1.0]]))[0])
+stage("first estimator update (numba loads its cached kernels)")
+print(json.dumps(out))
+"""
+
+
+def stages(map_name: str) -> list[list]:
+    """[name, CPU s, PSS kB, PSS anon kB, PSS file kB, modules] after each step of a robot's start,
+    in one process of its own (alone: nothing shares its pages)."""
+    out = subprocess.run(
+        [sys.executable, "-c", STAGES, map_name], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def import_run(extra: list[str]) -> tuple[float, float, int, str]:
     """(wall s, user + system CPU s, max RSS kB, stderr) of ``python [extra] -c ROBOT_IMPORT``."""
     t0 = time.perf_counter()
@@ -226,6 +262,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     teams = [int(v) for v in args.teams.split(",") if v]
     base = ["--map", args.map, "--seed", str(args.seed)]
+    load_start = os.getloadavg()[0]
 
     for m in teams:  # warm the caches (wind, plume table, every numba kernel) outside the measurement
         mission(base + ["--robots", str(m)], args.interval_s)
@@ -240,17 +277,15 @@ def main(argv=None) -> int:
         check=True,
     ).stdout.strip()
 
-    cmd = "benchmarks/bench_robot_footprint.py" + "".join(
-        f" {flag} {value}"
-        for flag, value in (("--teams", args.teams), ("--map", args.map), ("--out", args.out))
-        if value and not (flag == "--map" and value == "wind_tunnel")
-    )
+    cmd = " ".join(["benchmarks/bench_robot_footprint.py", *(sys.argv[1:] if argv is None else argv)])
     lines = [
         "# Robot process footprint" + (f" ({args.label})" if args.label else ""),
         "",
         f"Command: `.venv/bin/python {cmd}` ({datetime.date.today()}, {os.cpu_count()}-core machine, "
         f"Python {platform.python_version()}). Map {args.map}, seed {args.seed}, lockstep, peer topology, "
-        f"warm caches; {args.repeat} missions per team size, PSS / RSS sampled every {args.interval_s:g} s.",
+        f"warm caches; {args.repeat} missions per team size, PSS / RSS sampled every {args.interval_s:g} s. "
+        f"Load average (1 min) {load_start:.1f} at the start, {{load_end}} at the end: other work on the host "
+        "inflates CPU times (shared caches and cores) and wall times.",
         "",
         "## Per robot process in a mission",
         "",
@@ -290,6 +325,21 @@ def main(argv=None) -> int:
         print(lines[-1], flush=True)
 
     walls, cpus, maxrss = zip(*((w, c, r) for w, c, r, _ in imports))
+    steps = stages(args.map)
+    lines += [
+        "",
+        "## A robot's start, step by step",
+        "",
+        "One process doing what `swarm-robot` does (without Zenoh, not in a mission); CPU (user + sys) and "
+        "memory after each step. Its anonymous memory is its own; its PSS of file pages (libraries, the "
+        "mapped table) depends on what else on the host maps them at that moment.",
+        "",
+        "| step | CPU (s) | PSS (MB) | PSS anon (MB) | PSS file (MB) | modules |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {n} | {c:.2f} | {p / 1024:.0f} | {a / 1024:.0f} | {f / 1024:.0f} | {m} |" for n, c, p, a, f, m in steps
+    ]
     lines += [
         "",
         "## Import of the robot role alone",
@@ -309,6 +359,7 @@ def main(argv=None) -> int:
     for name, s in top[:12]:
         lines.append(f"| {name} | {s:.3f} |")
     lines.append(f"| (all {len(by_pkg)} packages) | {sum(by_pkg.values()):.3f} |")
+    lines[2] = lines[2].replace("{load_end}", f"{os.getloadavg()[0]:.1f}")
     return emit(lines, args.out)
 
 
