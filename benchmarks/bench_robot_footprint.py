@@ -210,19 +210,20 @@ print(json.dumps(out))
 """
 
 
-def stages(map_name: str) -> list[list]:
+def stages(map_name: str, tree: Path = ROOT) -> list[list]:
     """[name, CPU s, PSS kB, PSS anon kB, PSS file kB, modules] after each step of a robot's start,
-    in one process of its own (alone: nothing shares its pages)."""
+    in one process of its own, on the code of ``tree``."""
     out = subprocess.run(
-        [sys.executable, "-c", STAGES, map_name], cwd=ROOT, capture_output=True, text=True, check=True
+        [sys.executable, "-c", STAGES, map_name], cwd=tree, capture_output=True, text=True, check=True
     ).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def import_run(extra: list[str]) -> tuple[float, float, int, str]:
-    """(wall s, user + system CPU s, max RSS kB, stderr) of ``python [extra] -c ROBOT_IMPORT``."""
+def import_run(extra: list[str], tree: Path = ROOT) -> tuple[float, float, int, str]:
+    """(wall s, user + system CPU s, max RSS kB, stderr) of ``python [extra] -c ROBOT_IMPORT`` on
+    the code of ``tree``."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, *extra, "-c", ROBOT_IMPORT], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, *extra, "-c", ROBOT_IMPORT], cwd=tree, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
     err = proc.stderr.read()
     _, status, ru = os.wait4(proc.pid, 0)
@@ -231,6 +232,37 @@ def import_run(extra: list[str]) -> tuple[float, float, int, str]:
     if proc.returncode != 0:
         raise RuntimeError(f"{ROBOT_IMPORT!r} failed:\n{err[-2000:]}")
     return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss, err
+
+
+def compare(baseline: Path, map_name: str, repeat: int) -> list[str]:
+    """Markdown: the import alone and the step-by-step start on ``baseline`` (another checkout, e.g.
+    ``git archive <commit> | tar -x -C DIR``) and on this tree, run alternately, so that both see
+    the same host (its load and clock drift between minutes)."""
+    rows: dict[str, list] = {"baseline": [], "this tree": []}
+    steps: dict[str, list] = {"baseline": [], "this tree": []}
+    for _ in range(repeat):
+        for name, tree in (("baseline", baseline), ("this tree", ROOT)):
+            rows[name].append(import_run([], tree))
+            steps[name].append(stages(map_name, tree))
+    lines = [
+        "",
+        f"## Against a baseline, alternately ({repeat} × each)",
+        "",
+        f"Baseline: the code in `{baseline}`. Medians; CPU user + sys.",
+        "",
+        "| code | import: CPU (s) | import: max RSS (MB) | built: CPU (s) | built: PSS anon (MB) "
+        "| first update: CPU (s) | first update: PSS anon (MB) | modules at the end |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in rows:
+        built = [next(r for r in run if r[0] == "robot 0 built") for run in steps[name]]
+        first = [run[-1] for run in steps[name]]
+        lines.append(
+            f"| {name} | {med([r[1] for r in rows[name]]):.2f} | {med([r[2] for r in rows[name]]) / 1024:.0f} | "
+            f"{med([b[1] for b in built]):.2f} | {med([b[3] for b in built]) / 1024:.0f} | "
+            f"{med([f[1] for f in first]):.2f} | {med([f[3] for f in first]) / 1024:.0f} | {first[-1][5]} |"
+        )
+    return lines
 
 
 def importtime_by_package(stderr: str) -> dict[str, float]:
@@ -258,6 +290,10 @@ def main(argv=None) -> int:
     ap.add_argument("--import-repeat", type=int, default=5)
     ap.add_argument("--interval-s", type=float, default=0.05)
     ap.add_argument("--label", default="", help="a note for the table (e.g. before / after)")
+    ap.add_argument(
+        "--baseline", default=None, metavar="DIR", help="also compare the start against the code in DIR, alternately"
+    )
+    ap.add_argument("--compare-repeat", type=int, default=5)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     teams = [int(v) for v in args.teams.split(",") if v]
@@ -359,6 +395,8 @@ def main(argv=None) -> int:
     for name, s in top[:12]:
         lines.append(f"| {name} | {s:.3f} |")
     lines.append(f"| (all {len(by_pkg)} packages) | {sum(by_pkg.values()):.3f} |")
+    if args.baseline:
+        lines += compare(Path(args.baseline).resolve(), args.map, args.compare_repeat)
     lines[2] = lines[2].replace("{load_end}", f"{os.getloadavg()[0]:.1f}")
     return emit(lines, args.out)
 
