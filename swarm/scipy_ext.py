@@ -3,8 +3,9 @@
 A robot process calls two of scipy's C functions while it flies: ``linear_sum_assignment``
 (swarm.allocation, every allocation) and the connected-component labelling behind
 ``scipy.ndimage.label`` (swarm.planner, every path). Importing ``scipy.optimize`` and
-``scipy.ndimage`` for them costs each robot ≈ 0.5 s of CPU and ≈ 23 MB of its own memory (their ``__init__`` pulls
-scipy.special, scipy.linalg, scipy.sparse, the array-API layer, …; docs/benchmarks-footprint.md).
+``scipy.ndimage`` for them costs each robot ≈ 0.5 s of CPU and ≈ 25 MB of its own memory
+(their ``__init__`` pulls scipy.special, scipy.linalg, scipy.sparse, the array-API layer, …;
+docs/benchmarks-footprint.md).
 Here the extension module alone is loaded from scipy's folder and registered under its own name,
 so a later ``import scipy.optimize`` / ``scipy.ndimage`` finds and re-exports the very same module
 (the same function objects: tests/swarm/test_scipy_ext.py). If loading it alone fails (another
