@@ -3,7 +3,8 @@ the knowledge build from an empty cache (wind solves and plume tables), the pred
 memory, a robot's estimator update (one reading: predictions looked up, ranked, the belief
 marginalized), the bytes of one shared belief (the marginal over cells, as with one model), and
 the wind weighting's share (docs/mismatch.md §6): the models' winds in memory and one counted
-anemometer reading weighed against every model.
+anemometer reading weighed against every model. The ensembles: --preset ensemble (ensemble-wind
+has the same models) and ensemble-walls (§7: the inlets on the other walls too).
 
     .venv/bin/python benchmarks/bench_ensemble.py --out docs/benchmarks-ensemble.md
 
@@ -48,10 +49,10 @@ def _walk(spec, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.array(pts)
 
 
-def measure(map_name: str, ensemble: bool) -> dict:
+def measure(map_name: str, preset: str | None) -> dict:
     config = MissionConfig(map=map_name)
-    if ensemble:
-        config = apply_overrides(config, PRESETS["ensemble"])
+    if preset is not None:
+        config = apply_overrides(config, PRESETS[preset])
     description = model_description(config)
     with tempfile.TemporaryDirectory() as cache:
         t0 = time.perf_counter()
@@ -92,6 +93,9 @@ def measure(map_name: str, ensemble: bool) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--maps", default=",".join(MAPS))
+    parser.add_argument(
+        "--presets", default="ensemble,ensemble-walls", help="the ensembles measured beside the single model"
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     lines = [
@@ -110,9 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|",
     ]
     for name in args.maps.split(","):
-        for ensemble in (False, True):
-            m = measure(name, ensemble)
-            label = f"{name}, ensemble" if ensemble else name
+        for preset in (None, *args.presets.split(",")):
+            m = measure(name, preset)
+            label = f"{name}, {preset}" if preset else name
             lines.append(
                 f"| {label} | {m['models']} | {m['build_s']:.1f} | {m['table_mb']:.1f} | {m['update_ms']:.2f} | "
                 f"{m['belief_bytes']} | {m['wind_mb']:.2f} | {m['wind_us']:.0f} |"
