@@ -114,3 +114,26 @@ def wait_gone(pids, timeout_s: float = 20.0) -> list[int]:
         except ProcessLookupError:
             pass
     return left
+
+
+def run_swarm_up(args, cache_dir: Path, cwd: Path, timeout_s: float = 240.0) -> tuple[int, str, str, list[int]]:
+    """swarm-up ``args`` to its end (killed after ``timeout_s``): (return code, stdout, stderr, the
+    PIDs of its children still alive after it, each killed). The children are read off its
+    ``swarm-up: started …`` line."""
+    env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.launcher", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=cwd,
+    )
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        stdout, stderr = proc.communicate()
+    m = re.search(r"swarm-up: started (.*)", stderr)
+    left = wait_gone([int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else [])
+    return proc.returncode, stdout, stderr, left

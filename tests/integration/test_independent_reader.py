@@ -8,9 +8,7 @@ its PID and every wait has a deadline."""
 from __future__ import annotations
 
 import ast
-import os
 import re
-import subprocess
 import sys
 import time
 from collections import Counter, defaultdict
@@ -19,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from independent_reader import HEADER, decode, grid_of, probabilities, read_recording
-from swarm_helpers import wait_gone
+from swarm_helpers import run_swarm_up
 
 from tools.mission import MissionConfig, mission_knowledge
 
@@ -47,25 +45,11 @@ def recording(request, wind_cache_dir, tmp_path_factory):
     mission_knowledge(MissionConfig(map="office"), wind_cache_dir)
     out = tmp_path_factory.mktemp(f"independent-reader-{request.param}")
     mcap = out / "run.mcap"
-    env = dict(os.environ, GSL_SWARM_CACHE=str(wind_cache_dir), PYTHONUNBUFFERED="1")
-    argv = [sys.executable, "-m", "tools.launcher", "--json", "--quiet", "--out", str(out), "--record", str(mcap)]
+    argv = ["--json", "--quiet", "--out", str(out), "--record", str(mcap), *MISSION, "--prefix", PREFIX]
+    argv += ["--realtime", "2"] if request.param == "realtime" else []
     t0 = time.perf_counter()
-    proc = subprocess.Popen(
-        [*argv, *MISSION, "--prefix", PREFIX, *(["--realtime", "2"] if request.param == "realtime" else [])],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
-    try:
-        _, stderr = proc.communicate(timeout=300)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        _, stderr = proc.communicate()
-    m = re.search(r"swarm-up: started (.*)", stderr)
-    left = wait_gone([int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else [])
-    assert proc.returncode == 0 and not left, stderr[-3000:]
+    rc, _, stderr, left = run_swarm_up(argv, wind_cache_dir, ROOT, timeout_s=300)
+    assert rc == 0 and not left, stderr[-3000:]
     print(f"recorded the {request.param} mission in {time.perf_counter() - t0:.1f} s of wall time")
     return mcap
 

@@ -22,7 +22,7 @@ import msgpack
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from swarm_helpers import wait_gone
+from swarm_helpers import run_swarm_up
 
 from knowledge.build import belief_grid
 from swarm import fusion
@@ -171,28 +171,14 @@ class ProtoSchema:
 
 # ------------------------------------------------------------------------------- fixtures
 def _swarm_up_record(out: Path, cache: Path, *args: str) -> dict:
-    env = dict(os.environ, GSL_SWARM_CACHE=str(cache), PYTHONUNBUFFERED="1")
     mcap = out / "run.mcap"
     t0 = time.perf_counter()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), "--record", str(mcap), *MISSION, *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
+    rc, stdout, stderr, left = run_swarm_up(
+        ["--json", "--out", str(out), "--record", str(mcap), *MISSION, *args], cache, ROOT
     )
-    try:
-        stdout, stderr = proc.communicate(timeout=240)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        stdout, stderr = proc.communicate()
-    m = re.search(r"swarm-up: started (.*)", stderr)
-    pids = [int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else []
-    left = wait_gone(pids)
     lines = stdout.strip().splitlines()
     return {
-        "rc": proc.returncode,
+        "rc": rc,
         "stderr": stderr,
         "record": json.loads(lines[-1]) if lines else None,
         "mcap": mcap,

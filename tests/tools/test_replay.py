@@ -7,10 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import re
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,7 +16,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
-from swarm_helpers import wait_gone
+from swarm_helpers import run_swarm_up
 
 from tools import replay
 from tools.batch import run_mission
@@ -175,19 +172,10 @@ def recording(wind_cache_dir, tmp_path_factory):
     mission_knowledge(MissionConfig(), wind_cache_dir)
     out = tmp_path_factory.mktemp("replay-recording")
     mcap = out / "mission.mcap"
-    env = dict(os.environ, GSL_SWARM_CACHE=str(wind_cache_dir), PYTHONUNBUFFERED="1")
-    argv = [sys.executable, "-m", "tools.launcher", "--json", "--quiet", "--out", str(out), "--record", str(mcap)]
-    argv += ["--link-loss", "0.3"]
+    argv = ["--json", "--quiet", "--out", str(out), "--record", str(mcap), "--link-loss", "0.3"]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
-    try:
-        stdout, stderr = proc.communicate(timeout=240)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        stdout, stderr = proc.communicate()
-    m = re.search(r"swarm-up: started (.*)", stderr)
-    left = wait_gone([int(p) for p in re.findall(r"\(pid (\d+)\)", m.group(1))] if m else [])
-    assert proc.returncode == 0 and not left, stderr[-3000:]
+    rc, stdout, stderr, left = run_swarm_up(argv, wind_cache_dir, ROOT)
+    assert rc == 0 and not left, stderr[-3000:]
     print(f"recorded the mission in {time.perf_counter() - t0:.1f} s of wall time")
     return mcap, json.loads(stdout.strip().splitlines()[-1])
 
