@@ -29,7 +29,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import msgpack
 import numpy as np
 
 from knowledge.build import Knowledge
@@ -59,7 +58,7 @@ from swarm.recovery import History
 from swarm.response import ResponseInverter, ResponseParams, SensorType
 from swarm.sensor import SensorParams, load_sensor_params
 from swarm.wind_weighting import WindWeighting
-from swarm.wire import BeliefMessage, Keys, ProtocolError, Wire
+from swarm.wire import BeliefMessage, Keys, ProtocolError, Wire, peek_fields
 from tools.cli import ArgumentParser, show_progress_logs
 from tools.mission import (
     MissionConfig,
@@ -72,7 +71,7 @@ from tools.mission import (
 from tools.mission.config import MISSION_SCHEMA_VERSION
 from world.maps import MapSpec
 
-COLUMNS = ("t_s", "robot", "x_m", "y_m", "value")
+READING_COLUMNS = ("t_s", "robot", "x_m", "y_m", "value")
 WIND_COLUMNS = ("wind_u_mps", "wind_v_mps")
 # what the table's value is: the sensor board's output voltage (rises with gas), the MOX
 # resistance (falls with gas, the sensor type's curve), or any other quantity that rises or falls
@@ -170,16 +169,16 @@ def read_table(path: str | Path, spec: MapSpec, team: int) -> Table:
     reader = csv.reader(text.splitlines())
     header = next(reader, None)
     if header is None:
-        raise ReplayError(path, "line 1", "empty file: expected the header " + ", ".join(COLUMNS))
+        raise ReplayError(path, "line 1", "empty file: expected the header " + ", ".join(READING_COLUMNS))
     header = [h.strip() for h in header]
-    for name in COLUMNS:
+    for name in READING_COLUMNS:
         if name not in header:
             raise ReplayError(path, f"column {name!r}", f"missing (the header has {', '.join(header)})")
     has_wind = [name in header for name in WIND_COLUMNS]
     if any(has_wind) and not all(has_wind):
         missing = WIND_COLUMNS[has_wind.index(False)]
         raise ReplayError(path, f"column {missing!r}", "missing: the wind takes both wind_u_mps and wind_v_mps")
-    col = {name: header.index(name) for name in (*COLUMNS, *(WIND_COLUMNS if all(has_wind) else ()))}
+    col = {name: header.index(name) for name in (*READING_COLUMNS, *(WIND_COLUMNS if all(has_wind) else ()))}
     rows: list[tuple[float, int, float, float, float, float, float]] = []
     ox, oy = spec.frame_origin_m
     for line, row in enumerate(reader, start=2):
@@ -446,7 +445,7 @@ def recorded_mission(path: Path, meta: dict[str, dict[str, str]]) -> tuple[Missi
 
 def _plain(payload: bytes, skip: tuple[str, ...]) -> dict:
     """A payload's msgpack map less the fields ``skip`` (what a replay cannot reproduce)."""
-    d = msgpack.unpackb(payload, raw=False)
+    d = dict(peek_fields(payload) or {})
     for name in skip:
         d.pop(name, None)
     return d
@@ -563,7 +562,7 @@ class Recording:
         """Robot ``rid``'s recorded commands by tick (the first of each; the hello left out)."""
         out: dict[int, bytes] = {}
         for r in self.by_key.get(self.keys.cmd(rid), []):
-            tick = msgpack.unpackb(r.payload, raw=False).get("tick")
+            tick = (peek_fields(r.payload) or {}).get("tick")
             if isinstance(tick, int) and tick >= 0:
                 out.setdefault(tick, r.payload)
         return out
@@ -623,7 +622,7 @@ class RobotReplay:
     def _belief(self, payload: bytes) -> None:
         check = self.check
         check.replayed += 1
-        seq = msgpack.unpackb(payload, raw=False)["seq"]
+        seq = (peek_fields(payload) or {}).get("seq")
         recorded = self.beliefs.get(seq)
         if recorded is None:
             check.first = check.first or f"belief seq {seq} replayed, none recorded"
@@ -859,7 +858,7 @@ def build_parser() -> ArgumentParser:
         "--readings",
         metavar="CSV",
         default=None,
-        help="a table of logged readings: " + ", ".join(COLUMNS + WIND_COLUMNS),
+        help="a table of logged readings: " + ", ".join(READING_COLUMNS + WIND_COLUMNS),
     )
     src.add_argument(
         "--mcap", metavar="FILE", default=None, help="an MCAP recording of swarm-record (swarm-up --record)"
