@@ -93,6 +93,7 @@ class Robot:
         self._controller = WaypointController()
         self._seq = 0
         self._alive: frozenset[int] | None = None  # None: every robot of the team is alive
+        self._ever_alive: frozenset[int] = frozenset()  # every robot the runtime has said was alive
         self.peer_states: dict[int, StateMessage] = {}
         self._next_state_s = 0.0
         self._next_traffic_s = 0.0
@@ -467,8 +468,12 @@ class Robot:
         if alive is not None:
             alive = frozenset(alive)
             if self._alive is not None:
-                rejoined = (alive - self._alive) - {self.id}
+                # back to life: alive now, not at the last step, alive at some step before. A peer the
+                # runtime names for the first time (the world saw its token after the mission had
+                # started) has been subscribed since its hello and missed nothing: no re-share
+                rejoined = ((alive - self._alive) & self._ever_alive) - {self.id}
             self._alive = alive
+            self._ever_alive |= alive
         self._bumper(obs)
         command, outbox = self.method.advance(obs, rejoined)
         if self.params.bump_stall_steps:
