@@ -305,15 +305,17 @@ def slice_at(occ: Occupancy3D, wind: Wind3D, height_m: float) -> Slice:
     return Slice(zi, z, occ.codes[zi].T.copy(), wind.u[zi].T.copy(), wind.v[zi].T.copy(), wind.w[zi].T.copy())
 
 
-def boundary_kinds(sl: Slice, rel_tol: float = 1e-3) -> dict[str, np.ndarray]:
+def boundary_kinds(sl: Slice, rel_tol: float = 1e-3, ref: float | None = None) -> dict[str, np.ndarray]:
     """Kind of every boundary face (west/east (ny,), south/north (nx,)): INLET (1) where a free
     cell's wind enters, or an outlet cell's wind enters strongly (:func:`feeds`); OUTLET where GADEN
-    marks another outlet cell or a free cell's wind leaves; WALL elsewhere."""
+    marks another outlet cell or a free cell's wind leaves; WALL elsewhere. ``ref``: the slice's
+    99th-percentile horizontal speed over its free cells, when the caller has it."""
     hspeed = np.hypot(sl.u, sl.v)
     speed = float(hspeed.max())
     tol = rel_tol * max(speed, 1e-12)
-    free_all = sl.codes == FREE
-    ref = float(np.percentile(hspeed[free_all], 99)) if free_all.any() else 0.0
+    if ref is None:
+        free_all = sl.codes == FREE
+        ref = float(np.percentile(hspeed[free_all], 99)) if free_all.any() else 0.0
     cells = {
         "west": (sl.codes[:, 0], sl.u[:, 0]),
         "east": (sl.codes[:, -1], -sl.u[:, -1]),
@@ -431,7 +433,7 @@ def find_openings(sl: Slice, main: np.ndarray, rel_tol: float = 1e-3) -> Buildin
     free_main = main_c & (codes == FREE)
     speed = np.hypot(cut.u, cut.v)
     ref = float(np.percentile(speed[free_main], 99)) if free_main.any() else 0.0
-    edge_kinds = boundary_kinds(cut, rel_tol)
+    edge_kinds = boundary_kinds(cut, rel_tol, ref)  # the crop's free cells are main's: the same reference
     kinds: dict[str, np.ndarray] = {}
     for wall in WALLS:
         if not ring[wall]:
