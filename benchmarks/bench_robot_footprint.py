@@ -294,13 +294,17 @@ def main(argv=None) -> int:
         "--baseline", default=None, metavar="DIR", help="also compare the start against the code in DIR, alternately"
     )
     ap.add_argument("--compare-repeat", type=int, default=5)
+    ap.add_argument("--topology", choices=("peer", "router"), default="peer", help="swarm-up's topology")
+    ap.add_argument(
+        "--no-warm", action="store_true", help="skip the warm-up mission per team size (caches already warm)"
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     teams = [int(v) for v in args.teams.split(",") if v]
-    base = ["--map", args.map, "--seed", str(args.seed)]
+    base = ["--map", args.map, "--seed", str(args.seed), "--topology", args.topology, "--start-timeout-s", "600"]
     load_start = os.getloadavg()[0]
 
-    for m in teams:  # warm the caches (wind, plume table, every numba kernel) outside the measurement
+    for m in [] if args.no_warm else teams:  # warm the caches (wind, plume table, numba) outside the measurement
         mission(base + ["--robots", str(m)], args.interval_s)
 
     imports = [import_run([]) for _ in range(args.import_repeat)]
@@ -318,8 +322,8 @@ def main(argv=None) -> int:
         "# Robot process footprint" + (f" ({args.label})" if args.label else ""),
         "",
         f"Command: `.venv/bin/python {cmd}` ({datetime.date.today()}, {os.cpu_count()}-core machine, "
-        f"Python {platform.python_version()}). Map {args.map}, seed {args.seed}, lockstep, peer topology, "
-        f"warm caches; {args.repeat} missions per team size, PSS / RSS sampled every {args.interval_s:g} s. "
+        f"Python {platform.python_version()}). Map {args.map}, seed {args.seed}, lockstep, {args.topology} topology, "
+        f"warm caches{' (from earlier runs: no warm-up mission)' if args.no_warm else ''}; {args.repeat} missions per team size, PSS / RSS sampled every {args.interval_s:g} s. "
         f"Load average (1 min) {load_start:.1f} at the start, {{load_end}} at the end: other work on the host "
         "inflates CPU times (shared caches and cores) and wall times.",
         "",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -71,6 +72,28 @@ def lost_shares(dropped: list[Message]) -> list[Message]:
     """The dropped messages recovery can fetch again: beliefs and measurement batches (a state
     is superseded by the next one, every 0.5 s)."""
     return [m for m in dropped if type(m) in SHARED_KINDS]
+
+
+def resolve(
+    robot: Robot, delivered: list[Message], recovered: list[Message]
+) -> tuple[list[Message], list[Message], list[Message]]:
+    """The robot's inbox: the delivered messages with each delta belief rebuilt from the robot's
+    reference (docs/protocol.md §4.1), then the recovered ones; the deltas it lacks the reference
+    of (lost: recovery asks for them, and the peer serves them whole) and those that do not fit
+    (malformed). A stand-in for the core without a method (the node machine's tests) rebuilds
+    nothing."""
+    method = getattr(robot, "method", None)
+    if method is None:
+        return [*delivered, *recovered], [], []
+    return method.resolve(delivered, recovered)
+
+
+def whole_payload(wire: Wire, msg: Message, payload: bytes) -> bytes:
+    """What recovery serves for a published message: the payload itself, or for a delta belief the
+    whole belief of the same message (a peer that lacked the reference can decode that)."""
+    if isinstance(msg, BeliefMessage) and msg.delta is not None:
+        return wire.encode(replace(msg, ref=-1, delta=None))
+    return payload
 
 
 def mesh_bytes(payload: bytes, team_size: int) -> int:

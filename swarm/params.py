@@ -207,6 +207,10 @@ class RobotParams:
     recover_retry_s: float = 0.2
     recover_retry_max_s: float = 1.0
     recover_poll_s: float = 10.0
+    # delta beliefs (docs/protocol.md §4.1): a belief goes as what changed since a belief of this
+    # robot's that every live peer acknowledged holding, when that is smaller than the whole one;
+    # a peer without the reference drops it as lost and recovery serves the whole belief
+    belief_delta: bool = False
     inflation_margin_m: float = 0.05
     state_period_s: float = 0.5
     traffic_period_s: float = 0.5

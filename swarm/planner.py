@@ -10,6 +10,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from swarm.grids import BeliefGrid, OccupancyGrid
@@ -120,25 +121,35 @@ def segment_is_free(
 
     Exact: the segment is cut where it crosses cell edges and the cell of every piece is
     checked. A segment that only touches a blocked cell at a corner point counts as free."""
-    a = np.asarray(a_xy, dtype=float)
-    b = np.asarray(b_xy, dtype=float)
-    h = cell_size_m
+    a = np.asarray(a_xy, dtype=float).reshape(2)
+    b = np.asarray(b_xy, dtype=float).reshape(2)
+    return bool(_segment_free(np.ascontiguousarray(blocked, dtype=np.bool_), float(cell_size_m), a, b))
+
+
+@numba.njit(cache=True)
+def _segment_free(blocked: np.ndarray, h: float, a: np.ndarray, b: np.ndarray) -> bool:
+    """segment_is_free's kernel: the parameters t in [0, 1] where the segment crosses a cell edge
+    (k·h on either axis), sorted and unique; the cell of the midpoint of every piece between two
+    of them must be inside the grid and free. The same floating-point steps as the NumPy version
+    it replaced, so every answer (and every path planned with it) is the same."""
     d = b - a
-    cuts = [np.array([0.0, 1.0])]
-    for axis in (0, 1):
+    cuts = [0.0, 1.0]
+    for axis in range(2):
         if d[axis] != 0.0:
-            lo, hi = sorted((a[axis], b[axis]))
-            edges = np.arange(math.ceil(lo / h), math.floor(hi / h) + 1) * h
-            cuts.append((edges - a[axis]) / d[axis])
-    t = np.unique(np.clip(np.concatenate(cuts), 0.0, 1.0))
+            lo, hi = min(a[axis], b[axis]), max(a[axis], b[axis])
+            for k in range(int(np.ceil(lo / h)), int(np.floor(hi / h)) + 1):
+                cuts.append((k * h - a[axis]) / d[axis])
+    t = np.unique(np.minimum(np.maximum(np.array(cuts), 0.0), 1.0))
     mids = 0.5 * (t[:-1] + t[1:]) if len(t) > 1 else t
-    pts = a + mids[:, None] * d
-    i = np.floor(pts[:, 0] / h).astype(np.int64)
-    j = np.floor(pts[:, 1] / h).astype(np.int64)
     ny, nx = blocked.shape
-    if (i < 0).any() or (j < 0).any() or (i >= nx).any() or (j >= ny).any():
+    ii = np.floor((a[0] + mids * d[0]) / h)
+    jj = np.floor((a[1] + mids * d[1]) / h)
+    if (ii < 0).any() or (jj < 0).any() or (ii >= nx).any() or (jj >= ny).any():
         return False
-    return not blocked[j, i].any()
+    hits = 0
+    for k in range(len(mids)):
+        hits += blocked[int(jj[k]), int(ii[k])]
+    return hits == 0
 
 
 def _nearest_free(free: np.ndarray, h: float, xy: np.ndarray) -> tuple[int, int] | None:
@@ -156,45 +167,61 @@ def _astar(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> l
     octile heuristic; returns the cells from start to goal or None."""
     ny, nx = free.shape
     w = nx + 2
-    pad = np.zeros((ny + 2, nx + 2), dtype=bool)
+    pad = np.zeros((ny + 2, nx + 2), dtype=np.bool_)
     pad[1:-1, 1:-1] = free
-    ok = pad.ravel().tolist()
     s = (start[0] + 1) * w + start[1] + 1
     g_node = (goal[0] + 1) * w + goal[1] + 1
-    gj, gi = divmod(g_node, w)
-    straight = ((1, 0), (-1, 0), (w, 0), (-w, 0))
+    nodes = _astar_nodes(pad.ravel(), w, s, g_node)
+    if len(nodes) == 0:
+        return None
+    return [(int(n // w) - 1, int(n % w) - 1) for n in nodes]
+
+
+@numba.njit(cache=True)
+def _octile(n: int, w: int, gj: int, gi: int) -> float:
+    j, i = n // w, n % w
+    dx, dy = abs(i - gi), abs(j - gj)
+    return dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
+
+
+@numba.njit(cache=True)
+def _astar_nodes(ok: np.ndarray, w: int, s: int, g_node: int) -> np.ndarray:
+    """_astar's kernel on the padded grid's flat cells ``ok``: the nodes from ``s`` to ``g_node``
+    (empty when there is no path). Its heap holds (f, g, node) and pops them in tuple order,
+    straight moves are pushed before diagonal ones, as in the pure-Python search it replaced, so
+    ties break the same way and the path is the same."""
+    gj, gi = g_node // w, g_node % w
+    cost = np.full(ok.size, np.inf)
+    parent = np.full(ok.size, -1, dtype=np.int64)
+    closed = np.zeros(ok.size, dtype=np.bool_)
+    cost[s] = 0.0
+    straight = (1, -1, w, -w)
     diagonal = ((w + 1, w, 1), (w - 1, w, -1), (-w + 1, -w, 1), (-w - 1, -w, -1))
-
-    def heuristic(n: int) -> float:
-        j, i = divmod(n, w)
-        dx, dy = abs(i - gi), abs(j - gj)
-        return dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
-
-    cost = {s: 0.0}
-    parent = {s: -1}
-    closed = set()
-    heap = [(heuristic(s), 0.0, s)]
-    while heap:
+    heap = [(_octile(s, w, gj, gi), 0.0, s)]
+    while len(heap) > 0:
         _, g, n = heapq.heappop(heap)
-        if n in closed:
+        if closed[n]:
             continue
         if n == g_node:
-            cells = []
-            while n >= 0:
-                j, i = divmod(n, w)
-                cells.append((j - 1, i - 1))
+            path = [n]
+            while parent[n] >= 0:
                 n = parent[n]
-            return cells[::-1]
-        closed.add(n)
-        moves = [(n + d, 1.0) for d, _ in straight if ok[n + d]]
-        moves += [(n + d, _SQRT2) for d, a, b in diagonal if ok[n + d] and ok[n + a] and ok[n + b]]
-        for m, step in moves:
-            g2 = g + step
-            if m not in closed and g2 < cost.get(m, math.inf):
-                cost[m] = g2
+                path.append(n)
+            return np.array(path[::-1], dtype=np.int64)
+        closed[n] = True
+        for d in straight:
+            m = n + d
+            if ok[m] and not closed[m] and g + 1.0 < cost[m]:
+                cost[m] = g + 1.0
                 parent[m] = n
-                heapq.heappush(heap, (g2 + heuristic(m), g2, m))
-    return None
+                heapq.heappush(heap, (g + 1.0 + _octile(m, w, gj, gi), g + 1.0, m))
+        for d, da, db in diagonal:
+            m = n + d
+            if ok[m] and ok[n + da] and ok[n + db] and not closed[m] and g + _SQRT2 < cost[m]:
+                cost[m] = g + _SQRT2
+                parent[m] = n
+                heapq.heappush(heap, (g + _SQRT2 + _octile(m, w, gj, gi), g + _SQRT2, m))
+    return np.zeros(0, dtype=np.int64)
 
 
 def _shortcut(blocked: np.ndarray, h: float, points: np.ndarray) -> np.ndarray:

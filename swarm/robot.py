@@ -228,9 +228,19 @@ class Robot:
         return tuple(r for r in self.team if r in self._alive or r == self.id)
 
     # ---------------------------------------------------------------- recovery
+    def _published(self, want: Want) -> bool:
+        """Whether the peer's latest state says it has published the share ``want`` names: it is
+        past that iteration, or it declared at it (a robot shares an iteration's belief or batch
+        before it decides it). A peer still on its way to its goal has nothing to give yet, so the
+        safety net does not ask it (issue 29: no request for what does not exist)."""
+        peer, _, iteration = want
+        st = self.peer_states.get(peer)
+        return st is not None and (st.iteration > iteration or (st.iteration == iteration and st.status == "declared"))
+
     def _recovery(self, t_s: float) -> list[RecoveryRequest]:
         """This step's requests: a dropped share at once, then with back-off until it is in; what
-        the method still waits for after recover_poll_s, every recover_poll_s."""
+        the method still waits for after recover_poll_s, every recover_poll_s, once the peer's
+        state says the share exists (``_published``)."""
         if not self.params.recovery or self.method.phase == DECLARED:
             self._wants, self._dropped = {}, set()
             return []
@@ -246,7 +256,7 @@ class Robot:
                 wants.setdefault(want, self._wants.get(want, (t_s + p.recover_poll_s, 0, False)))
         out: list[RecoveryRequest] = []
         for want, (next_s, asks, dropped) in wants.items():
-            if t_s >= next_s and len(out) < self.RECOVER_MAX:
+            if t_s >= next_s and len(out) < self.RECOVER_MAX and (dropped or self._published(want)):
                 out.append(RecoveryRequest(*want))
                 wait = min(p.recover_retry_s * 2**asks, p.recover_retry_max_s) if dropped else p.recover_poll_s
                 wants[want] = (t_s + wait, asks + 1, dropped)

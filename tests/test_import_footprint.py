@@ -28,6 +28,7 @@ HEAVY = (
     "foxglove_websocket",
     "PIL",
 )
+NUMBA_START_UP = {"scipy.linalg"}  # what numba imports at the first call of a compiled function
 
 
 def _modules_after(code: str) -> set[str]:
@@ -79,4 +80,14 @@ assert base is not None and str(base.filename).endswith(".npz")
 """
     modules = _modules_after(code)
     assert "scipy.optimize._lsap" in modules and "scipy.ndimage._ni_label" in modules
-    assert sorted(m for m in HEAVY if m in modules) == []
+    # the planner's search is compiled (numba), and numba's start-up imports scipy.linalg, as the
+    # estimator's first reading always did: not a module this robot would otherwise go without
+    assert "numba" in modules
+    assert sorted(m for m in HEAVY if m in modules and m not in NUMBA_START_UP) == []
+
+
+def test_numba_start_up_is_what_brings_scipy_linalg():
+    """Why the test above lets scipy.linalg in: the first call of any compiled function imports it."""
+    before = _modules_after("import numba")
+    after = _modules_after("import numba\n@numba.njit\ndef f(x):\n    return x + 1\nf(1)")
+    assert after >= NUMBA_START_UP and not NUMBA_START_UP & before

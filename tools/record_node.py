@@ -40,7 +40,7 @@ import sys
 import threading
 import time
 from collections import Counter, defaultdict
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +90,7 @@ from swarm.wire import (
     StateMessage,
     Wire,
     WorldResult,
+    apply_delta,
     peek_fields,
 )
 from tools.cli import ArgumentParser, out_folder
@@ -205,6 +206,7 @@ class Recorder:
         self.errors = 0  # samples a view failed on (a bug; logged)
         self.derived_count: Counter = Counter()
         self.latest_log_b: dict[int, np.ndarray] = {}
+        self.references: dict[int, dict[int, np.ndarray]] = {}  # delta beliefs: per robot, by iteration
         self.trails: dict[int, list[tuple[float, float]]] = defaultdict(list)
         self.membership: list[dict] = []
         self.source_xy: np.ndarray | None = None
@@ -369,7 +371,29 @@ class Recorder:
             data=np.ascontiguousarray(p, dtype="<f4").tobytes(),
         )
 
+    def _rebuilt(self, msg: BeliefMessage) -> BeliefMessage | None:
+        """A delta belief rebuilt from the robot's reference (docs/protocol.md §4.1), as a robot
+        that heard everything rebuilds it; whole beliefs and rebuilt deltas become references (the
+        last 8 iterations of each robot). None: a delta whose reference was not heard."""
+        refs = self.references.setdefault(msg.sender, {})
+        if msg.delta is not None:
+            ref = refs.get(msg.ref)
+            if ref is None:
+                return None
+            try:
+                msg = replace(msg, log_belief=apply_delta(ref, msg.delta), delta=None)
+            except ValueError:
+                return None
+        refs.setdefault(msg.iteration, msg.log_belief)
+        for old in sorted(refs)[:-8]:
+            del refs[old]
+        return msg
+
     def _belief(self, msg: BeliefMessage, stamp_ns: int, recv_ns: int) -> None:
+        rebuilt = self._rebuilt(msg)
+        if rebuilt is None:
+            return  # the raw message is in the file; without its reference there is nothing to draw
+        msg = rebuilt
         full = self._full(msg.log_belief)
         self.latest_log_b[msg.sender] = full
         self._emit(

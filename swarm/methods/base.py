@@ -145,6 +145,15 @@ class Method(ABC):
         """A peer's belief or measurement batch (state messages go to the robot); False when the
         message does not fit this mission (the robot counts it malformed)."""
 
+    def resolve(
+        self, delivered: Sequence[Message], recovered: Sequence[Message] = ()
+    ) -> tuple[list[Message], list[Message], list[Message]]:
+        """The inbox: the delivered messages with every delta belief rebuilt from this robot's
+        copy of its reference (docs/protocol.md §4.1), in order, then the recovered ones; the
+        deltas whose reference it lacks (lost: recovery asks for them whole) and those that do not
+        fit it (malformed). A method that shares no beliefs has nothing to rebuild."""
+        return [*delivered, *recovered], [], []
+
     def lost(self, msg: Message) -> Want | None:
         """The recovery want for a peer's message the link model dropped, or None when this
         method does not need it again."""

@@ -26,7 +26,15 @@ from swarm.observation import Observation
 from swarm.planner import far_goal, region_goal
 from swarm.response import ResponseInverter, ResponseParams, SensorType
 from swarm.wind_weighting import WindWeighting
-from swarm.wire import BeliefMessage, Message, roundtrip_log_belief
+from swarm.wire import (
+    BeliefMessage,
+    Message,
+    apply_delta,
+    encode_delta,
+    encode_log_belief,
+    make_delta,
+    roundtrip_log_belief,
+)
 
 
 class RankSearch(Method):
@@ -35,6 +43,7 @@ class RankSearch(Method):
     belief of an iteration is (``fused``)."""
 
     KEEP_SHARES = 4  # a peer's beliefs kept by iteration
+    KEEP_REFERENCES = 8  # delta beliefs: a robot's shares kept as references, its own and each peer's
 
     def __init__(self, robot: RobotParts, wind_rng: np.random.Generator | None = None):
         super().__init__(robot, wind_rng)
@@ -63,7 +72,20 @@ class RankSearch(Method):
         self._latest: dict[int, BeliefMessage] = {}
         self._shares: dict[int, dict[int, BeliefMessage]] = {}  # per peer, its last beliefs by iteration
         self._own_share: BeliefMessage | None = None
+        self._init_delta()
         self._held_readings: list[tuple[np.ndarray, float]] = []  # readings taken while waiting, held back
+
+    def _init_delta(self) -> None:
+        """Delta beliefs (``belief_delta``, docs/protocol.md §4.1): the references held, what the
+        peers acknowledged, and an account of the deltas sent and missed."""
+        self._refs: dict[int, dict[int, np.ndarray]] = {}  # per peer, its beliefs held as references
+        self._own_refs: dict[int, np.ndarray] = {}  # this robot's shares as every peer rebuilt them
+        self._acked: dict[int, int] = {}  # per peer, the latest share of this robot it holds
+        self._ack_from: dict[int, int] = {}  # per peer, the iteration of the belief that said so
+        self._last_sent: BeliefMessage | None = None  # as published (exact belief, delta if one)
+        self.delta_log: list[tuple[int, int, float]] = []  # (iteration, reference, KL) of each delta sent
+        self.delta_misses = 0  # deltas received whose reference this robot lacked (dropped as lost)
+        self.shares_sent = 0  # beliefs shared (whole or delta; a re-share to a rejoined peer not counted)
 
     # ----------------------------------------------------------------- sensing
     def take(self, t_s: float, pos: np.ndarray, value: float) -> None:
@@ -112,6 +134,57 @@ class RankSearch(Method):
                 del kept[old]
         return True
 
+    def resolve(
+        self, delivered: Sequence[Message], recovered: Sequence[Message] = ()
+    ) -> tuple[list[Message], list[Message], list[Message]]:
+        """With delta beliefs: every delivered delta rebuilt from the reference this robot holds,
+        each whole belief and rebuilt delta kept as a reference (the first copy of an iteration
+        stays: every holder's is the same), and the peers' acknowledgments taken from their newest
+        beliefs. A recovered belief (a recovery reply, after the delivered ones) is a whole belief
+        that may differ from the copy its peers rebuilt from the delta: it is fused, and its
+        acknowledgments taken, but it is never a reference."""
+        if not self.params.belief_delta:
+            return super().resolve(delivered, recovered)
+        out: list[Message] = []
+        lost: list[Message] = []
+        bad: list[Message] = []
+        for msg in delivered:
+            if isinstance(msg, BeliefMessage):
+                if msg.delta is not None:
+                    ref = self._refs.get(msg.sender, {}).get(msg.ref)
+                    if ref is None:
+                        self.delta_misses += 1
+                        lost.append(msg)
+                        continue
+                    try:
+                        msg = replace(msg, log_belief=apply_delta(ref, msg.delta), delta=None)
+                    except ValueError:
+                        bad.append(msg)
+                        continue
+                if msg.log_belief.shape == (self.grid.n_candidates,):
+                    self._keep(self._refs.setdefault(msg.sender, {}), msg.iteration, msg.log_belief)
+            out.append(msg)
+        for msg in [*out, *recovered]:
+            self._take_acks(msg)
+        return [*out, *recovered], lost, bad
+
+    def _take_acks(self, msg: Message) -> None:
+        """A peer's acknowledgment of this robot's shares, from its newest belief heard (a
+        recovered one carries what the peer held when it shared it, as the lost original did)."""
+        if not isinstance(msg, BeliefMessage) or msg.iteration < self._ack_from.get(msg.sender, -1):
+            return
+        self._ack_from[msg.sender] = msg.iteration
+        mine = [it for r, it in msg.acks if r == self.robot.id]
+        if mine:
+            self._acked[msg.sender] = mine[0]
+        else:
+            self._acked.pop(msg.sender, None)
+
+    def _keep(self, refs: dict[int, np.ndarray], iteration: int, log_b: np.ndarray) -> None:
+        refs.setdefault(iteration, log_b)
+        for old in sorted(refs)[: -self.KEEP_REFERENCES]:
+            del refs[old]
+
     def lost(self, msg: Message) -> Want | None:
         if isinstance(msg, BeliefMessage):
             return (msg.sender, "belief", msg.iteration)
@@ -150,9 +223,40 @@ class RankSearch(Method):
             np.asarray(pose, dtype=float).copy(),
             np.asarray(log_b, dtype=float).copy(),
         )
-        self._own_share = replace(belief, log_belief=roundtrip_log_belief(log_b, robot.belief_codec))
+        shared = roundtrip_log_belief(log_b, robot.belief_codec)
+        self.shares_sent += 1
+        if self.params.belief_delta:
+            belief = replace(belief, acks=tuple((p, max(refs)) for p, refs in sorted(self._refs.items()) if refs))
+            belief, shared = self._as_delta(belief, shared)
+            self._keep(self._own_refs, self.iteration, shared)
+            self._last_sent = belief
+        self._own_share = replace(belief, log_belief=shared, ref=-1, delta=None)
         out.append(belief)
         return out
+
+    def _as_delta(self, belief: BeliefMessage, whole: np.ndarray) -> tuple[BeliefMessage, np.ndarray]:
+        """(the message, the belief every peer will hold of it): a delta against the latest share
+        of this robot's that every live peer acknowledged holding, when its data is smaller than
+        the whole belief's; else the belief whole (``whole``: as peers decode it)."""
+        peers = [r for r in self.robot.live_team() if r != self.robot.id]
+        if not peers or any(p not in self._acked for p in peers):
+            return belief, whole
+        ref_iteration = min(self._acked[p] for p in peers)
+        ref = self._own_refs.get(ref_iteration)
+        if ref is None or ref_iteration >= belief.iteration:
+            return belief, whole
+        made = make_delta(belief.log_belief, ref)
+        if made is None:
+            return belief, whole
+        delta, rebuilt = made
+        free = self.grid.free
+        full = np.full(free.size, -np.inf)
+        full[free.reshape(-1)] = belief.log_belief
+        whole_bytes = len(encode_log_belief(full, self.robot.belief_codec, free.shape)["data"])
+        if len(encode_delta(delta, free)["data"]) >= whole_bytes:
+            return belief, whole
+        self.delta_log.append((belief.iteration, ref_iteration, delta.kl))
+        return replace(belief, ref=ref_iteration, delta=delta), rebuilt
 
     # ---------------------------------------------------------------- planning
     def _peers_to_wait_for(self) -> list[int]:
@@ -248,7 +352,12 @@ class RankSearch(Method):
         if rejoined and self._own_share is not None:
             # a peer (re)joined: it lost what we shared, so share our latest belief again
             own = self._own_share
-            outbox.append(BeliefMessage(robot.id, robot.next_seq(), obs.t_s, own.iteration, own.pose, own.log_belief))
+            if self._last_sent is not None:  # delta beliefs: the share as published, so refs agree
+                outbox.append(replace(self._last_sent, seq=robot.next_seq(), t_sim=obs.t_s))
+            else:
+                outbox.append(
+                    BeliefMessage(robot.id, robot.next_seq(), obs.t_s, own.iteration, own.pose, own.log_belief)
+                )
         if not self._started:
             # iteration 0: share the prior and the start pose so the team can allocate
             self._started = True

@@ -803,11 +803,13 @@ class RobotMachine:
             upto = self._deliver_upto.get(sender, -1) if self.lockstep else None
             due += [m for m in msgs if upto is None or m.seq <= upto]
             self._pending[sender] = [m for m in msgs if upto is not None and m.seq > upto]
-        inbox, dropped = lockstep.deliver(due, self.links)
+        delivered, dropped = lockstep.deliver(due, self.links)
         self.messages_dropped += len(dropped)
-        self._lost = lockstep.lost_shares(dropped)
-        inbox += [self._recovered[q] for q in sorted(self._recovered)]  # in request order
+        recovered = [self._recovered[q] for q in sorted(self._recovered)]  # in request order
         self._recovered = {}
+        inbox, missed, bad = lockstep.resolve(self.robot, delivered, recovered)
+        self.messages_malformed += len(bad)
+        self._lost = lockstep.lost_shares(dropped + missed)
         return inbox
 
     def _step(self, clock: ClockMessage, s: SenseReply) -> None:
@@ -843,7 +845,7 @@ class RobotMachine:
         for msg in outbox:
             payload = self.wire.encode(msg)
             self._publish(KIND[type(msg)], payload)
-            lockstep.record_share(self.history, msg, payload)
+            lockstep.record_share(self.history, msg, lockstep.whole_payload(self.wire, msg, payload))
             self.bytes_sent += lockstep.mesh_bytes(payload, len(self.team))
             if isinstance(msg, BeliefMessage):
                 self.belief_bytes += lockstep.mesh_bytes(payload, len(self.team))

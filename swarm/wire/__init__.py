@@ -15,7 +15,7 @@ The modules, each importing only those above it:
 - ``keys``: the key patterns and ``Keys`` (building and parsing keys under a run prefix);
 - ``linkspec``, ``messages``: the link-loss specification and the message dataclasses;
 - ``fields``, ``logbelief``: the checks of one field, and of a log-belief;
-- ``codecs``: the belief codecs;
+- ``codecs``: the belief codecs; ``delta``: delta beliefs (§4.1) on top of them;
 - ``envelope``: msgpack (the only module that calls it), ``peek_fields`` for tools;
 - ``spec``, ``registry``: what a message type is, and one ``MessageSpec`` per type;
 - ``wire``: ``Wire``, driven by a registry of specs.
@@ -40,6 +40,7 @@ from swarm.wire.codecs import (
     encode_log_belief,
     roundtrip_log_belief,
 )
+from swarm.wire.delta import apply_delta, decode_delta, encode_delta, make_delta
 from swarm.wire.envelope import belief_header_bytes, peek_fields
 from swarm.wire.errors import ProtocolError
 from swarm.wire.keys import KEY_PATTERNS, KeyPattern, Keys
@@ -53,6 +54,7 @@ from swarm.wire.messages import (
     STATUSES,
     TOOL_SENDER,
     WORLD_SENDER,
+    BeliefDelta,
     BeliefMessage,
     BodyTruth,
     ClockMessage,
@@ -78,6 +80,11 @@ from swarm.wire.spec import KEY_ROBOT, TOOL, WORLD, Context, Field, MessageSpec,
 from swarm.wire.wire import Wire
 
 __all__ = [
+    "apply_delta",
+    "decode_delta",
+    "encode_delta",
+    "make_delta",
+    "BeliefDelta",
     "BELIEF_CODECS",
     "CLOCK_MODES",
     "GAS_UNITS",

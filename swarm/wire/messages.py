@@ -18,6 +18,18 @@ GAS_UNITS = ("V", "ohm", "ppm")  # a driver's gas reading: volts, ohms (the sens
 
 
 @dataclass(frozen=True, eq=False)
+class BeliefDelta:
+    """A delta belief's content: ``offset`` c (nats), ``step0`` s0 and ``levels`` q (int64, one per
+    candidate cell, 0 where the reference is −inf). ``kl`` is the sender's KL(original ‖ rebuilt)
+    in nats (not on the wire: NaN after decoding)."""
+
+    offset: float
+    step0: float
+    levels: np.ndarray
+    kl: float = float("nan")
+
+
+@dataclass(frozen=True, eq=False)
 class BeliefMessage:
     """A robot's local belief after iteration ``iteration`` (log probabilities over the N_e
     candidates, −inf allowed), with the pose it had when it shared it."""
@@ -28,6 +40,14 @@ class BeliefMessage:
     iteration: int
     pose: np.ndarray
     log_belief: np.ndarray
+    # delta beliefs (docs/protocol.md §4.1; all absent from a sender without them): ``ref`` the
+    # iteration of the sender's own earlier belief this one is a delta against (−1: sent whole),
+    # ``delta`` its content (a delta decoded off the wire has an empty ``log_belief`` until its
+    # receiver rebuilds it from its copy of the reference), ``acks`` (peer, iteration) of the latest
+    # belief of each peer the sender holds as a reference, ascending by peer
+    ref: int = -1
+    delta: BeliefDelta | None = None
+    acks: tuple[tuple[int, int], ...] = ()
 
 
 @dataclass(frozen=True, eq=False)

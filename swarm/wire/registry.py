@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from swarm.wire.codecs import decode_log_belief, encode_log_belief
+from swarm.wire.delta import decode_delta, encode_delta
 from swarm.wire.errors import ProtocolError
 from swarm.wire.fields import check_float, check_int, check_seqs, check_vector, floats
 from swarm.wire.keys import (
@@ -37,6 +38,7 @@ from swarm.wire.messages import (
     GAS_UNITS,
     RECOVER_KINDS,
     STATUSES,
+    BeliefDelta,
     BeliefMessage,
     BodyTruth,
     ClockMessage,
@@ -105,11 +107,15 @@ def _belief_data() -> Field:
     """The codec's fields (§4): the belief over the full grid, −inf off the candidates."""
 
     def put(m: BeliefMessage, w: Any) -> dict:
+        if m.delta is not None:
+            return {}  # a delta belief carries its delta's fields instead (§4.1)
         full = np.full(w.free.size, -np.inf)
         full[w.free.reshape(-1)] = m.log_belief
         return encode_log_belief(full, w.belief_codec, w.free.shape)
 
     def get(d: dict, c: Context) -> np.ndarray:
+        if "ref" in d:
+            return np.zeros(0)  # a delta: its receiver rebuilds the belief from its reference
         free = c.wire.free
         full = decode_log_belief(d, free.size, c.key, c.sender, free.shape)
         flat_free = free.reshape(-1)
@@ -120,13 +126,73 @@ def _belief_data() -> Field:
     return Field("log_belief", "log_belief", put, get)
 
 
+def _belief_ref() -> Field:
+    """Optional (absent: a whole belief, −1): the sender's earlier iteration a delta is against."""
+
+    def get(d: dict, c: Context) -> int:
+        if "ref" not in d:
+            return -1
+        ref = check_int(d, "ref", c.key, c.sender)
+        iteration = check_int(d, "iteration", c.key, c.sender)
+        if ref >= iteration:
+            raise ProtocolError(c.key, c.sender, f"delta of iteration {iteration} against a later one ({ref})")
+        return ref
+
+    return Field("ref", "ref", lambda m, w: {} if m.ref < 0 else {"ref": int(m.ref)}, get)
+
+
+def _belief_delta() -> Field:
+    """A delta belief's ``offset``, ``step0``, ``width`` and ``data`` (§4.1), there only with ``ref``."""
+
+    def put(m: BeliefMessage, w: Any) -> dict:
+        if m.delta is None:
+            return {}
+        if m.ref < 0:
+            raise ValueError("a delta belief needs the iteration of its reference (ref)")
+        return encode_delta(m.delta, w.free)
+
+    def get(d: dict, c: Context) -> BeliefDelta | None:
+        return decode_delta(d, c.wire.free, c.key, c.sender) if "ref" in d else None
+
+    return Field("delta", "delta", put, get)
+
+
+def _belief_acks() -> Field:
+    """Optional (absent: none): robot id → the iteration of the latest belief of that robot the
+    sender holds as a reference (§4.1)."""
+
+    def put(m: BeliefMessage, w: Any) -> dict:
+        return {"acks": {str(int(r)): int(i) for r, i in m.acks}} if m.acks else {}
+
+    def get(d: dict, c: Context) -> tuple[tuple[int, int], ...]:
+        raw = _robot_map(d.get("acks", {}), "field 'acks' must be a map of robot id to an iteration", c)
+        acks = []
+        for r, it in raw.items():
+            rid = robot_number(r) if isinstance(r, str) else None
+            if rid is None or rid > MAX_ROBOTS or type(it) is not int or not 0 <= it < 2**63:
+                raise ProtocolError(c.key, c.sender, f"'acks' entry {r!r}: {it!r} is not a robot id and an iteration")
+            acks.append((rid, it))
+        return tuple(sorted(acks))
+
+    return Field("acks", "acks", put, get)
+
+
 BELIEF = MessageSpec(
     "belief",
     BeliefMessage,
     BELIEF_KEY,
     KEY_ROBOT,
-    (integer("iteration"), vector("pose", 3), _belief_shape(), _belief_cell(), _belief_data()),
-    check_order=("shape", "cell_m", "log_belief", "iteration", "pose"),
+    (
+        integer("iteration"),
+        vector("pose", 3),
+        _belief_shape(),
+        _belief_cell(),
+        _belief_data(),
+        _belief_ref(),
+        _belief_delta(),
+        _belief_acks(),
+    ),
+    check_order=("shape", "cell_m", "log_belief", "iteration", "pose", "ref", "delta", "acks"),
     needs_grid=True,
 )
 

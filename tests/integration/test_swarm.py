@@ -54,6 +54,9 @@ def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
     assert poses.shape == expected.shape
     assert np.array_equal(poses, expected)
     assert record["messages_malformed"] == 0 and record["messages_dropped"] == 0
+    # nothing was lost, so nothing is asked again: the safety net asks only for what a peer's
+    # state says it published (issue 29), in both runtimes
+    assert record["recovery"] == {"requests": 0, "replies": 0, "bytes": 0}
 
 
 @pytest.mark.parametrize("method", ["surge-cast", "infotaxis"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 from functools import cache
@@ -17,6 +18,7 @@ from swarm.planner import (
     ControllerParams,
     Manoeuvre,
     WaypointController,
+    _astar,
     inflate,
     plan_among_robots,
     plan_path,
@@ -288,3 +290,91 @@ def test_yield_rule_is_by_id():
     high = plan_among_robots(grid, 1, b, gb, [0], [a], [ga])
     assert low.manoeuvre is Manoeuvre.GO or low.manoeuvre is Manoeuvre.WAIT
     assert high.manoeuvre is Manoeuvre.RETREAT and high.yielding_to == 0
+
+
+# ------------------------------------------------- the compiled search is the pure-Python one
+def _reference_astar(free, start, goal):
+    """The pure-Python A* the compiled kernel replaced (issue 29), kept to compare against."""
+    ny, nx = free.shape
+    w = nx + 2
+    pad = np.zeros((ny + 2, nx + 2), dtype=bool)
+    pad[1:-1, 1:-1] = free
+    ok = pad.ravel().tolist()
+    s = (start[0] + 1) * w + start[1] + 1
+    g_node = (goal[0] + 1) * w + goal[1] + 1
+    gj, gi = divmod(g_node, w)
+    straight = ((1, 0), (-1, 0), (w, 0), (-w, 0))
+    diagonal = ((w + 1, w, 1), (w - 1, w, -1), (-w + 1, -w, 1), (-w - 1, -w, -1))
+
+    def heuristic(n):
+        j, i = divmod(n, w)
+        dx, dy = abs(i - gi), abs(j - gj)
+        return dx + dy + (math.sqrt(2.0) - 2.0) * min(dx, dy)
+
+    cost, parent, closed = {s: 0.0}, {s: -1}, set()
+    heap = [(heuristic(s), 0.0, s)]
+    while heap:
+        _, g, n = heapq.heappop(heap)
+        if n in closed:
+            continue
+        if n == g_node:
+            cells = []
+            while n >= 0:
+                j, i = divmod(n, w)
+                cells.append((j - 1, i - 1))
+                n = parent[n]
+            return cells[::-1]
+        closed.add(n)
+        moves = [(n + d, 1.0) for d, _ in straight if ok[n + d]]
+        moves += [(n + d, math.sqrt(2.0)) for d, a, b in diagonal if ok[n + d] and ok[n + a] and ok[n + b]]
+        for m, step in moves:
+            g2 = g + step
+            if m not in closed and g2 < cost.get(m, math.inf):
+                cost[m] = g2
+                parent[m] = n
+                heapq.heappush(heap, (g2 + heuristic(m), g2, m))
+    return None
+
+
+def _reference_segment_is_free(blocked, h, a_xy, b_xy):
+    a, b = np.asarray(a_xy, dtype=float), np.asarray(b_xy, dtype=float)
+    d = b - a
+    cuts = [np.array([0.0, 1.0])]
+    for axis in (0, 1):
+        if d[axis] != 0.0:
+            lo, hi = sorted((a[axis], b[axis]))
+            cuts.append((np.arange(math.ceil(lo / h), math.floor(hi / h) + 1) * h - a[axis]) / d[axis])
+    t = np.unique(np.clip(np.concatenate(cuts), 0.0, 1.0))
+    mids = 0.5 * (t[:-1] + t[1:]) if len(t) > 1 else t
+    pts = a + mids[:, None] * d
+    i, j = np.floor(pts[:, 0] / h).astype(np.int64), np.floor(pts[:, 1] / h).astype(np.int64)
+    ny, nx = blocked.shape
+    if (i < 0).any() or (j < 0).any() or (i >= nx).any() or (j >= ny).any():
+        return False
+    return not blocked[j, i].any()
+
+
+def test_the_compiled_search_finds_the_pure_python_paths_and_lines_of_sight():
+    """Equal tie-breaking, equal floating point: every path and every line-of-sight answer is the
+    one the pure-Python planner gave, so no committed trajectory changes (test_results_regenerate)."""
+    rng = np.random.default_rng(29)
+    seen_none = seen_path = 0
+    for _ in range(60):
+        ny, nx = int(rng.integers(3, 30)), int(rng.integers(3, 40))
+        free = rng.random((ny, nx)) > rng.uniform(0.0, 0.45)
+        cells = np.argwhere(free)
+        if len(cells) < 2:
+            continue
+        s, g = (tuple(int(v) for v in cells[k]) for k in rng.choice(len(cells), 2, replace=False))
+        want = _reference_astar(free, s, g)
+        assert _astar(free, s, g) == want
+        seen_none += want is None
+        seen_path += want is not None
+        h = float(rng.choice([0.05, 0.1, 0.2]))
+        for _k in range(20):
+            a = rng.uniform(-0.2, 1.1, 2) * (nx * h, ny * h)
+            b = rng.uniform(-0.2, 1.1, 2) * (nx * h, ny * h)
+            if rng.random() < 0.2:
+                b[int(rng.integers(2))] = a[0] if rng.random() < 0.5 else b[0]  # axis-parallel pieces
+            assert segment_is_free(~free, h, a, b) == _reference_segment_is_free(~free, h, a, b)
+    assert seen_none and seen_path

@@ -124,11 +124,24 @@ def test_a_dropped_belief_is_asked_for_at_once_then_with_doubling_back_off():
     assert robot.recovery_requests == len(times)
 
 
-def test_a_waiting_robot_polls_for_a_belief_nobody_saw_lost_every_poll_period():
+def state(sender: int, seq: int, t: float, iteration: int, status: str = "searching") -> StateMessage:
+    return StateMessage(sender, seq, t, iteration, np.zeros(3), np.zeros(2), status)
+
+
+def test_a_waiting_robot_polls_only_for_a_belief_its_peer_says_it_published():
+    """The safety net: a belief nobody saw lost is asked for every poll period once the peer's
+    state says it exists (the peer moved past the iteration, or declared at it) — never from a
+    peer still on its way, whose belief does not exist yet (issue 29)."""
     robot = waiting_robot(recover_poll_s=10.0)
+    assert asks(robot, 31.0) == []  # no state: both peers may still be on their way
+    robot = waiting_robot(recover_poll_s=10.0)
+    robot.step(obs(0.2), [state(1, 20, 0.2, 1), state(2, 20, 0.2, 0)])  # 1 moved on, 2 still travels
     got = asks(robot, 31.0)
-    assert [t for t, _ in got] == [10.0, 20.0, 30.0]  # a peer on its way: no traffic before that
-    assert got[0][1] == {(1, "belief", 0), (2, "belief", 0)}
+    assert [t for t, _ in got] == [10.0, 20.0, 30.0]  # waited recover_poll_s, then every period
+    assert all(wants == {(1, "belief", 0)} for _, wants in got)
+    # robot 2 declared at iteration 0, so it shared it; waited for since 0.2 s, it is asked at once
+    out = robot.step(obs(31.2), [state(2, 21, 31.2, 0, "declared")])
+    assert [(r.peer, r.iteration) for r in out.requests] == [(2, 0)]
 
 
 def test_a_robot_asks_nothing_once_it_has_the_belief_or_with_recovery_off():

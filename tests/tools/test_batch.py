@@ -136,16 +136,28 @@ def _with_recovery(config: MissionConfig, on: bool) -> MissionConfig:
     return replace(config, robot=replace(config.robot, recovery=on))
 
 
-def test_without_loss_recovery_changes_no_decision(wind_cache_dir, builtin_winds):
-    """Nothing is lost, so the requests of a robot waiting for a peer still on its way are answered
-    with nothing: the mission is the one of the paper's protocol, decision for decision."""
+NO_RECOVERY = {"requests": 0, "replies": 0, "bytes": 0}
+
+
+def test_without_loss_recovery_asks_nothing_and_changes_no_decision(wind_cache_dir, builtin_winds):
+    """Nothing is lost, so a robot waiting for a peer still on its way asks it nothing (the peer's
+    state says it has not shared yet): the mission is the one of the paper's protocol, decision
+    for decision, and its record shows no recovery at all, which a user would read as loss."""
     config = MissionConfig(map="office", seed=2, max_time_s=240.0)
     on, _ = run_mission(_with_recovery(config, True), cache_dir=wind_cache_dir)
     off, _ = run_mission(_with_recovery(config, False), cache_dir=wind_cache_dir)
-    assert on["recovery"]["requests"] > 0 and on["recovery"]["replies"] == 0
-    assert off["recovery"] == {"requests": 0, "replies": 0, "bytes": 0}
+    assert on["recovery"] == NO_RECOVERY and off["recovery"] == NO_RECOVERY
     ignore = ("wall_s", "loop_wall_s", "recovery", "config")
     assert {k: v for k, v in on.items() if k not in ignore} == {k: v for k, v in off.items() if k not in ignore}
+
+
+def test_a_loss_free_team_of_32_asks_nothing_again(wind_cache_dir, builtin_winds):
+    """32 robots wait longest for the slowest of their peers (the safety net's poll fired about
+    500 times in these 40 s before issue 29, every request unanswered): still nothing is asked."""
+    config = MissionConfig(map="wind_tunnel", robots=32, seed=100, max_time_s=40.0)
+    record, _ = run_mission(config, cache_dir=wind_cache_dir)
+    assert record["iterations"] >= 1 and record["messages_dropped"] == 0
+    assert record["recovery"] == NO_RECOVERY
 
 
 def test_recovery_turns_a_lost_belief_into_seconds_not_the_share_timeout(wind_cache_dir, builtin_winds):

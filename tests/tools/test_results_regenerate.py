@@ -38,6 +38,21 @@ CSVS = {
 }
 SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
+# CSVs flown before the safety net asked only for what a peer's state says it published (issue
+# 29): their missions are loss-free, and the polls they count for a peer still on its way never
+# had a reply, so nothing else in a row depended on them; today's code asks nothing there. Such
+# a row regenerates field for field but for these columns, which are now zero
+# (docs/results/README.md, recovery).
+POLLED_BEFORE_ISSUE_29 = {
+    "results.csv",
+    "methods/baselines.csv",
+    "tgs2600/results.csv",
+    "paper-preset/results.csv",
+    "mismatch/results.csv",
+    "slam/results.csv",
+    "gaden/results.csv",
+}
+POLL_COLUMNS = {"recovery_requests": "0", "recovery_bytes": "0"}
 MAX_ROW_WALL_S = 8.0  # a committed row's wall time, above which it is not drawn
 BUDGET_WALL_S = 60.0  # the whole sample's committed wall time (on 2 cores)
 
@@ -117,5 +132,8 @@ def test_a_committed_row_regenerates(pair, wind_cache_dir, builtin_winds, monkey
     monkeypatch.chdir(ROOT)  # overrides name files relative to the repository (sensor_file=configs/...)
     got = run_one(spec_of(want), str(wind_cache_dir))
     assert got["status"] == "ok", got["failure"]
+    if name in POLLED_BEFORE_ISSUE_29:
+        assert want["link_loss"] == "0.0" and want.get("recovery_replies", "0") == "0"
+        want = {**want, **{k: v for k, v in POLL_COLUMNS.items() if k in want}}
     differ = {k: (want[k], str(got.get(k))) for k in want if k not in MACHINE_DEPENDENT and str(got.get(k)) != want[k]}
     assert not differ, f"{_id(pair)} in {name}: committed vs now {differ}"

@@ -17,6 +17,7 @@ from wire_helpers import (
     CELL_M,
     FREE,
     FUZZ,
+    FUZZ_SCALARS,
     N_CAND,
     STAMP_NS,
     TYPES_ON,
@@ -648,19 +649,8 @@ KEY_OF_TYPE = {
 WIRES = {codec: make_wire(codec) for codec in BELIEF_CODECS}
 VALID = {(codec, name): WIRES[codec].encode(msg) for codec in BELIEF_CODECS for name, msg in messages().items()}
 
-scalars = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(-(2**63), 2**64 - 1),
-    st.integers(-3, 70),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.sampled_from([0.0, -0.0, 1e-320, 1e308, -1e308]),
-    st.text(max_size=12),
-    st.binary(max_size=64),
-    st.sampled_from(["searching", "declared", "lockstep", "realtime", *BELIEF_CODECS]),
-)
 values = st.recursive(
-    scalars,
+    FUZZ_SCALARS,
     lambda inner: (
         st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=4) | st.integers(-5, 5), inner, max_size=4)
     ),
@@ -826,7 +816,7 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
     elif name in ("sense", "gas_at"):
         allowed = sender == WORLD_SENDER and rid <= MAX_ROBOTS
     elif name == "recover":  # any robot may ask any other robot, never itself
-        allowed = 0 <= sender != rid <= MAX_ROBOTS
+        allowed = 0 <= sender <= MAX_ROBOTS and sender != rid <= MAX_ROBOTS
     else:
         allowed = sender == rid <= MAX_ROBOTS
     assert (msg is not None) == allowed

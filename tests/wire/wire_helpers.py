@@ -10,8 +10,10 @@ from pathlib import Path
 import msgpack
 import numpy as np
 from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
 
 from swarm.wire import (
+    BELIEF_CODECS,
     SCHEMA_VERSION,
     TOOL_SENDER,
     WORLD_SENDER,
@@ -293,3 +295,17 @@ def clock_with_readings() -> ClockMessage:
         WORLD_SENDER, 15, 13.4, 67, 0, np.array([3.0, 1.0, -0.5]), np.zeros(0), np.zeros((0, 2)), np.zeros(0)
     )
     return replace(m["clock"], readings={2: replace(sense, seq=15), 0: other})
+
+
+# the scalar values the fuzz tests put in a message's fields (test_wire, test_delta)
+FUZZ_SCALARS = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**63), 2**64 - 1),
+    st.integers(-3, 70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, -0.0, 1e-320, 1e308, -1e308]),
+    st.text(max_size=12),
+    st.binary(max_size=64),
+    st.sampled_from(["searching", "declared", "lockstep", "realtime", *BELIEF_CODECS]),
+)
