@@ -99,9 +99,10 @@ class FusionParams:
     then leaves out an expert that disagrees with the consensus of the others: its Bhattacharyya
     overlap with the product of the others is below ``reject_overlap``, or it sits on its floor at
     the others' most probable cell or under ``reject_mass`` of their mass (it vetoes their
-    consensus). With ``sticky`` an expert once left out stays out (the robot remembers it; a
-    poisoned or reversed robot does not become honest). Needs ≥ 3 experts; at most a minority is
-    left out, the distrusted and then the least overlapping first.
+    consensus). With ``sticky`` an expert left out in ``distrust_after`` iterations stays out (the
+    robot remembers it, :class:`Reputation`; a poisoned or reversed robot does not become honest,
+    while an honest robot whose early belief was wrong is not shut out for one bad look). Needs ≥ 3
+    experts; at most a minority is left out, the distrusted and then the least overlapping first.
     """
 
     mode: str = "poe"
@@ -109,6 +110,7 @@ class FusionParams:
     reject_overlap: float = 0.05
     reject_mass: float = 0.2  # robust: leave out an expert on its floor under this much of the others' mass
     sticky: bool = True  # robust: an expert once left out stays out for the rest of the mission
+    distrust_after: int = 1  # sticky: iterations an expert must have been left out before it stays out
 
     def __post_init__(self):
         if self.mode not in FUSION_MODES:
@@ -119,6 +121,8 @@ class FusionParams:
             raise ValueError(f"reject_overlap must be in [0, 1), got {self.reject_overlap}")
         if not 0 < self.reject_mass <= 1:
             raise ValueError(f"reject_mass must be in (0, 1], got {self.reject_mass}")
+        if self.distrust_after < 1:
+            raise ValueError(f"distrust_after must be >= 1, got {self.distrust_after}")
 
 
 def floored(log_b: np.ndarray, floor_nats: float) -> np.ndarray:
@@ -137,15 +141,15 @@ def fuse_with(
     log_beliefs: Sequence[np.ndarray], params: FusionParams = FusionParams(), distrusted: Sequence[int] = ()
 ) -> tuple[np.ndarray, tuple[int, ...]]:
     """(fused normalized log belief, indices of the experts used) under ``params``. ``robust``
-    leaves the ``distrusted`` experts out first (a sticky rejection from earlier iterations), at
-    most a minority in all."""
+    leaves the ``distrusted`` experts out first, in the order given (a sticky rejection from earlier
+    iterations, most evidenced first), at most a minority in all."""
     if params.mode == "poe":
         return fuse(log_beliefs), tuple(range(len(log_beliefs)))
     experts = [floored(b, params.floor_nats) for b in log_beliefs]
     kept = list(range(len(experts)))
     if params.mode == "robust" and len(experts) >= 3:
         max_out = (len(experts) - 1) // 2
-        gone = sorted(set(distrusted) & set(kept))[:max_out]
+        gone = list(dict.fromkeys(i for i in distrusted if i in kept))[:max_out]
         kept = [i for i in kept if i not in gone]
         max_out -= len(gone)
         scores = []
@@ -164,3 +168,30 @@ def fuse_with(
         out = [i for _, i in sorted(scores)][:max_out]
         kept = [i for i in kept if i not in out]
     return fuse([experts[i] for i in kept]), tuple(kept)
+
+
+class Reputation:
+    """What robust fusion remembers across a mission's iterations: how often it has left each robot
+    out, and so which robots it distrusts for good (``sticky``: left out in at least
+    ``distrust_after`` iterations), most often left out first. The robots and the replay keep one
+    each and update it the same way, so they agree."""
+
+    def __init__(self, params: FusionParams):
+        self.params = params
+        self.left_out: dict[int, int] = {}  # robot id -> iterations robust fusion left it out
+
+    def distrusted(self, ids: Sequence[int]) -> list[int]:
+        """Indices into ``ids`` of the distrusted robots, most often left out first (ties: lower index)."""
+        if not self.params.sticky:
+            return []
+        counts = [(-self.left_out.get(r, 0), k) for k, r in enumerate(ids)]
+        return [k for c, k in sorted(counts) if -c >= self.params.distrust_after]
+
+    def fuse(self, ids: Sequence[int], log_beliefs: Sequence[np.ndarray]) -> tuple[np.ndarray, tuple[int, ...]]:
+        """:func:`fuse_with` the beliefs of robots ``ids`` under this reputation, then count who was
+        left out; returns (fused log belief, the ids left out)."""
+        fused, kept = fuse_with(log_beliefs, self.params, self.distrusted(ids))
+        out = tuple(r for k, r in enumerate(ids) if k not in kept)
+        for r in out:
+            self.left_out[r] = self.left_out.get(r, 0) + 1
+        return fused, out

@@ -297,7 +297,7 @@ class TableEstimators:
             # a logged wind is a reading already: the anemometer the robots carry, without its noise
             wind = replace(params.wind, on=True, anemometer=params.wind.anemometer.without_noise())
             self.weighting = {r: WindWeighting(ptable, wind, np.random.default_rng(0)) for r in self.ids}
-        self._distrusted: set[int] = set()
+        self._reputation = fusion.Reputation(params.fusion)
 
     def take(self, idx: np.ndarray) -> None:
         """The rows ``idx`` (in time order), each into its robot's estimator (and the pool)."""
@@ -323,10 +323,7 @@ class TableEstimators:
         local = [self.estimators[r].log_belief() for r in self.ids]
         if self.pooled is not None:
             return local, fusion.normalize_log(self.pooled.log_belief())
-        p = self.params.fusion
-        fused, kept = fusion.fuse_with(local, p, [k for k, r in enumerate(self.ids) if r in self._distrusted])
-        if p.sticky:
-            self._distrusted.update(r for k, r in enumerate(self.ids) if k not in kept)
+        fused, _ = self._reputation.fuse(self.ids, local)
         return local, fused
 
     def extra(self) -> dict:

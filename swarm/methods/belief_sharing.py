@@ -21,12 +21,8 @@ class BeliefSharing(RankSearch):
     def __init__(self, robot, wind_rng=None):
         super().__init__(robot, wind_rng)
         self.rejected: tuple[int, ...] = ()  # experts the last robust fusion left out
-        self._distrusted: set[int] = set()  # every expert robust fusion ever left out
+        self._reputation = fusion.Reputation(self.params.fusion)  # whom robust fusion has left out
 
     def fused(self, shares: dict[int, BeliefMessage], used: tuple[int, ...]) -> np.ndarray:
-        p = self.params.fusion
-        distrusted = [k for k, r in enumerate(used) if r in self._distrusted] if p.sticky else ()
-        fused, kept = fusion.fuse_with([shares[r].log_belief for r in used], p, distrusted)
-        self.rejected = tuple(r for k, r in enumerate(used) if k not in kept)
-        self._distrusted.update(self.rejected)
+        fused, self.rejected = self._reputation.fuse(used, [shares[r].log_belief for r in used])
         return fused

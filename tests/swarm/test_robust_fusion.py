@@ -112,6 +112,29 @@ def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
     assert kept == (0, 1, 2)  # agreeing experts are never on each other's floor
 
 
+def test_reputation_distrusts_only_after_distrust_after_iterations_most_often_left_out_first():
+    good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10)]
+    liar = gaussian(200, 20, 5)  # far from the consensus: left out every time it is fused
+    ids = (4, 7, 9)
+    rep = fusion.Reputation(FusionParams("robust", distrust_after=3))
+    for look in range(1, 4):
+        _, out = rep.fuse(ids, [good[0], liar, good[2]])
+        assert out == (7,) and rep.left_out == {7: look}
+        # until the third look an agreeing belief from robot 7 is fused again
+        assert rep.distrusted(ids) == ([1] if look >= 3 else [])
+    _, out = rep.fuse(ids, good)
+    assert out == (7,)  # now it stays out although it agrees
+    rep.left_out[4] = 9  # most often left out goes first, and only a minority ever goes
+    assert rep.distrusted(ids) == [0, 1]
+    _, out = rep.fuse(ids, good)
+    assert out == (4,)
+    plain = fusion.Reputation(FusionParams("robust", sticky=False))
+    plain.left_out[7] = 50
+    assert plain.distrusted(ids) == []  # without sticky nothing is remembered against a robot
+    with pytest.raises(ValueError, match="distrust_after"):
+        FusionParams("robust", distrust_after=0)
+
+
 def test_sticky_robust_keeps_a_distrusted_expert_out_but_only_a_minority():
     good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10)]
     _, kept = fuse_with(good, FusionParams("robust", sticky=True), distrusted=[1])
