@@ -96,21 +96,26 @@ class FusionParams:
     ``poe`` is the paper's product of experts. ``floored`` first raises every expert's log-belief
     to at least (its maximum − ``floor_nats``), so that no single expert can veto a cell (a zero
     from a poisoned or broken robot becomes a penalty of ``floor_nats``). ``robust`` floors and
-    then leaves out an expert that disagrees with the consensus of the others: its Bhattacharyya
-    overlap with the product of the others is below ``reject_overlap``, or it sits on its floor at
-    the others' most probable cell or under ``reject_mass`` of their mass (it vetoes their
-    consensus). With ``sticky`` an expert left out in ``distrust_after`` iterations stays out (the
-    robot remembers it, :class:`Reputation`; a poisoned or reversed robot does not become honest,
-    while an honest robot whose early belief was wrong is not shut out for one bad look). Needs ≥ 3
-    experts; at most a minority is left out, the distrusted and then the least overlapping first.
+    then leaves out experts that disagree. Two experts disagree (``blame = "pairwise"``) when
+    their Bhattacharyya overlap is below ``reject_overlap`` or one vetoes the other: it sits on
+    its floor at the other's most probable cell or under ``reject_mass`` of its mass; the expert
+    in the most disagreements goes (ties: the one that vetoes more, then the one that overlaps the
+    rest less), one at a time while disagreements remain. ``blame = "product"`` is the earlier
+    rule, which tests each expert against the product of the others instead (with one liar in
+    three that product is half a lie, and it blamed honest robots). With ``sticky`` an expert left
+    out in ``distrust_after`` iterations stays out (the robot remembers it, :class:`Reputation`;
+    a poisoned or reversed robot does not become honest, while an honest robot whose early belief
+    was wrong is not shut out for one bad look). Needs ≥ 3 experts; at most a minority is left
+    out, the distrusted first.
     """
 
     mode: str = "poe"
     floor_nats: float = 20.0
-    reject_overlap: float = 0.05
-    reject_mass: float = 0.2  # robust: leave out an expert on its floor under this much of the others' mass
-    sticky: bool = True  # robust: an expert once left out stays out for the rest of the mission
-    distrust_after: int = 1  # sticky: iterations an expert must have been left out before it stays out
+    reject_overlap: float = 0.2  # robust: two experts overlapping less disagree (Gaussians ≈ 3.6 σ apart)
+    reject_mass: float = 0.2  # robust: an expert on its floor under this much of another's mass vetoes it
+    sticky: bool = True  # robust: an expert left out often enough stays out for the rest of the mission
+    distrust_after: int = 2  # sticky: iterations an expert must have been left out before it stays out
+    blame: str = "pairwise"  # robust: who goes: the most in pairwise disagreements, or ("product") the old rule
 
     def __post_init__(self):
         if self.mode not in FUSION_MODES:
@@ -121,6 +126,8 @@ class FusionParams:
             raise ValueError(f"reject_overlap must be in [0, 1), got {self.reject_overlap}")
         if not 0 < self.reject_mass <= 1:
             raise ValueError(f"reject_mass must be in (0, 1], got {self.reject_mass}")
+        if self.blame not in ("product", "pairwise"):
+            raise ValueError(f"blame must be product or pairwise, got {self.blame!r}")
         if self.distrust_after < 1:
             raise ValueError(f"distrust_after must be >= 1, got {self.distrust_after}")
 
@@ -135,6 +142,60 @@ def overlap(log_p: np.ndarray, log_q: np.ndarray) -> float:
     """Bhattacharyya coefficient Σ √(p q) of two log beliefs (normalized here), in [0, 1]."""
     lp, lq = normalize_log(log_p), normalize_log(log_q)
     return float(np.sum(np.exp(0.5 * (lp + lq))))
+
+
+def _dissenters(experts: Sequence[np.ndarray], kept: Sequence[int], params: FusionParams) -> list[tuple[float, int]]:
+    """(overlap with the others' product, index) of every kept expert that disagrees with the
+    consensus of the other kept ones (:class:`FusionParams`, ``robust``)."""
+    scores = []
+    for i in kept:
+        others = fuse([experts[j] for j in kept if j != i])
+        # an expert that sits on its floor at the others' best cell vetoes their consensus
+        # (a poisoned belief need only push the MAP half a metre away to defeat the team)
+        best = int(np.argmax(others))
+        on_floor = experts[i] <= experts[i].max() - params.floor_nats + 1e-9
+        vetoes = bool(on_floor[best])
+        if params.reject_mass < 1:  # ... or on a good part of their mass
+            vetoes = vetoes or float(np.exp(others[on_floor]).sum()) >= params.reject_mass
+        score = overlap(experts[i], others)
+        if vetoes or score < params.reject_overlap:
+            scores.append((score, i))
+    return scores
+
+
+def _vetoes(expert: np.ndarray, other: np.ndarray, params: FusionParams) -> bool:
+    """Whether ``expert`` sits on its floor at ``other``'s most probable cell or under
+    ``reject_mass`` of its mass (it rules out what the other holds likely)."""
+    on_floor = expert <= expert.max() - params.floor_nats + 1e-9
+    if on_floor[int(np.argmax(other))]:
+        return True
+    return params.reject_mass < 1 and float(np.exp(normalize_log(other)[on_floor]).sum()) >= params.reject_mass
+
+
+def _most_conflicted(experts: Sequence[np.ndarray], kept: Sequence[int], params: FusionParams) -> int | None:
+    """The kept expert in the most pairwise conflicts (ties: the one that vetoes the most others,
+    then the lowest mean overlap with the others, then the lower index), or None where no two
+    kept experts conflict. Two experts conflict when their Bhattacharyya overlap is below
+    ``reject_overlap`` or one vetoes the other. Pairwise, not against the others' product: with
+    one liar in three the product of the liar and an honest robot is neither, and the other
+    honest robot can overlap it least."""
+    degree = dict.fromkeys(kept, 0)
+    vetoes = dict.fromkeys(kept, 0)
+    total = dict.fromkeys(kept, 0.0)
+    for a, i in enumerate(kept):
+        for j in kept[a + 1 :]:
+            bc = overlap(experts[i], experts[j])
+            total[i] += bc
+            total[j] += bc
+            ij, ji = _vetoes(experts[i], experts[j], params), _vetoes(experts[j], experts[i], params)
+            vetoes[i] += ij
+            vetoes[j] += ji
+            if bc < params.reject_overlap or ij or ji:
+                degree[i] += 1
+                degree[j] += 1
+    if not any(degree.values()):
+        return None
+    return min(kept, key=lambda i: (-degree[i], -vetoes[i], total[i], i))
 
 
 def fuse_with(
@@ -152,21 +213,13 @@ def fuse_with(
         gone = list(dict.fromkeys(i for i in distrusted if i in kept))[:max_out]
         kept = [i for i in kept if i not in gone]
         max_out -= len(gone)
-        scores = []
-        for i in kept:
-            others = fuse([experts[j] for j in kept if j != i])
-            # an expert that sits on its floor at the others' best cell vetoes their consensus
-            # (a poisoned belief need only push the MAP half a metre away to defeat the team)
-            best = int(np.argmax(others))
-            on_floor = experts[i] <= experts[i].max() - params.floor_nats + 1e-9
-            vetoes = bool(on_floor[best])
-            if params.reject_mass < 1:  # ... or on a good part of their mass
-                vetoes = vetoes or float(np.exp(others[on_floor]).sum()) >= params.reject_mass
-            score = overlap(experts[i], others)
-            if vetoes or score < params.reject_overlap:
-                scores.append((score, i))
-        out = [i for _, i in sorted(scores)][:max_out]
-        kept = [i for i in kept if i not in out]
+        if params.blame == "product":
+            out = [i for _, i in sorted(_dissenters(experts, kept, params))][:max_out]
+            kept = [i for i in kept if i not in out]
+        else:  # the expert in the most conflicts goes, one at a time
+            while max_out > 0 and (worst := _most_conflicted(experts, kept, params)) is not None:
+                kept.remove(worst)
+                max_out -= 1
     return fuse([experts[i] for i in kept]), tuple(kept)
 
 

@@ -112,6 +112,40 @@ def test_robust_leaves_out_an_expert_on_its_floor_under_the_others_mass():
     assert kept == (0, 1, 2)  # agreeing experts are never on each other's floor
 
 
+def test_pairwise_blame_leaves_out_the_liar_where_the_product_rule_blames_an_honest_robot():
+    """Half the liar's mass sits on one honest robot's peak: the product of the two is that peak,
+    which the other honest robot (a little off it) overlaps least, so the product rule leaves out
+    an honest robot. Pairwise only the liar and that robot conflict, and of the two the liar
+    overlaps the third robot less, so it goes."""
+    honest_a, honest_b = gaussian(300, 150, 15), gaussian(300, 190, 15)
+    liar = fusion.normalize_log(np.logaddexp(np.log(0.5) + gaussian(300, 130, 6), np.log(0.5) + gaussian(300, 40, 10)))
+    beliefs = [honest_a, liar, honest_b]
+    _, kept = fuse_with(beliefs, FusionParams("robust", reject_overlap=0.2, blame="product"))
+    assert kept == (0, 1)
+    _, kept = fuse_with(beliefs, FusionParams("robust", reject_overlap=0.2, blame="pairwise"))
+    assert kept == (0, 2)
+    # agreeing experts raise no disagreement, so nobody is blamed
+    _, kept = fuse_with(
+        [honest_a, gaussian(300, 152, 15), gaussian(300, 147, 15)], FusionParams("robust", blame="pairwise")
+    )
+    assert kept == (0, 1, 2)
+    with pytest.raises(ValueError, match="blame"):
+        FusionParams("robust", blame="vote")
+
+
+def test_pairwise_blame_leaves_out_the_vetoer_not_the_robot_it_vetoes():
+    """A poisoned belief (a broad belief with a hole where the source is) vetoes the one honest
+    robot that has found the source, while the third, still broad, overlaps the poisoned belief
+    more than the sharp honest one: of the conflicting pair the vetoer goes."""
+    sharp, broad = gaussian(300, 100, 10), gaussian(300, 115, 30)
+    poisoned = broad.copy()
+    poisoned[88:113] = -np.inf
+    _, kept = fuse_with([sharp, poisoned, broad], FusionParams("robust", blame="pairwise"))
+    assert kept == (0, 2)
+    # alone, the overlaps would blame the sharp robot
+    assert overlap(sharp, broad) < overlap(floored(poisoned, 20.0), broad)
+
+
 def test_reputation_distrusts_only_after_distrust_after_iterations_most_often_left_out_first():
     good = [gaussian(200, 100, 10), gaussian(200, 104, 10), gaussian(200, 98, 10)]
     liar = gaussian(200, 20, 5)  # far from the consensus: left out every time it is fused
