@@ -170,10 +170,52 @@ def _counting_solver(monkeypatch):
     return calls
 
 
-@pytest.mark.slow
+SMALL_MAP = """schema_version = 1
+name = "small_duct"
+description = "a 2 m x 1 m duct with one block: the cache tests' cheap solve"
+[area]
+width_m = 2.0
+height_m = 1.0
+cell_size_m = 0.1
+[[obstacles]]
+x_min_m = 0.8
+y_min_m = 0.0
+x_max_m = 1.0
+y_max_m = 0.5
+[[inlets]]
+wall = "east"
+start_m = 0.0
+end_m = 1.0
+speed_mps = 0.5
+[[outlets]]
+wall = "west"
+start_m = 0.0
+end_m = 1.0
+[source_region]
+x_min_m = 1.5
+y_min_m = 0.2
+x_max_m = 1.8
+y_max_m = 0.8
+[start_region]
+x_min_m = 0.2
+y_min_m = 0.2
+x_max_m = 0.5
+y_max_m = 0.8
+"""
+
+
+def _small_map(tmp_path):
+    from world.maps import load_map
+
+    path = tmp_path / "small_duct.toml"
+    path.write_text(SMALL_MAP)
+    return load_map(path)
+
+
 @pytest.mark.parametrize("damage", ["truncate", "flip"])
-def test_damaged_cache_file_is_rebuilt(fields, cache_dir, monkeypatch, damage):
-    spec = resolve_map("warehouse")
+def test_damaged_cache_file_is_rebuilt(tmp_path, monkeypatch, damage):
+    spec, cache_dir = _small_map(tmp_path), tmp_path / "cache"
+    good = load_wind(spec, cache_dir=cache_dir)  # solved once, written to the cache
     path = wind_cache_path(spec, WindParams(), cache_dir)
     data = bytearray(path.read_bytes())
     if damage == "truncate":
@@ -184,15 +226,15 @@ def test_damaged_cache_file_is_rebuilt(fields, cache_dir, monkeypatch, damage):
     calls = _counting_solver(monkeypatch)
     rebuilt = load_wind(spec, cache_dir=cache_dir)
     assert len(calls) == 1
-    assert np.array_equal(rebuilt.u_face_mps, fields["warehouse"].u_face_mps)
+    assert np.array_equal(rebuilt.u_face_mps, good.u_face_mps)
     # and the rebuilt file is good again
     monkeypatch.setattr(wind, "solve_wind", lambda *a, **k: (_ for _ in ()).throw(AssertionError))
-    assert np.array_equal(load_wind(spec, cache_dir=cache_dir).v_face_mps, fields["warehouse"].v_face_mps)
+    assert np.array_equal(load_wind(spec, cache_dir=cache_dir).v_face_mps, good.v_face_mps)
 
 
-@pytest.mark.slow
-def test_file_made_for_other_params_is_not_used(cache_dir, monkeypatch):
-    spec = resolve_map("office")
+def test_file_made_for_other_params_is_not_used(tmp_path, monkeypatch):
+    spec, cache_dir = _small_map(tmp_path), tmp_path / "cache"
+    load_wind(spec, cache_dir=cache_dir)
     other = WindParams(tolerance=1e-5)
     assert wind_cache_path(spec, other, cache_dir) != wind_cache_path(spec, WindParams(), cache_dir)
     # plant the default-params file under the other params' name: its stored key gives it away
