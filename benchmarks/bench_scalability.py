@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+import shlex
 import statistics
 import sys
 from pathlib import Path
@@ -147,7 +148,7 @@ def main(argv=None) -> int:
     teams = [int(v) for v in args.teams.split(",")]
     cells = [int(v) for v in args.cells.split(",")]
     swarm_teams = [int(v) for v in args.swarm_teams.split(",") if v]
-    cmd = " ".join(["benchmarks/bench_scalability.py"] + (argv if argv is not None else sys.argv[1:]))
+    cmd = shlex.join(["benchmarks/bench_scalability.py"] + (argv if argv is not None else sys.argv[1:]))
     lines = [
         "# Scalability: robots M and belief cells N_e",
         "",
