@@ -294,6 +294,25 @@ def test_lossy_swarm_equals_lossy_batch(swarm, warm_cache):
     _same_record(record, batch_record)
 
 
+def test_a_swarm_with_a_liar_equals_its_batch_run_under_robust_fusion(swarm, warm_cache):
+    """One robot of three with a reversed sensor and robust fusion on (docs/reliability.md): the
+    robots leave it out by the same pairwise rule and keep the same reputation in both runtimes,
+    so the swarm's record is the batch runtime's."""
+    args = ("--faults", "1:reversed", "--set", "robot.fusion.mode=robust")
+    run = swarm("--map", "lab", "--seed", "3", "--max-time-s", "300", *args)
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    config = apply_overrides(
+        MissionConfig(map="lab", seed=3, max_time_s=300.0, faults="1:reversed"), {"robot.fusion.mode": "robust"}
+    )
+    batch_record, mission = run_mission(config, cache_dir=warm_cache)
+    assert mission.robots[0].method._reputation.left_out.get(1, 0) >= 2  # the liar was left out, for good
+    assert record["success"]
+    _same_record(record, batch_record)
+
+
 def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
 
     from swarm.transport import ZenohSettings, free_tcp_ports, open_session
