@@ -144,32 +144,27 @@ def overlap(log_p: np.ndarray, log_q: np.ndarray) -> float:
     return float(np.sum(np.exp(0.5 * (lp + lq))))
 
 
-def _dissenters(experts: Sequence[np.ndarray], kept: Sequence[int], params: FusionParams) -> list[tuple[float, int]]:
-    """(overlap with the others' product, index) of every kept expert that disagrees with the
-    consensus of the other kept ones (:class:`FusionParams`, ``robust``)."""
-    scores = []
-    for i in kept:
-        others = fuse([experts[j] for j in kept if j != i])
-        # an expert that sits on its floor at the others' best cell vetoes their consensus
-        # (a poisoned belief need only push the MAP half a metre away to defeat the team)
-        best = int(np.argmax(others))
-        on_floor = experts[i] <= experts[i].max() - params.floor_nats + 1e-9
-        vetoes = bool(on_floor[best])
-        if params.reject_mass < 1:  # ... or on a good part of their mass
-            vetoes = vetoes or float(np.exp(others[on_floor]).sum()) >= params.reject_mass
-        score = overlap(experts[i], others)
-        if vetoes or score < params.reject_overlap:
-            scores.append((score, i))
-    return scores
-
-
 def _vetoes(expert: np.ndarray, other: np.ndarray, params: FusionParams) -> bool:
     """Whether ``expert`` sits on its floor at ``other``'s most probable cell or under
-    ``reject_mass`` of its mass (it rules out what the other holds likely)."""
+    ``reject_mass`` of its mass: it rules out what the other holds likely (a poisoned belief need
+    only push the MAP half a metre away to defeat the team)."""
     on_floor = expert <= expert.max() - params.floor_nats + 1e-9
     if on_floor[int(np.argmax(other))]:
         return True
     return params.reject_mass < 1 and float(np.exp(normalize_log(other)[on_floor]).sum()) >= params.reject_mass
+
+
+def _dissenters(experts: Sequence[np.ndarray], kept: Sequence[int], params: FusionParams) -> list[tuple[float, int]]:
+    """(overlap with the others' product, index) of every kept expert that disagrees with the
+    consensus of the other kept ones (``blame = "product"``): it vetoes their product, or
+    overlaps it less than ``reject_overlap``."""
+    scores = []
+    for i in kept:
+        others = fuse([experts[j] for j in kept if j != i])
+        score = overlap(experts[i], others)
+        if _vetoes(experts[i], others, params) or score < params.reject_overlap:
+            scores.append((score, i))
+    return scores
 
 
 def _most_conflicted(experts: Sequence[np.ndarray], kept: Sequence[int], params: FusionParams) -> int | None:
