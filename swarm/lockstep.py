@@ -9,7 +9,7 @@ instead of each writing them, so for the same seed the two records are identical
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import replace
 from typing import Protocol
 
@@ -55,17 +55,23 @@ def observation(reading: Reading, t_s: float) -> Observation:
     )
 
 
-def deliver(messages: Iterable[Message], links: ReceiverLinks | None) -> tuple[list[Message], list[Message]]:
-    """The messages a robot takes this tick, in (sender, seq) order, less those its receive-side
-    link model drops (it draws once per message, in that order, in both runtimes); returns the
-    delivered messages and the dropped ones."""
-    delivered, dropped = [], []
+def deliver(
+    messages: Iterable[Message], links: ReceiverLinks | None, hears: Callable[[int], bool] | None = None
+) -> tuple[list[Message], list[Message], list[Message]]:
+    """The messages a robot takes this tick, in (sender, seq) order, less those of senders out of
+    its radio's range (``hears``, swarm.radio: no draw) and those its receive-side link model drops
+    (it draws once per message heard, in that order, in both runtimes); returns the delivered
+    messages, the dropped ones and the unheard ones."""
+    delivered, dropped, unheard = [], [], []
     for msg in sorted(messages, key=lambda m: (m.sender, m.seq)):
+        if hears is not None and not hears(msg.sender):
+            unheard.append(msg)
+            continue
         if links is not None and not links.delivers(msg.sender, msg.t_sim):
             dropped.append(msg)
             continue
         delivered.append(msg)
-    return delivered, dropped
+    return delivered, dropped, unheard
 
 
 def lost_shares(dropped: list[Message]) -> list[Message]:
@@ -137,11 +143,18 @@ def serve(history: History, wire: Wire, robot: int, req: RecoverRequest) -> byte
 
 
 def recovery_plan(
-    requests: list[RecoveryRequest], links: RecoveryLinks, t_sim: float
+    requests: list[RecoveryRequest], links: RecoveryLinks, t_sim: float, hears: Callable[[int], bool] | None = None
 ) -> list[tuple[RecoveryRequest, bool, bool]]:
     """(request, it reached the peer, its reply came back) for each request in order: the link
-    draws both runtimes make for a step's requests."""
-    return [(req, *links.exchange(req.peer, t_sim)) for req in requests]
+    draws both runtimes make for a step's requests; a peer out of radio range (``hears``, swarm.radio)
+    is reached by none (its draws are made all the same, so the sequence stays aligned)."""
+    plan = []
+    for req in requests:
+        asked, answered = links.exchange(req.peer, t_sim)
+        if hears is not None and not hears(req.peer):
+            asked = answered = False
+        plan.append((req, asked, answered))
+    return plan
 
 
 def recovered_message(wire: Wire, req: RecoveryRequest, payload: bytes) -> Message:

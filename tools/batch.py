@@ -20,7 +20,15 @@ from swarm.robot import Robot
 from swarm.sensor import SensorParams
 from swarm.wire import LinkLossSpec
 from tools.bus import Bus, RobotPort, SharedDecodes, SimClock, WorldPort, run_on_bus
-from tools.mission import MissionConfig, build_robot, build_world, compose_record, mission_knowledge, mission_wire
+from tools.mission import (
+    MissionConfig,
+    build_robot,
+    build_world,
+    compose_record,
+    mission_knowledge,
+    mission_walls,
+    mission_wire,
+)
 from world.maps import MapSpec
 from world.node.machine import WorldMachine
 from world.simulation import World
@@ -42,6 +50,25 @@ class LinkModel:
         return self.receivers[receiver].delivers(sender, t_sim)
 
 
+@dataclass(frozen=True)
+class RadioAccount:
+    """What a radio of limited range did in a mission (swarm.radio), summed over the robots."""
+
+    unheard: int  # peer messages from beyond the range
+    relays: int  # relays published
+    duplicates: int  # copies of a share heard before (by another path), not fused again
+    air_bytes: int  # every robot-to-robot publication once, relays included: what a broadcast radio sends
+
+    @classmethod
+    def of(cls, machines: list[RobotMachine]) -> RadioAccount:
+        return cls(
+            sum(m.messages_unheard for m in machines),
+            sum(m.relays_sent for m in machines),
+            sum(m.relay_book.duplicates for m in machines),
+            sum(m.air_bytes for m in machines),
+        )
+
+
 @dataclass
 class Mission:
     """Everything a batch mission is made of, and what it recorded."""
@@ -61,6 +88,7 @@ class Mission:
     recovery_bytes: np.ndarray | None = None
     belief_bytes: np.ndarray | None = None
     recovery_replies: np.ndarray | None = None
+    radio: RadioAccount | None = None
 
 
 def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) -> Mission:
@@ -96,6 +124,7 @@ def run_mission(
     mission = build_mission(config, cache_dir) if mission is None else mission
     wire = SharedDecodes(mission_wire(config, mission.grid))
     n = len(mission.robots)
+    walls = mission_walls(config, mission.spec)
     clock = SimClock()
     bus = Bus()
     world = WorldMachine(
@@ -115,6 +144,7 @@ def run_mission(
             seed=config.seed,
             now=clock,
             recovery_links=mission.link.recovery[m],
+            walls=walls,
         )
         for m, robot in enumerate(mission.robots)
     ]
@@ -131,6 +161,7 @@ def run_mission(
     mission.belief_bytes = np.array([m.belief_bytes for m in machines], dtype=np.int64)
     mission.recovery_replies = np.array([m.recovery_replies for m in machines], dtype=np.int64)
     mission.messages_dropped = sum(m.messages_dropped for m in machines)
+    mission.radio = RadioAccount.of(machines)
     record = result_record(mission, time.perf_counter() - t0)
     record["loop_wall_s"] = round(t_end - t_loop, 3)
     return record, mission

@@ -186,11 +186,11 @@ class RobotPort:
         self.id, k = machine.id, machine.keys
         self.events: deque = deque()
         self.log = log or logging.getLogger(f"gsl.bus.robot{self.id}")
-        self._keys = {kind: getattr(k, kind)(self.id) for kind in ("belief", "meas", "state", "cmd", "report")}
+        self._keys = {kind: getattr(k, kind)(self.id) for kind in ("belief", "meas", "state", "relay", "cmd", "report")}
         self._own = set(self._keys.values())
         self._alive = k.alive(self.id)
         peer = self._on_peer
-        for pattern in (k.belief("*"), k.state("*"), k.meas("*")):
+        for pattern in (k.belief("*"), k.state("*"), k.meas("*"), k.relay("*")):
             bus.subscribe(pattern, peer)
         bus.subscribe(k.clock, lambda key, clock: self.events.append(ClockSample(b"", clock)))
         bus.subscribe(k.world_result, lambda key, p: self.events.append(ResultSeen()))

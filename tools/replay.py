@@ -66,6 +66,7 @@ from tools.mission import (
     build_robot,
     mission_from_args,
     mission_knowledge,
+    mission_walls,
     mission_wire,
 )
 from tools.mission.config import MISSION_SCHEMA_VERSION
@@ -586,7 +587,9 @@ class RobotReplay:
         spec = config.link_spec()
         links = None if spec.lossless else ReceiverLinks(spec, rid, receiver_rng(config.seed, rid))
         self.clock = _FakeClock()
-        self.machine = RobotMachine(self.robot, rec.wire, NodeTimeouts(), links, seed=config.seed, now=self.clock)
+        self.machine = RobotMachine(
+            self.robot, rec.wire, NodeTimeouts(), links, seed=config.seed, now=self.clock, walls=mission_walls(config)
+        )
         self.check = RobotCheck(rid)
         self.beliefs = rec.beliefs_of(rid)
         self.check.recorded = len(self.beliefs)

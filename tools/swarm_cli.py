@@ -37,6 +37,7 @@ from tools.mission import (
     compose_record,
     mission_from_args,
     mission_knowledge,
+    mission_walls,
     mission_wire,
 )
 
@@ -281,7 +282,7 @@ def measured_wind(config):
 
 def robot_main(argv: list[str] | None = None) -> int:
     """swarm-robot: one robot (sensor, estimator, fusion, allocation, planner) as its own process."""
-    from swarm.node import NodeTimeouts, RobotNode
+    from swarm.node import NodeTimeouts, RobotMachine, RobotNode
 
     args = build_robot_parser().parse_args(argv)
     log = setup_logging(f"robot{args.id}" if args.log_name is None else args.log_name, args.log_level)
@@ -315,6 +316,7 @@ def robot_main(argv: list[str] | None = None) -> int:
         spec = config.link_spec()
         links = None if spec.lossless else ReceiverLinks(spec, args.id, receiver_rng(config.seed, args.id))
         timeouts = replace(NodeTimeouts(), start_s=args.start_timeout_s)
+        walls = mission_walls(config)
         machine = None
         if args.driver:
             from swarm.node.driver import DriverRobotMachine, DriverTimeouts
@@ -331,7 +333,10 @@ def robot_main(argv: list[str] | None = None) -> int:
                 driver_timeouts,
                 links=links,
                 seed=config.seed,
+                walls=walls,
             )
+        else:
+            machine = RobotMachine(robot, wire, timeouts, links, seed=config.seed, walls=walls)
         node = RobotNode(robot, wire, session, timeouts, links=links, log=log, machine=machine)
         node.seed = config.seed
         return node.run()

@@ -138,12 +138,13 @@ class RobotNode:
             s.declare_subscriber(k.belief("*"), self._on_peer),
             s.declare_subscriber(k.state("*"), self._on_peer),
             s.declare_subscriber(k.meas("*"), self._on_peer),
+            s.declare_subscriber(k.relay("*"), self._on_peer),
             s.declare_subscriber(k.clock, self._on_clock),
             s.declare_subscriber(k.world_result, self._on_result),
             s.declare_subscriber(k.linkloss, self._on_linkloss),
             s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True),
         ]
-        kinds = ["belief", "meas", "state", "cmd", "report"]
+        kinds = ["belief", "meas", "state", "relay", "cmd", "report"]
         if isinstance(self.machine, DriverRobotMachine):  # its driver's keys: odom, gas, wind in; drive out
             subs += [
                 s.declare_subscriber(getattr(k, kind)(self.id), self._on_driver) for kind in ("odom", "gas", "wind")

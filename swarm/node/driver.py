@@ -36,6 +36,7 @@ import numpy as np
 from swarm.linkloss import ReceiverLinks
 from swarm.node.machine import PEERS, Event, Leave, NodeTimeouts, RobotMachine, WorldLost
 from swarm.observation import Observation
+from swarm.radio import Walls
 from swarm.recovery import RecoveryLinks
 from swarm.robot import DECLARED, Robot
 from swarm.sensor import SensorParams
@@ -200,8 +201,9 @@ class DriverRobotMachine(RobotMachine):
         seed: int = 0,
         now: Callable[[], float] = time.monotonic,
         recovery_links: RecoveryLinks | None = None,
+        walls: Walls | None = None,
     ):
-        super().__init__(robot, wire, timeouts, links, seed, now, recovery_links)
+        super().__init__(robot, wire, timeouts, links, seed, now, recovery_links, walls)
         self.lockstep = False
         self.period_s = float(period_s)
         self.max_time_s = float(max_time_s)
@@ -304,6 +306,7 @@ class DriverRobotMachine(RobotMachine):
         iteration, phase, asked = self.robot.iteration, self.robot.phase, self.robot.recovery_requests
         out = self.robot.step(obs, inbox, alive=frozenset(self._alive) | {self.id}, lost=self._lost)
         self._share(out.outbox)
+        self._relay(t)
         self._serve_queries()
         self._ask(out.requests, asked, t)
         self._drive(out.command)

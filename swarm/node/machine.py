@@ -56,7 +56,7 @@ from __future__ import annotations
 import collections
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -64,6 +64,7 @@ import numpy as np
 
 from swarm import lockstep
 from swarm.linkloss import ReceiverLinks, receiver_rng
+from swarm.radio import IN_TOUCH_S, Radio, RelayBook, Walls
 from swarm.recovery import History, RecoveryLinks, RecoveryRequest, recovery_rng
 from swarm.robot import DECLARED, Robot
 from swarm.wire import (
@@ -75,6 +76,7 @@ from swarm.wire import (
     Message,
     ProtocolError,
     RecoverRequest,
+    RelayMessage,
     SenseReply,
     SenseRequest,
     StateMessage,
@@ -293,6 +295,7 @@ class RobotMachine:
         seed: int = 0,
         now: Callable[[], float] = time.monotonic,
         recovery_links: RecoveryLinks | None = None,
+        walls: Walls | None = None,
     ):
         self.robot = robot
         self.id = robot.id
@@ -320,7 +323,7 @@ class RobotMachine:
         self._out: list[Action] = []
         self._raw: list[tuple[str, bytes, int]] = []
         self._clock_raw: ClockSample | None = None
-        self._own_keys = {getattr(self.keys, kind)(self.id) for kind in KIND.values()}  # peers' samples only
+        self._own_keys = {getattr(self.keys, kind)(self.id) for kind in (*KIND.values(), "relay")}  # peers' only
         self._linkloss_raw: bytes | None = None
         self._result_seen = False
         self._alive: set[int] = set()
@@ -339,6 +342,7 @@ class RobotMachine:
         self.received = 0
         self.latencies_ns: list[int] = []
         self._init_recovery(recovery_links)
+        self._init_radio(walls)
         self._init_phase_state()
 
     def _init_recovery(self, recovery_links: RecoveryLinks | None) -> None:
@@ -361,6 +365,19 @@ class RobotMachine:
         self._resent_at: dict[int, float] = {}
         self.commands_resent = 0
         self._world_back = False  # the world was silent, and is back: say so if it repeats a tick
+
+    def _init_radio(self, walls: Walls | None) -> None:
+        """A radio of limited range (swarm.radio), when the link specification gives one: where
+        the robots are (the clock's readings), what this robot has heard and is to relay."""
+        self.walls = walls  # the truth map's solid cells, for the radio's walls (None: no walls)
+        self.radio = Radio.from_spec(self.links.spec, walls) if self.links is not None else None
+        self._poses: dict[int, np.ndarray] = {}
+        self.relay_book = RelayBook(self.id)
+        self._payloads: dict[tuple[int, int], bytes] = {}  # peers' shares as received, to relay verbatim
+        self._to_relay: list[tuple[str, Message, bytes, int]] = []  # (kind, share, payload, hops)
+        self.messages_unheard = 0  # peers' messages from beyond the radio's range
+        self.relays_sent = 0
+        self.air_bytes = 0  # each robot-to-robot publication once: what a broadcast radio sends
 
     def _init_phase_state(self) -> None:
         """The current phase's state."""
@@ -625,6 +642,10 @@ class RobotMachine:
 
     def _start_tick(self, clock: ClockMessage) -> None:
         self._clock = clock
+        if clock.readings:  # where the robots are: what a radio of limited range goes by
+            self._poses.update({rid: r.pose[:2] for rid, r in clock.readings.items()})
+            if self.radio is not None:
+                self.radio.set_positions(self._poses)
         self.lockstep = clock.mode == "lockstep"
         if not self.lockstep:
             self._drain()
@@ -765,6 +786,8 @@ class RobotMachine:
             self.received += 1
             self._seen[msg.sender].add(msg.seq)
             self._pending[msg.sender].append(msg)
+            if self.radio is not None and type(msg) in lockstep.SHARED_KINDS:
+                self._payloads[(msg.sender, msg.seq)] = payload
             if isinstance(msg, BeliefMessage):
                 self.latencies_ns.append(recv_ns - self.wire.last_stamp_ns)
 
@@ -790,6 +813,9 @@ class RobotMachine:
             self.links.set_spec(msg.spec)
         if self._recovery_links is not None:
             self._recovery_links.set_spec(msg.spec)
+        self.radio = Radio.from_spec(msg.spec, self.walls)
+        if self.radio is not None:
+            self.radio.set_positions(self._poses)
         self.linkloss_applied.append((self.t_sim, msg.spec))
         self._log(logging.INFO, "link loss now %s (t_sim %.1f s)", msg.spec, self.t_sim)
 
@@ -803,8 +829,14 @@ class RobotMachine:
             upto = self._deliver_upto.get(sender, -1) if self.lockstep else None
             due += [m for m in msgs if upto is None or m.seq <= upto]
             self._pending[sender] = [m for m in msgs if upto is not None and m.seq > upto]
-        delivered, dropped = lockstep.deliver(due, self.links)
+        radio = self.radio
+        hears = None if radio is None else (lambda sender: radio.hears(self.id, sender))
+        delivered, dropped, unheard = lockstep.deliver(due, self.links, hears)
         self.messages_dropped += len(dropped)
+        self.messages_unheard += len(unheard)
+        for msg in dropped + unheard:
+            self._payloads.pop((msg.sender, msg.seq), None)
+        delivered = self._first_copies(delivered)
         recovered = [self._recovered[q] for q in sorted(self._recovered)]  # in request order
         self._recovered = {}
         inbox, missed, bad = lockstep.resolve(self.robot, delivered, recovered)
@@ -812,15 +844,87 @@ class RobotMachine:
         self._lost = lockstep.lost_shares(dropped + missed)
         return inbox
 
+    def _in_touch(self, alive: Iterable[int], t_sim: float) -> frozenset[int]:
+        """The live robots the core plans and waits with: with a radio of limited range, those it
+        heard from (directly, or a share of theirs relayed) within ``IN_TOUCH_S`` (swarm.radio)."""
+        live = frozenset(alive) | {self.id}
+        if self.radio is None:
+            return live
+        heard = self.relay_book.heard_at
+        return frozenset(r for r in live if r == self.id or t_sim - heard.get(r, 0.0) <= IN_TOUCH_S)
+
+    def _first_copies(self, delivered: list[Message]) -> list[Message]:
+        """The delivered messages with each relay opened, and only the first copy of every peer
+        share kept (swarm.radio): a share heard by two paths is fused once. With a radio, each
+        share heard for the first time is kept to relay at this step."""
+        out = []
+        payload: bytes | None
+        for msg in delivered:
+            self.relay_book.touch(msg.sender, msg.t_sim)
+            if isinstance(msg, RelayMessage):
+                share, payload, hops = self._open_relay(msg), msg.payload, msg.hops + 1
+                if share is None:
+                    continue
+            elif type(msg) in lockstep.SHARED_KINDS:
+                share, payload, hops = msg, self._payloads.pop((msg.sender, msg.seq), None), 1
+            else:
+                out.append(msg)
+                continue
+            self.relay_book.touch(share.sender, share.t_sim)
+            if not self.relay_book.first(share):
+                continue
+            out.append(share)
+            if self.radio is not None and payload is not None:
+                self._to_relay.append((KIND[type(share)], share, payload, hops))
+        return out
+
+    def _open_relay(self, relay: RelayMessage) -> Message | None:
+        """The peer share a relay carries (None: this robot's own, or malformed — counted)."""
+        if relay.origin == self.id:
+            return None  # this robot's own share, come back
+        try:
+            share = self.wire.decode(getattr(self.keys, relay.kind)(relay.origin), relay.payload)
+        except ProtocolError as exc:
+            self.messages_malformed += 1
+            self._log(logging.WARNING, "dropped a relay of robot %d carrying a malformed share: %s", relay.sender, exc)
+            return None
+        if share.sender not in self.team:
+            self.messages_malformed += 1
+            self._log(
+                logging.WARNING,
+                "dropped a relay of robot %d: robot %d is not of team %s",
+                relay.sender,
+                share.sender,
+                self.team,
+            )
+            return None
+        return share
+
+    def _relay(self, t_sim: float) -> list[int]:
+        """Pass on the shares first heard at this step (a radio of limited range only); their seqs."""
+        relays, self._to_relay = self._to_relay, []
+        if self.radio is None:
+            return []
+        sent = []
+        for kind, share, payload, hops in relays:
+            msg = RelayMessage(self.id, self.robot.next_seq(), t_sim, share.sender, kind, hops, payload)
+            data = self.wire.encode(msg)
+            self._publish("relay", data)
+            self.bytes_sent += lockstep.mesh_bytes(data, len(self.team))
+            self.air_bytes += len(data)
+            self.relays_sent += 1
+            sent.append(msg.seq)
+        return sent
+
     def _step(self, clock: ClockMessage, s: SenseReply) -> None:
         """Step the core on the tick's reading and inbox, publish its messages, then the command."""
         inbox = self._inbox()
         self.tick, self.t_sim = clock.tick, s.t_sim
         iteration, phase, asked = self.robot.iteration, self.robot.phase, self.robot.recovery_requests
         out = self.robot.step(
-            lockstep.observation(s, s.t_sim), inbox, alive=frozenset(clock.alive) | {self.id}, lost=self._lost
+            lockstep.observation(s, s.t_sim), inbox, alive=self._in_touch(clock.alive, s.t_sim), lost=self._lost
         )
-        sent = self._share(out.outbox)
+        sent = self._share(out.outbox) + self._relay(s.t_sim)
         self._serve_queries()
         self._ask(out.requests, asked, s.t_sim)
         cmd = CommandMessage(
@@ -847,6 +951,7 @@ class RobotMachine:
             self._publish(KIND[type(msg)], payload)
             lockstep.record_share(self.history, msg, lockstep.whole_payload(self.wire, msg, payload))
             self.bytes_sent += lockstep.mesh_bytes(payload, len(self.team))
+            self.air_bytes += len(payload)
             if isinstance(msg, BeliefMessage):
                 self.belief_bytes += lockstep.mesh_bytes(payload, len(self.team))
             sent.append(msg.seq)
@@ -900,7 +1005,10 @@ class RobotMachine:
         if self._recovery_links is None:
             spec = self.links.spec if self.links is not None else LinkLossSpec()
             self._recovery_links = RecoveryLinks(spec, self.id, recovery_rng(self.seed, self.id))
-        for i, (req, reached, back) in enumerate(lockstep.recovery_plan(requests, self._recovery_links, t_sim)):
+        radio = self.radio
+        hears = None if radio is None else (lambda peer: radio.hears(self.id, peer))
+        plan = lockstep.recovery_plan(requests, self._recovery_links, t_sim, hears)
+        for i, (req, reached, back) in enumerate(plan):
             payload = self.wire.encode(lockstep.request_message(self.id, asked + i + 1, t_sim, req))
             self.recovery_bytes += len(payload)
             if reached:  # a request the link model lost never reaches the peer

@@ -69,6 +69,7 @@ CLOCK_KEY = KeyPattern("clock", "world/clock")
 RESULT_KEY = KeyPattern("result", "world/result")
 LINKLOSS_KEY = KeyPattern("linkloss", "ctl/linkloss")
 RECOVER_KEY = KeyPattern("recover", "recover/<id>")  # robot <id>'s queryable: its recent shares again
+RELAY_KEY = KeyPattern("relay", "relay/<id>")  # robot <id> passes on a peer's share (a radio of limited range)
 # the driver layer (docs/protocol.md §8): robot <id>'s body, owned by its driver process
 DRIVE_KEY = KeyPattern("drive", "driver/<id>/drive")  # robot -> driver: the velocity command
 ODOM_KEY = KeyPattern("odom", "driver/<id>/odom")  # driver -> robot: the pose estimate
@@ -88,6 +89,7 @@ KEY_PATTERNS = (
     RESULT_KEY,
     LINKLOSS_KEY,
     RECOVER_KEY,
+    RELAY_KEY,
     DRIVE_KEY,
     ODOM_KEY,
     GAS_KEY,
@@ -145,6 +147,9 @@ class Keys:
 
     def recover(self, rid: int | str) -> str:
         return self.key(RECOVER_KEY, rid)
+
+    def relay(self, rid: int | str) -> str:
+        return self.key(RELAY_KEY, rid)
 
     # the driver layer: robot rid's body
     def drive(self, rid: int | str) -> str:

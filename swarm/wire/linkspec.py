@@ -46,6 +46,10 @@ class LinkLossSpec:
     links: dict[str, float] = field(default_factory=dict)
     partitions: tuple[Partition, ...] = ()
     burst: LinkBurst | None = None
+    # a radio of limited range (swarm.radio): a receiver hears a sender only within ``range_m`` (None:
+    # everywhere), shortened by ``wall_factor`` for every wall between them (1: walls do not matter)
+    range_m: float | None = None
+    wall_factor: float = 1.0
 
     def __post_init__(self):
         if not (isinstance(self.default, (int, float)) and 0.0 <= self.default <= 1.0):
@@ -56,7 +60,19 @@ class LinkLossSpec:
                 raise ValueError(f"link {k!r} must be i->j (i != j), *->j or i->*")
             if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
                 raise ValueError(f"link {k} loss must be in [0, 1], got {v!r}")
+        if self.range_m is not None and not (
+            isinstance(self.range_m, (int, float)) and math.isfinite(self.range_m) and self.range_m > 0
+        ):
+            raise ValueError(f"radio range must be a positive number of metres, got {self.range_m!r}")
+        if not (isinstance(self.wall_factor, (int, float)) and 0.0 <= self.wall_factor <= 1.0):
+            raise ValueError(f"radio wall factor must be in [0, 1], got {self.wall_factor!r}")
 
     @property
     def lossless(self) -> bool:
-        return self.default == 0 and not any(self.links.values()) and not self.partitions and self.burst is None
+        return (
+            self.default == 0
+            and not any(self.links.values())
+            and not self.partitions
+            and self.burst is None
+            and self.range_m is None
+        )

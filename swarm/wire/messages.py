@@ -219,6 +219,21 @@ class RecoverRequest:
 
 
 @dataclass(frozen=True, eq=False)
+class RelayMessage:
+    """A peer's share passed on by robot ``sender`` over a radio of limited range (swarm.radio):
+    ``payload`` is the bytes robot ``origin`` published on its ``kind`` key ("belief" or "meas"),
+    verbatim, ``hops`` how many robots it has crossed (1: the relayer heard the origin itself)."""
+
+    sender: int
+    seq: int
+    t_sim: float
+    origin: int
+    kind: str
+    hops: int
+    payload: bytes
+
+
+@dataclass(frozen=True, eq=False)
 class LinkLossMessage:
     """The link-loss tool's specification, published on (and served from) gsl/ctl/linkloss."""
 

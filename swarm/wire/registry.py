@@ -23,6 +23,7 @@ from swarm.wire.keys import (
     MEAS_KEY,
     ODOM_KEY,
     RECOVER_KEY,
+    RELAY_KEY,
     REPORT_KEY,
     RESULT_KEY,
     SENSE_KEY,
@@ -51,6 +52,7 @@ from swarm.wire.messages import (
     MeasurementsMessage,
     Odometry,
     RecoverRequest,
+    RelayMessage,
     ReportMessage,
     SenseReply,
     SenseRequest,
@@ -525,6 +527,8 @@ def _linkloss_put(m: LinkLossMessage, w: Any) -> dict:
         "burst": None
         if sp.burst is None
         else [float(sp.burst.p_enter), float(sp.burst.p_leave), float(sp.burst.loss_bad)],
+        # the radio (optional: a specification without a range is written as before it had one)
+        **({} if sp.range_m is None else {"range_m": float(sp.range_m), "wall_factor": float(sp.wall_factor)}),
     }
 
 
@@ -549,7 +553,13 @@ def _linkloss_get(d: dict, c: Context) -> LinkLossSpec:
         if burst is not None:
             burst = LinkBurst(*check_vector({"burst": burst}, "burst", 3, key, sender))
         link_p = {k: check_float(links, k, key, sender) for k in links}
-        return LinkLossSpec(check_float(d, "default", key, sender), link_p, tuple(partitions), burst)
+        radio = {}
+        if "range_m" in d:
+            radio = {
+                "range_m": check_float(d, "range_m", key, sender, lo=0.0),
+                "wall_factor": check_float(d, "wall_factor", key, sender, lo=0.0),
+            }
+        return LinkLossSpec(check_float(d, "default", key, sender), link_p, tuple(partitions), burst, **radio)
     except ValueError as exc:
         if isinstance(exc, ProtocolError):
             raise
@@ -582,6 +592,43 @@ RECOVER = MessageSpec(
 )
 """The query payload of a ``get`` on gsl/recover/<id>; the reply is the stored belief or meas
 payload itself (docs/protocol.md §5.1)."""
+
+
+# ------------------------------------------------------------------------------------ relay
+def _relay_origin() -> Field:
+    def get(d: dict, c: Context) -> int:
+        origin = check_int(d, "origin", c.key, c.sender, 0, MAX_ROBOTS - 1)
+        if origin == c.sender:
+            raise ProtocolError(c.key, c.sender, "a robot relays its peers' shares, not its own")
+        return origin
+
+    return Field("origin", "origin", lambda m, w: {"origin": int(m.origin)}, get)
+
+
+def _relay_payload() -> Field:
+    def get(d: dict, c: Context) -> bytes:
+        v = d.get("data")
+        if not isinstance(v, bytes) or not v:
+            raise ProtocolError(c.key, c.sender, "field 'data' must be the relayed payload (a non-empty bin)")
+        return v
+
+    return Field("data", "payload", lambda m, w: {"data": bytes(m.payload)}, get)
+
+
+RELAY = MessageSpec(
+    "relay",
+    RelayMessage,
+    RELAY_KEY,
+    KEY_ROBOT,
+    (
+        _relay_origin(),
+        choice("kind", RECOVER_KINDS, "relayed kind"),
+        integer("hops", lo=1, hi=MAX_ROBOTS),
+        _relay_payload(),
+    ),
+)
+"""A peer's belief or measurement batch passed on verbatim; its receiver decodes ``data`` as on
+``gsl/<kind>/<origin>`` (docs/protocol.md §5.2)."""
 
 
 # ---------------------------------------------------------------- the driver layer (§8)
@@ -695,6 +742,7 @@ SPECS = (
     RESULT,
     LINKLOSS,
     RECOVER,
+    RELAY,
     DRIVE,
     ODOM,
     GAS,

@@ -137,14 +137,20 @@ def test_the_credible_region_is_sent_in_ascending_index_order():
 
 
 # --------------------------------------------------------------------- 6. a report's linkloss
-def test_a_reports_linkloss_entries_hold_the_four_fields_without_a_header():
+def test_a_reports_linkloss_entries_hold_the_specs_fields_without_a_header():
     wire, report = make_wire(), messages()["report"]
     spec = LinkLossSpec(0.2, {"0->1": 0.5})
     out = unpack(wire.encode(replace(report, linkloss_applied=((3.5, spec),))))
     [[t, entry]] = out["linkloss"]
     assert t == 3.5 and list(entry) == ["default", "links", "partitions", "burst"]
-    assert [f for f, _ in table_after(re.compile(r"^### `linkloss` ", re.M))] == list(entry)
-    assert "spec a map of exactly the four fields of a `linkloss` message after its header" in WORDS
+    documented = [f for f, _ in table_after(re.compile(r"^### `linkloss` ", re.M))]
+    assert documented[:4] == list(entry) and documented[4:] == ["range_m", "wall_factor"]
+    assert "spec a map of the fields of a `linkloss` message after its header" in WORDS
+    radio = replace(spec, range_m=3.0, wall_factor=0.5)
+    [[_, entry]] = unpack(wire.encode(replace(report, linkloss_applied=((3.5, radio),))))["linkloss"]
+    assert list(entry) == documented and wire.decode(
+        wire.keys.report(2), wire.encode(replace(report, linkloss_applied=((3.5, radio),)))
+    ).linkloss_applied == ((3.5, radio),)
 
 
 # ------------------------------------------------------------------ 1. the candidate mask

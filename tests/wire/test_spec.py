@@ -185,6 +185,7 @@ def test_the_protocols_specs_are_the_documented_table():
         "result": ("world/result", WORLD_SENDER, None),
         "linkloss": ("ctl/linkloss", TOOL_SENDER, None),
         "recover": ("recover/<id>", robot, "peer"),  # sent by any robot but the key's (PEER)
+        "relay": ("relay/<id>", robot, "sender"),
         "drive": ("driver/<id>/drive", robot, "sender"),
         "odom": ("driver/<id>/odom", robot, "sender"),
         "gas": ("driver/<id>/gas", robot, "sender"),

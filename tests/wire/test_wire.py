@@ -625,6 +625,7 @@ ALL_KEYS = [
     Keys().wind(2),
     Keys().truth(2),
     Keys().gas_at(2),
+    Keys().relay(2),
 ]
 KEY_OF_TYPE = {
     "belief": ALL_KEYS[0],
@@ -645,6 +646,7 @@ KEY_OF_TYPE = {
     "truth": ALL_KEYS[14],
     "gas_req": ALL_KEYS[15],
     "gas_at": ALL_KEYS[15],
+    "relay": ALL_KEYS[16],
 }
 WIRES = {codec: make_wire(codec) for codec in BELIEF_CODECS}
 VALID = {(codec, name): WIRES[codec].encode(msg) for codec in BELIEF_CODECS for name, msg in messages().items()}
@@ -817,6 +819,8 @@ def test_fuzz_senders_and_keys(name, sender, rid, prefix):
         allowed = sender == WORLD_SENDER and rid <= MAX_ROBOTS
     elif name == "recover":  # any robot may ask any other robot, never itself
         allowed = 0 <= sender <= MAX_ROBOTS and sender != rid <= MAX_ROBOTS
+    elif name == "relay":  # a robot relays on its own key, and never its own share (origin 0 here)
+        allowed = 0 != sender == rid <= MAX_ROBOTS
     else:
         allowed = sender == rid <= MAX_ROBOTS
     assert (msg is not None) == allowed

@@ -34,6 +34,7 @@ from swarm.wire import (
     Partition,
     ProtocolError,
     RecoverRequest,
+    RelayMessage,
     ReportMessage,
     SenseReply,
     SenseRequest,
@@ -69,6 +70,7 @@ TYPES_ON = {
     "result": (WorldResult,),
     "linkloss": (LinkLossMessage,),
     "recover": (RecoverRequest,),
+    "relay": (RelayMessage,),
     "drive": (DriveCommand,),
     "odom": (Odometry,),
     "gas": (GasReadings,),
@@ -167,6 +169,7 @@ def messages(rng: np.random.Generator | None = None) -> dict[str, object]:
             ),
         ),
         "recover": RecoverRequest(2, 21, 13.6, 0, "meas", 3),
+        "relay": RelayMessage(2, 29, 13.9, 0, "belief", 2, b"\x93\x01\x02\x03"),
         # the driver layer (docs/protocol.md §8)
         "drive": DriveCommand(2, 22, 13.7, np.array([0.2, -0.5])),
         "odom": Odometry(2, 23, 13.75, np.array([1.0, 2.0, 0.1]), np.diag([1e-4, 1e-4, 4e-4]) + 1e-5),

@@ -18,12 +18,14 @@ from swarm.anemometer import anemometer_rng
 from swarm.errors import ConfigError
 from swarm.grids import BeliefGrid
 from swarm.methods import method_class
+from swarm.radio import Walls
 from swarm.robot import BeliefPoison, Robot
 from swarm.sensor import load_sensor_params
 from swarm.wire import Keys, Wire
 from tools.mission.config import MissionConfig
 from world.filaments import FilamentParams
 from world.flow import WindField
+from world.geometry import rasterize
 from world.maps import MapError, MapSpec, resolve_map
 from world.physics import InflowVariation, world_params
 from world.scenario import draw_source, draw_starts
@@ -106,6 +108,14 @@ def mission_knowledge(config: MissionConfig, cache_dir: str | Path | None = None
     """The map, belief grid and plume table the robots of this mission use (knowledge.build, from
     the mission's model description)."""
     return build_knowledge(model_description(config), cache_dir)
+
+
+def mission_walls(config: MissionConfig, spec: MapSpec | None = None) -> Walls:
+    """The solid cells of the truth's map (``spec``, or the mission's ``map``) that a radio of
+    limited range crosses (swarm.radio): the simulated radio goes through the real walls, whatever
+    map the robots believe."""
+    spec = resolve_map(config.map) if spec is None else spec
+    return Walls(rasterize(spec).solid, spec.cell_size_m)
 
 
 def build_robot(config: MissionConfig, m: int, knowledge: Knowledge) -> Robot:

@@ -155,6 +155,8 @@ class MissionConfig:
     link_links: str = ""  # per-link losses, "0->2=0.5,*->1=0.2"
     link_partition: str = ""  # robots cut off for a while, "1@60-120" (simulated seconds)
     link_burst: str = ""  # Gilbert–Elliott bursts, "p_enter,p_leave[,loss_bad]"
+    link_range_m: float = 0.0  # a radio of this range (swarm.radio); 0 = every robot hears every other
+    link_wall_factor: float = 1.0  # the range is multiplied by this for every wall between two robots
     belief_codec: str = DEFAULT_BELIEF_CODEC
     faults: str = ""  # faulty robots, "1:stuck", "0:reversed,3:poison" (reliability)
     sensor_file: str = str(DEFAULT_SENSOR_FILE)
@@ -193,6 +195,16 @@ class MissionConfig:
                 raise bad(key, f"must be a positive, finite number, got {value}")
         if not 0.0 <= self.link_loss <= 1.0:
             raise bad("link_loss", f"must be a probability in [0, 1], got {self.link_loss}")
+        if not (math.isfinite(self.link_range_m) and self.link_range_m >= 0):
+            raise bad("link_range_m", f"must be a radio range in m (0: unlimited), got {self.link_range_m}")
+        if not 0.0 <= self.link_wall_factor <= 1.0:
+            raise bad("link_wall_factor", f"must be in [0, 1] (1: walls do not matter), got {self.link_wall_factor}")
+        if self.link_range_m > 0 and self.robot.belief_delta:
+            raise bad(
+                "link_range_m",
+                "a radio of limited range relays beliefs verbatim, and a relayed delta's reference is the "
+                "origin's, which the relay's receivers may lack: turn robot.belief_delta off",
+            )
         parsed = {}
         for key, parse in (
             ("link_links", parse_links),
@@ -221,7 +233,12 @@ class MissionConfig:
         object.__setattr__(self, "_faults", parsed["faults"])
         try:
             link_spec = LinkLossSpec(
-                self.link_loss, parsed["link_links"], parsed["link_partition"], parsed["link_burst"]
+                self.link_loss,
+                parsed["link_links"],
+                parsed["link_partition"],
+                parsed["link_burst"],
+                range_m=self.link_range_m or None,
+                wall_factor=self.link_wall_factor,
             )
         except ValueError as exc:
             raise bad("link_links", str(exc)) from None
@@ -361,6 +378,8 @@ MISSION_FLAGS: dict[str, str] = {
     "link_links": "--links",
     "link_partition": "--partition",
     "link_burst": "--burst",
+    "link_range_m": "--radio-range-m",
+    "link_wall_factor": "--radio-wall-factor",
     "faults": "--faults",
     "sensor_file": "--sensor-file",
     "model_map": "--model-map",
@@ -545,6 +564,18 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
         "--partition", default=d.link_partition, help="robots cut off for a while, e.g. '1@60-120' (simulated s)"
     )
     g.add_argument("--burst", default=d.link_burst, help="Gilbert–Elliott bursts: 'p_enter,p_leave[,loss_bad]'")
+    g.add_argument(
+        "--radio-range-m",
+        type=float,
+        default=d.link_range_m,
+        help="robots hear each other only this close (m; 0: everywhere); shares go on by relays (swarm.radio)",
+    )
+    g.add_argument(
+        "--radio-wall-factor",
+        type=float,
+        default=d.link_wall_factor,
+        help="the radio range is multiplied by this for every wall between two robots (0..1)",
+    )
     g.add_argument(
         "--faults", default=d.faults, help="faulty robots for reliability runs, e.g. '1:stuck' or '0:poison'"
     )

@@ -15,7 +15,7 @@ import numpy as np
 from knowledge.build import belief_grid
 from swarm.errors import GslError
 from swarm.grids import BeliefGrid
-from swarm.wire import ReportMessage
+from swarm.wire import LinkLossSpec, ReportMessage
 from tools.mission.config import MissionConfig
 from world.cache import json_default
 from world.maps import resolve_map
@@ -104,6 +104,9 @@ class ResultRecord:
     link_links: str | None = None
     link_partition: str | None = None
     link_burst: str | None = None
+    # a radio of limited range (swarm.radio): its range and wall factor; None: every robot heard every other
+    link_range_m: float | None = None
+    link_wall_factor: float | None = None
     # per robot id, [[t_sim, specification], ...] as the link-loss tool's specifications were applied
     link_loss_tool: Mapping[str, list] = field(default_factory=dict)
     share_timeouts: int | None = None
@@ -320,6 +323,16 @@ def summary_lines(record: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> list[st
     return [f"{key:18s} {record.get(key)}" for key in keys]
 
 
+def _spec_fields(spec: LinkLossSpec) -> dict:
+    """A link-loss specification as plain values (without the radio's fields when it has no range,
+    as records wrote it before the radio existed)."""
+    out = plain(asdict(spec))
+    if spec.range_m is None:
+        out.pop("range_m", None)
+        out.pop("wall_factor", None)
+    return out
+
+
 def compose_record(
     cfg: MissionConfig,
     source_xy,
@@ -383,9 +396,11 @@ def result_record(
         link_links=cfg.link_links,
         link_partition=cfg.link_partition,
         link_burst=cfg.link_burst,
+        link_range_m=cfg.link_range_m or None,
+        link_wall_factor=cfg.link_wall_factor if cfg.link_range_m else None,
         # specifications the link-loss tool sent during the mission, as each robot applied them
         link_loss_tool={
-            str(r.sender): [[round(float(t), 3), plain(asdict(sp))] for t, sp in r.linkloss_applied]
+            str(r.sender): [[round(float(t), 3), _spec_fields(sp)] for t, sp in r.linkloss_applied]
             for r in reports
             if r.linkloss_applied
         },
