@@ -50,25 +50,6 @@ class LinkModel:
         return self.receivers[receiver].delivers(sender, t_sim)
 
 
-@dataclass(frozen=True)
-class RadioAccount:
-    """What a radio of limited range did in a mission (swarm.radio), summed over the robots."""
-
-    unheard: int  # peer messages from beyond the range
-    relays: int  # relays published
-    duplicates: int  # copies of a share heard before (by another path), not fused again
-    air_bytes: int  # every robot-to-robot publication once, relays included: what a broadcast radio sends
-
-    @classmethod
-    def of(cls, machines: list[RobotMachine]) -> RadioAccount:
-        return cls(
-            sum(m.messages_unheard for m in machines),
-            sum(m.relays_sent for m in machines),
-            sum(m.relay_book.duplicates for m in machines),
-            sum(m.air_bytes for m in machines),
-        )
-
-
 @dataclass
 class Mission:
     """Everything a batch mission is made of, and what it recorded."""
@@ -88,7 +69,7 @@ class Mission:
     recovery_bytes: np.ndarray | None = None
     belief_bytes: np.ndarray | None = None
     recovery_replies: np.ndarray | None = None
-    radio: RadioAccount | None = None
+    radio: list[tuple[int, ...]] = field(default_factory=list)  # per robot: RobotMachine.radio_counts
 
 
 def build_mission(config: MissionConfig, cache_dir: str | Path | None = None) -> Mission:
@@ -161,7 +142,7 @@ def run_mission(
     mission.belief_bytes = np.array([m.belief_bytes for m in machines], dtype=np.int64)
     mission.recovery_replies = np.array([m.recovery_replies for m in machines], dtype=np.int64)
     mission.messages_dropped = sum(m.messages_dropped for m in machines)
-    mission.radio = RadioAccount.of(machines)
+    mission.radio = [m.radio_counts() for m in machines]
     record = result_record(mission, time.perf_counter() - t0)
     record["loop_wall_s"] = round(t_end - t_loop, 3)
     return record, mission
@@ -175,6 +156,7 @@ def result_record(mission: Mission, wall_s: float) -> dict:
             recovery_replies=int(mission.recovery_replies[m]) if mission.recovery_replies is not None else 0,
             recovery_bytes=int(mission.recovery_bytes[m]) if mission.recovery_bytes is not None else 0,
             belief_bytes=int(mission.belief_bytes[m]) if mission.belief_bytes is not None else 0,
+            radio=mission.radio[m] if mission.radio else (),
         )
         for m, (r, b) in enumerate(zip(mission.robots, mission.bytes_sent))
     ]

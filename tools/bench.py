@@ -274,7 +274,16 @@ def existing_header(path: Path) -> list[str] | None:
 # columns that are empty in a run without a model mismatch (wind_fit: without anemometers weighing
 # an ensemble's models): a file of an older gsl-bench, which lacks
 # them, still takes such rows (a row that fills one is refused by RowWriter.write)
-EMPTY_UNLESS_SET = ("mismatch", "model_map", "source_in_model_solid", "wind_fit")
+EMPTY_UNLESS_SET = (
+    "mismatch",
+    "model_map",
+    "source_in_model_solid",
+    "wind_fit",
+    "link_range_m",
+    "radio_unheard",
+    "radio_relays",
+    "radio_air_bytes",
+)
 
 
 def check_columns(path: Path) -> None:

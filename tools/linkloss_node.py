@@ -3,6 +3,7 @@ that start later (a queryable on the same key). Every robot applies it on its re
 (swarm.linkloss); re-run with other flags to change it during a mission.
 
     swarm-linkloss --connect tcp/127.0.0.1:7447 --default 0.3 --links '0->2=0.8' --partition '1@60-120'
+    swarm-linkloss --connect tcp/127.0.0.1:7447 --range-m 3 --wall-factor 0.5   # a radio of 3 m (docs/radio.md)
 """
 
 from __future__ import annotations
@@ -23,10 +24,17 @@ from tools.cli import ArgumentParser, RawDescriptionHelpFormatter
 def spec_from_args(args: argparse.Namespace) -> LinkLossSpec:
     try:
         return LinkLossSpec(
-            args.default, parse_links(args.links), parse_partitions(args.partition), parse_burst(args.burst)
+            args.default,
+            parse_links(args.links),
+            parse_partitions(args.partition),
+            parse_burst(args.burst),
+            range_m=args.range_m or None,
+            wall_factor=args.wall_factor,
         )
     except ValueError as exc:
-        raise ConfigError("swarm-linkloss", "--default/--links/--partition/--burst", str(exc)) from None
+        raise ConfigError(
+            "swarm-linkloss", "--default/--links/--partition/--burst/--range-m/--wall-factor", str(exc)
+        ) from None
 
 
 def build_linkloss_parser() -> ArgumentParser:
@@ -41,6 +49,15 @@ def build_linkloss_parser() -> ArgumentParser:
     )
     parser.add_argument("--partition", default="", help="robots cut off, e.g. '1@60-120' (simulated seconds)")
     parser.add_argument("--burst", default="", help="Gilbert–Elliott bursts 'p_enter,p_leave[,loss_bad]'")
+    parser.add_argument(
+        "--range-m",
+        type=float,
+        default=0.0,
+        help="a radio of this range: robots hear only peers this close, the rest by relays (0: everywhere)",
+    )
+    parser.add_argument(
+        "--wall-factor", type=float, default=1.0, help="the radio range is multiplied by this for every wall (0..1)"
+    )
     parser.add_argument("--prefix", default="", help="run prefix of the keys (as the swarm's --prefix)")
     parser.add_argument("--republish-s", type=float, default=2.0, help="re-publish period (robots keep the latest)")
     parser.add_argument(

@@ -379,6 +379,12 @@ class RobotMachine:
         self.relays_sent = 0
         self.air_bytes = 0  # each robot-to-robot publication once: what a broadcast radio sends
 
+    def radio_counts(self) -> tuple[int, ...]:
+        """(unheard, relays, duplicates, air bytes) for the report; () when no radio was in use."""
+        if self.radio is None and not self.messages_unheard and not self.relays_sent:
+            return ()
+        return (self.messages_unheard, self.relays_sent, self.relay_book.duplicates, self.air_bytes)
+
     def _init_phase_state(self) -> None:
         """The current phase's state."""
         self._deadline = 0.0  # its bounded wait ends (peers, hello, barrier, sense, report)
@@ -1029,6 +1035,7 @@ class RobotMachine:
             recovery_bytes=self.recovery_bytes,
             belief_bytes=self.belief_bytes,
             linkloss_applied=tuple(self.linkloss_applied),
+            radio=self.radio_counts(),
             latency_ms=tuple(float(v) for v in np.percentile(lat, [50, 99, 100])) if lat.size else (),
         )
         self._report_payload = self.wire.encode(report)

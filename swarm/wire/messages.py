@@ -188,6 +188,9 @@ class ReportMessage:
     bumps: int = 0  # obstacles its map lacked that the robot bumped into and learned (swarm.robot)
     # the link-loss specifications this robot applied, with the simulated time it took each
     linkloss_applied: tuple[tuple[float, LinkLossSpec], ...] = ()
+    # a radio of limited range (swarm.radio): (peer messages unheard, relays sent, duplicate shares
+    # dropped, bytes on the air); () when the robot had no such radio
+    radio: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)

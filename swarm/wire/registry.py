@@ -417,6 +417,23 @@ def _linkloss_applied() -> Field:
     return Field("linkloss", "linkloss_applied", put, get)
 
 
+def _radio_counts() -> Field:
+    """Absent without a radio of limited range; else [unheard, relays, duplicates, air_bytes]."""
+
+    def put(m: ReportMessage, w: Any) -> dict:
+        return {"radio": [int(v) for v in m.radio]} if m.radio else {}
+
+    def get(d: dict, c: Context) -> tuple[int, ...]:
+        if "radio" not in d:
+            return ()
+        v = d["radio"]
+        if not (isinstance(v, list) and len(v) == 4):
+            raise ProtocolError(c.key, c.sender, "field 'radio' must be [unheard, relays, duplicates, air_bytes]")
+        return tuple(check_int({"n": n}, "n", c.key, c.sender) for n in v)
+
+    return Field("radio", "radio", put, get)
+
+
 def _fit(name: str) -> Field:
     """Absent when the robot's method has no such fit; else a number in [-1, 1]."""
 
@@ -462,6 +479,7 @@ REPORT = MessageSpec(
         _fit("model_fit"),
         optional(integer("bumps"), 0),
         _fit("wind_fit"),
+        _radio_counts(),
     ),
     check_order=(
         "declared",
@@ -485,6 +503,7 @@ REPORT = MessageSpec(
         "model_fit",
         "bumps",
         "wind_fit",
+        "radio",
     ),
 )
 

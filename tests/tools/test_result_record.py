@@ -91,6 +91,9 @@ def _row_before_the_typed_record(spec: bench.RunSpec, record: dict) -> dict:
         "source_in_model_solid": blank(record.get("source_in_model_solid")),
         "model_fit": blank(record.get("model_fit")),
         "wind_fit": blank(record.get("wind_fit")),
+        # a radio of limited range: its range and the robots' counters (docs/radio.md)
+        "link_range_m": blank(record.get("link_range_m")),
+        **{f"radio_{k}": blank((record.get("radio") or {}).get(k)) for k in ("unheard", "relays", "air_bytes")},
     }
 
 

@@ -59,6 +59,16 @@ class Recovery:
 
 
 @dataclass(frozen=True, kw_only=True)
+class RadioCounts:
+    """A radio of limited range (swarm.radio), summed over the robots."""
+
+    unheard: int  # peer messages from beyond the range
+    relays: int  # relays published
+    duplicates: int  # copies of a share heard before (by another path), not fused again
+    air_bytes: int  # each robot-to-robot publication once, relays included: what a broadcast radio sends
+
+
+@dataclass(frozen=True, kw_only=True)
 class RecordConfig:
     """The runtime's settings of the mission and the whole ``RobotParams`` as plain values."""
 
@@ -107,6 +117,7 @@ class ResultRecord:
     # a radio of limited range (swarm.radio): its range and wall factor; None: every robot heard every other
     link_range_m: float | None = None
     link_wall_factor: float | None = None
+    radio: RadioCounts | None = None
     # per robot id, [[t_sim, specification], ...] as the link-loss tool's specifications were applied
     link_loss_tool: Mapping[str, list] = field(default_factory=dict)
     share_timeouts: int | None = None
@@ -283,6 +294,11 @@ CSV_COLUMNS = (
     CsvColumn("source_in_model_solid", "source_in_model_solid"),
     CsvColumn("model_fit", "model_fit"),
     CsvColumn("wind_fit", "wind_fit"),
+    # a radio of limited range (docs/radio.md); empty without one
+    CsvColumn("link_range_m", "link_range_m"),
+    CsvColumn("radio_unheard", "radio", lambda r: "" if r.radio is None else r.radio.unheard),
+    CsvColumn("radio_relays", "radio", lambda r: "" if r.radio is None else r.radio.relays),
+    CsvColumn("radio_air_bytes", "radio", lambda r: "" if r.radio is None else r.radio.air_bytes),
 )
 COLUMNS = tuple(c.name for c in CSV_COLUMNS)
 
@@ -321,6 +337,15 @@ SUMMARY_KEYS = (
 def summary_lines(record: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> list[str]:
     """One aligned ``key value`` line per key of the record (a missing key prints None)."""
     return [f"{key:18s} {record.get(key)}" for key in keys]
+
+
+def _radio_counts(reports: list[ReportMessage]) -> RadioCounts | None:
+    """The robots' radio counters summed (None when none had a radio of limited range)."""
+    counts = [r.radio for r in reports if r.radio]
+    if not counts:
+        return None
+    unheard, relays, duplicates, air = (int(sum(c[k] for c in counts)) for k in range(4))
+    return RadioCounts(unheard=unheard, relays=relays, duplicates=duplicates, air_bytes=air)
 
 
 def _spec_fields(spec: LinkLossSpec) -> dict:
@@ -398,6 +423,7 @@ def result_record(
         link_burst=cfg.link_burst,
         link_range_m=cfg.link_range_m or None,
         link_wall_factor=cfg.link_wall_factor if cfg.link_range_m else None,
+        radio=_radio_counts(reports),
         # specifications the link-loss tool sent during the mission, as each robot applied them
         link_loss_tool={
             str(r.sender): [[round(float(t), 3), _spec_fields(sp)] for t, sp in r.linkloss_applied]
