@@ -313,6 +313,23 @@ def test_a_swarm_with_a_liar_equals_its_batch_run_under_robust_fusion(swarm, war
     _same_record(record, batch_record)
 
 
+@pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
+def test_a_swarm_with_a_radio_of_limited_range_equals_its_batch_run(swarm, wind_cache_dir, method):
+    """docs/radio.md: robots 2 m apart or more (less through a shelf) do not hear each other and
+    shares go on by relays; the swarm's robots decide who hears whom from the same clock, relay the
+    same shares and drop the same copies as the batch runtime's, so the records are equal."""
+    args = ("--radio-range-m", "2", "--radio-wall-factor", "0.5")
+    run = swarm("--map", "office", "--seed", "5", "--method", method, "--max-time-s", "150", *args)
+    pids = run.child_pids()
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    kw = dict(map="office", seed=5, method=method, max_time_s=150.0, link_range_m=2.0, link_wall_factor=0.5)
+    batch_record, _ = _batch(wind_cache_dir, **kw)
+    assert record["radio"]["unheard"] > 0 and record["radio"]["relays"] > 0
+    _same_record(record, batch_record)
+
+
 def test_linkloss_tool_publishes_and_serves_late_joiners(tmp_path):
 
     from swarm.transport import ZenohSettings, free_tcp_ports, open_session

@@ -95,6 +95,7 @@ def test_bad_sensor_file(tmp_path, run_cli, tool, what, edit, key):
         (["--partition", "1@90-30"], "link_partition"),
         (["--burst", "0.1"], "link_burst"),
         (["--link-loss", "1.5"], "link_loss"),
+        (["--radio-range-m", "-2"], "link_range_m"),
         (["--robots", "0"], "robots"),
         (["--codec", "float16"], "--codec"),
     ],
@@ -177,6 +178,8 @@ CLI_CASES = [  # (tool, flags, what the one line must name, what it must not)
     ("gsl-run", ["--set", "control_period_s=0"], ["control_period_s"], ["max_time_s"]),
     ("gsl-run", ["--set", "belief_cell_m=-0.2"], ["belief_cell_m"], []),
     ("gsl-run", ["--link-loss", "-0.5"], ["link_loss"], []),
+    ("gsl-run", ["--radio-wall-factor", "2"], ["link_wall_factor", "[0, 1]"], []),
+    ("gsl-run", ["--radio-range-m", "3", "--set", "robot.belief_delta=true"], ["link_range_m", "belief_delta"], []),
     ("gsl-run", ["--set", "link_loss=0.2", "--link-loss", "0.1"], ["link_loss", "--link-loss"], []),
     ("gsl-run", ["--set", "seed=3"], ["seed", "--seed"], ["--seeds"]),
     ("gsl-run", ["--set", "map=lab"], ["map", "--map"], ["--maps"]),
@@ -262,6 +265,8 @@ def test_the_typed_values_survive_the_mission_file(tmp_path):
         ({"max_time_s": float("inf")}, "max_time_s"),
         ({"control_period_s": -0.2}, "control_period_s"),
         ({"link_loss": float("nan")}, "link_loss"),
+        ({"link_range_m": float("nan")}, "link_range_m"),
+        ({"link_wall_factor": -0.5}, "link_wall_factor"),
     ],
 )
 def test_a_bad_value_names_its_key(kwargs, key):
