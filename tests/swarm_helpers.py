@@ -69,7 +69,7 @@ class SwarmUp:
 
     def child_pids(self) -> dict[str, int]:
         m = self.wait_for_line(r"swarm-up: started (.*)", 180)
-        return {name: int(pid) for name, pid in re.findall(r"(\w+(?: \d+)?) \(pid (\d+)\)", m.group(1))}
+        return {name: int(pid) for name, pid in re.findall(r"(\w+(?: \d+(?:-\d+)?)?) \(pid (\d+)\)", m.group(1))}
 
     def finish(self, timeout_s: float) -> tuple[int, dict | None]:
         try:

@@ -172,6 +172,14 @@ def build_up_parser() -> ArgumentParser:
         help="the ROS 2 driver profile of --ros2 robots: a shipped name (configs/ros2: dds_bridge, turtlebot4) "
         "or a .toml file",
     )
+    parser.add_argument(
+        "--robots-per-process",
+        type=int,
+        default=1,
+        metavar="K",
+        help="run K robots in each robot process, on one Zenoh session and one loop (default 1: a process "
+        "per robot); fewer processes wake on each tick of a large team (docs/benchmarks-big-teams.md)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
     parser.add_argument(
         "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
@@ -232,6 +240,10 @@ def _check_up_arguments(args: argparse.Namespace, robots: int) -> None:
     if args.drivers == "sim" and args.realtime is None:
         args.realtime = 1.0  # drivers run on the wall clock
     args.ros2_ids = _ros2_ids(args, robots)
+    if args.robots_per_process < 1:
+        raise ConfigError("--robots-per-process", "K", f"must be >= 1, got {args.robots_per_process}")
+    if args.robots_per_process > 1 and args.drivers == "sim":
+        raise ConfigError("--robots-per-process", "K", "robots on drivers run one per process (--drivers sim)")
     if args.world_restarts < 0:
         raise ConfigError("--world-restarts", "N", f"must be >= 0, got {args.world_restarts}")
     if args.world_restarts and (args.realtime or args.checkpoint == ""):
@@ -297,15 +309,25 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
     if args.topology == "router":
         processes.append(("router", py + ["router", "--listen", ep[-1], "--log-name", ""]))
         world_net = ["--mode", "client", "--connect", ep[-1]]
-        robot_net = [world_net] * n
+        robot_net = dict.fromkeys(range(n), world_net)
         record_net = world_net
     else:
         # the recorder (if any) listens on the spare port and everybody connects to it as well
         extra = [ep[-1]] if args.record else []
         world_net = ["--mode", "peer", "--listen", ep[0]] + (["--connect", ",".join(extra)] if extra else [])
-        robot_net = [
-            ["--mode", "peer", "--listen", ep[1 + i], "--connect", ",".join(ep[: 1 + i] + extra)] for i in range(n)
-        ]
+        # robot i listens on ep[1 + i] when it is the first robot of its process (robots-per-process)
+        firsts = range(0, n, args.robots_per_process)
+        robot_net = {
+            i: [
+                "--mode",
+                "peer",
+                "--listen",
+                ep[1 + i],
+                "--connect",
+                ",".join([ep[0]] + [ep[1 + j] for j in firsts if j < i] + extra),
+            ]
+            for i in firsts
+        }
         record_net = ["--mode", "peer", "--listen", ep[-1]]
     if args.record:
         record_argv = (
@@ -335,14 +357,17 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
     if checkpoint is not None:
         world_argv += ["--checkpoint", str(checkpoint)]
     processes.append(("world", world_argv))
-    for i in range(n):
+    k = args.robots_per_process
+    for first in range(0, n, k):
+        last = min(first + k, n) - 1
+        ids = str(first) if first == last else f"{first}-{last}"
         processes.append(
             (
-                f"robot {i}",
+                f"robot {ids}",
                 py
-                + ["robot", "--id", str(i)]
+                + ["robot", "--id", ids]
                 + common
-                + robot_net[i]
+                + robot_net[first]
                 + ["--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]
                 + (["--driver"] if drivers else []),
             )

@@ -241,7 +241,9 @@ def build_robot_parser() -> ArgumentParser:
     from swarm.node import NodeTimeouts
 
     parser = ArgumentParser(prog="swarm-robot", description=robot_main.__doc__)
-    parser.add_argument("--id", type=int, required=True, help="this robot's id, 0 … robots−1")
+    parser.add_argument(
+        "--id", required=True, help="this robot's id, 0 … robots−1; or A-B: robots A to B in this one process"
+    )
     add_role_arguments(parser)
     add_zenoh_arguments(parser)
     parser.add_argument(
@@ -280,16 +282,28 @@ def measured_wind(config):
     return replace(config, robot=robot)
 
 
-def robot_main(argv: list[str] | None = None) -> int:
-    """swarm-robot: one robot (sensor, estimator, fusion, allocation, planner) as its own process."""
-    from swarm.node import NodeTimeouts, RobotMachine, RobotNode
+def robot_ids(text: str, team: int) -> list[int]:
+    """``--id``: one robot ``"3"``, or several in one process ``"0-15"``; ConfigError when outside the team."""
+    try:
+        first, _, last = text.partition("-")
+        ids = list(range(int(first), int(last or first) + 1))
+    except ValueError:
+        raise ConfigError("--id", "id", f"must be a robot id or a range A-B, got {text!r}") from None
+    if not ids or not all(0 <= i < team for i in ids):
+        raise ConfigError("--id", "id", f"must be in [0, {team - 1}] for a team of {team}, got {text!r}")
+    return ids
 
+
+def robot_main(argv: list[str] | None = None) -> int:
+    """swarm-robot: one robot (sensor, estimator, fusion, allocation, planner) as its own process,
+    or several robots in one process (``--id A-B``) on one Zenoh session."""
     args = build_robot_parser().parse_args(argv)
     log = setup_logging(f"robot{args.id}" if args.log_name is None else args.log_name, args.log_level)
     try:
         config = mission_from_args(args)
-        if not 0 <= args.id < config.robots:
-            raise ConfigError("--id", "id", f"must be in [0, {config.robots - 1}] for a team of {config.robots}")
+        ids = robot_ids(args.id, config.robots)
+        if args.driver and len(ids) > 1:
+            raise ConfigError("--id", "id", "one robot per process on a driver (--driver): give one id")
         settings = settings_from_args(args)
         settings.config()  # a bad Zenoh file fails here with exit code 2
         if args.pose_stale_s is not None and not (args.driver and args.pose_stale_s > 0):
@@ -297,34 +311,46 @@ def robot_main(argv: list[str] | None = None) -> int:
         knowledge = mission_knowledge(config, args.cache_dir)
         if args.driver:
             config = measured_wind(config)
-        robot = build_robot(config, args.id, knowledge)
+        robots = [build_robot(config, i, knowledge) for i in ids]
     except GslError as exc:
         return bad_input("swarm-robot", exc)
     exit_on_sigterm()
     wire = mission_wire(config, knowledge.grid, Keys(args.prefix))
-    log.info(
-        "robot %d of %d on %s: %s, sensor R0 = %.0f Ω%s, %d candidate cells",
-        args.id,
-        config.robots,
-        knowledge.spec.name,
-        config.method,
-        robot.sensor_params.baseline_ohm,
-        " (calibrated)" if robot.sensor_params.calibrated else "",
-        knowledge.grid.n_candidates,
-    )
+    for robot in robots:
+        log.info(
+            "robot %d of %d on %s: %s, sensor R0 = %.0f Ω%s, %d candidate cells",
+            robot.id,
+            config.robots,
+            knowledge.spec.name,
+            config.method,
+            robot.sensor_params.baseline_ohm,
+            " (calibrated)" if robot.sensor_params.calibrated else "",
+            knowledge.grid.n_candidates,
+        )
     with open_session(settings, what=f"swarm-robot {args.id}") as session:
-        spec = config.link_spec()
-        links = None if spec.lossless else ReceiverLinks(spec, args.id, receiver_rng(config.seed, args.id))
-        timeouts = replace(NodeTimeouts(), start_s=args.start_timeout_s)
-        walls = mission_walls(config)
-        machine = None
+        return _run_robots(args, config, robots, wire, session, log)
+
+
+def _run_robots(args, config, robots, wire, session, log) -> int:
+    """The robots' nodes on the session: one node, or a ``RobotHost`` of several."""
+    import threading
+
+    from swarm.node import NodeTimeouts, RobotHost, RobotMachine, RobotNode
+
+    spec = config.link_spec()
+    timeouts = replace(NodeTimeouts(), start_s=args.start_timeout_s)
+    walls = mission_walls(config)
+    cv = threading.Condition() if len(robots) > 1 else None
+    nodes = []
+    for robot in robots:
+        links = None if spec.lossless else ReceiverLinks(spec, robot.id, receiver_rng(config.seed, robot.id))
         if args.driver:
             from swarm.node.driver import DriverRobotMachine, DriverTimeouts
 
             driver_timeouts = DriverTimeouts()
             if args.pose_stale_s is not None:
                 driver_timeouts = replace(driver_timeouts, pose_stale_s=args.pose_stale_s)
-            machine = DriverRobotMachine(
+            machine: RobotMachine = DriverRobotMachine(
                 robot,
                 wire,
                 config.control_period_s,
@@ -337,9 +363,11 @@ def robot_main(argv: list[str] | None = None) -> int:
             )
         else:
             machine = RobotMachine(robot, wire, timeouts, links, seed=config.seed, walls=walls)
-        node = RobotNode(robot, wire, session, timeouts, links=links, log=log, machine=machine)
-        node.seed = config.seed
-        return node.run()
+        node_log = log if cv is None else log.getChild(str(robot.id))
+        nodes.append(RobotNode(robot, wire, session, timeouts, links=links, log=node_log, machine=machine, cv=cv))
+    if cv is None:
+        return nodes[0].run()
+    return RobotHost(nodes, cv).run()
 
 
 # ------------------------------------------------------------------------------------ router

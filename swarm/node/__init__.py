@@ -50,6 +50,7 @@ __all__ = [
     "RecoverReply",
     "Recovered",
     "ResultSeen",
+    "RobotHost",
     "RobotMachine",
     "RobotNode",
     "SenseFailed",
@@ -61,8 +62,8 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    if name == "RobotNode":
-        from swarm.node.adapter import RobotNode
+    if name in ("RobotNode", "RobotHost"):
+        from swarm.node import adapter
 
-        return RobotNode
+        return getattr(adapter, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

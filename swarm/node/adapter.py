@@ -70,6 +70,7 @@ class RobotNode:
         links: ReceiverLinks | None = None,
         log: logging.Logger | None = None,
         machine: RobotMachine | None = None,
+        cv: threading.Condition | None = None,
     ):
         # the lockstep machine on the world's clock, or the one given (a DriverRobotMachine:
         # the body is its driver's, swarm/node/driver.py)
@@ -79,7 +80,7 @@ class RobotNode:
         self.session = session
         self.log = log or logging.getLogger(f"gsl.robot.{self.id}")
         self.queue_overflows = 0  # peer payloads the callbacks had no room for
-        self._cv = threading.Condition()
+        self._cv = cv if cv is not None else threading.Condition()  # a RobotHost's, shared by its robots
         self._events: collections.deque[Event] = collections.deque()
         self._queued_peers = 0
         self._pubs: dict[str, zenoh.Publisher] = {}
@@ -133,6 +134,18 @@ class RobotNode:
     # ----------------------------------------------------------------------- main loop
     def run(self) -> int:
         """Fly the mission; returns the process exit code (0: the world ended the mission)."""
+        handles = self.open()
+        try:
+            self.pump(Start())
+            while self.machine.exit_code is None:
+                self._carry_out(self.machine.handle(*self._wait_events(self.machine.wake_at)))
+            return self.machine.exit_code
+        finally:
+            self.close(handles)
+
+    def open(self) -> list:
+        """Declare the subscribers, publishers, queryable and token, and ask for the link-loss tool's
+        specification; the handles ``close`` undeclares."""
         s, k = self.session, self.keys
         subs = [
             s.declare_subscriber(k.belief("*"), self._on_peer),
@@ -155,22 +168,27 @@ class RobotNode:
             kind: s.declare_publisher(getattr(k, kind)(self.id), congestion_control=block, express=True)
             for kind in kinds
         }
-        queryable = s.declare_queryable(k.recover(self.id), self._on_recover)
+        subs.append(s.declare_queryable(k.recover(self.id), self._on_recover))
         self._token = s.liveliness().declare_token(k.alive(self.id))
         for reply in s.get(k.linkloss, timeout=1.0):  # a link-loss tool that started first
             if reply.ok is not None:
                 self._push(LinkLossSample(reply.ok.payload.to_bytes()))
-        try:
-            self._carry_out(self.machine.handle(*self._take_events(), Start()))
-            while self.machine.exit_code is None:
-                self._carry_out(self.machine.handle(*self._wait_events(self.machine.wake_at)))
-            return self.machine.exit_code
-        finally:
-            if self._token is not None:
-                self._token.undeclare()
-            queryable.undeclare()
-            for sub in subs:
-                sub.undeclare()
+        return subs
+
+    def close(self, handles: list) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        for handle in handles:
+            handle.undeclare()
+
+    def pump(self, *extra: Event) -> None:
+        """Hand the machine what is queued (and ``extra``), carry out its actions."""
+        self._carry_out(self.machine.handle(*self._take_events(), *extra))
+
+    @property
+    def queued(self) -> bool:
+        return bool(self._events)
 
     def _take_events(self) -> list[Event]:
         with self._cv:
@@ -230,3 +248,41 @@ class RobotNode:
                 else SenseFailed(q.query, reply.err.payload.to_string())
             )
         self._push(QueryDone(q.query))
+
+
+class RobotHost:
+    """Several robots in one process (``swarm-robot --id A-B``, ``swarm-up --robots-per-process K``):
+    each robot keeps its own ``RobotNode`` — subscribers, publishers, token, machine — on one shared
+    Zenoh session, and one loop serves them all: it sleeps until any robot has an event or the
+    earliest ``wake_at``, then hands each robot with events (or due) its events. A tick then wakes
+    one process per K robots instead of K, which is what a lockstep team on few cores pays for
+    (docs/benchmarks-big-teams.md). Robots in one host share the process's fate: a crash or a
+    SIGKILL takes them all."""
+
+    def __init__(self, nodes: list[RobotNode], cv: threading.Condition):
+        if any(n._cv is not cv for n in nodes):
+            raise ValueError("the robots of a host share its condition")
+        self.nodes, self._cv = nodes, cv
+
+    def run(self) -> int:
+        """Fly the mission for every robot; the process exit code (the first non-zero robot's, else 0)."""
+        handles = [n.open() for n in self.nodes]
+        try:
+            for n in self.nodes:
+                n.pump(Start())
+            active = [n for n in self.nodes if n.machine.exit_code is None]
+            while active:
+                wakes = [w for w in (n.machine.wake_at for n in active) if w is not None]
+                with self._cv:
+                    wait_for_events(self._cv, lambda: any(n.queued for n in active), min(wakes, default=None))
+                now = time.monotonic()
+                for n in active:
+                    wake = n.machine.wake_at
+                    if n.queued or (wake is not None and wake <= now):
+                        n.pump()
+                active = [n for n in active if n.machine.exit_code is None]
+            codes = [n.machine.exit_code for n in self.nodes]
+            return next((c for c in codes if c), 0)
+        finally:
+            for n, h in zip(self.nodes, handles, strict=True):
+                n.close(h)

@@ -313,6 +313,20 @@ def test_a_swarm_with_a_liar_equals_its_batch_run_under_robust_fusion(swarm, war
     _same_record(record, batch_record)
 
 
+def test_robots_sharing_processes_fly_the_batch_runs_mission(swarm, wind_cache_dir):
+    """swarm-up --robots-per-process 2: robots 0 and 1 in one process (a RobotHost on one session),
+    robot 2 alone; the lockstep protocol does not care who shares a process, so the record is the
+    batch runtime's."""
+    run = swarm("--map", "office", "--seed", "5", "--max-time-s", "150", "--robots-per-process", "2")
+    pids = run.child_pids()
+    assert set(pids) >= {"robot 0-1", "robot 2"}, pids
+    rc, record = run.finish(timeout_s=240)
+    assert rc == 0, "\n".join(run.lines[-40:])
+    assert wait_gone(pids.values()) == []
+    batch_record, _ = _batch(wind_cache_dir, map="office", seed=5, max_time_s=150.0)
+    _same_record(record, batch_record)
+
+
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
 def test_a_swarm_with_a_radio_of_limited_range_equals_its_batch_run(swarm, wind_cache_dir, method):
     """docs/radio.md: robots 2 m apart or more (less through a shelf) do not hear each other and
