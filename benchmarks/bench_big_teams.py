@@ -9,7 +9,7 @@ The loop is the record's ``loop_wall_s`` (the mission's ticks, without building 
 swarm's processes share the host's cores, so the ratio says what one host costs a team of
 processes against the same robots stepped in one process. PSS (proportional set size, a page
 shared by n processes counted 1/n to each) is read from ``/proc/<pid>/smaps_rollup`` of every
-robot process every ``--interval-s`` between the launcher's ``all M robots ready`` and the end.
+robot process (divided by its robots, with ``--per-process`` K > 1) every ``--interval-s`` between the launcher's ``all M robots ready`` and the end.
 """
 
 from __future__ import annotations
@@ -73,8 +73,8 @@ def swarm_mission(args: list[str], interval_s: float) -> dict:
         sampler.start()
         assert proc.stderr is not None
         for line in proc.stderr:
-            if line.startswith("swarm-up: started "):
-                robots = {int(r): int(p) for r, p in re.findall(r"robot (\d+) \(pid (\d+)\)", line)}
+            if line.startswith("swarm-up: started "):  # a process per robot, or per K robots ("robot 0-15")
+                robots = {int(r): int(p) for r, p in re.findall(r"robot (\d+)(?:-\d+)? \(pid (\d+)\)", line)}
             elif m := re.match(r"swarm-up: all \d+ robots ready after ([\d.]+) s", line):
                 ready_s.append(float(m.group(1)))
                 running.set()
@@ -87,18 +87,19 @@ def swarm_mission(args: list[str], interval_s: float) -> dict:
     return {"record": json.loads(stdout), "ready_s": ready_s[0] if ready_s else float("nan"), "pss": pss}
 
 
-def row(m: int, map_name: str, seed: int, topology: str, max_time_s: float, interval_s: float) -> str:
+def row(
+    m: int, k: int, batch: dict, map_name: str, seed: int, topology: str, max_time_s: float, interval_s: float
+) -> str:
     args = ["--map", map_name, "--robots", str(m), "--seed", str(seed), "--max-time-s", f"{max_time_s:g}"]
-    swarm = swarm_mission([*args, "--topology", topology, "--quiet"], interval_s)
-    batch, _ = run_mission(MissionConfig(map=map_name, robots=m, seed=seed, max_time_s=max_time_s))
+    swarm = swarm_mission([*args, "--topology", topology, "--robots-per-process", str(k), "--quiet"], interval_s)
     rec = swarm["record"]
     same = {k: rec[k] for k in ("declared_xy_m", "iterations", "t_sim_s")} == {
         k: batch[k] for k in ("declared_xy_m", "iterations", "t_sim_s")
     }
-    pss = swarm["pss"]
+    pss = [v / min(k, m) for v in swarm["pss"]]  # a process's PSS over its robots (the last may hold fewer)
     per_robot = rec["bytes_sent"]["total"] / m
     return (
-        f"| {m} | {topology} | {swarm['ready_s']:.1f} | {rec['loop_wall_s']:.1f} | {batch['loop_wall_s']:.1f} | "
+        f"| {m} | {k} | {topology} | {swarm['ready_s']:.1f} | {rec['loop_wall_s']:.1f} | {batch['loop_wall_s']:.1f} | "
         f"**{rec['loop_wall_s'] / batch['loop_wall_s']:.2f}×** | "
         f"{statistics.median(pss):.0f} ({max(pss):.0f}) | {per_robot / 1e6:.2f} | {rec['recovery']['requests']} / "
         f"{batch['recovery']['requests']} | {rec['iterations']} it., {rec['t_sim_s']:.0f} s, error "
@@ -112,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--map", default="warehouse")
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--topology", choices=("peer", "router"), default="peer")
+    ap.add_argument("--per-process", default="1", help="robots per process (swarm-up --robots-per-process), a list")
     ap.add_argument("--max-time-s", type=float, default=900.0)
     ap.add_argument("--interval-s", type=float, default=2.0)
     ap.add_argument("--out", default=None)
@@ -124,14 +126,16 @@ def main(argv: list[str] | None = None) -> int:
         f"load average {os.getloadavg()[0]:.1f} at the start). Belief Sharing, uncalibrated, map {args.map}, "
         f"seed {args.seed} (a held-back test seed), lockstep; the batch runtime flies the same mission.",
         "",
-        "| robots | topology | swarm ready after (s) | swarm loop (s) | batch loop (s) | loop ratio | robot PSS in "
-        "mission, median (max) MB | bytes sent per robot (MB) | recovery requests swarm / batch | mission | same "
-        "decisions as batch |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| robots | robots per process | topology | swarm ready after (s) | swarm loop (s) | batch loop (s) | loop "
+        "ratio | robot PSS in mission, median (max) MB | bytes sent per robot (MB) | recovery requests swarm / batch "
+        "| mission | same decisions as batch |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for m in [int(v) for v in args.teams.split(",") if v]:
-        lines.append(row(m, args.map, args.seed, args.topology, args.max_time_s, args.interval_s))
-        print(lines[-1], file=sys.stderr, flush=True)
+        batch, _ = run_mission(MissionConfig(map=args.map, robots=m, seed=args.seed, max_time_s=args.max_time_s))
+        for k in [int(v) for v in args.per_process.split(",") if v]:
+            lines.append(row(m, k, batch, args.map, args.seed, args.topology, args.max_time_s, args.interval_s))
+            print(lines[-1], file=sys.stderr, flush=True)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

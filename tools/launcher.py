@@ -172,18 +172,7 @@ def build_up_parser() -> ArgumentParser:
         help="the ROS 2 driver profile of --ros2 robots: a shipped name (configs/ros2: dds_bridge, turtlebot4) "
         "or a .toml file",
     )
-    parser.add_argument(
-        "--robots-per-process",
-        type=int,
-        default=1,
-        metavar="K",
-        help="run K robots in each robot process, on one Zenoh session and one loop (default 1: a process "
-        "per robot); fewer processes wake on each tick of a large team (docs/benchmarks-big-teams.md)",
-    )
-    parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
-    parser.add_argument(
-        "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
-    )
+    _add_output_arguments(parser)
     parser.add_argument(
         "--start-timeout-s", type=float, default=180.0, help="how long to wait for every process to start (s)"
     )
@@ -216,6 +205,22 @@ def build_up_parser() -> ArgumentParser:
         "world ends the run)",
     )
     return parser
+
+
+def _add_output_arguments(parser: ArgumentParser) -> None:
+    """The processes' grouping and what the run writes."""
+    parser.add_argument(
+        "--robots-per-process",
+        type=int,
+        default=1,
+        metavar="K",
+        help="run K robots in each robot process, on one Zenoh session and one loop (default 1: a process "
+        "per robot); fewer processes wake on each tick of a large team (docs/benchmarks-big-teams.md)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
+    parser.add_argument(
+        "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
+    )
 
 
 def _absolute_map(config: MissionConfig) -> MissionConfig:
@@ -357,24 +362,24 @@ def _plan(args: argparse.Namespace, config: MissionConfig, out: Path) -> Plan:
     if checkpoint is not None:
         world_argv += ["--checkpoint", str(checkpoint)]
     processes.append(("world", world_argv))
+    processes += _robot_processes(args, n, py, common, robot_net, drivers)
+    if drivers:
+        processes += _driver_processes(args, n, common, ep, world_net if args.topology == "router" else None)
+    return Plan(processes, world_argv, result_path, traj_path, checkpoint)
+
+
+def _robot_processes(
+    args: argparse.Namespace, n: int, py: list[str], common: list[str], robot_net: dict[int, list[str]], drivers: bool
+) -> list[tuple[str, list[str]]]:
+    """The robot processes: one per robot, or one per ``--robots-per-process`` robots ("robot 0-15")."""
+    out = []
     k = args.robots_per_process
     for first in range(0, n, k):
         last = min(first + k, n) - 1
         ids = str(first) if first == last else f"{first}-{last}"
-        processes.append(
-            (
-                f"robot {ids}",
-                py
-                + ["robot", "--id", ids]
-                + common
-                + robot_net[first]
-                + ["--start-timeout-s", str(args.start_timeout_s), "--log-name", ""]
-                + (["--driver"] if drivers else []),
-            )
-        )
-    if drivers:
-        processes += _driver_processes(args, n, common, ep, world_net if args.topology == "router" else None)
-    return Plan(processes, world_argv, result_path, traj_path, checkpoint)
+        tail = ["--start-timeout-s", str(args.start_timeout_s), "--log-name", ""] + (["--driver"] if drivers else [])
+        out.append((f"robot {ids}", py + ["robot", "--id", ids] + common + robot_net[first] + tail))
+    return out
 
 
 def _driver_processes(

@@ -339,6 +339,25 @@ def summary_lines(record: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> list[st
     return [f"{key:18s} {record.get(key)}" for key in keys]
 
 
+def _link_fields(cfg: MissionConfig, reports: list[ReportMessage]) -> dict:
+    """The record's link fields: the mission's loss and radio, what the robots' radios counted, and
+    the link-loss tool's specifications as each robot applied them."""
+    return {
+        "link_loss": cfg.link_loss,
+        "link_links": cfg.link_links,
+        "link_partition": cfg.link_partition,
+        "link_burst": cfg.link_burst,
+        "link_range_m": cfg.link_range_m or None,
+        "link_wall_factor": cfg.link_wall_factor if cfg.link_range_m else None,
+        "radio": _radio_counts(reports),
+        "link_loss_tool": {
+            str(r.sender): [[round(float(t), 3), _spec_fields(sp)] for t, sp in r.linkloss_applied]
+            for r in reports
+            if r.linkloss_applied
+        },
+    }
+
+
 def _radio_counts(reports: list[ReportMessage]) -> RadioCounts | None:
     """The robots' radio counters summed (None when none had a radio of limited range)."""
     counts = [r.radio for r in reports if r.radio]
@@ -417,19 +436,7 @@ def result_record(
         messages_dropped=int(messages_dropped),
         messages_malformed=int(sum(r.messages_malformed for r in reports)),
         measurements=tuple(int(r.measurements) for r in reports),
-        link_loss=cfg.link_loss,
-        link_links=cfg.link_links,
-        link_partition=cfg.link_partition,
-        link_burst=cfg.link_burst,
-        link_range_m=cfg.link_range_m or None,
-        link_wall_factor=cfg.link_wall_factor if cfg.link_range_m else None,
-        radio=_radio_counts(reports),
-        # specifications the link-loss tool sent during the mission, as each robot applied them
-        link_loss_tool={
-            str(r.sender): [[round(float(t), 3), _spec_fields(sp)] for t, sp in r.linkloss_applied]
-            for r in reports
-            if r.linkloss_applied
-        },
+        **_link_fields(cfg, reports),
         share_timeouts=int(sum(r.share_timeouts for r in reports)),
         recovery=Recovery(
             requests=int(sum(r.recovery_requests for r in reports)),
