@@ -792,7 +792,7 @@ class RobotMachine:
             self.received += 1
             self._seen[msg.sender].add(msg.seq)
             self._pending[msg.sender].append(msg)
-            if self.radio is not None and type(msg) in lockstep.SHARED_KINDS:
+            if type(msg) in lockstep.SHARED_KINDS:  # kept until delivered, to relay verbatim with a radio
                 self._payloads[(msg.sender, msg.seq)] = payload
             if isinstance(msg, BeliefMessage):
                 self.latencies_ns.append(recv_ns - self.wire.last_stamp_ns)

@@ -46,6 +46,7 @@ from swarm.wire import (
     LinkLossMessage,
     LinkLossSpec,
     RecoverRequest,
+    RelayMessage,
     ReportMessage,
     SenseReply,
     SenseRequest,
@@ -554,6 +555,68 @@ def test_a_link_loss_specification_from_the_tool_is_applied():
     assert report.messages_dropped == 1
     # the record says what loss was in effect, and from when (the simulated time of the last tick handled)
     assert [(round(t, 1), sp) for t, sp in report.linkloss_applied] == [(0.0, spec), (0.6, LinkLossSpec())]
+
+
+class RelayingRobot(FakeRobot):
+    """A FakeRobot that numbers the relays its machine publishes (``Robot.next_seq``)."""
+
+    def next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+
+def radio_clock(rig: Rig, tick: int, places: dict[int, tuple[float, float]], expect=None) -> ClockSample:
+    """Clock ``tick`` with every robot's reading at the given places (this robot's is its reading)."""
+    readings = {}
+    for rid, (x, y) in places.items():
+        r = rig.reading(tick)
+        readings[rid] = SenseReply(
+            WORLD_SENDER,
+            100 + tick,
+            r.t_sim,
+            tick,
+            rid,
+            np.array([x, y, 0.0]),
+            *(r.sample_t_s, r.positions_m, r.concentration_ppm),
+        )
+    rig._world_seq += 1
+    msg = ClockMessage(
+        WORLD_SENDER, rig._world_seq, 0.2 * tick, tick, "lockstep", dict(expect or {}), False, TEAM, readings
+    )
+    return ClockSample(rig.wire.encode(msg))
+
+
+def test_the_tools_radio_range_hides_far_peers_and_relays_pass_shares_on_once():
+    """docs/radio.md: robot 0 is 5 m away, robot 2 0.5 m; with the tool's 1 m radio robot 0's own
+    messages are unheard, robot 2's belief is taken and relayed, and robot 0's belief reaches this
+    robot through robot 2's relay once — the second copy is a duplicate."""
+    rig = Rig(robot=RelayingRobot())
+    rig.start()
+    places = {0: (6.0, 1.0), 1: (1.0, 1.0), 2: (1.5, 1.0)}
+    rig.feed(radio_clock(rig, 0, places))
+    rig.feed(LinkLossSample(rig.wire.encode(LinkLossMessage(TOOL_SENDER, 1, 0.0, LinkLossSpec(range_m=1.0)))))
+    far = BeliefMessage(0, 7, 0.0, 0, np.array([6.0, 1.0, 0.0]), LOG_B)
+    near = BeliefMessage(2, 3, 0.0, 0, np.array([1.5, 1.0, 0.0]), LOG_B)
+    far_payload = rig.wire.encode(far)
+    relay = RelayMessage(2, 4, 0.0, 0, "belief", 1, far_payload)
+    again = RelayMessage(2, 5, 0.0, 0, "belief", 2, far_payload)
+    rig.feed(
+        rig.peer(0, 6),
+        PeerSample(rig.keys.belief(0), far_payload, 0),
+        PeerSample(rig.keys.belief(2), rig.wire.encode(near), 0),
+        PeerSample(rig.keys.relay(2), rig.wire.encode(relay), 0),
+        PeerSample(rig.keys.relay(2), rig.wire.encode(again), 0),
+    )
+    n = len(rig.robot.steps)
+    rig.feed(radio_clock(rig, 1, places, expect={0: (6, 7), 2: (3, 4, 5)}))
+    assert len(rig.robot.steps) == n + 1
+    assert rig.robot.steps[-1][1] == [(2, 3), (0, 7)]  # robot 2's directly, then robot 0's once, by the relay
+    assert rig.m.messages_unheard == 2 and rig.m.messages_dropped == 0 and rig.m.relay_book.duplicates == 1
+    relays = rig.sent("relay")
+    assert sorted((r.origin, r.hops) for r in relays) == [(0, 2), (2, 1)]  # passed on, one hop further
+    assert {r.origin: r.payload for r in relays}[0] == far_payload  # byte for byte
+    assert set(rig.commands()[-1].sent) >= {r.seq for r in relays}  # the barrier expects them
+    assert rig.robot.steps[-1][2] == frozenset(TEAM)  # both peers heard of within IN_TOUCH_S
 
 
 # --------------------------------------------------------------------------- recovery

@@ -200,3 +200,16 @@ def test_a_robot_waits_only_for_the_peers_it_is_in_touch_with(wind_cache_dir):
     assert record["radio"]["unheard"] > 0
     assert record["share_timeouts"] == 0
     assert config.robot.share_timeout_s > IN_TOUCH_S
+
+
+def test_the_link_loss_tool_sets_a_radio():
+    from swarm.errors import ConfigError
+    from tools.linkloss_node import build_linkloss_parser, spec_from_args
+
+    parse = build_linkloss_parser().parse_args
+    assert spec_from_args(parse(["--range-m", "3", "--wall-factor", "0.5"])) == LinkLossSpec(
+        range_m=3.0, wall_factor=0.5
+    )
+    assert spec_from_args(parse([])).range_m is None
+    with pytest.raises(ConfigError, match="wall factor"):
+        spec_from_args(parse(["--range-m", "3", "--wall-factor", "2"]))
