@@ -92,11 +92,12 @@ def report(rows: list[dict], args, date: str | None = None) -> list[str]:
         "Bytes per robot: *Zenoh* is what the swarm's mesh carries (each publication times the team's other "
         "robots, relays included); *air* is each publication once, what a broadcast radio transmits "
         "(full communication: Zenoh ÷ (M − 1)). *Unheard*: peer messages from beyond the range, median "
-        "per mission. *Share timeouts*: iterations decided after waiting 90 s without every peer's belief, summed.",
+        "per mission. *Share timeouts*: iterations decided after waiting 90 s without every peer's belief, summed. "
+        "*Declared*: missions whose lead declared before the 900 s limit (the others count their final estimate).",
         "",
-        "| robots | radio | trials | success | 95 % interval | median time (s) | time vs full (median of pairs) "
-        "| Zenoh MB per robot | air kB per robot | relays per robot | unheard | share timeouts |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| robots | radio | trials | success | 95 % interval | declared | median time (s) | time vs full (median of "
+        "pairs) | Zenoh MB per robot | air kB per robot | relays per robot | unheard | share timeouts |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     teams = sorted({int(r["robots"]) for r in rows})
     tags = [radio_tag(float(r)) for r in args.ranges.split(",")]
@@ -130,6 +131,7 @@ def _row(team: int, tag: str, sel: list[dict], full: dict[tuple[str, str], dict]
     timeouts = sum(int(r["share_timeouts"] or 0) for r in sel)
     return (
         f"| {team} | {tag} | {n} | {k}/{n} = {100 * k / n:.0f} % | [{100 * lo:.0f}, {100 * hi:.0f}] | "
+        f"{sum(r['declared'] == 'True' for r in sel)}/{n} | "
         f"{statistics.median(float(r['t_sim_s']) for r in sel):.0f} | "
         f"{statistics.median(ratios):.2f}× | {zenoh:.2f} | {air:.0f} | {relays:.0f} | "
         f"{statistics.median(unheard):.0f} | {timeouts} |"
