@@ -28,6 +28,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_robot_footprint import cpu_s  # noqa: E402
 
 from tools.batch import run_mission  # noqa: E402
 from tools.mission import MissionConfig  # noqa: E402
@@ -57,6 +60,7 @@ def swarm_mission(args: list[str], interval_s: float) -> dict:
         )
         robots: dict[int, int] = {}
         ready_s: list[float] = []
+        ready_cpu: dict[int, float | None] = {}
         samples: dict[int, list[float]] = {}
         running = threading.Event()
 
@@ -77,6 +81,7 @@ def swarm_mission(args: list[str], interval_s: float) -> dict:
                 robots = {int(r): int(p) for r, p in re.findall(r"robot (\d+)(?:-\d+)? \(pid (\d+)\)", line)}
             elif m := re.match(r"swarm-up: all \d+ robots ready after ([\d.]+) s", line):
                 ready_s.append(float(m.group(1)))
+                ready_cpu = {pid: cpu_s(pid) for pid in set(robots.values())}  # CPU of each robot process
                 running.set()
         stdout = proc.stdout.read() if proc.stdout else ""
         rc = proc.wait()
@@ -84,7 +89,13 @@ def swarm_mission(args: list[str], interval_s: float) -> dict:
     if rc != 0 or not stdout.strip():
         raise RuntimeError(f"swarm-up {' '.join(args)} failed with exit code {rc}")
     pss = [statistics.median(v) for v in samples.values() if v]
-    return {"record": json.loads(stdout), "ready_s": ready_s[0] if ready_s else float("nan"), "pss": pss}
+    cpu = [c for c in ready_cpu.values() if c is not None]
+    return {
+        "record": json.loads(stdout),
+        "ready_s": ready_s[0] if ready_s else float("nan"),
+        "pss": pss,
+        "ready_cpu_s": sum(cpu),  # every robot process's CPU (user + sys) at the launcher's "all ready"
+    }
 
 
 def row(
@@ -99,7 +110,7 @@ def row(
     pss = [v / min(k, m) for v in swarm["pss"]]  # a process's PSS over its robots (the last may hold fewer)
     per_robot = rec["bytes_sent"]["total"] / m
     return (
-        f"| {m} | {k} | {topology} | {swarm['ready_s']:.1f} | {rec['loop_wall_s']:.1f} | {batch['loop_wall_s']:.1f} | "
+        f"| {m} | {k} | {topology} | {swarm['ready_s']:.1f} | {swarm['ready_cpu_s'] / m:.2f} | {rec['loop_wall_s']:.1f} | {batch['loop_wall_s']:.1f} | "
         f"**{rec['loop_wall_s'] / batch['loop_wall_s']:.2f}×** | "
         f"{statistics.median(pss):.0f} ({max(pss):.0f}) | {per_robot / 1e6:.2f} | {rec['recovery']['requests']} / "
         f"{batch['recovery']['requests']} | {rec['iterations']} it., {rec['t_sim_s']:.0f} s, error "
@@ -114,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--topology", choices=("peer", "router"), default="peer")
     ap.add_argument("--per-process", default="1", help="robots per process (swarm-up --robots-per-process), a list")
+    ap.add_argument(
+        "--runs", default="", help="instead of --teams x --per-process: team x robots per process, e.g. 32x1,64x16"
+    )
     ap.add_argument("--max-time-s", type=float, default=900.0)
     ap.add_argument("--interval-s", type=float, default=2.0)
     ap.add_argument("--out", default=None)
@@ -126,14 +140,21 @@ def main(argv: list[str] | None = None) -> int:
         f"load average {os.getloadavg()[0]:.1f} at the start). Belief Sharing, uncalibrated, map {args.map}, "
         f"seed {args.seed} (a held-back test seed), lockstep; the batch runtime flies the same mission.",
         "",
-        "| robots | robots per process | topology | swarm ready after (s) | swarm loop (s) | batch loop (s) | loop "
+        "| robots | robots per process | topology | swarm ready after (s) | CPU to ready per robot (s) | swarm loop (s) | batch loop (s) | loop "
         "ratio | robot PSS in mission, median (max) MB | bytes sent per robot (MB) | recovery requests swarm / batch "
         "| mission | same decisions as batch |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for m in [int(v) for v in args.teams.split(",") if v]:
+    runs: dict[int, list[int]] = {}
+    if args.runs:
+        for item in args.runs.split(","):
+            m, k = (int(v) for v in item.split("x"))
+            runs.setdefault(m, []).append(k)
+    else:
+        runs = {int(m): [int(k) for k in args.per_process.split(",") if k] for m in args.teams.split(",") if m}
+    for m, ks in runs.items():
         batch, _ = run_mission(MissionConfig(map=args.map, robots=m, seed=args.seed, max_time_s=args.max_time_s))
-        for k in [int(v) for v in args.per_process.split(",") if v]:
+        for k in ks:
             lines.append(row(m, k, batch, args.map, args.seed, args.topology, args.max_time_s, args.interval_s))
             print(lines[-1], file=sys.stderr, flush=True)
     text = "\n".join(lines) + "\n"

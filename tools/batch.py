@@ -18,8 +18,8 @@ from swarm.node.machine import RobotMachine
 from swarm.recovery import RecoveryLinks, recovery_rng
 from swarm.robot import Robot
 from swarm.sensor import SensorParams
-from swarm.wire import LinkLossSpec
-from tools.bus import Bus, RobotPort, SharedDecodes, SimClock, WorldPort, run_on_bus
+from swarm.wire import LinkLossSpec, SharedDecodes
+from tools.bus import Bus, RobotPort, SimClock, WorldPort, run_on_bus
 from tools.mission import (
     MissionConfig,
     build_robot,

@@ -28,7 +28,7 @@ from swarm.transport import (
     settings_from_args,
     setup_logging,
 )
-from swarm.wire import Keys, Wire
+from swarm.wire import Keys, SharedDecodes, Wire
 from tools.cli import ArgumentParser
 from tools.mission import (
     add_role_arguments,
@@ -341,6 +341,8 @@ def _run_robots(args, config, robots, wire, session, log) -> int:
     timeouts = replace(NodeTimeouts(), start_s=args.start_timeout_s)
     walls = mission_walls(config)
     cv = threading.Condition() if len(robots) > 1 else None
+    if cv is not None:  # the host hands every robot the same bytes: decoded once for all of them
+        wire = SharedDecodes(wire)
     nodes = []
     for robot in robots:
         links = None if spec.lossless else ReceiverLinks(spec, robot.id, receiver_rng(config.seed, robot.id))

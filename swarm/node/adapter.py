@@ -105,12 +105,15 @@ class RobotNode:
         key = str(sample.key_expr)
         if self.keys.robot_id(key) == self.id:
             return
+        self._queue_peer(key, sample.payload.to_bytes(), time.time_ns())
+
+    def _queue_peer(self, key: str, payload: bytes, recv_ns: int) -> None:
         with self._cv:
             if self._queued_peers + self.machine.backlog >= self.QUEUE_LIMIT:
                 self.queue_overflows += 1
                 return
             self._queued_peers += 1
-            self._events.append(PeerSample(key, sample.payload.to_bytes(), time.time_ns()))
+            self._events.append(PeerSample(key, payload, recv_ns))
             self._cv.notify_all()
 
     def _on_clock(self, sample) -> None:
@@ -143,20 +146,12 @@ class RobotNode:
         finally:
             self.close(handles)
 
-    def open(self) -> list:
-        """Declare the subscribers, publishers, queryable and token, and ask for the link-loss tool's
-        specification; the handles ``close`` undeclares."""
+    def open(self, subscribe: bool = True) -> list:
+        """Declare the subscribers (``subscribe``: False when a ``RobotHost`` holds them for its
+        robots), publishers, queryable and token, and ask for the link-loss tool's specification;
+        the handles ``close`` undeclares."""
         s, k = self.session, self.keys
-        subs = [
-            s.declare_subscriber(k.belief("*"), self._on_peer),
-            s.declare_subscriber(k.state("*"), self._on_peer),
-            s.declare_subscriber(k.meas("*"), self._on_peer),
-            s.declare_subscriber(k.relay("*"), self._on_peer),
-            s.declare_subscriber(k.clock, self._on_clock),
-            s.declare_subscriber(k.world_result, self._on_result),
-            s.declare_subscriber(k.linkloss, self._on_linkloss),
-            s.liveliness().declare_subscriber(k.alive("*"), self._on_alive, history=True),
-        ]
+        subs = declare_shared_subscribers(s, k, self) if subscribe else []
         kinds = ["belief", "meas", "state", "relay", "cmd", "report"]
         if isinstance(self.machine, DriverRobotMachine):  # its driver's keys: odom, gas, wind in; drive out
             subs += [
@@ -250,6 +245,22 @@ class RobotNode:
         self._push(QueryDone(q.query))
 
 
+def declare_shared_subscribers(s: zenoh.Session, k, to) -> list:
+    """The subscribers every robot has — peers' shares and states, relays, the clock, the result,
+    the link-loss tool, liveliness — calling ``to``'s callbacks (a ``RobotNode``, or a ``RobotHost``
+    that hands each sample to its robots)."""
+    return [
+        s.declare_subscriber(k.belief("*"), to._on_peer),
+        s.declare_subscriber(k.state("*"), to._on_peer),
+        s.declare_subscriber(k.meas("*"), to._on_peer),
+        s.declare_subscriber(k.relay("*"), to._on_peer),
+        s.declare_subscriber(k.clock, to._on_clock),
+        s.declare_subscriber(k.world_result, to._on_result),
+        s.declare_subscriber(k.linkloss, to._on_linkloss),
+        s.liveliness().declare_subscriber(k.alive("*"), to._on_alive, history=True),
+    ]
+
+
 class RobotHost:
     """Several robots in one process (``swarm-robot --id A-B``, ``swarm-up --robots-per-process K``):
     each robot keeps its own ``RobotNode`` — subscribers, publishers, token, machine — on one shared
@@ -263,10 +274,39 @@ class RobotHost:
         if any(n._cv is not cv for n in nodes):
             raise ValueError("the robots of a host share its condition")
         self.nodes, self._cv = nodes, cv
+        self.keys = nodes[0].keys
+
+    # one subscriber of each kind for the host, each sample's bytes handed to every robot (the same
+    # object: a wire that remembers its decodes, swarm.wire.SharedDecodes, decodes it once)
+    def _on_peer(self, sample) -> None:
+        key, payload, t_ns = str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()
+        sender = self.keys.robot_id(key)
+        for n in self.nodes:
+            if sender != n.id:
+                n._queue_peer(key, payload, t_ns)
+
+    def _to_all(self, event: Event) -> None:
+        with self._cv:
+            for n in self.nodes:
+                n._events.append(event)
+            self._cv.notify_all()
+
+    def _on_clock(self, sample) -> None:
+        self._to_all(ClockSample(sample.payload.to_bytes()))
+
+    def _on_linkloss(self, sample) -> None:
+        self._to_all(LinkLossSample(sample.payload.to_bytes()))
+
+    def _on_result(self, sample) -> None:
+        self._to_all(ResultSeen())
+
+    def _on_alive(self, sample) -> None:
+        self._to_all(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     def run(self) -> int:
         """Fly the mission for every robot; the process exit code (the first non-zero robot's, else 0)."""
-        handles = [n.open() for n in self.nodes]
+        shared = declare_shared_subscribers(self.nodes[0].session, self.keys, self)
+        handles = [n.open(subscribe=False) for n in self.nodes]
         try:
             for n in self.nodes:
                 n.pump(Start())
@@ -286,3 +326,5 @@ class RobotHost:
         finally:
             for n, h in zip(self.nodes, handles, strict=True):
                 n.close(h)
+            for sub in shared:
+                sub.undeclare()

@@ -77,6 +77,7 @@ from swarm.wire.messages import (
     WorldResult,
 )
 from swarm.wire.registry import DEFAULT_REGISTRY, SPECS
+from swarm.wire.shared import SharedDecodes
 from swarm.wire.spec import KEY_ROBOT, TOOL, WORLD, Context, Field, MessageSpec, Registry, SenderRule
 from swarm.wire.wire import Wire
 
@@ -145,6 +146,7 @@ __all__ = [
     "SenseReply",
     "SenseRequest",
     "StateMessage",
+    "SharedDecodes",
     "Wire",
     "WorldResult",
     "belief_header_bytes",

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm.wire import BeliefMessage, Keys, Wire
+from swarm.wire import BeliefMessage, Keys, SharedDecodes, Wire
 from tools.batch import build_mission, run_mission
-from tools.bus import Bus, SharedDecodes
+from tools.bus import Bus
 from tools.mission import MissionConfig
 
 LOG_B = np.log(np.full(6, 1 / 6))

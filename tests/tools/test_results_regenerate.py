@@ -36,6 +36,7 @@ CSVS = {
     "slam/results.csv": 1,  # the worked SLAM map as saved (docs/maps.md)
     "gaden/results.csv": 1,  # the GADEN scenario built like a real one and its CFD import
     "faults/faults.csv": 2,  # a faulty robot, plain and robust fusion (drawn last: the others' sample stays)
+    "radio/radio.csv": 1,  # a radio of limited range (drawn after the faults: the others' sample stays)
 }
 SEED = 25  # issue 25
 MACHINE_DEPENDENT = {"wall_s"}
