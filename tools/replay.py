@@ -638,7 +638,7 @@ class RobotReplay:
         """Every recorded input in receive order: the peers' messages, the clocks (each handed over
         once the machine waits for one), the result, the link-loss tool, the peers' leaves."""
         rec, keys, machine = self.rec, self.rec.keys, self.machine
-        own = {keys.belief(self.id), keys.meas(self.id), keys.state(self.id)}
+        own = {keys.belief(self.id), keys.meas(self.id), keys.state(self.id), keys.relay(self.id)}
         peers = [p for p in range(rec.config.robots) if p != self.id]
         self.act(machine.handle(Start(), *[AliveChange(keys.alive(p), True) for p in peers]))
         events = [(r.t_ns, 0, r) for r in rec.raw] + [
@@ -651,7 +651,7 @@ class RobotReplay:
                 self.act(machine.handle(AliveChange(keys.alive(item["robot"]), False)))
                 continue
             kind = keys.kind(item.key)
-            if kind in ("belief", "meas", "state") and item.key not in own:
+            if kind in ("belief", "meas", "state", "relay") and item.key not in own:
                 self.act(machine.handle(PeerSample(item.key, item.payload, item.t_ns)))
             elif kind == "clock":
                 self.clocks.append(ClockSample(item.payload))

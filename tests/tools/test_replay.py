@@ -255,3 +255,25 @@ def tamper(src: Path, dst: Path, topic: str, extra: str | None = None) -> int:
             w.add_metadata(name, data)
         w.finish()
     return seq
+
+
+@pytest.mark.zenoh
+def test_a_recorded_mission_with_a_radio_of_limited_range_replays_bit_for_bit(tmp_path, capsys, wind_cache_dir):
+    """docs/radio.md: the relays are recorded on gsl/relay/<id> and replayed into each robot like its
+    peers' shares, and each robot's radio decides from the recorded clocks' poses as it did live."""
+    mission_knowledge(MissionConfig(), wind_cache_dir)
+    mcap = tmp_path / "radio.mcap"
+    argv = ["--json", "--quiet", "--out", str(tmp_path / "run"), "--record", str(mcap), "--max-time-s", "120"]
+    rc, stdout, stderr, left = run_swarm_up(
+        argv + ["--radio-range-m", "2", "--radio-wall-factor", "0.5"], wind_cache_dir, ROOT
+    )
+    assert rc == 0 and not left, stderr[-3000:]
+    record = json.loads(stdout.strip().splitlines()[-1])
+    assert record["radio"]["relays"] > 0 and record["radio"]["unheard"] > 0
+    rc, out, err = run(
+        capsys, "--mcap", str(mcap), "--out", str(tmp_path / "out"), "--json", "--cache-dir", str(wind_cache_dir)
+    )
+    assert rc == 0, err
+    summary = json.loads(out)
+    assert summary["all_identical"], summary["beliefs_check"]
+    assert summary["declared_xy_m"] == record["declared_xy_m"] and summary["iterations"] == record["iterations"]

@@ -270,7 +270,7 @@ def test_preset_rows_and_default_rows_live_in_one_csv(tmp_path, monkeypatch):
     assert _bench(out) == 0
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 4
-    assert list(rows[0])[-12:] == [
+    assert list(rows[0])[-16:] == [
         "credible_area_m2",
         "credible_contains_source",
         "recovery_requests",
@@ -283,6 +283,10 @@ def test_preset_rows_and_default_rows_live_in_one_csv(tmp_path, monkeypatch):
         "source_in_model_solid",
         "model_fit",
         "wind_fit",
+        "link_range_m",
+        "radio_unheard",
+        "radio_relays",
+        "radio_air_bytes",
     ]
     assert rows[0]["recovery_bytes"] == rows[0]["belief_bytes"] == ""  # the fake record has none
     paper = [r for r in rows if r["tag"] == "paper"]
