@@ -56,7 +56,28 @@ from swarm.wire import Wire
 _TIMEOUTS = NodeTimeouts()
 
 
-class RobotNode:
+class _TeamCallbacks:
+    """The callbacks of the samples every robot takes whole — the clock, the link-loss tool, the
+    result, liveliness — each queued as one event by ``_push`` (a robot's own queue, or every
+    queue of a host's robots)."""
+
+    def _push(self, event: Event) -> None:
+        raise NotImplementedError
+
+    def _on_clock(self, sample) -> None:
+        self._push(ClockSample(sample.payload.to_bytes()))
+
+    def _on_linkloss(self, sample) -> None:
+        self._push(LinkLossSample(sample.payload.to_bytes()))
+
+    def _on_result(self, sample) -> None:
+        self._push(ResultSeen())
+
+    def _on_alive(self, sample) -> None:
+        self._push(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+
+class RobotNode(_TeamCallbacks):
     """Runs one ``Robot`` over an open Zenoh session until the world ends the mission."""
 
     QUEUE_LIMIT = RobotMachine.QUEUE_LIMIT
@@ -115,18 +136,6 @@ class RobotNode:
             self._queued_peers += 1
             self._events.append(PeerSample(key, payload, recv_ns))
             self._cv.notify_all()
-
-    def _on_clock(self, sample) -> None:
-        self._push(ClockSample(sample.payload.to_bytes()))
-
-    def _on_linkloss(self, sample) -> None:
-        self._push(LinkLossSample(sample.payload.to_bytes()))
-
-    def _on_result(self, sample) -> None:
-        self._push(ResultSeen())
-
-    def _on_alive(self, sample) -> None:
-        self._push(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     def _on_driver(self, sample) -> None:
         self._push(DriverSample(str(sample.key_expr), sample.payload.to_bytes()))
@@ -261,7 +270,7 @@ def declare_shared_subscribers(s: zenoh.Session, k, to) -> list:
     ]
 
 
-class RobotHost:
+class RobotHost(_TeamCallbacks):
     """Several robots in one process (``swarm-robot --id A-B``, ``swarm-up --robots-per-process K``):
     each robot keeps its own ``RobotNode`` — subscribers, publishers, token, machine — on one shared
     Zenoh session, and one loop serves them all: it sleeps until any robot has an event or the
@@ -285,23 +294,12 @@ class RobotHost:
             if sender != n.id:
                 n._queue_peer(key, payload, t_ns)
 
-    def _to_all(self, event: Event) -> None:
+    def _push(self, event: Event) -> None:
+        """An event every robot of the host takes."""
         with self._cv:
             for n in self.nodes:
                 n._events.append(event)
             self._cv.notify_all()
-
-    def _on_clock(self, sample) -> None:
-        self._to_all(ClockSample(sample.payload.to_bytes()))
-
-    def _on_linkloss(self, sample) -> None:
-        self._to_all(LinkLossSample(sample.payload.to_bytes()))
-
-    def _on_result(self, sample) -> None:
-        self._to_all(ResultSeen())
-
-    def _on_alive(self, sample) -> None:
-        self._to_all(AliveChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     def run(self) -> int:
         """Fly the mission for every robot; the process exit code (the first non-zero robot's, else 0)."""
