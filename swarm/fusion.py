@@ -7,6 +7,9 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
+from scipy import ndimage
+
+from swarm.grids import BeliefGrid
 
 # the one check of a log-belief (NaN, +inf, no finite entry), shared with the belief codecs
 from swarm.wire.logbelief import check_log_belief as _check_log_belief
@@ -72,6 +75,20 @@ def credible_region(log_b: np.ndarray, mass: float = 0.9) -> np.ndarray:
     total = np.cumsum(p[order])
     k = int(np.searchsorted(total, mass * total[-1] - 1e-12)) + 1
     return np.sort(order[: min(k, p.size)])
+
+
+def spread_belief(log_b: np.ndarray, grid: BeliefGrid, sigma_m: float) -> np.ndarray:
+    """The (N_e,) normalized log belief convolved with an isotropic Gaussian of ``sigma_m`` over the
+    grid's cells (mass spread onto non-candidate cells is dropped, the rest renormalized): where
+    the source is when the cell a plume model points to is off by about ``sigma_m``. σ ≤ 0: the
+    belief, normalized."""
+    if not sigma_m > 0.0:
+        return normalize_log(log_b)
+    image = grid.to_image(probabilities(log_b), fill=0.0)
+    spread = ndimage.gaussian_filter(image, sigma_m / grid.cell_size_m, mode="constant", truncate=4.0)
+    p = np.maximum(spread[grid.free], 0.0)
+    with np.errstate(divide="ignore"):
+        return normalize_log(np.log(p))
 
 
 def map_index(log_b: np.ndarray) -> int:

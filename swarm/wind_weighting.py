@@ -42,19 +42,25 @@ class WindWeightParams:
     # wind only weighs the models)
     temper: bool = False
     temper_floor: float = 0.1
+    # the credible region is that of the belief spread by a Gaussian of σ = region_m · e, e the
+    # best model's relative wind error (WindWeighting.model_error; region_net: less the
+    # instrument's own noise): a plume model whose wind is wrong by that fraction carries the plume
+    # off, so the cell it points to is off too (0: the belief's own region; docs/mismatch.md §8)
+    region_m: float = 0.0
+    region_net: bool = True
     error_mps: float = 0.05
     error_relative: float = 0.3
     spacing_m: float = 0.5
     anemometer: AnemometerParams = field(default_factory=AnemometerParams)
 
     def __post_init__(self):
-        for name in ("on", "temper"):
+        for name in ("on", "temper", "region_net"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"WindWeightParams.{name} must be true or false, got {getattr(self, name)!r}")
         floor = self.temper_floor
         if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 < floor <= 1:
             raise ValueError(f"WindWeightParams.temper_floor must be in (0, 1], got {floor!r}")
-        for name in ("error_mps", "error_relative", "spacing_m"):
+        for name in ("error_mps", "error_relative", "spacing_m", "region_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"WindWeightParams.{name} must be a finite number >= 0, got {value!r}")
@@ -62,6 +68,14 @@ class WindWeightParams:
             raise ValueError("WindWeightParams: error_mps and error_relative must not both be 0")
         if not isinstance(self.anemometer, AnemometerParams):
             raise ValueError(f"WindWeightParams.anemometer must be AnemometerParams, got {self.anemometer!r}")
+
+
+def region_sigma_m(region_m: float, error: float | None) -> float:
+    """σ (m) of the spread of the credible region's belief: ``region_m`` · the relative wind error
+    (:meth:`WindWeighting.model_error`, clipped to [0, 1]); 0 without one."""
+    if error is None or region_m <= 0.0:
+        return 0.0
+    return float(region_m) * min(1.0, max(0.0, float(error)))
 
 
 class WindWeighting:
@@ -113,6 +127,22 @@ class WindWeighting:
         known, else 1."""
         fit = self.fit() if self.params.temper else None
         return 1.0 if fit is None else min(1.0, max(fit, self.params.temper_floor))
+
+    def model_error(self, net: bool = True) -> float | None:
+        """The best model's relative wind error in [0, 1]: √(1 − fit), with ``net`` less the share
+        the instrument's own noise adds — (noise_relative² + direction_noise_rad²) of the speed and
+        2·noise_mps² per reading (AnemometerParams) — so a model whose wind is the world's has an
+        error near 0, not the noise's. None without a fit."""
+        fit = self.fit()
+        if fit is None:
+            return None
+        share = 1.0 - fit
+        if net:
+            a = self.params.anemometer
+            spread = float(np.sum(np.array(self._readings) ** 2))
+            additive = 2.0 * a.noise_mps**2 * len(self._readings) / spread
+            share -= a.noise_relative**2 + a.direction_noise_rad**2 + additive
+        return math.sqrt(min(1.0, max(0.0, share)))
 
     def fit(self) -> float | None:
         """1 − Σ|v − u_k|² / Σ|v|² of the best model k, at least −1 (module doc); None before three counted

@@ -23,8 +23,18 @@ from tools.mission.record import WIND_FIT_WARN
 from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_interval
 
 # the rows' tags: the defaults, --preset ensemble, --preset ensemble-wind (and with
-# robot.wind.temper or model.mixing_factors = [2], dev ablations), --preset ensemble-walls, --preset paper
-SETTINGS = ("", "ensemble", "ensemble-wind", "ensemble-wind-temper", "ensemble-wind-mix2", "ensemble-walls", "paper")
+# robot.wind.temper or model.mixing_factors = [2], dev ablations), --preset ensemble-walls, --preset
+# ensemble-region, --preset paper
+SETTINGS = (
+    "",
+    "ensemble",
+    "ensemble-wind",
+    "ensemble-wind-temper",
+    "ensemble-wind-mix2",
+    "ensemble-walls",
+    "ensemble-region",
+    "paper",
+)
 SETTING_LABEL = {
     "": "defaults",
     "ensemble": "ensemble",
@@ -32,6 +42,7 @@ SETTING_LABEL = {
     "ensemble-wind-temper": "ensemble + wind, tempered",
     "ensemble-wind-mix2": "ensemble + wind, mixing × 2",
     "ensemble-walls": "ensemble + walls + wind",
+    "ensemble-region": "ensemble + walls + wind, spread region",
     "paper": "paper",
 }
 SENSOR_SHORT = {"uncalibrated": "uncal.", "calibrated": "cal."}
@@ -117,7 +128,9 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "and speed); *ensemble + wind*: `--preset ensemble-wind` (the same models, weighed also by each",
         "robot's anemometer; *tempered*: with `robot.wind.temper`; *mixing × 2*: and a model of twice",
         "the eddy diffusivity); *ensemble + walls + wind*: `--preset ensemble-walls` (ensemble + wind, and",
-        "each inlet also on every other wall at 0.2, 0.5, 0.8 of its length); *paper*: `--preset paper`, the",
+        "each inlet also on every other wall at 0.2, 0.5, 0.8 of its length); *spread region*: `--preset",
+        "ensemble-region` (the same missions, the region drawn from the belief spread by the robot's wind",
+        "error, docs/mismatch.md §8); *paper*: `--preset paper`, the",
         "paper's algorithm (one plume model).",
         "",
         *_table_head(["kind", "truth"], cols),

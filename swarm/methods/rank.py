@@ -21,11 +21,11 @@ from swarm import fusion
 from swarm.allocation import allocate
 from swarm.estimator import EnsembleEstimator, RankEstimator
 from swarm.grids import BeliefGrid
-from swarm.methods.base import DECLARED, MOVING, WAITING, IterationRecord, Method, RobotParts, Want
+from swarm.methods.base import CREDIBLE_MASS, DECLARED, MOVING, WAITING, IterationRecord, Method, RobotParts, Want
 from swarm.observation import Observation
 from swarm.planner import far_goal, region_goal
 from swarm.response import ResponseInverter, ResponseParams, SensorType
-from swarm.wind_weighting import WindWeighting
+from swarm.wind_weighting import WindWeighting, region_sigma_m
 from swarm.wire import (
     BeliefMessage,
     Message,
@@ -399,6 +399,19 @@ class RankSearch(Method):
     def model_fit(self) -> float | None:
         """The rank correlation of the readings with the best candidate's predictions."""
         return self.estimator.model_fit()
+
+    def region_belief(self) -> np.ndarray:
+        """The belief the credible region is drawn from: the final belief, spread by the source's
+        displacement the robot's wind error implies when ``robot.wind.region_m`` is set
+        (swarm.wind_weighting.region_sigma_m; docs/mismatch.md §8)."""
+        w = self.wind_weighting
+        error = None if w is None else w.model_error(self.params.wind.region_net)
+        sigma = region_sigma_m(self.params.wind.region_m, error)
+        return fusion.spread_belief(self.final_belief(), self.grid, sigma)
+
+    def credible_cells(self, mass: float = CREDIBLE_MASS) -> np.ndarray:
+        """Candidate indices of the ``mass`` credible region of :meth:`region_belief`."""
+        return fusion.credible_region(self.region_belief(), mass)
 
 
 def mass_within(log_b: np.ndarray, grid: BeliefGrid, radius_m: float) -> float:

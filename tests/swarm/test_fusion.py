@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm import fusion
+from swarm.grids import BeliefGrid
 
 
 def random_beliefs(seed: int, m: int, n: int) -> list[np.ndarray]:
@@ -100,3 +101,38 @@ def test_fuse_rejects_disjoint_support_mismatched_shapes_and_nothing():
 
 def test_registry_names_the_rule():
     assert fusion.FUSION_RULES["product-of-experts"] is fusion.fuse
+
+
+def spread_grid() -> BeliefGrid:
+    free = np.ones((12, 16), dtype=bool)
+    free[:, 8] = False  # a wall down the middle, with a gap
+    free[5:7, 8] = True
+    return BeliefGrid(0.2, free)
+
+
+def test_spreading_a_belief_keeps_it_on_the_candidates_and_a_zero_spread_is_the_belief():
+    grid = spread_grid()
+    rng = np.random.default_rng(4)
+    log_b = np.log(rng.dirichlet(np.full(grid.n_candidates, 0.3)) + 1e-300)
+    assert np.array_equal(fusion.spread_belief(log_b, grid, 0.0), fusion.normalize_log(log_b))
+    spread = fusion.spread_belief(log_b, grid, 0.3)
+    assert spread.shape == (grid.n_candidates,)
+    assert np.exp(spread).sum() == pytest.approx(1.0)
+    assert fusion.entropy_nats(spread) > fusion.entropy_nats(log_b)
+
+
+def test_a_spread_point_belief_is_a_disk_that_grows_with_sigma_and_holds_its_cell():
+    grid = spread_grid()
+    centre = int(grid.index_grid()[6, 3])
+    log_b = np.full(grid.n_candidates, -np.inf)
+    log_b[centre] = 0.0
+    assert fusion.credible_region(log_b).tolist() == [centre]
+    areas = []
+    for sigma in (0.1, 0.2, 0.4, 0.8):
+        region = fusion.credible_region(fusion.spread_belief(log_b, grid, sigma))
+        assert centre in region.tolist()
+        xy = grid.centers_m()[region] - grid.centers_m()[centre]
+        # the 90 % region of a 2-D Gaussian is the disk of radius σ·√(2 ln 10) (cells add one cell)
+        assert np.max(np.hypot(*xy.T)) <= sigma * math.sqrt(2 * math.log(10)) + grid.cell_size_m * 1.5
+        areas.append(region.size)
+    assert areas == sorted(areas) and areas[-1] > areas[0]

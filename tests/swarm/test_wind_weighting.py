@@ -6,7 +6,7 @@ import pytest
 from swarm.anemometer import AnemometerParams
 from swarm.estimator import EnsembleEstimator, EstimatorParams
 from swarm.grids import PredictionTable
-from swarm.wind_weighting import WindWeighting, WindWeightParams
+from swarm.wind_weighting import WindWeighting, WindWeightParams, region_sigma_m
 
 NY, NX, CELL = 4, 10, 0.5  # a 5 m × 2 m plume grid
 
@@ -107,3 +107,16 @@ def test_the_evidence_weight_scales_the_gas_log_likelihood_exactly():
     np.testing.assert_array_equal(est.log_likelihood(), full)
     with pytest.raises(ValueError, match="evidence weight"):
         est.set_evidence_weight(0.0)
+
+
+def test_the_regions_spread_grows_with_the_wind_error_and_is_off_without_a_fit_or_a_scale():
+    assert region_sigma_m(1.0, None) == 0.0
+    assert region_sigma_m(0.0, 0.2) == 0.0
+    assert region_sigma_m(2.0, 1.0) == 0.0  # the measured wind is the model's: no displacement
+    assert region_sigma_m(2.0, 0.75) == pytest.approx(1.0)  # 2 m · √0.25
+    assert region_sigma_m(2.0, -0.5) == pytest.approx(2.0)  # worse than calm air: the error clipped at 1
+    assert region_sigma_m(1.0, 1.3) == 0.0
+    fits = [0.99, 0.9, 0.6, 0.2]
+    assert np.all(np.diff([region_sigma_m(1.0, f) for f in fits]) > 0)
+    with pytest.raises(ValueError, match="region_m"):
+        WindWeightParams(region_m=-1.0)

@@ -259,3 +259,21 @@ def test_a_mixing_variant_scales_the_plumes_eddy_diffusivity_and_keeps_the_nomin
     np.testing.assert_allclose(matched_diffusivity_m2ps(wind, scaled_mixing(description.mixing, 2.0)), 2.0 * k1)
     with pytest.raises(ValueError, match="mixing_factors"):
         WindPrior(mixing_factors=(1.0,))
+
+
+# ------------------------------------------------------------------ the region's spread (§8)
+def test_the_regions_spread_changes_the_reported_region_only(wind_cache_dir):
+    """``robot.wind.region_m`` spreads the belief the credible region is drawn from by the robot's
+    wind error; the robots plan, stop and declare as without it (docs/mismatch.md §8)."""
+    from tools.batch import run_mission
+
+    keys = {"model.inlet_speed_factors": [0.6, 1.5], "robot.wind.on": True, "truth.inflow_swing_deg": 15.0}
+    base = MissionConfig(map="wind_tunnel", seed=3)
+    plain, _ = run_mission(apply_overrides(base, keys), wind_cache_dir)
+    spread, mission = run_mission(apply_overrides(base, {**keys, "robot.wind.region_m": 2.0}), wind_cache_dir)
+    assert 0.0 < spread["wind_fit"] < 1.0
+    region = ("credible_area_m2", "credible_contains_source", "config", "wall_s", "loop_wall_s")
+    assert {k: v for k, v in spread.items() if k not in region} == {k: v for k, v in plain.items() if k not in region}
+    assert spread["credible_area_m2"] > plain["credible_area_m2"]
+    lead = next(r for r in sorted(mission.robots, key=lambda r: r.id) if r.estimate()[1])
+    assert lead.method.region_belief().shape == lead.method.final_belief().shape

@@ -348,6 +348,19 @@ PRESETS: dict[str, dict[str, object]] = {
         "model.nominal_weight": 0.5,
         "robot.wind.on": True,
     },
+    # ensemble-walls, and the credible region drawn from the belief spread by σ = 0.3 m × the
+    # robot's relative wind error less the instrument's noise (swarm.wind_weighting.region_sigma_m;
+    # chosen on the dev kinds and seeds by benchmarks/sweep_region.py, docs/mismatch.md §8): the same
+    # missions, an honester region
+    "ensemble-region": {
+        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
+        "model.inlet_speed_factors": [0.6, 1.5],
+        "model.inlet_wall_fractions": [0.2, 0.5, 0.8],
+        "model.nominal_weight": 0.5,
+        "robot.wind.on": True,
+        "robot.wind.region_m": 0.3,
+        "robot.wind.region_net": True,
+    },
 }
 
 

@@ -243,6 +243,16 @@ KINDS: tuple[MismatchKind, ...] = (
         "the truth's inflow speed varies ±30 % (300 s) and its direction swings ±15° (600 s); the model is steady",
         truth=SWINGING_TRUTH,
     ),
+    # dev kind added after the third test report (docs/mismatch.md §8): the imported flow's twin
+    # on another GADEN scenario, since no dev kind had a truth from another solver in 3-D
+    MismatchKind(
+        "imported-flow-building",
+        "dev",
+        "examples/gaden_real/gaden_real",
+        _model("gaden_real-lbm"),
+        "the truth's wind is the GADEN building scenario's imported 3-D flow; the model solves the LBM on its geometry",
+        derive=None,
+    ),
     # ------------------------------------------------------------ test: reported, never tuned on
     MismatchKind(
         "inlet-fast",
