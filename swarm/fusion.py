@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
-from scipy import ndimage
 
 from swarm.grids import BeliefGrid
 
@@ -84,6 +83,8 @@ def spread_belief(log_b: np.ndarray, grid: BeliefGrid, sigma_m: float) -> np.nda
     belief, normalized."""
     if not sigma_m > 0.0:
         return normalize_log(log_b)
+    from scipy import ndimage  # only here: a robot process without a spread never loads SciPy
+
     image = grid.to_image(probabilities(log_b), fill=0.0)
     spread = ndimage.gaussian_filter(image, sigma_m / grid.cell_size_m, mode="constant", truncate=4.0)
     p = np.maximum(spread[grid.free], 0.0)

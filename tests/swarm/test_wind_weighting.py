@@ -109,14 +109,26 @@ def test_the_evidence_weight_scales_the_gas_log_likelihood_exactly():
         est.set_evidence_weight(0.0)
 
 
-def test_the_regions_spread_grows_with_the_wind_error_and_is_off_without_a_fit_or_a_scale():
+def test_the_regions_spread_is_the_scale_times_the_wind_error_and_off_without_either():
     assert region_sigma_m(1.0, None) == 0.0
-    assert region_sigma_m(0.0, 0.2) == 0.0
-    assert region_sigma_m(2.0, 1.0) == 0.0  # the measured wind is the model's: no displacement
-    assert region_sigma_m(2.0, 0.75) == pytest.approx(1.0)  # 2 m · √0.25
-    assert region_sigma_m(2.0, -0.5) == pytest.approx(2.0)  # worse than calm air: the error clipped at 1
-    assert region_sigma_m(1.0, 1.3) == 0.0
-    fits = [0.99, 0.9, 0.6, 0.2]
-    assert np.all(np.diff([region_sigma_m(1.0, f) for f in fits]) > 0)
+    assert region_sigma_m(0.0, 0.4) == 0.0
+    assert region_sigma_m(2.0, 0.5) == pytest.approx(1.0)
+    assert region_sigma_m(2.0, 1.7) == pytest.approx(2.0)  # the error clipped at 1
     with pytest.raises(ValueError, match="region_m"):
         WindWeightParams(region_m=-1.0)
+    with pytest.raises(ValueError, match="region_net"):
+        WindWeightParams(region_net="yes")
+
+
+def test_the_wind_error_is_the_root_of_one_minus_the_fit_and_net_of_the_instruments_noise():
+    right = WindWeighting(two_model_table(), WindWeightParams(on=True), np.random.default_rng(5))
+    walk(right, np.array([0.0, 0.4]), np.linspace(0.2, 4.8, 40))  # model 1's wind, read with noise
+    raw, net = right.model_error(net=False), right.model_error(net=True)
+    assert raw == pytest.approx(np.sqrt(1.0 - right.fit()))
+    assert 0.0 <= net < raw < 0.2  # what is left is the noise, and net takes it out
+    # a wind 45° off every model: an error of about 2 sin(22.5°) = 0.77 either way
+    off = WindWeighting(two_model_table(), WindWeightParams(on=True), np.random.default_rng(6))
+    walk(off, 0.4 * np.array([np.cos(np.pi / 4), np.sin(np.pi / 4)]), np.linspace(0.2, 4.8, 40))
+    assert off.model_error(net=False) == pytest.approx(0.77, abs=0.08)
+    assert off.model_error(net=True) < off.model_error(net=False)
+    assert WindWeighting(two_model_table(), WindWeightParams(on=True), np.random.default_rng(7)).model_error() is None
