@@ -77,13 +77,15 @@ def test_a_baseline_swarm_equals_its_batch_run(swarm, wind_cache_dir, method):
 
 def test_a_model_map_swarm_equals_its_batch_run(swarm, warm_cache):
     """Truth and model apart over Zenoh: the robots plan on and model a map that lacks the office's
-    table (an ensemble of three plume models over its inlet, weighed by the robots' anemometers),
-    the truth's inflow pulses; the swarm's record, with its model map, is the batch runtime's."""
+    table (an ensemble of three plume models over its inlet, weighed by the robots' anemometers,
+    the credible region spread by their wind error), the truth's inflow pulses; the swarm's record,
+    with its model map and its region, is the batch runtime's."""
     model = [
         "model_map=mismatch/office-table-missing",
         "model.inlet_shifts_m=[0.5]",
         "model.inlet_speed_factors=[1.5]",
         "robot.wind.on=true",
+        "robot.wind.region_m=0.3",
     ]
     truth = ["truth.inflow_speed_amplitude=0.3"]
     sets = [a for kv in model + truth for a in ("--set", kv)]
