@@ -304,6 +304,13 @@ def parse_faults(text: str) -> dict[int, str]:
 # algorithm (seed paper §3; the values it leaves open are the ones docs/robot-core.md tuned for it):
 # raw readings ranked with the plain EDF, every reading independent, the product of experts, the
 # allocation of §3.3, and the entropy-or-iteration-count stop — whatever the defaults become
+_ENSEMBLE_WALLS: dict[str, object] = {
+    "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
+    "model.inlet_speed_factors": [0.6, 1.5],
+    "model.inlet_wall_fractions": [0.2, 0.5, 0.8],
+    "model.nominal_weight": 0.5,
+    "robot.wind.on": True,
+}
 PRESETS: dict[str, dict[str, object]] = {
     "default": {},
     "paper": {
@@ -341,23 +348,13 @@ PRESETS: dict[str, dict[str, object]] = {
     },
     # ensemble-wind, and each inlet put on every other wall at 0.2, 0.5 and 0.8 of its length (the
     # model unsure which wall a supply is on; docs/mismatch.md §7)
-    "ensemble-walls": {
-        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
-        "model.inlet_speed_factors": [0.6, 1.5],
-        "model.inlet_wall_fractions": [0.2, 0.5, 0.8],
-        "model.nominal_weight": 0.5,
-        "robot.wind.on": True,
-    },
+    "ensemble-walls": _ENSEMBLE_WALLS,
     # ensemble-walls, and the credible region drawn from the belief spread by σ = 0.3 m × the
     # robot's relative wind error less the instrument's noise (swarm.wind_weighting.region_sigma_m;
     # chosen on the dev kinds and seeds by benchmarks/sweep_region.py, docs/mismatch.md §8): the same
     # missions, an honester region
     "ensemble-region": {
-        "model.inlet_shifts_m": [-1.0, -0.5, 0.5, 1.0],
-        "model.inlet_speed_factors": [0.6, 1.5],
-        "model.inlet_wall_fractions": [0.2, 0.5, 0.8],
-        "model.nominal_weight": 0.5,
-        "robot.wind.on": True,
+        **_ENSEMBLE_WALLS,
         "robot.wind.region_m": 0.3,
         "robot.wind.region_net": True,
     },
