@@ -9,7 +9,7 @@ grid. The spread touches the reported region only (the robots plan, stop and dec
 belief as before), so one flight gives every curve; at region_m = 0 the region is the record's own,
 which the sweep checks mission by mission.
 
-    .venv/bin/python benchmarks/sweep_region.py --out docs/results/mismatch/region-sweep.csv
+    .venv/bin/python benchmarks/sweep_region.py --out docs/region/region-sweep.csv
 
 Writes one row per mission, error and region_m (resumable: missions already in OUT are kept);
 :func:`choose` (tested by tests/tools/test_region_sweep.py) picks the setting from that file.
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scales", default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.8,1,1.25,1.5,2,2.5,3", help="region_m values (m)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--cache-dir", default=None)
-    ap.add_argument("--out", default="docs/results/mismatch/region-sweep.csv")
+    ap.add_argument("--out", default="docs/region/region-sweep.csv")
     args = ap.parse_args(argv)
     scales = [float(s) for s in args.scales.split(",")]
     if 0.0 not in scales:

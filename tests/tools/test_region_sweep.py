@@ -17,7 +17,7 @@ from tools.bench import SEED_SETS, parse_seeds  # noqa: E402
 from tools.mission import PRESETS  # noqa: E402
 from tools.mission.mismatch import kind  # noqa: E402
 
-SWEEP = ROOT / "docs" / "results" / "mismatch" / "region-sweep.csv"
+SWEEP = ROOT / "docs" / "region" / "region-sweep.csv"
 
 
 def _rows() -> list[dict]:
@@ -39,7 +39,7 @@ def test_the_sweep_holds_dev_seeds_and_dev_kinds_only():
 
 def test_the_sweep_table_regenerates_from_its_csv():
     committed = SWEEP.with_suffix(".md").read_text().splitlines()
-    assert committed == sweep_region.report(_rows(), "docs/results/mismatch/region-sweep.csv")
+    assert committed == sweep_region.report(_rows(), "docs/region/region-sweep.csv")
 
 
 def test_the_ensemble_region_preset_is_the_setting_the_rule_chose():
