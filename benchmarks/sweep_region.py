@@ -32,7 +32,7 @@ from swarm import fusion  # noqa: E402
 from swarm.methods.base import CREDIBLE_MASS  # noqa: E402
 from swarm.wind_weighting import region_sigma_m  # noqa: E402
 from tools.batch import run_mission  # noqa: E402
-from tools.bench import THREAD_ENV, RunSpec, design, limit_threads, mission_config  # noqa: E402
+from tools.bench import THREAD_ENV, RunSpec, design, limit_threads, mission_config, parse_seeds  # noqa: E402
 from tools.mission import preset_overrides  # noqa: E402
 from tools.mission.mismatch import select  # noqa: E402
 from tools.mission.record import source_cell  # noqa: E402
@@ -69,12 +69,13 @@ def sweep_rows(spec: RunSpec, scales: list[float], cache_dir: str | None) -> lis
     method = lead.method
     wind = method.wind_weighting
     truth = source_cell(mission.grid, mission.source_xy)
+    final = method.final_belief()
     rows = []
     for error in ERRORS:
         e = None if wind is None else wind.model_error(net=error == "net")
         for scale in scales:
             sigma = region_sigma_m(scale, e)
-            belief = fusion.spread_belief(method.final_belief(), mission.grid, sigma)
+            belief = fusion.spread_belief(final, mission.grid, sigma)
             cells = fusion.credible_region(belief, CREDIBLE_MASS)
             contains = bool(truth in set(cells.tolist()))
             if scale == 0.0 and contains != record["credible_contains_source"]:
@@ -184,18 +185,18 @@ def read_rows(path: Path) -> list[dict]:
 
 def _plan(args: argparse.Namespace) -> list[RunSpec]:
     overrides = preset_overrides(PRESET)
-    seeds = [int(s) for s in range(0, 10)] if args.seeds == "dev" else [int(s) for s in args.seeds.split(",")]
+    seeds = parse_seeds(args.seeds)
     sensors = ["uncalibrated", "calibrated"]
     kinds = design([], seeds, ["belief-sharing"], sensors, [3], PRESET, overrides, mismatches=select(args.kinds))
-    plain = design(args.maps.split(","), seeds, ["belief-sharing"], sensors, [3], PRESET, overrides)
-    return kinds + (plain if args.maps else [])
+    maps = [m for m in args.maps.split(",") if m]
+    return kinds + (design(maps, seeds, ["belief-sharing"], sensors, [3], PRESET, overrides) if maps else [])
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kinds", default="dev", help="mismatch kinds (dev only: this is where region_m is chosen)")
     ap.add_argument("--maps", default="lab,office,warehouse,wind_tunnel", help="no-mismatch maps ('' for none)")
-    ap.add_argument("--seeds", default="dev", help="'dev' (0-9) or a comma list of dev seeds")
+    ap.add_argument("--seeds", default="dev", help="'dev' (0-9) or dev seeds as ranges and lists, e.g. 0-4,7")
     ap.add_argument("--scales", default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.8,1,1.25,1.5,2,2.5,3", help="region_m values (m)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--cache-dir", default=None)
