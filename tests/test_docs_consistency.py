@@ -148,6 +148,7 @@ SUMMARIES = [
     ("maps/summary.md", ["maps/results.csv"], None, None, None),
     ("slam/summary.md", ["slam/results.csv"], None, None, None),
     ("gaden/summary.md", ["gaden/results.csv"], None, None, None),
+    ("swing/summary.md", ["swing/results.csv"], None, ("swing", "ensemble-region"), None),
     ("history/summary-seeds0-29.md", ["history/results-seeds0-29.csv"], None, None, "results.csv"),
     ("history/summary-test-kappa0.5.md", ["history/results-test-kappa0.5.csv"], None, None, "results.csv"),
     (
@@ -593,3 +594,62 @@ def test_the_history_tables_success_cells(results_readme):
         ma_only,
     )
     assert tuple(int(g) if g.isdigit() else g for g in got) == want
+
+
+def test_the_swing_readmes_numbers():
+    """docs/results/swing/README.md: localized and covered counts, and the median iterations, with
+    the swing and without it, as its CSV has them."""
+    rows = rows_of("swing/results.csv")
+    text = " ".join((RESULTS / "swing" / "README.md").read_text().split())
+
+    def of(tag: str, sensors: str) -> list[dict]:
+        return pick(rows, tag=tag, sensors=sensors)
+
+    def n(sel: list[dict], column: str = "success") -> str:
+        return f"{count(sel, column)}/{len(sel)}"
+
+    swing = {s: of("swing", s) for s in ("uncalibrated", "calibrated")}
+    steady = {s: of("ensemble-region", s) for s in ("uncalibrated", "calibrated")}
+    cover = "credible_contains_source"
+    assert (
+        f"{n(swing['uncalibrated'])} localized uncalibrated and {n(swing['calibrated'])} calibrated** "
+        f"({n(steady['uncalibrated'])} and {n(steady['calibrated'])} without it)"
+    ) in text
+    assert (
+        f"held the source in {n(swing['uncalibrated'], cover)} and {n(swing['calibrated'], cover)} "
+        f"({n(steady['uncalibrated'], cover)} and {n(steady['calibrated'], cover)} without)"
+    ) in text
+    its = (median(swing["uncalibrated"], "iterations"), median(steady["uncalibrated"], "iterations"))
+    assert f"median {its[0]:g} against {its[1]:g} uncalibrated" in text
+
+
+def test_the_swinging_inflows_failures_as_mismatch_md_section_9_has_them():
+    """docs/mismatch.md §9: the uncalibrated failures of ensemble-region on the swinging inflow —
+    most declare metres downstream (the wind blows to −x), between the wind tunnel's two walls
+    (x 4.25–6.75 m), the rest near the source."""
+    rows = pick(rows_of("mismatch/results.csv"), mismatch="swinging-inflow", tag="ensemble-region")
+    failed = [r for r in pick(rows, sensors="uncalibrated") if not flag(r, "success")]
+    far = [r for r in failed if float(r["error_m"]) > 0.75]
+    assert all(float(r["declared_x_m"]) < float(r["true_x_m"]) for r in far)
+    assert all(4.25 < float(r["declared_x_m"]) < 6.75 for r in far)
+    lo, hi = min(float(r["error_m"]) for r in far), max(float(r["error_m"]) for r in far)
+    text = " ".join((ROOT / "docs" / "mismatch.md").read_text().split())
+    assert (
+        f"of the {len(failed)} failures (uncalibrated), {len(far)} declare {lo:.1f}–{hi:.1f} m downstream "
+        f"of the source, between the two walls, and {len(failed) - len(far)} within 0.75 m of it"
+    ) in text
+
+
+def test_the_mismatch_designs_time_as_mismatch_md_section_9_has_it():
+    """docs/mismatch.md §9 (and §8): the design's core-minutes by results.csv's wall_s, and how long
+    infotaxis flies on average."""
+    rows = rows_of("mismatch/results.csv")
+    design = {("belief-sharing", ""), ("belief-sharing", "paper"), ("belief-sharing", "ensemble-region")}
+    design |= {(m, "") for m in ("measurement-aggregation", "surge-cast", "infotaxis")}
+    chosen = [r for r in rows if (r["method"], r["tag"]) in design]
+    core_min = sum(float(r["wall_s"]) for r in chosen) / 60.0
+    infotaxis = pick(rows, method="infotaxis", tag="")
+    text = " ".join((ROOT / "docs" / "mismatch.md").read_text().split())
+    assert f"The design is {core_min:.0f} core-min of missions by results.csv's `wall_s`" in text
+    assert f"about {core_min / 2:.0f} min on 2 cores against the issue's 20" in text
+    assert f"infotaxis, which flies {statistics.mean(float(r['t_sim_s']) for r in infotaxis):.0f} of its 900 s" in text
