@@ -5,9 +5,11 @@ swarm.estimator.EnsembleEstimator) is a Bayesian average over its models."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +29,8 @@ from tools.mission.mismatch import (
     select,
 )
 from world.maps import builtin_map_dir, parse_map, resolve_map
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_committed_model_map_is_its_derivation():
@@ -277,3 +281,26 @@ def test_the_regions_spread_changes_the_reported_region_only(wind_cache_dir):
     assert spread["credible_area_m2"] > plain["credible_area_m2"]
     lead = next(r for r in sorted(mission.robots, key=lambda r: r.id) if r.estimate()[1])
     assert lead.method.region_belief().shape == lead.method.final_belief().shape
+
+
+def test_bumps_into_obstacles_the_map_lacks_give_a_notice_and_none_give_none():
+    from tools.mission.record import map_notice
+
+    assert "bumped once into obstacles their map lacks" in map_notice({"bumps": 1})
+    assert "bumped 4 times" in map_notice({"bumps": 4})
+    assert map_notice({"bumps": 0}) is None and map_notice({}) is None and map_notice({"bumps": None}) is None
+
+
+def test_gsl_run_says_when_the_robots_met_an_obstacle_their_map_lacks(wind_cache_dir):
+    """The office's free-standing table missing from the model (the dev kind table-missing): the
+    robots bump into it, and gsl-run says the map is out of date; the same mission on the map as
+    it is says nothing of the kind."""
+    base = [sys.executable, "-m", "tools.gsl_run", "--map", "office", "--seed", "0", "--json", "--quiet"]
+    base += ["--cache-dir", str(wind_cache_dir)]
+    for model_map, bumped in (("mismatch/office-table-missing", True), ("", False)):
+        argv = base + (["--model-map", model_map] if model_map else [])
+        proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        record = json.loads(proc.stdout)
+        assert (record["bumps"] > 0) == bumped
+        assert ("their map lacks" in proc.stderr) == bumped

@@ -511,6 +511,20 @@ def model_fit_warning(record: Mapping[str, object]) -> str | None:
     return None
 
 
+def map_notice(record: Mapping[str, object]) -> str | None:
+    """One line for the user when the robots bumped into obstacles their map lacks (the record's
+    ``bumps``): the map they plan on, and the plume model built on it, are out of date there
+    (docs/mismatch.md §1). None without a bump."""
+    bumps = record.get("bumps")
+    if not isinstance(bumps, int) or isinstance(bumps, bool) or bumps <= 0:
+        return None
+    times = "once" if bumps == 1 else f"{bumps} times"
+    return (
+        f"note: the robots bumped {times} into obstacles their map lacks: the map, and the plume model "
+        "built on it, are out of date there (docs/mismatch.md §1)"
+    )
+
+
 def team_fit(reports: list[ReportMessage], name: str = "model_fit") -> float | None:
     """The mean of the robots' fits ``name`` (model_fit or wind_fit; those that have one), rounded;
     None when none has."""
