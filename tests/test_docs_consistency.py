@@ -149,6 +149,7 @@ SUMMARIES = [
     ("slam/summary.md", ["slam/results.csv"], None, None, None),
     ("gaden/summary.md", ["gaden/results.csv"], None, None, None),
     ("swing/summary.md", ["swing/results.csv"], None, ("swing", "ensemble-region"), None),
+    ("probes/summary.md", ["probes/results.csv"], None, ("ensemble-region", ""), None),
     ("history/summary-seeds0-29.md", ["history/results-seeds0-29.csv"], None, None, "results.csv"),
     ("history/summary-test-kappa0.5.md", ["history/results-test-kappa0.5.csv"], None, None, "results.csv"),
     (
@@ -653,3 +654,30 @@ def test_the_mismatch_designs_time_as_mismatch_md_section_9_has_it():
     assert f"The design is {core_min:.0f} core-min of missions by results.csv's `wall_s`" in text
     assert f"about {core_min / 2:.0f} min on 2 cores against the issue's 20" in text
     assert f"infotaxis, which flies {statistics.mean(float(r['t_sim_s']) for r in infotaxis):.0f} of its 900 s" in text
+
+
+def test_the_probes_readmes_numbers():
+    """docs/results/probes/README.md: per probe, localized and covered counts of ensemble-region
+    and of the defaults (uncalibrated), and how often the wind-fit warning fired."""
+    from tools.mission.record import WIND_FIT_WARN
+
+    rows = pick(rows_of("probes/results.csv"), sensors="uncalibrated")
+    text = " ".join((RESULTS / "probes" / "README.md").read_text().split())
+
+    def n(sel: list[dict], column: str = "success") -> str:
+        return f"{count(sel, column)}/{len(sel)}"
+
+    for truth, what in (
+        ("lab", "the lab's slower inlet"),
+        ("office", "the office's moved box"),
+        ("warehouse", "the warehouse's moved inlet"),
+        ("wind_tunnel", "the wind tunnel without its south wall"),
+    ):
+        ens, base = pick(rows, map=truth, tag="ensemble-region"), pick(rows, map=truth, tag="")
+        line = text[text.index(f"- {what}:") :].split(" - ")[0]
+        found = re.findall(r"\d+/\d+", line)
+        cover = "credible_contains_source"
+        assert found[:4] == [n(ens), n(base), n(ens, cover), n(base, cover)], (truth, found)
+    tunnel = pick(rows_of("probes/results.csv"), map="wind_tunnel", tag="ensemble-region")
+    warned = sum(float(r["wind_fit"]) < WIND_FIT_WARN for r in tunnel)
+    assert f"fired in {warned} of the {len(tunnel)} `ensemble-region` missions" in text
