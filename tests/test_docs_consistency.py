@@ -681,3 +681,8 @@ def test_the_probes_readmes_numbers():
     tunnel = pick(rows_of("probes/results.csv"), map="wind_tunnel", tag="ensemble-region")
     warned = sum(float(r["wind_fit"]) < WIND_FIT_WARN for r in tunnel)
     assert f"fired in {warned} of the {len(tunnel)} `ensemble-region` missions" in text
+    # and as docs/mismatch.md §9 sums them up
+    section = " ".join((ROOT / "docs" / "mismatch.md").read_text().split())
+    house = [n(pick(rows, map="warehouse", tag=t)) for t in ("ensemble-region", "")]
+    assert f"the ensemble localizes {house[0]} against the single model's {house[1]}" in section
+    assert f"the wind-fit warning fires in {warned} of the {len(tunnel)} ensemble missions" in section
