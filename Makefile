@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	$(if $(TORCH_INDEX),$(BIN)/pip install --quiet torch==2.13.0 --index-url $(TORCH_INDEX))
 	$(BIN)/pip install --quiet -e '.[test,ddpm]'
+	# compile the numba kernels once into their cache, so that the processes of a first swarm load them
+	$(BIN)/python -m tools.warm_kernels
 	touch $(STAMP)
 
 # a 3-robot uncalibrated belief-sharing mission: the world and each robot a separate process over Zenoh
