@@ -23,7 +23,7 @@ WARM_UP_MISSION_S = 20.0  # simulated seconds: every kernel of a method runs wit
 
 def main(argv: list[str] | None = None) -> int:
     del argv
-    show_progress_logs(verbose=False, quiet=True)
+    show_progress_logs(verbose=False, quiet=False)  # the first wind solve says so
     t0 = time.perf_counter()
     for method in method_names():
         run_mission(MissionConfig(method=method, max_time_s=WARM_UP_MISSION_S))
