@@ -9,7 +9,7 @@ from swarm.errors import GslError
 from tools.batch import run_mission
 from tools.cli import ArgumentParser, show_progress_logs
 from tools.mission import add_mission_arguments, mission_from_args, summary_lines
-from tools.mission.record import map_notice, model_fit_warning
+from tools.mission.record import record_notices
 
 
 def build_parser() -> ArgumentParser:
@@ -48,9 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.figure:
         # with --json, stdout holds the record alone
         print(f"figure             {args.figure}", file=sys.stderr if args.json else sys.stdout)
-    for line in (model_fit_warning(record), map_notice(record)):
-        if line:
-            print(f"gsl-run: {line}", file=sys.stderr)
+    for line in record_notices(record):
+        print(f"gsl-run: {line}", file=sys.stderr)
     return 0
 
 

@@ -32,7 +32,7 @@ from tools.mission import (
     truth_wind,
     write_mission,
 )
-from tools.mission.record import SUMMARY_KEYS, map_notice, model_fit_warning, summary_lines
+from tools.mission.record import SUMMARY_KEYS, record_notices, summary_lines
 from tools.swarm_cli import bad_input, child_argv
 
 TOPOLOGIES = ("peer", "router")
@@ -647,9 +647,8 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
         keys = (*SUMMARY_KEYS[:wall], "loop_wall_s", *SUMMARY_KEYS[wall:], "messages_malformed")
         print("\n".join(summary_lines(record, keys)), flush=True)
         print(f"{'trajectory':18s} {traj_path}", flush=True)
-    for line in (model_fit_warning(record), map_notice(record)):
-        if line:
-            print(f"swarm-up: {line}", file=sys.stderr, flush=True)
+    for line in record_notices(record):
+        print(f"swarm-up: {line}", file=sys.stderr, flush=True)
     try:
         from tools.figures import swarm_figure
         from world.maps import resolve_map

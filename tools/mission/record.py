@@ -525,6 +525,12 @@ def map_notice(record: Mapping[str, object]) -> str | None:
     )
 
 
+def record_notices(record: Mapping[str, object]) -> list[str]:
+    """The lines a tool prints after a mission's record: the fit warning and the map notice, those
+    that apply."""
+    return [line for line in (model_fit_warning(record), map_notice(record)) if line]
+
+
 def team_fit(reports: list[ReportMessage], name: str = "model_fit") -> float | None:
     """The mean of the robots' fits ``name`` (model_fit or wind_fit; those that have one), rounded;
     None when none has."""
