@@ -686,3 +686,40 @@ def test_the_probes_readmes_numbers():
     house = [n(pick(rows, map="warehouse", tag=t)) for t in ("ensemble-region", "")]
     assert f"the ensemble localizes {house[0]} against the single model's {house[1]}" in section
     assert f"the wind-fit warning fires in {warned} of the {len(tunnel)} ensemble missions" in section
+
+
+def test_what_the_band_asks_of_30_trials_as_mismatch_md_section_9_has_it():
+    """docs/mismatch.md §9: the binomial chances of a kind's cover landing in 24–28 of 30, the test
+    kinds at 30/30 (ensemble-region, and ensemble-walls without the spread, uncalibrated) and the
+    dev kinds at 20/20 with the chosen spread (docs/region/region-sweep.csv)."""
+    from scipy.stats import binom
+
+    text = " ".join((ROOT / "docs" / "mismatch.md").read_text().split())
+    at = binom(30, 0.9)
+    band = at.cdf(28) - at.cdf(23)
+    assert f"Its count lands in 24–28 of 30 with probability {band:.3f}" in text
+    tails = f"It reaches 29 or 30 with probability {at.sf(28):.3f} and falls to 23 or fewer with {at.cdf(23):.3f}"
+    assert tails in text
+    assert f"On all 8 test kinds at once, with trials independent, the chance is {band**8:.3f}" in text
+    assert f"fails the band on at least one of the 8 kinds in {100 * (1 - band**8):.0f} % of" in text
+    best = binom(30, 0.875)
+    best_band = best.cdf(28) - best.cdf(23)
+    assert f"meets the band on all 8 with probability {best_band**8:.3f} ({best_band:.3f} a kind)" in text
+    full = at.pmf(30)
+    assert f"it happens with probability {full:.3f} a kind at 90 %" in text
+    assert f"three or more of 8 kinds at 30/30 has probability {binom(8, full).sf(2):.3f}" in text
+    rows = pick(rows_of("mismatch/results.csv"), sensors="uncalibrated")
+
+    def full_kinds(tag: str) -> set[str]:
+        kinds = {r["mismatch"] for r in rows}
+        return {k for k in kinds if count(pick(rows, mismatch=k, tag=tag), "credible_contains_source") == 30}
+
+    assert full_kinds("ensemble-region") == {"inlet-fast", "obstacle-moved", "door-open-in-model"}
+    assert full_kinds("ensemble-walls") >= {"inlet-fast", "door-open-in-model"}
+    with (ROOT / "docs" / "region" / "region-sweep.csv").open(newline="") as fh:
+        sweep = [r for r in csv.DictReader(fh) if r["error"] == "net" and float(r["region_m"]) == 0.3]
+    held = {k: count(pick(sweep, mismatch=k), "contains") for k in {r["mismatch"] for r in sweep} - {""}}
+    assert len(pick(sweep, mismatch="imported-flow-building")) == 20
+    full_dev = sum(h == 20 for h in held.values())
+    building = held["imported-flow-building"]
+    assert f"{full_dev} of the {len(held)} are at 20/20, while the building's imported flow is at {building}/20" in text
