@@ -192,6 +192,12 @@ class RobotParams:
     # on the same few cells. min_leg_m 0 = the paper
     min_leg_m: float = 1.0
     stall_nats: float = 0.05
+    # the upwind probe (docs/mismatch.md §10): when the team's belief first converges on a cell,
+    # the robot nearest to the point probe_upwind_m upwind of it (along the best plume model's
+    # wind there) drives to that point for one more iteration instead of the team declaring; a
+    # source there leaves that point clean, a source further upwind does not. The team declares
+    # once it converges on a cell within stop_radius_m of one already probed. 0 turns it off
+    probe_upwind_m: float = 0.0
     # a robot gives up on reaching its goal after goal_timeout_s and shares where it is; a waiting
     # robot stops waiting for its peers after share_timeout_s, longer than any peer's legitimate
     # trip, so without losses the team always decides on the same beliefs
@@ -234,6 +240,8 @@ class RobotParams:
             )
         if not self.min_leg_m >= 0:
             raise ValueError(f"min_leg_m must be >= 0, got {self.min_leg_m}")
+        if not (math.isfinite(self.probe_upwind_m) and self.probe_upwind_m >= 0):
+            raise ValueError(f"probe_upwind_m must be a finite number >= 0, got {self.probe_upwind_m}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if not (0 < self.recover_retry_s <= self.recover_retry_max_s and self.recover_poll_s > 0):

@@ -24,7 +24,7 @@ from tools.runs import METHOD_ORDER, METHOD_SHORT, SENSOR_ORDER, flag, wilson_in
 
 # the rows' tags: the defaults, --preset ensemble, --preset ensemble-wind (and with
 # robot.wind.temper or model.mixing_factors = [2], dev ablations), --preset ensemble-walls, --preset
-# ensemble-region, --preset paper
+# ensemble-region, --preset ensemble-probe, --preset paper
 SETTINGS = (
     "",
     "ensemble",
@@ -33,6 +33,7 @@ SETTINGS = (
     "ensemble-wind-mix2",
     "ensemble-walls",
     "ensemble-region",
+    "ensemble-probe",
     "paper",
 )
 SETTING_LABEL = {
@@ -43,6 +44,7 @@ SETTING_LABEL = {
     "ensemble-wind-mix2": "ensemble + wind, mixing × 2",
     "ensemble-walls": "ensemble + walls + wind",
     "ensemble-region": "ensemble + walls + wind, spread region",
+    "ensemble-probe": "spread region, upwind probe",
     "paper": "paper",
 }
 SENSOR_SHORT = {"uncalibrated": "uncal.", "calibrated": "cal."}
@@ -130,7 +132,9 @@ def summary_markdown(rows: list[dict], reference: list[dict], sources: list[str]
         "the eddy diffusivity); *ensemble + walls + wind*: `--preset ensemble-walls` (ensemble + wind, and",
         "each inlet also on every other wall at 0.2, 0.5, 0.8 of its length); *spread region*: `--preset",
         "ensemble-region` (the same missions, the region drawn from the belief spread by the robot's wind",
-        "error, docs/mismatch.md §8); *paper*: `--preset paper`, the",
+        "error, docs/mismatch.md §8); *upwind probe*: `--preset ensemble-probe` (spread region, and a team",
+        "whose belief converges first sends a robot 1 m upwind of the cell, docs/mismatch.md §10);",
+        "*paper*: `--preset paper`, the",
         "paper's algorithm (one plume model).",
         "",
         *_table_head(["kind", "truth"], cols),

@@ -74,6 +74,8 @@ class RankSearch(Method):
         self._own_share: BeliefMessage | None = None
         self._init_delta()
         self._held_readings: list[tuple[np.ndarray, float]] = []  # readings taken while waiting, held back
+        self._table = table
+        self._probed: list[np.ndarray] = []  # the cells the team converged on and sent an upwind probe from
 
     def _init_delta(self) -> None:
         """Delta beliefs (``belief_delta``, docs/protocol.md §4.1): the references held, what the
@@ -306,6 +308,9 @@ class RankSearch(Method):
         self.final_entropy_nats = entropy
         last = self.iteration + 1 >= self.params.max_iterations
         converged = self.iteration >= self.params.min_iterations and self._converged(fused, entropy)
+        probe = self._upwind_probe(fused) if converged and not last else None
+        if probe is not None:
+            converged = False  # one more iteration first: the probe may clear the cell or not
         if converged or last:
             self.declared_xy = self.grid.centers_m()[fusion.map_index(fused)]
             self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, None, None, used))
@@ -323,6 +328,8 @@ class RankSearch(Method):
         if self._stalled(entropy) and math.hypot(*(goal - own.pose[:2])) < self.params.min_leg_m:
             far = far_goal(belief, alloc.labels, me, self.grid, own.pose[:2], self.params.min_leg_m)
             goal = goal if far is None else np.asarray(far, dtype=float)
+        if probe is not None and int(np.argmin(np.sum((poses - probe) ** 2, axis=1))) == me:
+            goal = probe  # the robot nearest to the probe point goes there (ties: the lowest index)
         self.history.append(IterationRecord(self.iteration, t_s, fused, entropy, alloc, goal, used))
         robot.go_to(own.pose, goal)
         self.iteration += 1
@@ -338,6 +345,27 @@ class RankSearch(Method):
         if self.params.min_leg_m <= 0 or not self.history:
             return False
         return self.history[-1].entropy_nats - entropy < self.params.stall_nats
+
+    def _upwind_probe(self, fused: np.ndarray) -> np.ndarray | None:
+        """The candidate centre nearest to the point ``probe_upwind_m`` upwind of the fused
+        belief's most probable cell, along the nominal plume model's wind there (every robot holds
+        the same, so the team agrees on it), when no probe was sent within ``stop_radius_m`` of that
+        cell yet; None otherwise (the probe off, no model wind, or calm air there). A source in
+        that cell leaves the upwind point clean; gas there says the source lies further upwind."""
+        wind = self._table.model_wind_mps
+        if self.params.probe_upwind_m <= 0 or wind is None:
+            return None
+        centers = self.grid.centers_m()
+        best = centers[fusion.map_index(fused)]
+        if any(math.hypot(*(best - p)) <= self.params.stop_radius_m for p in self._probed):
+            return None
+        self._probed.append(best)
+        u = wind[0, self._table.rows_at(best[None])[0]].astype(np.float64)
+        speed = math.hypot(*u)
+        if speed < 1e-6:
+            return None
+        target = best - self.params.probe_upwind_m * u / speed
+        return centers[int(np.argmin(np.sum((centers - target) ** 2, axis=1)))].astype(np.float64)
 
     def _converged(self, fused: np.ndarray, entropy: float) -> bool:
         """Whether the fused belief is certain enough to declare (``stop_rule``)."""

@@ -36,17 +36,24 @@ def _same_record(a: dict, b: dict) -> None:
 @pytest.mark.parametrize("method", ["belief-sharing", "measurement-aggregation"])
 def test_swarm_equals_batch_for_the_same_seed(swarm, wind_cache_dir, method):
     """docs/architecture.md, lockstep protocol: lossless links and the lockstep clock give the same
-    record and trajectories."""
+    record and trajectories. Belief Sharing flies with the upwind probe (``robot.probe_upwind_m``,
+    docs/mismatch.md §10; the team converges, probes once, then declares): the robots agree on the
+    probe and its robot over Zenoh as in one process. (Its defaults are the lossy, radio, liar and
+    router tests' below.)"""
     # Measurement Aggregation uncalibrated flies the whole 900 s budget: 150 s of it hold several
     # of its iterations (pooled batches, shared allocations) at a tenth of the test's time
     limit = 900.0 if method == "belief-sharing" else 150.0
+    sets = ["robot.probe_upwind_m=1.0"] if method == "belief-sharing" else []
     kw = dict(map="wind_tunnel", robots=3, method=method, sensors="uncalibrated", seed=0, max_time_s=limit)
-    run = swarm("--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0", "--max-time-s", str(limit))
+    args = ["--map", "wind_tunnel", "--robots", "3", "--method", method, "--seed", "0", "--max-time-s", str(limit)]
+    run = swarm(*args, *[a for kv in sets for a in ("--set", kv)])
     pids = run.child_pids()
     rc, record = run.finish(timeout_s=240)
     assert rc == 0, "\n".join(run.lines[-40:])
     assert wait_gone(pids.values()) == []
-    batch_record, mission = _batch(wind_cache_dir, **kw)
+    batch_record, mission = run_mission(apply_overrides(MissionConfig(**kw), parse_set(sets)), cache_dir=wind_cache_dir)
+    if sets:
+        assert [len(r.method._probed) for r in mission.robots] == [1, 1, 1]
     assert record["runtime"] == "swarm" and batch_record["runtime"] == "batch"
     _same_record(record, batch_record)
     poses = np.load(run.out / "trajectory.npz")["poses"]

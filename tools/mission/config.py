@@ -358,6 +358,15 @@ PRESETS: dict[str, dict[str, object]] = {
         "robot.wind.region_m": 0.3,
         "robot.wind.region_net": True,
     },
+    # ensemble-region, and the upwind probe: a team whose belief converges on a cell first sends a
+    # robot 1 m upwind of it (RobotParams.probe_upwind_m; measured on the dev kinds and seeds,
+    # docs/mismatch.md §10)
+    "ensemble-probe": {
+        **_ENSEMBLE_WALLS,
+        "robot.wind.region_m": 0.3,
+        "robot.wind.region_net": True,
+        "robot.probe_upwind_m": 1.0,
+    },
 }
 
 
