@@ -723,3 +723,62 @@ def test_what_the_band_asks_of_30_trials_as_mismatch_md_section_9_has_it():
     full_dev = sum(h == 20 for h in held.values())
     building = held["imported-flow-building"]
     assert f"{full_dev} of the {len(held)} are at 20/20, while the building's imported flow is at {building}/20" in text
+
+
+def test_the_upwind_probes_numbers_as_mismatch_md_section_10_has_them():
+    """docs/mismatch.md §10: the dev table (ensemble-probe against the same flights without the
+    probe, the region ensemble-region draws from them), the wind tunnel's dev failures without a
+    mismatch, the test table and the per-kind lines, from the committed CSVs."""
+    text = " ".join((ROOT / "docs" / "mismatch.md").read_text().split())
+    section = text[text.index("## 10. The upwind probe") :]
+    dev = rows_of("mismatch/dev.csv")
+    probe, walls = pick(dev, tag="ensemble-probe"), pick(dev, tag="ensemble-walls")
+    with (ROOT / "docs" / "region" / "region-sweep.csv").open(newline="") as fh:
+        sweep = [r for r in csv.DictReader(fh) if r["error"] == "net" and float(r["region_m"]) == 0.3]
+
+    def mean_t(rows) -> str:
+        return f"{statistics.mean(float(r['t_sim_s']) for r in rows):.0f}"
+
+    n = len(probe)
+    assert len(walls) == len(sweep) == n
+    assert f"| `ensemble-region` | {count(walls)}/{n} | {count(sweep, 'contains')}/{n} | {mean_t(walls)} |" in section
+    assert (
+        f"| `ensemble-probe` | {count(probe)}/{n} | {count(probe, 'credible_contains_source')}/{n} | {mean_t(probe)} |"
+        in section
+    )
+    tunnel = [r for r in pick(walls, map="wind_tunnel", mismatch="") if not flag(r, "success")]
+    errors = sorted(float(r["error_m"]) for r in tunnel)
+    assert f"2 of their 20 declared {errors[0]:.1f}–{errors[-1]:.1f} m off" in section and len(tunnel) == 2
+    assert min(float(r["wind_fit"]) for r in tunnel) > 0.97
+    assert all(flag(r, "success") for r in pick(probe, map="wind_tunnel", mismatch=""))
+    results, none = rows_of("mismatch/results.csv"), rows_of("mismatch/no-mismatch.csv")
+    for sensors in ("uncalibrated", "calibrated"):
+        for tag in ("ensemble-region", "ensemble-probe"):
+            mine, ref = pick(results, tag=tag, sensors=sensors), pick(none, tag=tag, sensors=sensors)
+            cover = "credible_contains_source"
+            cells = [f"{count(mine)}/{len(mine)}", f"{count(mine, cover)}/{len(mine)}"]
+            cells += [f"{count(ref)}/{len(ref)}", f"{count(ref, cover)}/{len(ref)}"]
+            assert f"| {sensors}, `{tag}` | " + " | ".join(cells) + " |" in section, (sensors, tag)
+
+    def kind(tag: str, name: str, column: str = "success") -> str:
+        return f"{count(pick(results, tag=tag, mismatch=name, sensors='uncalibrated'), column)}/30"
+
+    cover = "credible_contains_source"
+    swing = "swinging-inflow"
+    assert f"{kind('ensemble-probe', swing)} uncalibrated against {kind('ensemble-region', swing)}" in section
+    assert (
+        f"the region {kind('ensemble-probe', swing, cover)} against {kind('ensemble-region', swing, cover)}" in section
+    )
+    other = "inlet-other-wall"
+    was = kind("ensemble-region", other, cover)
+    assert f"{kind('ensemble-probe', other, cover)} on the inlet on another wall (it was {was})" in section
+    for name in ("obstacle-moved", "door-open-in-model"):
+        assert kind("ensemble-region", name, cover) == "30/30" and kind("ensemble-probe", name, cover) == "29/30"
+    t = [
+        statistics.mean(float(r["t_sim_s"]) for r in pick(results, tag=tag, sensors="uncalibrated"))
+        for tag in ("ensemble-probe", "ensemble-region")
+    ]
+    assert (
+        f"{100 * (t[0] / t[1] - 1):.0f} % of the simulated time: {t[0]:.0f} s per mission against {t[1]:.0f} s"
+        in section
+    )
