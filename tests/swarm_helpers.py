@@ -31,7 +31,7 @@ class SwarmUp:
         self.out = out
         env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tools.launcher", "--json", "--out", str(out), *args],
+            [sys.executable, "-m", "tools.launcher", "--json", "--no-figure", "--out", str(out), *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -123,7 +123,7 @@ def run_swarm_up(args, cache_dir: Path, cwd: Path, timeout_s: float = 240.0) -> 
     ``swarm-up: started …`` line."""
     env = dict(os.environ, GSL_SWARM_CACHE=str(cache_dir), PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.launcher", *args],
+        [sys.executable, "-m", "tools.launcher", "--no-figure", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -179,3 +179,4 @@ def test_swarm_up_flies_a_mission_installed(installed):
     record = json.loads(stdout.strip().splitlines()[-1])
     assert record["map"] == "office" and record["robots"] == 2
     assert (out / "result.json").is_file()
+    assert (out / "mission.png").stat().st_size > 0 and f"figure of the trajectories in {out / 'mission.png'}" in log

@@ -219,8 +219,11 @@ def _add_output_arguments(parser: ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the result record as one JSON object")
     parser.add_argument(
-        "--out", default=None, help="folder for mission.json, result.json and trajectory.npz (default: a temp dir)"
+        "--out",
+        default=None,
+        help="folder for mission.json, result.json, trajectory.npz and mission.png (default: a temp dir)",
     )
+    parser.add_argument("--no-figure", action="store_true", help="do not draw mission.png (the trajectories)")
 
 
 def _absolute_map(config: MissionConfig) -> MissionConfig:
@@ -597,7 +600,8 @@ class Launch:
                     c.proc.wait(timeout=15.0)
                 except subprocess.TimeoutExpired:
                     print(f"swarm-up: {c.name} did not exit after the mission; stopping it", file=sys.stderr)
-        return _print_result(plan.result_path, plan.traj_path, self.args.json, time.perf_counter() - self.t0)
+        wall_s = time.perf_counter() - self.t0
+        return _print_result(plan.result_path, plan.traj_path, self.args.json, wall_s, not self.args.no_figure)
 
 
 def _restart_world(
@@ -624,7 +628,7 @@ def _report_death(child: Child, code: int) -> None:
     sys.stderr.flush()
 
 
-def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: float) -> int:
+def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: float, figure: bool = True) -> int:
     if not result_path.is_file():
         print(f"swarm-up: the world exited without writing {result_path}", file=sys.stderr)
         return 1
@@ -649,6 +653,8 @@ def _print_result(result_path: Path, traj_path: Path, as_json: bool, wall_s: flo
         print(f"{'trajectory':18s} {traj_path}", flush=True)
     for line in record_notices(record):
         print(f"swarm-up: {line}", file=sys.stderr, flush=True)
+    if not figure:
+        return 0
     try:
         from tools.figures import swarm_figure
         from world.maps import resolve_map
