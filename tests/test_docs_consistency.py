@@ -782,3 +782,10 @@ def test_the_upwind_probes_numbers_as_mismatch_md_section_10_has_them():
         f"{100 * (t[0] / t[1] - 1):.0f} % of the simulated time: {t[0]:.0f} s per mission against {t[1]:.0f} s"
         in section
     )
+    sel = [pick(results, tag=tag, sensors="uncalibrated") for tag in ("ensemble-probe", "ensemble-region")]
+    kb = [statistics.mean(float(r["bytes_sent_total"]) / float(r["robots"]) for r in rows) / 1000 for rows in sel]
+    its = [statistics.mean(float(r["iterations"]) for r in rows) for rows in sel]
+    assert (
+        f"It costs {100 * (kb[0] / kb[1] - 1):.0f} % of the bytes sent: {kb[0]:.0f} against {kb[1]:.0f} kB a robot, "
+        f"over {its[0]:.1f} against {its[1]:.1f} iterations"
+    ) in section
