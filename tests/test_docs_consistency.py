@@ -789,3 +789,26 @@ def test_the_upwind_probes_numbers_as_mismatch_md_section_10_has_them():
         f"It costs {100 * (kb[0] / kb[1] - 1):.0f} % of the bytes sent: {kb[0]:.0f} against {kb[1]:.0f} kB a robot, "
         f"over {its[0]:.1f} against {its[1]:.1f} iterations"
     ) in section
+
+
+def test_the_in_short_table_of_mismatch_md_is_the_summarys_pooled_rows():
+    """docs/mismatch.md's opening table: each setting's pooled percentages, uncalibrated, as
+    docs/results/mismatch/summary.md has them (that file regenerates from the CSVs), and the
+    swinging inflow's best count."""
+    summary = (RESULTS / "mismatch" / "summary.md").read_text().splitlines()
+    text = (ROOT / "docs" / "mismatch.md").read_text()
+    labels = {
+        "defaults (one plume model)": "defaults",
+        "`--preset ensemble`": "ensemble",
+        "`--preset ensemble-region`": "ensemble + walls + wind, spread region",
+        "`--preset ensemble-probe`": "spread region, upwind probe",
+    }
+    for mine, theirs in labels.items():
+        row = next(line for line in summary if line.startswith(f"| BS uncal., {theirs} |"))
+        # the summary's order: localized with and without a mismatch, then the region's two
+        loc, loc_none, cover, cover_none = [cell.split(" [")[0] for cell in row.split(" | ")[1:5]]
+        line = next(line for line in text.splitlines() if line.startswith(f"| {mine} |"))
+        assert line.removesuffix(" |").split(" | ")[2:6] == [loc, cover, loc_none, cover_none], mine
+    rows = pick(rows_of("mismatch/results.csv"), mismatch="swinging-inflow", sensors="uncalibrated", method=BS)
+    best = max(count(pick(rows, tag=t)) for t in {r["tag"] for r in rows})
+    assert f"There, {best} of 30 missions or fewer localize" in " ".join(text.split())
