@@ -193,8 +193,8 @@ class RobotParams:
     min_leg_m: float = 1.0
     stall_nats: float = 0.05
     # the upwind probe (docs/mismatch.md §10): when the team's belief first converges on a cell,
-    # the robot nearest to the point probe_upwind_m upwind of it (along the best plume model's
-    # wind there) drives to that point for one more iteration instead of the team declaring; a
+    # the robot nearest to the point probe_upwind_m upwind of it (along the nominal plume model's
+    # wind there, which every robot holds) drives to that point for one more iteration instead of the team declaring; a
     # source there leaves that point clean, a source further upwind does not. The team declares
     # once it converges on a cell within stop_radius_m of one already probed. 0 turns it off
     probe_upwind_m: float = 0.0

@@ -311,6 +311,7 @@ _ENSEMBLE_WALLS: dict[str, object] = {
     "model.nominal_weight": 0.5,
     "robot.wind.on": True,
 }
+_ENSEMBLE_REGION: dict[str, object] = {**_ENSEMBLE_WALLS, "robot.wind.region_m": 0.3, "robot.wind.region_net": True}
 PRESETS: dict[str, dict[str, object]] = {
     "default": {},
     "paper": {
@@ -353,20 +354,11 @@ PRESETS: dict[str, dict[str, object]] = {
     # robot's relative wind error less the instrument's noise (swarm.wind_weighting.region_sigma_m;
     # chosen on the dev kinds and seeds by benchmarks/sweep_region.py, docs/mismatch.md §8): the same
     # missions, an honester region
-    "ensemble-region": {
-        **_ENSEMBLE_WALLS,
-        "robot.wind.region_m": 0.3,
-        "robot.wind.region_net": True,
-    },
+    "ensemble-region": _ENSEMBLE_REGION,
     # ensemble-region, and the upwind probe: a team whose belief converges on a cell first sends a
     # robot 1 m upwind of it (RobotParams.probe_upwind_m; measured on the dev kinds and seeds,
     # docs/mismatch.md §10)
-    "ensemble-probe": {
-        **_ENSEMBLE_WALLS,
-        "robot.wind.region_m": 0.3,
-        "robot.wind.region_net": True,
-        "robot.probe_upwind_m": 1.0,
-    },
+    "ensemble-probe": {**_ENSEMBLE_REGION, "robot.probe_upwind_m": 1.0},
 }
 
 
