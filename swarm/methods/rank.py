@@ -74,7 +74,6 @@ class RankSearch(Method):
         self._own_share: BeliefMessage | None = None
         self._init_delta()
         self._held_readings: list[tuple[np.ndarray, float]] = []  # readings taken while waiting, held back
-        self._table = table
         self._probed: list[np.ndarray] = []  # the cells the team converged on and sent an upwind probe from
 
     def _init_delta(self) -> None:
@@ -352,7 +351,8 @@ class RankSearch(Method):
         the same, so the team agrees on it), when no probe was sent within ``stop_radius_m`` of that
         cell yet; None otherwise (the probe off, no model wind, or calm air there). A source in
         that cell leaves the upwind point clean; gas there says the source lies further upwind."""
-        wind = self._table.model_wind_mps
+        table = self.robot.table
+        wind = table.model_wind_mps
         if self.params.probe_upwind_m <= 0 or wind is None:
             return None
         centers = self.grid.centers_m()
@@ -360,7 +360,7 @@ class RankSearch(Method):
         if any(math.hypot(*(best - p)) <= self.params.stop_radius_m for p in self._probed):
             return None
         self._probed.append(best)
-        u = wind[0, self._table.rows_at(best[None])[0]].astype(np.float64)
+        u = wind[0, table.rows_at(best[None])[0]].astype(np.float64)
         speed = math.hypot(*u)
         if speed < 1e-6:
             return None

@@ -26,7 +26,7 @@ def test_the_probe_is_off_by_default_and_a_bad_distance_is_refused(bad):
 def _expected_probe(method, cell_xy: np.ndarray, distance_m: float) -> np.ndarray:
     """The candidate centre nearest to ``distance_m`` upwind of ``cell_xy`` along the nominal
     model's wind, computed here from the table, not by the method."""
-    table = method._table
+    table = method.robot.table
     u = table.model_wind_mps[0, table.rows_at(cell_xy[None])[0]].astype(float)
     target = cell_xy - distance_m * u / np.hypot(*u)
     centers = method.grid.centers_m()
